@@ -1,0 +1,1 @@
+"""Generated protobuf modules; import them through jaiabot_sensors.messages."""
