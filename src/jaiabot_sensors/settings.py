@@ -1,0 +1,198 @@
+"""Settings the protocol engine runs with: per-sensor rates, timeouts, cfg extras.
+
+Plain frozen values with defaults that work with no configuration file
+(``jaiabot_sensors.config`` reads them from TOML). The defaults follow the
+original host (10 Hz, bio-payload-protocol.md §1.8, §3.4) where that was sound,
+and are tighter where it was not (its 20 s cfg resend, §6.2 #17).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+from jaiabot_sensors.messages import Sensor, SensorInstance
+
+__all__ = [
+    "DEFAULT_SAMPLE_RATE",
+    "EngineSettings",
+    "FluorometerCoefficients",
+    "SensorKey",
+    "SensorSettings",
+]
+
+#: Hz; the board's default and the original host's (§1.8).
+DEFAULT_SAMPLE_RATE = 10
+
+#: Sensor enum values the board can stream, in the board's announcement order.
+KNOWN_SENSORS: tuple[int, ...] = tuple(v for v in Sensor.values() if v != Sensor.Value("NONE"))
+
+
+class SensorKey(NamedTuple):
+    """One sensor on the board: its ``Sensor`` enum value and its instance (1-based)."""
+
+    sensor: int
+    instance: int = SensorInstance.Value("INSTANCE_1")
+
+    @property
+    def name(self) -> str:
+        """The ``Sensor`` enum name, e.g. ``"ATLAS_SCIENTIFIC__OEM_EC"``."""
+        try:
+            return Sensor.Name(self.sensor)
+        except ValueError:
+            return f"UNKNOWN_{self.sensor}"
+
+    def __str__(self) -> str:
+        return f"{self.name}/{self.instance}"
+
+    @classmethod
+    def parse(cls, text: str) -> SensorKey:
+        """``"TURNER__C_FLUOR/2"`` or ``"TURNER__C_FLUOR"`` (instance 1) to a key.
+
+        Raises:
+            ValueError: for an unknown sensor name or a bad instance.
+        """
+        name, _, inst = text.partition("/")
+        try:
+            sensor = Sensor.Value(name)
+        except ValueError:
+            raise ValueError(f"unknown sensor {name!r}") from None
+        instance = int(inst) if inst else 1
+        if instance not in SensorInstance.values():
+            raise ValueError(f"instance must be 1 or 2, got {instance}")
+        return cls(sensor, instance)
+
+
+C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
+
+
+@dataclass(frozen=True, slots=True)
+class FluorometerCoefficients:
+    """What the board needs to turn a C-FLUOR voltage into a concentration.
+
+    The board computes ``(V * 5/3.3 - offset) * coefficient`` (§3.6). The
+    three are always sent together, in this order, because P2 boards read
+    them by position and P3 boards by key (§4.6, §6.2 #14).
+    """
+
+    offset: float = 0.0
+    coefficient: float = 1.0
+    serial_number: int = 0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.offset) and math.isfinite(self.coefficient)):
+            raise ValueError("fluorometer offset and coefficient must be finite")
+
+    def cfg_pairs(self) -> tuple[tuple[str, str], ...]:
+        """The cfg key/value strings, in the order the board expects.
+
+        ``repr`` of a float is the shortest string that reads back to the same
+        double (at most 24 characters), well inside the board's 63-byte limit,
+        and ``atof`` on the board parses it (the original's ``%f`` lost digits).
+        """
+        return (
+            ("offset", repr(float(self.offset))),
+            ("coefficient", repr(float(self.coefficient))),
+            ("serial_number", str(int(self.serial_number))),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class SensorSettings:
+    """How one (sensor, instance) is configured and watched.
+
+    Attributes:
+        enabled: configure and watch it when announced. The board always
+            announces both fluorometer channels and the AML (it cannot detect
+            them, §6.2 #20), so the second fluorometer is off by default.
+        sample_rate: integer Hz >= 1; the board truncates to an integer and
+            divides 1000 by it (§4.3, §6.2 #9).
+        first_sample_timeout: seconds after a cfg is sent before it is
+            re-sent if no sample came.
+        max_cfg_attempts: cfg sends without a sample before the sensor is
+            reported failed; it is then retried every ``failed_retry_interval``.
+        stale_periods: missed sample periods after which a streaming sensor
+            is reported stale (and its cfg re-sent).
+        fluorometer: C-FLUOR only: the coefficients sent with its cfg.
+    """
+
+    enabled: bool = True
+    sample_rate: int = DEFAULT_SAMPLE_RATE
+    first_sample_timeout: float = 3.0
+    max_cfg_attempts: int = 4
+    failed_retry_interval: float = 60.0
+    stale_periods: float = 5.0
+    min_stale_timeout: float = 1.0
+    fluorometer: FluorometerCoefficients | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.sample_rate, bool) or not isinstance(self.sample_rate, int):
+            raise TypeError(f"sample_rate must be an integer (Hz), got {self.sample_rate!r}")
+        if not 1 <= self.sample_rate <= 100:
+            raise ValueError(f"sample_rate must be 1..100 Hz, got {self.sample_rate}")
+        if self.first_sample_timeout <= 0 or self.failed_retry_interval <= 0:
+            raise ValueError("timeouts must be positive")
+        if self.max_cfg_attempts < 1:
+            raise ValueError("max_cfg_attempts must be >= 1")
+        if self.stale_periods < 1:
+            raise ValueError("stale_periods must be >= 1")
+
+    @property
+    def period_ms(self) -> int:
+        """The period the board will use: ``int(1000 / int(hz))`` ms (§4.3)."""
+        return 1000 // self.sample_rate
+
+    @property
+    def stale_timeout(self) -> float:
+        """Seconds without a sample after which a streaming sensor is stale."""
+        return max(self.min_stale_timeout, self.stale_periods * self.period_ms / 1000.0)
+
+
+def _default_sensors() -> dict[SensorKey, SensorSettings]:
+    return {SensorKey(C_FLUOR, 2): SensorSettings(enabled=False)}
+
+
+@dataclass(frozen=True, slots=True)
+class EngineSettings:
+    """Link-level timing and the per-sensor settings.
+
+    Attributes:
+        sensors: settings per (sensor, instance); a key not listed gets
+            ``default_sensor``.
+        min_send_interval: seconds between two frames to the board. The board
+            processes one request per second and loses a frame that shares an
+            idle window with another (§2.4, §4.4), so 1.1 s.
+        discovery_backoff: first and maximum interval between metadata
+            requests while the board does not answer.
+        discovery_quiet: seconds after the last announcement before discovery
+            is over (the board sends no count).
+        silence_timeout: no valid frame for this long while sensors should be
+            streaming: back to discovery.
+        max_queued_requests: bound on the outgoing queue.
+        avoid_zero_crc_lsb: nudge ``time`` so that old boards lose no request
+            (see :func:`jaiabot_sensors.wire.encode_request`).
+    """
+
+    sensors: Mapping[SensorKey, SensorSettings] = field(default_factory=_default_sensors)
+    default_sensor: SensorSettings = field(default_factory=SensorSettings)
+    min_send_interval: float = 1.1
+    discovery_backoff: tuple[float, float] = (1.0, 30.0)
+    discovery_quiet: float = 1.5
+    silence_timeout: float = 5.0
+    max_queued_requests: int = 30
+    avoid_zero_crc_lsb: bool = True
+
+    def __post_init__(self) -> None:
+        if self.min_send_interval < 1.0:
+            raise ValueError("min_send_interval below 1 s overruns the board's request queue")
+        first, cap = self.discovery_backoff
+        if not 0 < first <= cap:
+            raise ValueError("discovery_backoff must be (first, max) with 0 < first <= max")
+        if self.max_queued_requests < 1:
+            raise ValueError("max_queued_requests must be >= 1")
+
+    def for_sensor(self, key: SensorKey) -> SensorSettings:
+        """The settings of one (sensor, instance)."""
+        return self.sensors.get(key, self.default_sensor)
