@@ -89,9 +89,11 @@ class HostStateChanged:
 
 @dataclass(frozen=True, slots=True)
 class SensorStateChanged:
+    """``old`` is None when the sensor was first announced."""
+
     now: float
     key: SensorKey
-    old: SensorState
+    old: SensorState | None
     new: SensorState
     reason: str
 

@@ -170,7 +170,15 @@ class EngineSettings:
             is over (the board sends no count).
         silence_timeout: no valid frame for this long while sensors should be
             streaming: back to discovery.
-        max_queued_requests: bound on the outgoing queue.
+        solicit_window: seconds after a metadata request or calibration
+            command during which announcements count as answers; metadata of a
+            known sensor outside it means the board restarted.
+        reset_tolerance: seconds by which the board's boot time, estimated
+            from each frame as ``now - tick``, may move later before it counts
+            as a reset (a backwards tick moves it by the tick's fall).
+        metadata_refresh_interval: seconds between metadata requests once
+            discovery is over, to notice sensors that appear or recover; 0 off.
+        max_queued_requests: bound on the outgoing command queue.
         avoid_zero_crc_lsb: nudge ``time`` so that old boards lose no request
             (see :func:`jaiabot_sensors.wire.encode_request`).
     """
@@ -179,8 +187,11 @@ class EngineSettings:
     default_sensor: SensorSettings = field(default_factory=SensorSettings)
     min_send_interval: float = 1.1
     discovery_backoff: tuple[float, float] = (1.0, 30.0)
-    discovery_quiet: float = 1.5
+    discovery_quiet: float = 0.5
     silence_timeout: float = 5.0
+    solicit_window: float = 4.0
+    reset_tolerance: float = 2.0
+    metadata_refresh_interval: float = 60.0
     max_queued_requests: int = 30
     avoid_zero_crc_lsb: bool = True
 

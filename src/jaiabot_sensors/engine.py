@@ -1,0 +1,974 @@
+"""The protocol engine: discovery, configuration, streaming and recovery. Sans-I/O.
+
+Bytes and time go in, events and bytes come out (STYLE.md §1)::
+
+    engine = Engine(settings)
+    events = engine.connection_made(now)
+    events += engine.receive_data(chunk, now)    # whatever the port returned
+    events += engine.tick(now)                    # timers; call by next_deadline()
+    port.write(engine.data_to_send())             # at most one frame per ~1.1 s
+
+The engine never reads a clock, never sleeps, never touches a port. Every
+input method runs the timers due at ``now`` and the send scheduler, so the
+caller only has to call :meth:`tick` when nothing else happens before
+:meth:`next_deadline`.
+
+The two state tables live in :mod:`jaiabot_sensors.machines`; this module
+decides when their triggers fire. Recovery rules and timing constants are in
+``specs/protocol.md``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import OrderedDict, deque
+from dataclasses import dataclass
+from typing import Final
+
+from jaiabot_sensors._log import get_logger
+from jaiabot_sensors.events import (
+    BoardReset,
+    CommandSent,
+    Event,
+    FrameRejected,
+    HostState,
+    HostStateChanged,
+    ResetCause,
+    Sample,
+    SensorAnnounced,
+    SensorInfo,
+    SensorState,
+    SensorStateChanged,
+    UnknownSensor,
+)
+from jaiabot_sensors.machines import (
+    HostModel,
+    ProtocolStateError,
+    SensorModel,
+    fire,
+    host_machine,
+    sensor_machine,
+)
+from jaiabot_sensors.messages import (
+    CalibrationType,
+    CompensationType,
+    Configuration,
+    Metadata,
+    Sensor,
+    SensorData,
+    SensorRequest,
+)
+from jaiabot_sensors.settings import (
+    C_FLUOR,
+    EngineSettings,
+    FluorometerCoefficients,
+    SensorKey,
+    SensorSettings,
+)
+from jaiabot_sensors.wire import (
+    EncodeError,
+    Frame,
+    FrameDecoder,
+    FrameErrorKind,
+    MessageError,
+    MessageErrorKind,
+    decode_sensor_data,
+    encode_request,
+)
+
+__all__ = [
+    "BOOTLOADER_CONFIRMATION",
+    "FIELD_SENSORS",
+    "CommandRefused",
+    "Engine",
+    "EngineHealth",
+    "SensorHealth",
+]
+
+_log = get_logger("jaiabot_sensors.engine")
+
+#: The payload field of ``SensorData`` for each sensor type (§1.1).
+FIELD_SENSORS: Final[dict[str, int]] = {
+    "oem_ec": Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
+    "bar30": Sensor.Value("BLUE_ROBOTICS__BAR30"),
+    "oem_ph": Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"),
+    "oem_do": Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"),
+    "c_fluor": Sensor.Value("TURNER__C_FLUOR"),
+    "aml": Sensor.Value("AML__SENSOR"),
+    "tsys01": Sensor.Value("TSYS01__SENSOR"),
+}
+
+#: What :meth:`Engine.enter_bootloader` must be given: the command erases the
+#: board's application (§4.9), so it is never sent by accident.
+BOOTLOADER_CONFIRMATION: Final = "erase-application"
+
+#: Firmware versions that use CalibrationType numbering C and know CompensationType.
+_MIN_COMMAND_VERSION = 4
+
+_WRAP_S = 2**32 / 1000.0  # the board's 32-bit ms tick wraps after this many seconds
+_CALIBRATION_PERIOD_MS = 1000  # START_x puts the target at 1 Hz (§4.8)
+_BOARD_DEFAULT_PERIOD_MS = 100  # STOP_CALIBRATION puts every sensor at 10 Hz (§4.8)
+
+_CT = CalibrationType
+_START_TARGETS: Final[dict[int, int]] = {
+    _CT.Value("START_EC_CALIBRATION"): Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
+    _CT.Value("START_DO_CALIBRATION"): Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"),
+    _CT.Value("START_PH_CALIBRATION"): Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"),
+}
+_STOP = _CT.Value("STOP_CALIBRATION")
+
+H = HostState
+S = SensorState
+
+
+class CommandRefused(RuntimeError):
+    """A command the engine will not send, and why (local misuse, not corruption)."""
+
+
+class _FailReason(enum.Enum):
+    INIT_FAILED = "init_failed"
+    NO_ANSWER = "no_answer"
+
+
+class _Sensor(SensorModel):
+    """The engine's record of one (sensor, instance)."""
+
+    def __init__(self, key: SensorKey, settings: SensorSettings) -> None:
+        self.key = key
+        self.settings = settings
+        self.info: SensorInfo | None = None
+        self.fail_reason: _FailReason | None = None
+        self.cfg_pending = False
+        self.cfg_attempts = 0
+        self.cfg_sent_at: float | None = None
+        self.retry_at: float | None = None
+        self.cfgs_sent = 0
+        self.period_ms = settings.period_ms
+        self.last_sample_at: float | None = None
+        self.last_tick: int | None = None
+        self.samples = 0
+        self.samples_lost = 0
+        self.ewma_period_ms: float | None = None
+
+    def response_timeout(self) -> float:
+        # Exponential backoff on unanswered cfgs: 3, 6, 12, ... s by default.
+        return self.settings.first_sample_timeout * 2.0 ** max(0, self.cfg_attempts - 1)
+
+
+@dataclass(frozen=True, slots=True)
+class SensorHealth:
+    """One (sensor, instance) in a health snapshot."""
+
+    key: SensorKey
+    state: SensorState
+    enabled: bool
+    configured_rate: float
+    expected_rate: float
+    achieved_rate: float | None
+    last_sample_age: float | None
+    samples: int
+    samples_lost: int
+    cfgs_sent: int
+    init_failed: bool
+    firmware_version: int | None
+    calibration_confirmation: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class EngineHealth:
+    """The link and every sensor, as the engine sees them at ``now``."""
+
+    now: float
+    host_state: HostState
+    state_age: float
+    connected: bool
+    board_version: int | None
+    frames_ok: int
+    frames_recovered: int
+    frame_errors: dict[str, int]
+    message_errors: dict[str, int]
+    bytes_in: int
+    bytes_dropped: int
+    last_frame_age: float | None
+    resets: int
+    connections: int
+    requests_sent: int
+    commands_queued: int
+    unannounced_samples: int
+    disabled_samples: int
+    unknown_sensors: int
+    sensors: tuple[SensorHealth, ...]
+
+    @property
+    def frame_errors_total(self) -> int:
+        return sum(n for k, n in self.frame_errors.items() if k != FrameErrorKind.EMPTY.value)
+
+
+@dataclass(slots=True)
+class _Command:
+    request: SensorRequest
+    what: str
+
+
+class Engine:
+    """The host side of the board link, driven by bytes and time.
+
+    Args:
+        settings: timing and per-sensor settings.
+        epoch_offset: added to ``now`` to fill ``SensorRequest.time`` (µs
+            since the Unix epoch); the board ignores the value (§1.1), so the
+            default of 0 only matters for logs on the board side.
+        max_frame_size: bound of the frame decoder.
+    """
+
+    def __init__(
+        self,
+        settings: EngineSettings | None = None,
+        *,
+        epoch_offset: float = 0.0,
+        max_frame_size: int = 1024,
+    ) -> None:
+        self.settings = settings if settings is not None else EngineSettings()
+        self._epoch_offset = epoch_offset
+        self._decoder = FrameDecoder(max_frame_size)
+        self._host = HostModel()
+        self._host_machine = host_machine(self._host)
+        self._sensor_machine = sensor_machine()
+        self._sensors: dict[SensorKey, _Sensor] = {}
+        self._events: list[Event] = []
+        self._out = bytearray()
+        self._state_since = 0.0
+        # scheduler
+        self._want_metadata = False
+        self._cfg_queue: OrderedDict[SensorKey, None] = OrderedDict()
+        self._commands: deque[_Command] = deque()
+        self._last_send: float = -math.inf
+        # discovery
+        self._discovery_interval = self.settings.discovery_backoff[0]
+        self._next_discovery_at: float | None = None
+        self._last_announce_at: float | None = None
+        self._next_refresh_at: float | None = None
+        self._solicited_until = -math.inf
+        # board
+        self._board_version: int | None = None
+        self._boot_est: float | None = None
+        self._wraps = 0
+        self._max_tick: int | None = None
+        self._last_reset_at = -math.inf
+        self._last_frame_at: float | None = None
+        self._connected_at: float | None = None
+        # counters
+        self._message_errors = dict.fromkeys((k.value for k in MessageErrorKind), 0)
+        self._resets = 0
+        self._connections = 0
+        self._requests_sent = 0
+        self._unannounced = 0
+        self._disabled_samples = 0
+        self._unknown_sensors = 0
+
+    # ------------------------------------------------------------------ views
+
+    @property
+    def host_state(self) -> HostState:
+        return self._host.state
+
+    @property
+    def board_version(self) -> int | None:
+        """``payload_board_version`` from the latest announcement, if any."""
+        return self._board_version
+
+    def sensor_state(self, key: SensorKey) -> SensorState | None:
+        """The state of one sensor, or None if it was never announced."""
+        sensor = self._sensors.get(key)
+        return sensor.state if sensor is not None else None
+
+    @property
+    def sensor_keys(self) -> tuple[SensorKey, ...]:
+        return tuple(sorted(self._sensors))
+
+    def next_deadline(self) -> float | None:
+        """The earliest time at which :meth:`tick` has something to do."""
+        if self._host.state in (H.IDLE, H.BOOTLOADER):
+            return None
+        candidates: list[float] = []
+        if self._has_work():
+            candidates.append(self._last_send + self.settings.min_send_interval)
+        if self._host.state is H.DISCOVERY:
+            if self._last_announce_at is not None:
+                candidates.append(self._last_announce_at + self.settings.discovery_quiet)
+            elif self._next_discovery_at is not None:
+                candidates.append(self._next_discovery_at)
+        if self._next_refresh_at is not None:
+            candidates.append(self._next_refresh_at)
+        expecting = False
+        for s in self._sensors.values():
+            t = self._sensor_deadline(s)
+            if t is not None:
+                candidates.append(t)
+            expecting = expecting or s.state in (S.CONFIGURING, S.STREAMING, S.STALE)
+        if expecting and self._host.state is not H.DISCOVERY:
+            base = self._last_frame_at if self._last_frame_at is not None else self._connected_at
+            if base is not None:
+                candidates.append(base + self.settings.silence_timeout)
+        return min(candidates) if candidates else None
+
+    def health(self, now: float) -> EngineHealth:
+        """A snapshot of the link and every sensor."""
+        stats = self._decoder.stats()
+        sensors = []
+        for key in sorted(self._sensors):
+            s = self._sensors[key]
+            info = s.info
+            sensors.append(
+                SensorHealth(
+                    key=key,
+                    state=s.state,
+                    enabled=s.settings.enabled,
+                    configured_rate=float(s.settings.sample_rate),
+                    expected_rate=1000.0 / s.period_ms,
+                    achieved_rate=(
+                        1000.0 / s.ewma_period_ms
+                        if s.ewma_period_ms and s.state is S.STREAMING
+                        else None
+                    ),
+                    last_sample_age=(
+                        now - s.last_sample_at if s.last_sample_at is not None else None
+                    ),
+                    samples=s.samples,
+                    samples_lost=s.samples_lost,
+                    cfgs_sent=s.cfgs_sent,
+                    init_failed=s.fail_reason is _FailReason.INIT_FAILED,
+                    firmware_version=info.payload_board_version if info else None,
+                    calibration_confirmation=info.calibration_confirmation if info else None,
+                )
+            )
+        return EngineHealth(
+            now=now,
+            host_state=self._host.state,
+            state_age=now - self._state_since,
+            connected=self._host.state is not H.IDLE,
+            board_version=self._board_version,
+            frames_ok=stats.frames,
+            frames_recovered=stats.recovered,
+            frame_errors={k.value: n for k, n in stats.errors.items()},
+            message_errors=dict(self._message_errors),
+            bytes_in=stats.bytes_in,
+            bytes_dropped=stats.bytes_dropped,
+            last_frame_age=now - self._last_frame_at if self._last_frame_at is not None else None,
+            resets=self._resets,
+            connections=self._connections,
+            requests_sent=self._requests_sent,
+            commands_queued=len(self._commands),
+            unannounced_samples=self._unannounced,
+            disabled_samples=self._disabled_samples,
+            unknown_sensors=self._unknown_sensors,
+            sensors=tuple(sensors),
+        )
+
+    # ------------------------------------------------------------------ inputs
+
+    def connection_made(self, now: float) -> list[Event]:
+        """The port is open. Starts discovery: a metadata request goes out at once."""
+        self._connections += 1
+        self._connected_at = now
+        self._decoder.reset()
+        self._boot_est = None
+        self._max_tick = None
+        self._wraps = 0
+        self._last_frame_at = None
+        self._host_fire("connect", now, "port open")
+        if self._host.state is H.DISCOVERY:
+            self._start_discovery(now)
+        return self._run(now)
+
+    def connection_lost(self, now: float) -> list[Event]:
+        """The port closed or vanished. Everything becomes unknown."""
+        self._host_fire("disconnect", now, "port lost")
+        self._lose_all(now, "port lost")
+        self._clear_schedule()
+        self._decoder.reset()
+        self._out.clear()
+        self._connected_at = None
+        return self._drain()
+
+    def receive_data(self, data: bytes, now: float) -> list[Event]:
+        """Bytes read from the port (any chunking), at ``now``."""
+        if self._host.state is H.IDLE:
+            raise ProtocolStateError("host", self._host.state, "receive_data")
+        for item in self._decoder.feed(data):
+            if isinstance(item, Frame):
+                msg = decode_sensor_data(item.payload)
+                if isinstance(msg, MessageError):
+                    self._message_error(msg, now)
+                else:
+                    self._on_data(msg, now)
+            else:
+                self._events.append(FrameRejected(now, item))
+        return self._run(now)
+
+    def tick(self, now: float) -> list[Event]:
+        """Run the timers due at ``now`` and the send scheduler."""
+        return self._run(now)
+
+    def data_to_send(self) -> bytes:
+        """Bytes to write to the port now (at most one frame), and forget them."""
+        out = bytes(self._out)
+        self._out.clear()
+        return out
+
+    # ------------------------------------------------------------------ commands
+
+    def request_metadata(self) -> None:
+        """Ask the board to announce its sensors again (sent first, paced)."""
+        self._require_talking("request_metadata")
+        self._want_metadata = True
+
+    def calibrate(self, calibration_type: int, value: float | None = None) -> None:
+        """Queue a calibration request (CalibrationType numbering C, §1.1, §4.8).
+
+        START_x stops every other sensor on the board until STOP_CALIBRATION,
+        which sets every sensor to 10 Hz; the engine then re-sends every cfg.
+        The board answers each calibration command with a metadata burst whose
+        ``calibration.confirmation`` is reported as :class:`SensorAnnounced`.
+
+        Raises:
+            CommandRefused: no board, the board's firmware version is unknown
+                or older than 4 (other numberings run the wrong calibration,
+                §6.2 #11), an unknown type, a non-finite value, or a full queue.
+        """
+        name = self._check_enum(CalibrationType, calibration_type, "calibration_type")
+        self._require_command_version(name)
+        req = SensorRequest(time=0, calibration_type=calibration_type)  # type: ignore[arg-type]
+        if value is not None:
+            if not math.isfinite(value):
+                raise CommandRefused(f"{name}: calibration_value must be finite, got {value}")
+            req.calibration_value = value
+        self._queue_command(req, f"calibration {name}" + (f" {value}" if value is not None else ""))
+
+    def compensate(self, compensation_type: int, value: float) -> None:
+        """Queue a compensation request (§4.8). The board sends no reply.
+
+        Raises:
+            CommandRefused: as :meth:`calibrate`, and for a negative value (the
+                board casts value x 100 to an unsigned register, §4.8).
+        """
+        name = self._check_enum(CompensationType, compensation_type, "compensation_type")
+        self._require_command_version(name)
+        if not math.isfinite(value) or value < 0:
+            raise CommandRefused(f"{name}: value must be finite and >= 0, got {value}")
+        req = SensorRequest(time=0, compensation_type=compensation_type)  # type: ignore[arg-type]
+        req.compensation_value = value
+        self._queue_command(req, f"compensation {name} {value}")
+
+    def enter_bootloader(self, confirm: str) -> None:
+        """Send ENTER_BOOTLOADER_MODE. This ERASES the board's application (§4.9).
+
+        The board then stays in its ROM bootloader, across resets, until it is
+        re-flashed; the engine sends nothing more, ever.
+
+        Args:
+            confirm: must be :data:`BOOTLOADER_CONFIRMATION`.
+
+        Raises:
+            CommandRefused: without the confirmation, or with no board connected.
+        """
+        if confirm != BOOTLOADER_CONFIRMATION:
+            raise CommandRefused(
+                f"enter_bootloader erases the board's application; pass "
+                f"confirm={BOOTLOADER_CONFIRMATION!r} to mean it"
+            )
+        self._require_talking("enter_bootloader")
+        req = SensorRequest(time=0, mcu_command="ENTER_BOOTLOADER_MODE")
+        # Ahead of everything else: nothing queued behind it would be read.
+        self._commands.appendleft(_Command(req, "mcu_command ENTER_BOOTLOADER_MODE"))
+
+    # ------------------------------------------------------------------ internals: data
+
+    def _message_error(self, err: MessageError, now: float) -> None:
+        self._message_errors[err.kind.value] += 1
+        if err.kind is MessageErrorKind.UNKNOWN_SENSOR:
+            self._unknown_sensors += 1
+            self._events.append(UnknownSensor(now, err.value, err.detail))
+        else:
+            self._events.append(FrameRejected(now, err))
+
+    def _on_data(self, msg: SensorData, now: float) -> None:
+        tick = msg.time & 0xFFFF_FFFF
+        self._last_frame_at = now
+        self._check_tick(tick, now)
+        field = msg.WhichOneof("data")
+        if field == "metadata":
+            self._on_metadata(msg.metadata, tick, now)
+            return
+        sensor_value = FIELD_SENSORS.get(field) if field is not None else None
+        if sensor_value is None:
+            # Only `time`: a newer board's payload under a tag this schema lacks.
+            self._unknown_sensors += 1
+            self._events.append(UnknownSensor(now, None, "SensorData with no known payload"))
+            return
+        instance = msg.c_fluor.instance if sensor_value == C_FLUOR else 1
+        self._on_sample(SensorKey(sensor_value, instance), msg, tick, now)
+
+    def _check_tick(self, tick: int, now: float) -> None:
+        # The board's tick is ms since it booted (§6.2 #10). Each frame gives an
+        # estimate of the boot time, now - tick; latency only ever makes it
+        # later, so the running minimum is the best estimate. A reset (the tick
+        # went back, or started again while we were not looking) moves the
+        # estimate later by far more than any latency. A 32-bit wrap moves it
+        # by exactly 2**32 ms, which is not a reset.
+        est = now - (tick + self._wraps * 2**32) / 1000.0
+        if self._boot_est is None:
+            self._boot_est = est
+            self._max_tick = tick
+            return
+        jump = est - self._boot_est
+        tolerance = self.settings.reset_tolerance
+        if jump > tolerance and abs(jump - _WRAP_S) <= tolerance:
+            self._wraps += 1
+            est -= _WRAP_S
+            jump -= _WRAP_S
+        if jump > tolerance:
+            last = self._max_tick
+            self._boot_est = est
+            self._max_tick = tick
+            self._board_reset(now, ResetCause.TICK_BACKWARDS, last, tick)
+            return
+        self._boot_est = min(self._boot_est, est)
+        self._max_tick = tick
+
+    def _on_metadata(self, md: Metadata, tick: int, now: float) -> None:
+        key = SensorKey(md.sensor, md.instance)  # absent instance reads as INSTANCE_1
+        info = SensorInfo(
+            key=key,
+            payload_board_version=(
+                md.payload_board_version if md.HasField("payload_board_version") else None
+            ),
+            init_failed=md.init_failed,
+            calibration_confirmation=(
+                md.calibration.confirmation if md.calibration.HasField("confirmation") else None
+            ),
+        )
+        if info.payload_board_version is not None:
+            self._board_version = info.payload_board_version
+        if self._host.state is H.DISCOVERY:
+            self._last_announce_at = now
+        sensor = self._sensors.get(key)
+        solicited = now <= self._solicited_until
+        if (
+            sensor is not None
+            and sensor.state is not S.LOST
+            and not solicited
+            and now - self._last_reset_at > self.settings.solicit_window
+        ):
+            self._board_reset(now, ResetCause.UNSOLICITED_METADATA, self._max_tick, tick)
+        repeated = sensor is not None and sensor.state is not S.LOST
+        if sensor is None:
+            sensor = _Sensor(key, self.settings.for_sensor(key))
+            self._sensor_machine.add_model(sensor)
+            self._sensors[key] = sensor
+            self._sensor_changed(sensor, None, now, "announced")
+        sensor.info = info
+        self._events.append(SensorAnnounced(now, info, repeated, tick))
+        if not sensor.settings.enabled:
+            if sensor.state is S.ANNOUNCED:
+                self._sensor_fire(sensor, "disable", now, "disabled in settings")
+            return
+        if info.init_failed:
+            sensor.fail_reason = _FailReason.INIT_FAILED
+            self._cancel_cfg(sensor)
+            self._sensor_fire(sensor, "announce_failed", now, "board reports init_failed")
+            return
+        if sensor.state in (S.LOST, S.FAILED):
+            # Back after a loss, or announced healthy after init_failed or
+            # unanswered cfgs: a fresh start for this sensor.
+            sensor.fail_reason = None
+            sensor.cfg_attempts = 0
+            sensor.retry_at = None
+            self._sensor_fire(sensor, "announce", now, "announced")
+        else:
+            self._sensor_fire(sensor, "announce", now, "announced again")
+        if sensor.state is S.ANNOUNCED and self._host.state is not H.CALIBRATING:
+            self._queue_cfg(sensor)
+
+    def _on_sample(self, key: SensorKey, msg: SensorData, tick: int, now: float) -> None:
+        sensor = self._sensors.get(key)
+        if sensor is None:
+            # The board streams a sensor we were not told about (it kept our
+            # cfg across a host restart, or STOP_CALIBRATION woke an absent
+            # one, §4.8): the data is valid, so pass it on, and ask.
+            self._unannounced += 1
+            if self._host.state is not H.DISCOVERY and now > self._solicited_until:
+                self._want_metadata = True
+                self._solicited_until = now + self.settings.solicit_window
+            self._events.append(Sample(now, key, tick, msg, None))
+            return
+        if sensor.state is S.DISABLED:
+            self._disabled_samples += 1
+            return
+        state = sensor.state
+        if state is S.STREAMING and sensor.last_tick is not None:
+            delta = (tick - sensor.last_tick) & 0xFFFF_FFFF
+            if 0 < delta < 2**31:
+                missed = round(delta / sensor.period_ms) - 1
+                if missed > 0:
+                    sensor.samples_lost += missed
+                # Samples lost do not count towards the achieved rate's period.
+                period = delta / (missed + 1) if missed > 0 else float(delta)
+                ewma = sensor.ewma_period_ms
+                sensor.ewma_period_ms = period if ewma is None else ewma + 0.2 * (period - ewma)
+        sensor.last_tick = tick
+        sensor.last_sample_at = now
+        sensor.samples += 1
+        if state in (S.CONFIGURING, S.STALE, S.FAILED):
+            sensor.cfg_attempts = 0
+            sensor.retry_at = None
+            sensor.fail_reason = None
+            sensor.ewma_period_ms = None
+            self._cancel_cfg(sensor)
+            self._sensor_fire(sensor, "sample", now, "first sample")
+        self._events.append(Sample(now, key, tick, msg, sensor.info))
+
+    # ------------------------------------------------------------------ internals: recovery
+
+    def _board_reset(
+        self, now: float, cause: ResetCause, last_tick: int | None, new_tick: int
+    ) -> None:
+        self._resets += 1
+        self._last_reset_at = now
+        self._events.append(BoardReset(now, cause, last_tick, new_tick))
+        _log.warning("board_reset", cause=cause.value, last_tick=last_tick, new_tick=new_tick)
+        self._commands.clear()  # calibration steps are meaningless after a reset
+        self._reconfigure_all(now, f"board reset ({cause.value})", None)
+        self._host_fire("board_reset", now, f"board reset ({cause.value})")
+        # Ask what the rebooted board has: sensors may have failed or recovered.
+        self._want_metadata = True
+
+    def _reconfigure_all(self, now: float, reason: str, period_ms: int | None) -> None:
+        """The board forgot or overrode every cfg: send each one again.
+
+        ``period_ms`` is what the board runs every sensor at until its cfg
+        arrives (10 Hz after STOP_CALIBRATION), or None for "nothing" (reset).
+        """
+        for sensor in self._sensors.values():
+            sensor.last_tick = None
+            sensor.period_ms = period_ms or sensor.settings.period_ms
+            if sensor.state in (S.DISABLED, S.LOST):
+                continue
+            if sensor.fail_reason is _FailReason.INIT_FAILED:
+                continue
+            sensor.cfg_attempts = 0
+            sensor.retry_at = None
+            sensor.fail_reason = None
+            self._sensor_fire(sensor, "reconfigure", now, reason)
+            self._queue_cfg(sensor)
+
+    def _lose_all(self, now: float, reason: str) -> None:
+        for sensor in self._sensors.values():
+            self._cancel_cfg(sensor)
+            sensor.cfg_attempts = 0
+            sensor.retry_at = None
+            sensor.last_tick = None
+            sensor.period_ms = sensor.settings.period_ms
+            self._sensor_fire(sensor, "lose", now, reason)
+
+    def _start_discovery(self, now: float) -> None:
+        self._discovery_interval = self.settings.discovery_backoff[0]
+        self._next_discovery_at = now
+        self._last_announce_at = None
+        self._next_refresh_at = None
+        self._want_metadata = True
+
+    # ------------------------------------------------------------------ internals: timers
+
+    def _run(self, now: float) -> list[Event]:
+        state = self._host.state
+        if state in (H.IDLE, H.BOOTLOADER):
+            return self._drain()
+        if state is H.DISCOVERY:
+            self._discovery_timers(now)
+        elif self._next_refresh_at is not None and now >= self._next_refresh_at:
+            self._want_metadata = True
+            self._schedule_refresh(now)
+        self._sensor_timers(now)
+        self._silence_timer(now)
+        self._evaluate_host(now)
+        self._schedule(now)
+        return self._drain()
+
+    def _discovery_timers(self, now: float) -> None:
+        if self._last_announce_at is not None:
+            if now - self._last_announce_at >= self.settings.discovery_quiet:
+                self._host_fire("discovered", now, f"{len(self._sensors)} sensor(s) announced")
+                self._last_announce_at = None
+                self._next_discovery_at = None
+                self._schedule_refresh(now)
+            return
+        if self._next_discovery_at is not None and now >= self._next_discovery_at:
+            self._want_metadata = True
+            self._next_discovery_at = now + self._discovery_interval
+            self._discovery_interval = min(
+                self._discovery_interval * 2, self.settings.discovery_backoff[1]
+            )
+
+    def _schedule_refresh(self, now: float) -> None:
+        interval = self.settings.metadata_refresh_interval
+        self._next_refresh_at = now + interval if interval > 0 else None
+
+    def _sensor_deadline(self, s: _Sensor) -> float | None:
+        if s.cfg_pending:
+            return None  # the scheduler's deadline covers it
+        if s.state in (S.CONFIGURING, S.STALE) and s.cfg_sent_at is not None:
+            return s.cfg_sent_at + s.response_timeout()
+        if s.state is S.STREAMING and s.last_sample_at is not None:
+            return s.last_sample_at + self._stale_timeout(s)
+        if s.state is S.FAILED and s.retry_at is not None:
+            return s.retry_at
+        return None
+
+    def _stale_timeout(self, s: _Sensor) -> float:
+        return max(s.settings.min_stale_timeout, s.settings.stale_periods * s.period_ms / 1000.0)
+
+    def _sensor_timers(self, now: float) -> None:
+        calibrating = self._host.state is H.CALIBRATING
+        for s in self._sensors.values():
+            if s.cfg_pending:
+                continue
+            state = s.state
+            if state is S.STREAMING:
+                if s.last_sample_at is not None and now - s.last_sample_at > self._stale_timeout(s):
+                    self._sensor_fire(
+                        s, "stale", now, f"no sample for {now - s.last_sample_at:.1f} s"
+                    )
+                    s.cfg_attempts = 0
+                    if not calibrating:
+                        self._queue_cfg(s)
+            elif state in (S.CONFIGURING, S.STALE):
+                if calibrating or s.cfg_sent_at is None:
+                    continue
+                if now - s.cfg_sent_at >= s.response_timeout():
+                    if s.cfg_attempts >= s.settings.max_cfg_attempts:
+                        s.fail_reason = _FailReason.NO_ANSWER
+                        s.retry_at = now + s.settings.failed_retry_interval
+                        self._sensor_fire(
+                            s, "give_up", now, f"no sample after {s.cfg_attempts} cfg(s)"
+                        )
+                    else:
+                        self._queue_cfg(s)
+            elif (
+                state is S.FAILED
+                and s.fail_reason is _FailReason.NO_ANSWER
+                and s.retry_at is not None
+                and now >= s.retry_at
+                and not calibrating
+            ):
+                s.retry_at = None
+                # One more try; unanswered, it gives up again at once.
+                s.cfg_attempts = s.settings.max_cfg_attempts - 1
+                self._queue_cfg(s)
+
+    def _silence_timer(self, now: float) -> None:
+        if self._host.state is H.DISCOVERY:
+            return
+        if not any(
+            s.state in (S.CONFIGURING, S.STREAMING, S.STALE) for s in self._sensors.values()
+        ):
+            return
+        base = self._last_frame_at if self._last_frame_at is not None else self._connected_at
+        if base is None or now - base < self.settings.silence_timeout:
+            return
+        self._host_fire("silence", now, f"no valid frame for {now - base:.1f} s")
+        self._lose_all(now, "board silent")
+        self._clear_schedule()
+        self._start_discovery(now)
+
+    def _evaluate_host(self, now: float) -> None:
+        state = self._host.state
+        if state not in (H.CONFIGURING, H.STREAMING):
+            return
+        active = [
+            s for s in self._sensors.values() if s.state not in (S.DISABLED, S.FAILED, S.LOST)
+        ]
+        all_streaming = bool(active) and all(s.state is S.STREAMING for s in active)
+        if state is H.CONFIGURING and all_streaming:
+            self._host_fire("all_streaming", now, f"{len(active)} sensor(s) streaming")
+        elif state is H.STREAMING and not all_streaming:
+            waiting = ", ".join(str(s.key) for s in active if s.state is not S.STREAMING)
+            self._host_fire("degraded", now, f"not streaming: {waiting}")
+
+    # ------------------------------------------------------------------ internals: sending
+
+    def _has_work(self) -> bool:
+        return bool(self._want_metadata or self._cfg_queue or self._commands)
+
+    def _queue_cfg(self, sensor: _Sensor) -> None:
+        sensor.cfg_pending = True
+        self._cfg_queue[sensor.key] = None
+
+    def _cancel_cfg(self, sensor: _Sensor) -> None:
+        sensor.cfg_pending = False
+        self._cfg_queue.pop(sensor.key, None)
+
+    def _clear_schedule(self) -> None:
+        self._want_metadata = False
+        self._cfg_queue.clear()
+        self._commands.clear()
+        for s in self._sensors.values():
+            s.cfg_pending = False
+
+    def _queue_command(self, req: SensorRequest, what: str) -> None:
+        self._require_talking(what)
+        if len(self._commands) >= self.settings.max_queued_requests:
+            raise CommandRefused(f"{what}: {len(self._commands)} commands already queued")
+        self._commands.append(_Command(req, what))
+
+    def _schedule(self, now: float) -> None:
+        # One frame per min_send_interval, highest priority first: the board
+        # processes one request per second from a queue, and a second frame
+        # in the same idle window is lost (§2.4, §4.4). Priorities: metadata
+        # (nothing works without it), then cfgs, then commands.
+        if self._out or now - self._last_send < self.settings.min_send_interval:
+            return
+        while self._has_work():
+            if self._want_metadata:
+                self._want_metadata = False
+                req = SensorRequest(time=0, request_metadata=True)
+                if self._send(req, "request_metadata", now):
+                    self._solicited_until = now + self.settings.solicit_window
+                    return
+            elif self._cfg_queue:
+                key, _ = self._cfg_queue.popitem(last=False)
+                sensor = self._sensors[key]
+                sensor.cfg_pending = False
+                if self._send(
+                    self._cfg_request(sensor), f"cfg {key} {sensor.settings.sample_rate} Hz", now
+                ):
+                    sensor.cfg_attempts += 1
+                    sensor.cfgs_sent += 1
+                    sensor.cfg_sent_at = now
+                    sensor.period_ms = sensor.settings.period_ms
+                    if sensor.state in (S.ANNOUNCED, S.FAILED):
+                        self._sensor_fire(sensor, "send_cfg", now, "cfg sent")
+                    return
+            else:
+                cmd = self._commands.popleft()
+                if self._send(cmd.request, cmd.what, now):
+                    self._after_command(cmd.request, now)
+                    return
+
+    def _cfg_request(self, sensor: _Sensor) -> SensorRequest:
+        cfg = Configuration(sensor=sensor.key.sensor)  # type: ignore[arg-type]
+        cfg.sample_freq = float(sensor.settings.sample_rate)
+        if sensor.key.sensor == C_FLUOR:
+            # All three, in this order, always: P2 boards read them by
+            # position, P3 boards by key (§4.6, §6.2 #14).
+            coeffs = sensor.settings.fluorometer or FluorometerCoefficients()
+            for k, v in coeffs.cfg_pairs():
+                cfg.cfg.add(key=k, value=v)
+        if sensor.key.instance != 1:
+            # Only P3 boards know the field; omitted means instance 1 (§9.1 #5).
+            cfg.instance = sensor.key.instance  # type: ignore[assignment]
+        req = SensorRequest(time=0)
+        req.cfg.CopyFrom(cfg)
+        return req
+
+    def _send(self, req: SensorRequest, what: str, now: float) -> bool:
+        req.time = max(0, int((now + self._epoch_offset) * 1_000_000))
+        try:
+            frame = encode_request(req, avoid_zero_crc_lsb=self.settings.avoid_zero_crc_lsb)
+        except EncodeError as exc:
+            # A settings value (e.g. a huge fluorometer string) made a frame the
+            # board cannot take: report it, never send it.
+            _log.error("request_not_sent", what=what, error=str(exc))
+            self._events.append(
+                FrameRejected(now, MessageError(MessageErrorKind.DECODE, f"{what}: {exc}"))
+            )
+            return False
+        self._out += frame
+        self._last_send = now
+        self._requests_sent += 1
+        self._events.append(CommandSent(now, what, len(frame)))
+        return True
+
+    def _after_command(self, req: SensorRequest, now: float) -> None:
+        if req.HasField("mcu_command"):
+            self._host_fire("enter_bootloader", now, "ENTER_BOOTLOADER_MODE sent")
+            self._clear_schedule()
+            return
+        if not req.HasField("calibration_type"):
+            return
+        ctype = req.calibration_type
+        # Every calibration command is answered by a full metadata burst.
+        self._solicited_until = now + self.settings.solicit_window
+        target = _START_TARGETS.get(ctype)
+        if target is not None:
+            self._host_fire("start_calibration", now, CalibrationType.Name(ctype))
+            for s in self._sensors.values():
+                if s.key.sensor == target:
+                    s.period_ms = _CALIBRATION_PERIOD_MS
+                    s.last_tick = None
+                else:
+                    self._cancel_cfg(s)
+                    self._sensor_fire(s, "stop", now, f"{CalibrationType.Name(ctype)} sent")
+        elif ctype == _STOP:
+            self._host_fire("stop_calibration", now, "STOP_CALIBRATION sent")
+            self._reconfigure_all(
+                now, "STOP_CALIBRATION reset every rate to 10 Hz", _BOARD_DEFAULT_PERIOD_MS
+            )
+
+    # ------------------------------------------------------------------ internals: machines
+
+    def _host_fire(self, trigger: str, now: float, reason: str) -> None:
+        old = self._host.state
+        if fire(self._host_machine, "host", self._host, trigger):
+            self._state_since = now
+            self._events.append(HostStateChanged(now, old, self._host.state, reason))
+            _log.info("host_state", old=old.value, new=self._host.state.value, reason=reason)
+
+    def _sensor_fire(self, sensor: _Sensor, trigger: str, now: float, reason: str) -> None:
+        old = sensor.state
+        if fire(self._sensor_machine, str(sensor.key), sensor, trigger):
+            self._sensor_changed(sensor, old, now, reason)
+
+    def _sensor_changed(
+        self, sensor: _Sensor, old: SensorState | None, now: float, reason: str
+    ) -> None:
+        self._events.append(SensorStateChanged(now, sensor.key, old, sensor.state, reason))
+        _log.info(
+            "sensor_state",
+            sensor=str(sensor.key),
+            old=old.value if old else None,
+            new=sensor.state.value,
+            reason=reason,
+        )
+
+    def _require_talking(self, what: str) -> None:
+        if self._host.state in (H.IDLE, H.BOOTLOADER):
+            raise CommandRefused(f"{what}: not allowed in host state {self._host.state.value}")
+
+    def _require_command_version(self, what: str) -> None:
+        self._require_talking(what)
+        version = self._board_version
+        if version is None:
+            raise CommandRefused(
+                f"{what}: the board's firmware version is unknown (no announcement yet); "
+                "calibration numbering differs between versions, so nothing is sent"
+            )
+        if version < _MIN_COMMAND_VERSION:
+            raise CommandRefused(
+                f"{what}: board firmware version {version} uses another CalibrationType "
+                f"numbering; commands need version >= {_MIN_COMMAND_VERSION}"
+            )
+
+    @staticmethod
+    def _check_enum(enum_type: object, value: int, what: str) -> str:
+        try:
+            name: str = enum_type.Name(value)  # type: ignore[attr-defined]
+        except ValueError:
+            raise CommandRefused(f"{what} {value} is not a known value") from None
+        return name
+
+    def _drain(self) -> list[Event]:
+        events = self._events
+        self._events = []
+        return events

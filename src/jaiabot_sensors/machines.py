@@ -1,0 +1,253 @@
+"""The two state machines of the host, as declarative ``transitions`` tables.
+
+Theory of operation
+===================
+
+The board does nothing until asked (bio-payload-protocol.md §3.2): the host
+asks for metadata, the board announces each attached sensor, the host sends a
+``cfg`` per (sensor, instance), and the board then streams that sensor at its
+period until it resets. The board never acknowledges anything (§6.2 #6), so the
+host learns that a request worked only by watching the data: a sensor is
+*streaming* on its first sample, not when its cfg was sent.
+
+The **host machine** is the link as a whole::
+
+    IDLE --connect--> DISCOVERY --discovered--> CONFIGURING --all_streaming--> STREAMING
+                          ^                          ^    ^                       |
+                          +--------silence-----------+    +-------degraded--------+
+
+``board_reset`` (the tick went back, or metadata came unasked) sends every
+state that talks to the board back to CONFIGURING: the board forgot every cfg.
+``silence`` (no valid frame while sensors should stream) goes back to
+DISCOVERY: the board may be a different one, or freshly booted and waiting.
+CALIBRATING is entered when a START_x_CALIBRATION request leaves, and left
+when STOP_CALIBRATION leaves (the board then forces every sensor to 10 Hz, so
+the engine re-sends every cfg, §6.2 #18). BOOTLOADER is absorbing: the board
+erased its application (§4.9) and nothing more may be sent.
+
+The **sensor machine** is one (sensor, instance)::
+
+    ANNOUNCED --send_cfg--> CONFIGURING --sample--> STREAMING --stale--> STALE
+                               |  ^                    ^                  |
+                               |  +----reconfigure-----+-----sample-------+
+                               +--give_up--> FAILED --send_cfg--> CONFIGURING (slow retry)
+
+``announce_failed`` (the board said ``init_failed``) makes any sensor FAILED
+and no cfg is sent to it; a later ``announce`` without the flag clears it.
+``stop`` is another sensor's calibration starting (the board ignores this
+sensor's cfgs until STOP_CALIBRATION, §4.2), ``lose`` is the link going down or
+the board going silent: nothing is known any more until it is announced again.
+
+Rules for these tables: no convention callbacks (``on_enter_<state>`` names
+fail silently when misspelled), no Timeout states, no threads: time is an
+input of the engine, which decides *when* a trigger fires; the tables decide
+only *whether* it may. A trigger with no row for the current state raises
+:class:`transitions.MachineError`; the engine turns that into
+:class:`ProtocolStateError`. ``dest=None`` marks an internal transition: the
+trigger is legal there and changes nothing (a repeated announcement, a sample
+of a sensor that already streams).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Final
+
+from transitions import Machine, MachineError
+
+from jaiabot_sensors.events import HostState, SensorState
+
+__all__ = [
+    "HOST_TRANSITIONS",
+    "SENSOR_TRANSITIONS",
+    "HostModel",
+    "ProtocolStateError",
+    "SensorModel",
+    "fire",
+    "host_machine",
+    "mermaid",
+    "sensor_machine",
+]
+
+H = HostState
+S = SensorState
+
+_TALKING = [H.DISCOVERY, H.CONFIGURING, H.STREAMING, H.CALIBRATING]
+
+#: (trigger, sources, destination). One row per line; the why beside it.
+HOST_TRANSITIONS: Final[list[dict[str, Any]]] = [
+    # Port opened: ask the board what it has, at once.
+    {"trigger": "connect", "source": H.IDLE, "dest": H.DISCOVERY},
+    # Port closed or lost: nothing is known any more.
+    {"trigger": "disconnect", "source": _TALKING, "dest": H.IDLE},
+    # The board erased its application; a reconnect does not bring it back.
+    {"trigger": "disconnect", "source": H.BOOTLOADER, "dest": None},
+    # Quiet period after the last announcement: the board sends no count.
+    {"trigger": "discovered", "source": H.DISCOVERY, "dest": H.CONFIGURING},
+    # Every enabled, non-failed sensor streams.
+    {"trigger": "all_streaming", "source": H.CONFIGURING, "dest": H.STREAMING},
+    # A sensor stopped streaming, or a new one was announced.
+    {"trigger": "degraded", "source": H.STREAMING, "dest": H.CONFIGURING},
+    # No valid frame for a while although sensors should stream: re-discover.
+    {
+        "trigger": "silence",
+        "source": [H.CONFIGURING, H.STREAMING, H.CALIBRATING],
+        "dest": H.DISCOVERY,
+    },
+    # The board rebooted: every cfg is gone, a calibration too.
+    {
+        "trigger": "board_reset",
+        "source": [H.CONFIGURING, H.STREAMING, H.CALIBRATING],
+        "dest": H.CONFIGURING,
+    },
+    # A reboot noticed while still discovering changes nothing: cfgs follow anyway.
+    {"trigger": "board_reset", "source": H.DISCOVERY, "dest": None},
+    # START_x_CALIBRATION left: the board stops every other sensor.
+    {"trigger": "start_calibration", "source": [H.CONFIGURING, H.STREAMING], "dest": H.CALIBRATING},
+    # Further calibration steps while calibrating.
+    {"trigger": "start_calibration", "source": H.CALIBRATING, "dest": None},
+    # STOP_CALIBRATION left: the board set everything to 10 Hz; cfgs are re-sent.
+    {"trigger": "stop_calibration", "source": H.CALIBRATING, "dest": H.CONFIGURING},
+    # ENTER_BOOTLOADER_MODE left: never send anything again.
+    {"trigger": "enter_bootloader", "source": _TALKING, "dest": H.BOOTLOADER},
+]
+
+_ALL_SENSOR = list(SensorState)
+_KNOWN = [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.STOPPED, S.DISABLED]
+
+SENSOR_TRANSITIONS: Final[list[dict[str, Any]]] = [
+    # Announced again after being lost, or announced without init_failed after
+    # a failure: known and waiting for its cfg.
+    {"trigger": "announce", "source": [S.LOST, S.FAILED], "dest": S.ANNOUNCED},
+    # A repeated announcement (the board re-sends all metadata after every
+    # calibration command, §3.5): recognised, nothing changes.
+    {"trigger": "announce", "source": _KNOWN, "dest": None},
+    # The board reports init_failed (§4.2): no cfg is sent to it.
+    {
+        "trigger": "announce_failed",
+        "source": [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.STOPPED, S.LOST],
+        "dest": S.FAILED,
+    },
+    {"trigger": "announce_failed", "source": [S.FAILED, S.DISABLED], "dest": None},
+    # Disabled in the settings (e.g. the second fluorometer, §6.2 #20).
+    {"trigger": "disable", "source": S.ANNOUNCED, "dest": S.DISABLED},
+    # A cfg left for the board; from FAILED this is the slow retry.
+    {"trigger": "send_cfg", "source": [S.ANNOUNCED, S.FAILED], "dest": S.CONFIGURING},
+    # A re-sent cfg (no first sample yet, or stale): the state says why already.
+    {"trigger": "send_cfg", "source": [S.CONFIGURING, S.STALE], "dest": None},
+    # First sample after a cfg: streaming. From FAILED: the retry worked.
+    {"trigger": "sample", "source": [S.CONFIGURING, S.STALE, S.FAILED], "dest": S.STREAMING},
+    # Samples while streaming, before our cfg left (the board still has an old
+    # one), while stopped, disabled or not (re)announced: data, no state change.
+    {
+        "trigger": "sample",
+        "source": [S.STREAMING, S.ANNOUNCED, S.STOPPED, S.DISABLED, S.LOST],
+        "dest": None,
+    },
+    # Several periods without a sample.
+    {"trigger": "stale", "source": S.STREAMING, "dest": S.STALE},
+    # cfgs went unanswered max_cfg_attempts times.
+    {"trigger": "give_up", "source": [S.CONFIGURING, S.STALE], "dest": S.FAILED},
+    # Another sensor's calibration started; the board ignores our cfgs now.
+    {
+        "trigger": "stop",
+        "source": [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.FAILED],
+        "dest": S.STOPPED,
+    },
+    {"trigger": "stop", "source": [S.STOPPED, S.DISABLED, S.LOST], "dest": None},
+    # The board forgot or overrode our cfg (reset, STOP_CALIBRATION): send it again.
+    {
+        "trigger": "reconfigure",
+        "source": [S.STREAMING, S.STALE, S.STOPPED, S.FAILED],
+        "dest": S.CONFIGURING,
+    },
+    {"trigger": "reconfigure", "source": [S.ANNOUNCED, S.CONFIGURING, S.DISABLED], "dest": None},
+    # Link down or board silent: unknown until announced again.
+    {"trigger": "lose", "source": [s for s in _ALL_SENSOR if s is not S.LOST], "dest": S.LOST},
+    {"trigger": "lose", "source": S.LOST, "dest": None},
+]
+
+
+class ProtocolStateError(RuntimeError):
+    """A trigger was fired in a state whose table has no row for it.
+
+    Raised to the caller for local misuse (e.g. a calibration command while no
+    board is connected); the engine itself never fires an illegal trigger.
+    """
+
+    def __init__(self, machine: str, state: object, trigger: str) -> None:
+        super().__init__(f"{machine}: {trigger!r} is not allowed in state {state}")
+        self.machine = machine
+        self.state = state
+        self.trigger = trigger
+
+
+class HostModel:
+    """The host machine's model: its state, nothing else."""
+
+    state: HostState
+
+
+class SensorModel:
+    """One sensor's machine model: its state, nothing else."""
+
+    state: SensorState
+
+
+def host_machine(model: HostModel) -> Machine:
+    """A host machine bound to ``model``, starting in IDLE."""
+    return Machine(
+        model=model,
+        states=HostState,
+        transitions=HOST_TRANSITIONS,
+        initial=HostState.IDLE,
+        auto_transitions=False,
+        model_override=True,
+    )
+
+
+def sensor_machine() -> Machine:
+    """The machine shared by all sensor models (each added with ``add_model``)."""
+    return Machine(
+        model=None,
+        states=SensorState,
+        transitions=SENSOR_TRANSITIONS,
+        initial=SensorState.ANNOUNCED,
+        auto_transitions=False,
+        model_override=True,
+    )
+
+
+def fire(machine: Machine, name: str, model: HostModel | SensorModel, trigger: str) -> bool:
+    """Fire ``trigger`` on ``model``; True if the state changed.
+
+    Raises:
+        ProtocolStateError: if the table has no row for (state, trigger).
+    """
+    before = model.state
+    try:
+        machine.events[trigger].trigger(model)
+    except MachineError:
+        raise ProtocolStateError(name, before, trigger) from None
+    return model.state is not before
+
+
+def mermaid(kind: str) -> str:
+    """The mermaid ``stateDiagram-v2`` of one table, drawn from the table itself."""
+    from transitions.extensions import GraphMachine
+
+    if kind == "host":
+        states, table, initial = HostState, HOST_TRANSITIONS, HostState.IDLE
+    elif kind == "sensor":
+        states, table, initial = SensorState, SENSOR_TRANSITIONS, SensorState.ANNOUNCED
+    else:
+        raise ValueError(f"kind must be 'host' or 'sensor', got {kind!r}")
+    graph = GraphMachine(
+        states=states,
+        transitions=table,
+        initial=initial,
+        auto_transitions=False,
+        graph_engine="mermaid",
+        title=f"{kind} state machine",
+    )
+    text: str = graph.get_graph().draw(None)
+    return text
