@@ -235,6 +235,8 @@ def mermaid(kind: str) -> str:
     """The mermaid ``stateDiagram-v2`` of one table, drawn from the table itself."""
     from transitions.extensions import GraphMachine
 
+    states: type[HostState] | type[SensorState]
+    initial: HostState | SensorState
     if kind == "host":
         states, table, initial = HostState, HOST_TRANSITIONS, HostState.IDLE
     elif kind == "sensor":
