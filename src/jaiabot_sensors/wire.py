@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import enum
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Protocol, TypeVar
 
 from cobs import cobs
+from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import DecodeError as _PbDecodeError
 from google.protobuf.message import EncodeError as _PbEncodeError
 from google.protobuf.message import Message
@@ -377,7 +379,70 @@ def _parse(cls: type[_M], payload: bytes) -> _M | MessageError:
             ", ".join(msg.FindInitializationErrors()),  # type: ignore[attr-defined]
             payload,
         )
+    bad = _non_utf8_field(msg)
+    if bad is not None:
+        return MessageError(MessageErrorKind.DECODE, f"{bad} is not valid UTF-8", payload)
     return msg
+
+
+class _FieldDescriptor(Protocol):
+    # The part of a field descriptor read here, common to the pure-Python and upb ones.
+    @property
+    def name(self) -> str: ...
+    @property
+    def type(self) -> int: ...
+    @property
+    def is_repeated(self) -> bool: ...
+    @property
+    def message_type(self) -> _MessageDescriptor | None: ...
+
+
+class _MessageDescriptor(Protocol):
+    @property
+    def full_name(self) -> str: ...
+    @property
+    def fields(self) -> Sequence[_FieldDescriptor]: ...
+
+
+# proto2 parsers do not check that a string field holds UTF-8: upb hands the
+# raw bytes back as ``bytes`` where the stubs promise ``str``, so a bad string
+# would surface as a TypeError far from the link. Neither end's nanopb checks
+# either. Per message type, the fields that are strings or can hold one:
+_TEXT_FIELDS: dict[str, tuple[_FieldDescriptor, ...]] = {}
+
+
+def _text_fields(desc: _MessageDescriptor) -> tuple[_FieldDescriptor, ...]:
+    found = _TEXT_FIELDS.get(desc.full_name)
+    if found is None:
+        _TEXT_FIELDS[desc.full_name] = ()  # a recursive type ends here
+        found = tuple(
+            f
+            for f in desc.fields
+            if f.type == FieldDescriptor.TYPE_STRING
+            or (f.message_type is not None and _text_fields(f.message_type))
+        )
+        _TEXT_FIELDS[desc.full_name] = found
+    return found
+
+
+def _non_utf8_field(msg: Message) -> str | None:
+    """The name of the first string field (at any depth) not holding text, or None."""
+    for field in _text_fields(msg.DESCRIPTOR):
+        if field.is_repeated:
+            values = list(getattr(msg, field.name))
+        elif field.message_type is not None and not msg.HasField(field.name):
+            continue
+        else:
+            values = [getattr(msg, field.name)]
+        for value in values:
+            if field.message_type is None:
+                if not isinstance(value, str):
+                    return field.name
+                continue
+            inner = _non_utf8_field(value)
+            if inner is not None:
+                return f"{field.name}.{inner}"
+    return None
 
 
 def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
