@@ -1,0 +1,165 @@
+"""What a driver is, and the helpers every driver uses.
+
+A driver is pure: it takes one :class:`~jaiabot_sensors.events.Sample`, the
+host time, the latest readings of other sensors (by key; it reads only the
+ones it depends on) and the settings, and returns a new frozen reading. It
+keeps no state (the :class:`~jaiabot_sensors.processing.Processor` holds the
+latest readings and the Hampel windows) and raises for no input value,
+finite or not.
+
+Adding a sensor type is adding one module that defines its reading class and
+a ``DRIVER``, and listing that module in :mod:`.registry`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+from google.protobuf.message import Message
+
+from jaiabot_sensors.events import Sample
+from jaiabot_sensors.processing.flags import (
+    ABSENT,
+    INIT_FAILED,
+    MISSING_INPUT,
+    NONFINITE,
+    OUT_OF_RANGE,
+    OUTLIER,
+    PAYLOAD_MISMATCH,
+    STALE_INPUT,
+    SUSPECT_INPUT,
+    UNANNOUNCED,
+)
+from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.settings import SensorKey
+
+__all__ = ["Driver", "Inputs", "begin", "finish", "lookup", "meta", "raw"]
+
+R = TypeVar("R", bound=Reading)
+
+#: The latest reading of each sensor, by key.
+Inputs = Mapping[SensorKey, Reading]
+
+
+def _no_dependencies(settings: ProcessingSettings) -> tuple[SensorKey, ...]:
+    return ()
+
+
+@dataclass(frozen=True, slots=True)
+class Driver(Generic[R]):
+    """One sensor type's driver.
+
+    Attributes:
+        sensor: the ``Sensor`` enum value it handles.
+        payload: the ``SensorData`` oneof field it reads (``"oem_ec"``, ...).
+        reading_type: the reading class it returns.
+        process: ``(sample, host_time, inputs, settings) -> reading``.
+        depends_on: the keys of the sensors whose readings it reads, under
+            the given settings.
+    """
+
+    sensor: int
+    payload: str
+    reading_type: type[R]
+    process: Callable[[Sample, float, Inputs, ProcessingSettings], R]
+    depends_on: Callable[[ProcessingSettings], tuple[SensorKey, ...]] = _no_dependencies
+
+
+def begin(sample: Sample, payload: str) -> tuple[Any, list[str]]:
+    """The payload message of ``sample`` and the reading-wide flags so far.
+
+    A sample whose payload is another sensor's gets ``payload_mismatch`` and
+    an empty message (so every raw field reads as absent).
+    """
+    flags: list[str] = []
+    info = sample.info
+    if info is None:
+        flags.append(UNANNOUNCED)
+    elif info.init_failed:
+        flags.append(INIT_FAILED)
+    data = sample.data
+    if data.WhichOneof("data") != payload:
+        flags.append(PAYLOAD_MISMATCH)
+    return getattr(data, payload), flags
+
+
+def meta(sample: Sample, host_time: float) -> dict[str, Any]:
+    """The metadata keyword arguments of a reading."""
+    info = sample.info
+    return {
+        "key": sample.key,
+        "mcu_time_ms": sample.mcu_time_ms,
+        "host_time": host_time,
+        "firmware_version": None if info is None else info.payload_board_version,
+        "calibration_confirmation": None if info is None else info.calibration_confirmation,
+    }
+
+
+def raw(msg: Message, name: str, flags: list[str]) -> float | None:
+    """A raw field as the board sent it, or None (flagged ``absent``) if unset."""
+    if msg.HasField(name):
+        v: float = getattr(msg, name)
+        return v
+    flags.append(f"{ABSENT}:{name}")
+    return None
+
+
+def finite(v: float | None) -> bool:
+    return v is not None and math.isfinite(v)
+
+
+def lookup(
+    inputs: Inputs,
+    key: SensorKey,
+    name: str,
+    host_time: float,
+    settings: ProcessingSettings,
+) -> tuple[float | None, str | None]:
+    """One input value from the latest reading of ``key``.
+
+    Returns ``(value, None)`` for a fresh, finite value; ``(value,
+    "suspect_input")`` if its own reading flagged it out of range or
+    outlier (still used); ``(None, "missing_input")`` with no reading or no
+    finite value; ``(None, "stale_input")`` when the reading is older than
+    ``settings.stale_age``.
+    """
+    r = inputs.get(key)
+    if r is None:
+        return None, MISSING_INPUT
+    v = getattr(r, name, None)
+    if not isinstance(v, float) or not math.isfinite(v):
+        return None, MISSING_INPUT
+    if host_time - r.host_time > settings.stale_age:
+        return None, STALE_INPUT
+    f = r.flags
+    if f and (f"{OUTLIER}:{name}" in f or f"{OUT_OF_RANGE}:{name}" in f):
+        return v, SUSPECT_INPUT
+    return v, None
+
+
+def finish(reading: R, flags: list[str], settings: ProcessingSettings) -> R:
+    """Add the non-finite and range flags of the checked quantities; seal the flags.
+
+    The reading was just built by its driver and has not been seen by
+    anyone, so its ``flags`` are set in place (a frozen dataclass's own
+    ``__init__`` does the same) instead of building a second object.
+    """
+    sensor = reading.key.sensor
+    ranges = reading.RANGES
+    for name in reading.CHECKED:
+        v = getattr(reading, name)
+        if v is None or isinstance(v, str):
+            continue
+        if not math.isfinite(v):
+            flags.append(f"{NONFINITE}:{name}")
+            continue
+        limits = settings.range_for(sensor, name, ranges.get(name))
+        if limits is not None and not (limits[0] <= v <= limits[1]):
+            flags.append(f"{OUT_OF_RANGE}:{name}")
+    if flags:
+        object.__setattr__(reading, "flags", tuple(flags))
+    return reading

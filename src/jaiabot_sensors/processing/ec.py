@@ -1,0 +1,167 @@
+"""Atlas Scientific OEM EC: conductivity, specific conductance, salinity, sound speed.
+
+Raw (as the board sends them, §1.5, §4.7): ``conductivity_raw`` (in-situ,
+µS/cm), ``total_dissolved_solids`` (ppm), and the chip's own salinity, which
+the firmware puts in field 5 (``salinity``) and which is published here as
+``salinity_raw`` (§6.2 #12; field 4, should a board ever set it, wins).
+
+Derived, each from the water temperature of the first fresh source of
+``temperature_sources`` and the sea pressure of ``pressure_source`` (the
+Bar30's ``pressure``, dbar relative to the board's boot, §4.7):
+
+* ``conductivity``: specific conductance at 25 °C (µS/cm), §3.6 models;
+* ``salinity``: PSS-78 practical salinity by ``gsw.SP_from_C``;
+* ``sound_speed``: m/s, TEOS-10 (SA, CT, sound_speed) at the configured place.
+
+A missing or stale input means no derived value and a flag naming the input;
+never a guess. The inputs used are echoed (``input_temperature`` °C,
+``input_pressure`` dbar, ``temperature_source``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from jaiabot_sensors.events import Sample
+from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing import formulas, seawater
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, meta, raw
+from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
+from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.settings import SensorKey
+
+__all__ = ["DRIVER", "ECReading"]
+
+#: Temperatures (°C) for which the specific-conductance models are evaluated;
+#: far from the poles of both (T = -27.4 and T = -88.93).
+CONDUCTANCE_T_DOMAIN = (-10.0, 60.0)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ECReading(Reading):
+    conductivity_raw: float | None = None
+    total_dissolved_solids: float | None = None
+    salinity_raw: float | None = None
+    conductivity: float | None = None
+    salinity: float | None = None
+    sound_speed: float | None = None
+    input_temperature: float | None = None
+    input_pressure: float | None = None
+    temperature_source: str | None = None
+
+    UNITS: ClassVar = {
+        "conductivity_raw": "µS/cm",
+        "total_dissolved_solids": "ppm",
+        "salinity_raw": "PSU",
+        "conductivity": "µS/cm",  # specific conductance, referenced to 25 °C
+        "salinity": "PSU",
+        "sound_speed": "m/s",
+        "input_temperature": "°C",
+        "input_pressure": "dbar",
+    }
+    CHECKED: ClassVar = (
+        "conductivity_raw",
+        "total_dissolved_solids",
+        "salinity_raw",
+        "conductivity",
+        "salinity",
+        "sound_speed",
+    )
+    # The K 1.0 probe's span is 5-200 000 µS/cm; PSS-78 is defined for 2..42
+    # (gsw extends it below 2, Hill et al. 1986); sound in water 1400-1650 m/s
+    # for -2..40 °C, 0..42 PSU, 0..3000 dbar.
+    RANGES: ClassVar = {
+        "conductivity_raw": (0.0, 200000.0),
+        "total_dissolved_solids": (0.0, 200000.0),
+        "salinity_raw": (0.0, 42.0),
+        "conductivity": (0.0, 200000.0),
+        "salinity": (0.0, 42.0),
+        "sound_speed": (1375.0, 1700.0),
+    }
+
+
+def temperature_input(
+    inputs: Inputs, host_time: float, settings: ProcessingSettings
+) -> tuple[float | None, SensorKey | None, str | None]:
+    """The water temperature by precedence: ``(value, source, problem)``.
+
+    The first source with a fresh, finite temperature wins (``problem`` then
+    None, or ``"suspect_input"``). With none, ``problem`` is
+    ``"stale_input"`` if some source had a stale value, else
+    ``"missing_input"``.
+    """
+    problem = MISSING_INPUT
+    for key in settings.temperature_sources:
+        t, why = lookup(inputs, key, "temperature", host_time, settings)
+        if t is not None:
+            return t, key, why
+        if why == STALE_INPUT:
+            problem = STALE_INPUT
+    return None, None, problem
+
+
+def process(
+    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+) -> ECReading:
+    msg, flags = begin(sample, "oem_ec")
+    c_raw = raw(msg, "conductivity_raw", flags)
+    tds = raw(msg, "total_dissolved_solids", flags)
+    if msg.HasField("salinity_raw"):
+        s_raw: float | None = msg.salinity_raw
+    elif msg.HasField("salinity"):
+        s_raw = msg.salinity
+    else:
+        s_raw = None
+
+    t, source, t_why = temperature_input(inputs, host_time, settings)
+    if t_why is not None:
+        flags.append(f"{t_why}:temperature")
+    p, p_why = lookup(inputs, settings.pressure_source, "pressure", host_time, settings)
+    if p_why is not None:
+        flags.append(f"{p_why}:pressure")
+
+    conductance = salinity = speed = None
+    if c_raw is not None and t is not None:
+        lo, hi = CONDUCTANCE_T_DOMAIN
+        if 0.0 <= c_raw <= 1e6 and lo <= t <= hi:
+            conductance = formulas.specific_conductance(c_raw, t)
+        else:
+            flags.append(f"{OUT_OF_DOMAIN}:conductivity")
+        if p is not None:
+            salinity = seawater.practical_salinity(c_raw / 1000.0, t, p)
+            if salinity is None:
+                flags.append(f"{OUT_OF_DOMAIN}:salinity")
+            elif not math.isnan(salinity):  # gsw's NaN: finish() flags it
+                speed = seawater.sound_speed(salinity, t, p, settings.longitude, settings.latitude)
+                if speed is None:
+                    flags.append(f"{OUT_OF_DOMAIN}:sound_speed")
+
+    reading = ECReading(
+        **meta(sample, host_time),
+        conductivity_raw=c_raw,
+        total_dissolved_solids=tds,
+        salinity_raw=s_raw,
+        conductivity=conductance,
+        salinity=salinity,
+        sound_speed=speed,
+        input_temperature=t,
+        input_pressure=p,
+        temperature_source=None if source is None else str(source),
+    )
+    return finish(reading, flags, settings)
+
+
+def _depends_on(settings: ProcessingSettings) -> tuple[SensorKey, ...]:
+    return (*settings.temperature_sources, settings.pressure_source)
+
+
+DRIVER = Driver(
+    sensor=Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
+    payload="oem_ec",
+    reading_type=ECReading,
+    process=process,
+    depends_on=_depends_on,
+)

@@ -1,0 +1,114 @@
+"""The processing pipeline: samples in, readings out, with the state QA needs.
+
+:class:`Processor` holds the only state of processing: the latest reading of
+each sensor (the inputs of the drivers that depend on it) and one Hampel
+window per (sensor, instance, quantity). It does no I/O and reads no clock:
+the host time is an argument.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
+
+from jaiabot_sensors.events import Sample
+from jaiabot_sensors.processing.driver import Driver, meta
+from jaiabot_sensors.processing.flags import NO_DRIVER, OUTLIER, UNANNOUNCED
+from jaiabot_sensors.processing.qa import Hampel
+from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.registry import DRIVERS
+from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.settings import SensorKey
+
+__all__ = ["Processor", "UnknownReading"]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class UnknownReading(Reading):
+    """A sample of a sensor type no driver handles: metadata only, ``no_driver``."""
+
+    UNITS: ClassVar[Mapping[str, str]] = {}
+
+
+class Processor:
+    """Turns engine :class:`~jaiabot_sensors.events.Sample` events into readings.
+
+    One per link. Not thread-safe: feed it from the thread that runs the
+    engine.
+    """
+
+    __slots__ = ("_drivers", "_hampel", "_latest", "_settings")
+
+    def __init__(
+        self,
+        settings: ProcessingSettings | None = None,
+        *,
+        drivers: Mapping[int, Driver[Any]] = DRIVERS,
+    ) -> None:
+        """Args:
+        settings: the processing settings (defaults if None).
+        drivers: sensor type -> driver (the registry by default).
+        """
+        self._settings = settings if settings is not None else ProcessingSettings()
+        self._drivers = drivers
+        self._latest: dict[SensorKey, Reading] = {}
+        self._hampel: dict[SensorKey, dict[str, Hampel]] = {}
+
+    @property
+    def settings(self) -> ProcessingSettings:
+        return self._settings
+
+    def latest(self, key: SensorKey) -> Reading | None:
+        """The latest reading of ``key``, or None."""
+        return self._latest.get(key)
+
+    def reset(self) -> None:
+        """Forget every latest reading and every Hampel window.
+
+        Call it between missions, and when the board restarted (its Bar30
+        re-zeroes at boot, §4.7, so old readings are not comparable).
+        """
+        self._latest.clear()
+        self._hampel.clear()
+
+    def process(self, sample: Sample, host_time: float) -> Reading:
+        """Process one sample; return its reading, which also becomes ``latest``.
+
+        Never raises for any value in the sample, finite or not: problems are
+        flags. Derived values use the latest readings of the other sensors
+        as inputs (they must be fresher than ``stale_age`` by ``host_time``).
+        """
+        key = sample.key
+        driver = self._drivers.get(key.sensor)
+        if driver is None:
+            info = sample.info
+            flags = (NO_DRIVER,) if info is not None else (UNANNOUNCED, NO_DRIVER)
+            reading: Reading = UnknownReading(**meta(sample, host_time), flags=flags)
+        else:
+            reading = driver.process(sample, host_time, self._latest, self._settings)
+            reading = self._outliers(reading)
+        self._latest[key] = reading
+        return reading
+
+    def _outliers(self, reading: Reading) -> Reading:
+        windows = self._hampel.get(reading.key)
+        if windows is None:
+            windows = self._hampel[reading.key] = {}
+        extra: list[str] | None = None
+        for name in reading.CHECKED:
+            v = getattr(reading, name)
+            if v is None or not math.isfinite(v):
+                continue
+            h = windows.get(name)
+            if h is None:
+                s = self._settings
+                h = windows[name] = Hampel(s.hampel_window, s.hampel_threshold)
+            if h.update(v):
+                if extra is None:
+                    extra = []
+                extra.append(f"{OUTLIER}:{name}")
+        if extra:
+            return replace(reading, flags=reading.flags + tuple(extra))
+        return reading

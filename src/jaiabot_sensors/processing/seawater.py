@@ -1,0 +1,81 @@
+"""Seawater quantities through gsw (TEOS-10), never a hand-written PSS-78.
+
+The original host's PSS-78 rounded the conductivity ratio to two decimals,
+added atmospheric pressure, skipped the ITS-90 -> IPTS-68 step and the
+low-salinity extension (§3.6, §6.2 #13). ``gsw.SP_from_C`` does PSS-78 with
+the t68 = 1.00024 t90 conversion built in and the Hill et al. (1986)
+extension below SP = 2 (IOC, SCOR and IAPSO 2010, TEOS-10 manual; McDougall
+and Barker 2011, the GSW toolbox).
+
+gsw does not raise on bad input: it returns NaN, and for some inputs NumPy
+also emits a ``RuntimeWarning`` (overflow, invalid value) that would reach
+the application's warning filters. Wrapping every call in ``np.errstate``
+costs about 2 µs, more than the call itself, so instead each function here
+is called only inside a domain where gsw is quiet (:data:`SALINITY_DOMAIN`,
+:data:`DEPTH_DOMAIN`; a property test checks it), and returns None outside.
+The domains are far wider than natural waters, so they cut nothing real.
+
+Scalar calls (about 2 µs each, libraries.md §8): a sample is one value, and
+batching would hold readings back; see ``bench/pipeline.py`` for their share.
+"""
+
+from __future__ import annotations
+
+import gsw
+
+__all__ = [
+    "DEPTH_DOMAIN",
+    "SALINITY_DOMAIN",
+    "depth",
+    "practical_salinity",
+    "sound_speed",
+]
+
+#: (low, high) of conductivity (mS/cm), temperature (°C, ITS-90), sea pressure (dbar).
+SALINITY_DOMAIN = ((0.0, 150.0), (-5.0, 50.0), (-20.0, 12000.0))
+
+#: (low, high) of sea pressure (dbar) and latitude (°N) for depth.
+DEPTH_DOMAIN = ((-100.0, 12000.0), (-90.0, 90.0))
+
+
+def _inside(x: float, limits: tuple[float, float]) -> bool:
+    return limits[0] <= x <= limits[1]
+
+
+def practical_salinity(c_ms_cm: float, t90: float, p_dbar: float) -> float | None:
+    """PSS-78 practical salinity from in-situ C (mS/cm), T (°C ITS-90), sea pressure (dbar).
+
+    None outside :data:`SALINITY_DOMAIN`; may be NaN inside it (gsw's answer
+    for C = 0, for instance).
+    """
+    c_dom, t_dom, p_dom = SALINITY_DOMAIN
+    if not (_inside(c_ms_cm, c_dom) and _inside(t90, t_dom) and _inside(p_dbar, p_dom)):
+        return None
+    return float(gsw.SP_from_C(c_ms_cm, t90, p_dbar))
+
+
+def sound_speed(sp: float, t90: float, p_dbar: float, lon: float, lat: float) -> float | None:
+    """Speed of sound (m/s) from SP, in-situ T (°C ITS-90), sea pressure (dbar).
+
+    TEOS-10: SA = SA_from_SP(SP, p, lon, lat) (the absolute salinity anomaly
+    depends on the place), CT = CT_from_t(SA, t, p), then sound_speed(SA, CT, p)
+    (the 75-term expression for specific volume). None outside the domain
+    (``sp`` within 0..120, T and p as :data:`SALINITY_DOMAIN`).
+    """
+    _, t_dom, p_dom = SALINITY_DOMAIN
+    if not (0.0 <= sp <= 120.0 and _inside(t90, t_dom) and _inside(p_dbar, p_dom)):
+        return None
+    sa = gsw.SA_from_SP(sp, p_dbar, lon, lat)
+    ct = gsw.CT_from_t(sa, t90, p_dbar)
+    return float(gsw.sound_speed(sa, ct, p_dbar))
+
+
+def depth(p_dbar: float, lat: float) -> float | None:
+    """Depth (m, positive down) from sea pressure (dbar): -gsw.z_from_p(p, lat).
+
+    None outside :data:`DEPTH_DOMAIN`.
+    """
+    p_dom, lat_dom = DEPTH_DOMAIN
+    if not (_inside(p_dbar, p_dom) and _inside(lat, lat_dom)):
+        return None
+    return -float(gsw.z_from_p(p_dbar, lat))

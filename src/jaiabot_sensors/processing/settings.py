@@ -1,0 +1,121 @@
+"""The settings the processing pipeline runs with.
+
+Plain frozen values whose defaults work with no configuration file
+(:mod:`jaiabot_sensors.config` reads them from TOML).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.settings import SensorKey
+
+__all__ = [
+    "DEFAULT_TEMPERATURE_SOURCES",
+    "STANDARD_ATMOSPHERE_HPA",
+    "TEMPERATURE_SENSORS",
+    "ProcessingSettings",
+]
+
+EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
+BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
+PH = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"))
+DO = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"))
+AML = SensorKey(Sensor.Value("AML__SENSOR"))
+TSYS01 = SensorKey(Sensor.Value("TSYS01__SENSOR"))
+
+#: Sensors whose readings carry a water ``temperature`` (°C) usable as an input.
+TEMPERATURE_SENSORS: frozenset[int] = frozenset(k.sensor for k in (TSYS01, PH, DO, BAR30, AML))
+
+#: The water temperature for salinity and specific conductance, best first:
+#: the TSYS01 is a precision sensor (±0.1 °C class), the pH and DO RTDs are
+#: read through a 12-bit divider (§4.1), and the Bar30's temperature sits in
+#: the pressure housing, so it lags the water most.
+DEFAULT_TEMPERATURE_SOURCES: tuple[SensorKey, ...] = (TSYS01, PH, DO, BAR30)
+
+#: hPa (= mbar); the pressure Weiss (1970) solubilities refer to.
+STANDARD_ATMOSPHERE_HPA = 1013.25
+
+
+@dataclass(frozen=True, slots=True)
+class ProcessingSettings:
+    """How raw samples become readings.
+
+    Attributes:
+        temperature_sources: sensors whose ``temperature`` feeds the EC
+            driver (salinity, specific conductance, sound speed), best first.
+            The first with a fresh, finite temperature wins.
+        pressure_source: the sensor whose ``pressure`` (dbar) is the sea
+            pressure for salinity and sound speed.
+        salinity_source: the sensor whose ``salinity`` feeds DO solubility.
+        latitude: degrees north, for depth (gravity) and absolute salinity.
+        longitude: degrees east, for absolute salinity (TEOS-10 SA anomaly).
+            The default (45 N, 30 W, open North Atlantic) keeps the depth
+            error below 0.3 % anywhere on Earth; configure the site.
+        stale_age: seconds; an input reading older than this (host time) is
+            stale and not used.
+        analyte_names: C-FLUOR ``analyte_name`` per instance (1, 2).
+        barometric_pressure: hPa; the DO solubility is scaled by
+            ``barometric_pressure / 1013.25``. The board has no barometer
+            and the Bar30 reads water pressure relative to the board's boot
+            (§4.7), which is neither barometric nor absolute, so the pressure
+            of the air the water equilibrates with must be configured.
+        assumed_salinity: PSU used for DO solubility when no fresh EC
+            salinity exists; None (the default) computes no solubility then.
+            Readings that use it carry ``assumed_input:salinity``.
+        hampel_window: samples in the outlier flagger's window (§3.6).
+        hampel_threshold: outlier threshold, in scaled MADs (§3.6).
+        ranges: overrides of the physical range checks, by
+            ``(Sensor value, field)``: ``(low, high)``, or None for no check.
+    """
+
+    temperature_sources: tuple[SensorKey, ...] = DEFAULT_TEMPERATURE_SOURCES
+    pressure_source: SensorKey = BAR30
+    salinity_source: SensorKey = EC
+    latitude: float = 45.0
+    longitude: float = -30.0
+    stale_age: float = 5.0
+    analyte_names: Mapping[int, str] = field(default_factory=dict)
+    barometric_pressure: float = STANDARD_ATMOSPHERE_HPA
+    assumed_salinity: float | None = None
+    hampel_window: int = 7
+    hampel_threshold: float = 3.0
+    ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for key in self.temperature_sources:
+            if key.sensor not in TEMPERATURE_SENSORS:
+                raise ValueError(f"{key} has no water temperature to use")
+        if not (math.isfinite(self.latitude) and -90.0 <= self.latitude <= 90.0):
+            raise ValueError(f"latitude must be within -90..90, got {self.latitude}")
+        if not (math.isfinite(self.longitude) and -360.0 <= self.longitude <= 360.0):
+            raise ValueError(f"longitude must be within -360..360, got {self.longitude}")
+        if not (math.isfinite(self.stale_age) and self.stale_age > 0):
+            raise ValueError(f"stale_age must be > 0 s, got {self.stale_age}")
+        baro = self.barometric_pressure
+        if not (math.isfinite(baro) and 500.0 <= baro <= 1100.0):
+            raise ValueError(f"barometric_pressure must be within 500..1100 hPa, got {baro}")
+        s = self.assumed_salinity
+        if s is not None and not (math.isfinite(s) and 0.0 <= s <= 42.0):
+            raise ValueError(f"assumed_salinity must be within 0..42 PSU, got {s}")
+        if isinstance(self.hampel_window, bool) or self.hampel_window < 1:
+            raise ValueError(f"hampel_window must be >= 1, got {self.hampel_window}")
+        if not (math.isfinite(self.hampel_threshold) and self.hampel_threshold > 0):
+            raise ValueError(f"hampel_threshold must be > 0, got {self.hampel_threshold}")
+        for (sensor, name), limits in self.ranges.items():
+            if limits is not None:
+                lo, hi = limits
+                if not (lo <= hi):
+                    raise ValueError(f"range of {SensorKey(sensor).name}.{name}: low > high")
+
+    def range_for(
+        self, sensor: int, name: str, default: tuple[float, float] | None
+    ) -> tuple[float, float] | None:
+        """The range check of one field: the override if any, else ``default``."""
+        ranges = self.ranges
+        if ranges:
+            return ranges.get((sensor, name), default)
+        return default

@@ -1,0 +1,43 @@
+"""TE TSYS01 precision temperature sensor (P3 boards).
+
+The board computes ``temperature`` (°C) from the sensor's factory PROM
+coefficients (§3.6); passed through.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+from jaiabot_sensors.events import Sample
+from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
+from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.settings import ProcessingSettings
+
+__all__ = ["DRIVER", "TSYS01Reading"]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TSYS01Reading(Reading):
+    temperature: float | None = None
+
+    UNITS: ClassVar = {"temperature": "°C"}
+    CHECKED: ClassVar = ("temperature",)
+    RANGES: ClassVar = {"temperature": (-5.0, 45.0)}
+
+
+def process(
+    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+) -> TSYS01Reading:
+    msg, flags = begin(sample, "tsys01")
+    reading = TSYS01Reading(**meta(sample, host_time), temperature=raw(msg, "temperature", flags))
+    return finish(reading, flags, settings)
+
+
+DRIVER = Driver(
+    sensor=Sensor.Value("TSYS01__SENSOR"),
+    payload="tsys01",
+    reading_type=TSYS01Reading,
+    process=process,
+)
