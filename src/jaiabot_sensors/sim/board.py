@@ -1,0 +1,1086 @@
+"""A sans-I/O model of the BIO payload board's firmware (bio-payload-protocol.md §4).
+
+Bytes from the host go in with :meth:`SimulatedBoard.receive_data`, the bytes
+the board transmitted come out of :meth:`SimulatedBoard.data_to_send`, and time
+is an argument of both: the model never reads a clock, never sleeps and starts
+no thread, so a test can run an hour of board time in a fraction of a second,
+and the same seed and the same calls always give the same bytes.
+
+Theory of operation
+===================
+
+Time. ``now`` is in seconds on the caller's clock; inside, time is integer
+microseconds since the ``now`` the board was created with. The board's tick is
+``HAL_GetTick()``: ms since boot, 32-bit (§1.1, §6.2 #10).
+
+Receive path (§2.4, §4.4 #1). Bytes arrive at 115200 baud. Bytes closer than
+``idle_gap`` form one *idle window*; when it closes the firmware NUL-terminates
+its 256-byte DMA buffer and ``strcpy``s it into the next queue slot, so only the
+bytes up to the first 0x00 survive: a second frame in the same window is lost
+(counted in ``collisions``), and a window that starts with 0x00 becomes an
+empty entry and loses everything in it. A window reaching 256 bytes is
+discarded (the "Size == 256" event). DMA half-transfer events are not
+filtered: a window of 128 bytes or more also queues its first 128 bytes as a
+bogus fragment. The queue has 31 usable slots on P3 (lock-free ring), 32 on
+P2; an entry that does not fit prints ``UART Queue full!`` onto the *data*
+line (§6.2 #5).
+
+Main loop (§4.3). A pass runs every ``loop_delay_ms`` + 1 ms (``HAL_Delay(n)``
+waits until the tick has advanced by n + 1, so a ``HAL_Delay(2)`` loop with a
+short body turns every 3 ms). In each pass: if a new 1000 ms slot since boot
+has begun, pop and process one queued request (§4.4 #2, #3); then every
+REQUESTED sensor whose ``tick - last >= period`` sends a sample (§4.7). Passes
+that would do nothing are skipped arithmetically, so an idle board costs
+nothing to simulate.
+
+Transmit (§4.3, §4.10). Each frame takes 10 bits per byte at 115200 baud. P2
+transmits blocking and then waits 10 ms, so the loop stalls (six sensors at
+10 Hz nearly saturate it); P3 transmits by interrupt, waits up to 25 ms for the
+previous frame and drops the new one on timeout. A frame becomes visible to
+the host when its last byte has left. Fault injection (:class:`FaultConfig`)
+then acts on each frame on the line, with its own seeded generator.
+"""
+
+from __future__ import annotations
+
+import enum
+import heapq
+import math
+import random
+import re
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Literal
+
+from cobs import cobs
+
+from jaiabot_sensors.messages import (
+    AML,
+    CalibrationType,
+    Configuration,
+    MCUCommand,
+    SensorData,
+    SensorRequest,
+)
+from jaiabot_sensors.settings import SensorKey
+from jaiabot_sensors.sim.states import TRANSITIONS, McuState, Trigger
+from jaiabot_sensors.sim.values import PAYLOAD_FIELD, Environment
+from jaiabot_sensors.wire import CRC_SIZE, MessageError, crc32, decode_request, encode_sensor_data
+
+__all__ = [
+    "QUEUE_FULL_TEXT",
+    "FaultConfig",
+    "FaultKind",
+    "FluorometerCfg",
+    "Profile",
+    "RejectKind",
+    "SimConfig",
+    "SimStats",
+    "SimulatedBoard",
+]
+
+Profile = Literal["p2", "p3"]
+
+#: What the firmware prints onto the data line when its request queue is full
+#: (§4.4 #1). No 0x00: the host sees it glued to the front of the next frame.
+QUEUE_FULL_TEXT = b"UART Queue full!\r\n"
+
+_EC = 2
+_BAR30 = 3
+_PH = 4
+_DO = 5
+_C_FLUOR = 6
+_AML = 7
+_TSYS01 = 8
+_ATLAS = (_EC, _PH, _DO)
+
+_US = 1_000_000
+_MS = 1000
+#: 8N1: ten bit times per byte.
+_BITS_PER_BYTE = 10
+_BAUD = 115_200
+_RX_BUFFER = 256
+_HALF_TRANSFER = _RX_BUFFER // 2
+_REQUEST_INTERVAL_MS = 1000
+_P3_TX_WAIT_US = 25 * _MS
+_P2_TX_DELAY_MS = 10
+_CAL_SETTLE_MS = 1000
+_START_RATE_PERIOD_MS = 1000  # START_x: target at 1 Hz (§4.8)
+_STOP_RATE_PERIOD_MS = 100  # STOP_CALIBRATION: everything at 10 Hz (§4.8)
+_NEW_DECODER_MIN = CRC_SIZE
+_NEW_DECODER_MAX = 256
+# nanopb bounds of Configuration (§1.4): max_count 16, max_size 16/64 counting the NUL.
+_CFG_MAX_COUNT = 16
+_CFG_KEY_MAX = 15
+_CFG_VALUE_MAX = 63
+_UINT32 = 0xFFFF_FFFF
+
+
+@dataclass(frozen=True, slots=True)
+class _ProfileFacts:
+    software_version: int
+    keys: tuple[SensorKey, ...]
+    queue_slots: int
+    loop_delay_ms: int
+    old_decoder: bool
+    blocking_tx: bool
+    cfluor_keyed: bool
+
+
+_P2_KEYS = tuple(SensorKey(s) for s in (_EC, _BAR30, _PH, _DO, _C_FLUOR, _AML))
+_P3_KEYS = (
+    *(SensorKey(s) for s in (_EC, _BAR30, _PH, _DO)),
+    SensorKey(_C_FLUOR, 1),
+    SensorKey(_C_FLUOR, 2),
+    SensorKey(_AML),
+    SensorKey(_TSYS01),
+)
+
+# §4.10, §4.3, §2.3, §2.4.
+_PROFILES: Mapping[str, _ProfileFacts] = MappingProxyType(
+    {
+        "p2": _ProfileFacts(
+            software_version=4,
+            keys=_P2_KEYS,
+            queue_slots=32,
+            loop_delay_ms=10,
+            old_decoder=True,
+            blocking_tx=True,
+            cfluor_keyed=False,
+        ),
+        "p3": _ProfileFacts(
+            software_version=5,
+            keys=_P3_KEYS,
+            queue_slots=31,  # SPSC ring of 32: one slot always empty
+            loop_delay_ms=2,
+            old_decoder=False,
+            blocking_tx=False,
+            cfluor_keyed=True,
+        ),
+    }
+)
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """What board to simulate.
+
+    Attributes:
+        profile: ``"p2"`` (SOFTWARE_VERSION 4) or ``"p3"`` (5), §0.1, §4.10.
+        sensors: the fitted sensors; None = the profile's full set, P3: EC,
+            BAR30, PH, DO, C_FLUOR/1, C_FLUOR/2, AML, TSYS01; P2: EC, BAR30,
+            PH, DO, C_FLUOR (one, announced without instance), AML.
+        failed: ``Sensor`` values whose init fails: announced with
+            ``init_failed``, state FAILED; if configured they stream empty
+            sub-messages (§4.2, §4.7).
+        disconnected: C-FLUOR or AML keys with nothing on the input. The board
+            cannot tell (§6.2 #20): it announces them; a C-FLUOR streams 0 V,
+            an AML never sends (no line arrives).
+        seed: seeds the values and, separately, the fault injection.
+        constant_values: every sample carries ``values.CONSTANT_VALUES``.
+        boot_tick_ms: tick at the first boot, to reach the 32-bit wrap;
+            a :meth:`SimulatedBoard.reset` restarts the tick at 0.
+        old_decoder: None = profile default (P2: the backward zero scan
+            that drops a request whose CRC ends in 0x00, §2.3).
+        idle_gap: seconds without a byte that close an RX idle window.
+        loop_delay_ms: the main loop's ``HAL_Delay``; None = profile default
+            (P2 10, P3 2, §4.3).
+    """
+
+    profile: Profile = "p3"
+    sensors: tuple[SensorKey, ...] | None = None
+    failed: frozenset[int] = frozenset()
+    disconnected: frozenset[SensorKey] = frozenset()
+    seed: int = 0
+    constant_values: bool = False
+    boot_tick_ms: int = 0
+    old_decoder: bool | None = None
+    idle_gap: float = 0.002
+    loop_delay_ms: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.profile not in _PROFILES:
+            raise ValueError(f"profile must be 'p2' or 'p3', got {self.profile!r}")
+        facts = _PROFILES[self.profile]
+        keys = self.fitted
+        for key in keys:
+            if key not in facts.keys:
+                raise ValueError(f"{key} does not exist on a {self.profile.upper()} board")
+        fitted_sensors = {k.sensor for k in keys}
+        for sensor in self.failed:
+            if sensor not in fitted_sensors:
+                raise ValueError(f"failed sensor {sensor} is not among the fitted sensors")
+        for key in self.disconnected:
+            if key.sensor not in (_C_FLUOR, _AML) or key not in keys:
+                raise ValueError(f"only a fitted C-FLUOR or AML can be disconnected, got {key}")
+        if not 0 <= self.boot_tick_ms <= _UINT32:
+            raise ValueError("boot_tick_ms must fit in 32 bits")
+        if not self.idle_gap > 0:
+            raise ValueError("idle_gap must be positive")
+        if self.loop_delay_ms is not None and self.loop_delay_ms < 0:
+            raise ValueError("loop_delay_ms must be >= 0")
+
+    @property
+    def fitted(self) -> tuple[SensorKey, ...]:
+        """The fitted sensors, resolved against the profile, in announcement order."""
+        keys = _PROFILES[self.profile].keys if self.sensors is None else self.sensors
+        return tuple(sorted({SensorKey(*k) for k in keys}))
+
+    @property
+    def software_version(self) -> int:
+        """``payload_board_version`` the board announces."""
+        return _PROFILES[self.profile].software_version
+
+    @property
+    def uses_old_decoder(self) -> bool:
+        return _PROFILES[self.profile].old_decoder if self.old_decoder is None else self.old_decoder
+
+
+def _probability(name: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must be a probability in [0, 1], got {value}")
+
+
+@dataclass(frozen=True, slots=True)
+class FaultConfig:
+    """Faults on the board's transmit line; each a probability per outgoing frame.
+
+    Scheduled faults are methods of the board: :meth:`SimulatedBoard.reset`,
+    :meth:`SimulatedBoard.silence` (and ``PtyBoard.unplug``).
+
+    Attributes:
+        corrupt: one byte of the frame XORed with a random non-zero value
+            (which may make a 0x00 and split the frame).
+        drop: the frame never reaches the host.
+        duplicate: the frame arrives twice.
+        delay: the frame arrives up to ``max_delay`` seconds late (and so
+            possibly after frames sent after it).
+        garbage_text: ``QUEUE_FULL_TEXT`` lands right before the frame.
+    """
+
+    corrupt: float = 0.0
+    drop: float = 0.0
+    duplicate: float = 0.0
+    delay: float = 0.0
+    max_delay: float = 0.5
+    garbage_text: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("corrupt", "drop", "duplicate", "delay", "garbage_text"):
+            _probability(name, getattr(self, name))
+        if not self.max_delay >= 0:
+            raise ValueError("max_delay must be >= 0")
+
+
+class FaultKind(enum.StrEnum):
+    CORRUPT = "corrupt"
+    DROP = "drop"
+    DUPLICATE = "duplicate"
+    DELAY = "delay"
+    GARBAGE_TEXT = "garbage_text"
+
+
+class RejectKind(enum.StrEnum):
+    """Why the firmware dropped a queued request (silently: no reply, §4.4 #2)."""
+
+    #: A COBS code byte points past the end of the entry.
+    COBS = "cobs"
+    #: Fewer than 4 bytes after decoding (an empty entry, a leading 0x00).
+    TOO_SHORT = "too_short"
+    #: New decoder only: more than 256 bytes after decoding.
+    TOO_LONG = "too_long"
+    #: The CRC does not match (including the old decoder's CRC-LSB-0 loss).
+    CRC = "crc"
+    #: nanopb would not decode it: bad wire format, missing required field,
+    #: or a cfg beyond nanopb's bounds (16 entries, 15/63-byte strings, §1.4).
+    PROTOBUF = "protobuf"
+
+
+@dataclass(frozen=True, slots=True)
+class FluorometerCfg:
+    """The C-FLUOR coefficients a board holds for one instance (§4.6).
+
+    The board reports ``(V - offset) * coefficient`` as the concentration.
+    Before any cfg they are 0 and 1 (the firmware's defaults are not
+    documented; these make the concentration the voltage).
+    """
+
+    offset: float = 0.0
+    coefficient: float = 1.0
+    serial_number: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class SimStats:
+    """A snapshot of the board's counters.
+
+    ``requests_received`` counts queue entries taken (idle windows and
+    half-transfer fragments; entries lost to a full queue are
+    ``queue_overflows``), so ``requests_received == requests_processed +
+    sum(requests_rejected.values()) + queue_depth``. ``frames_sent`` and
+    ``samples_sent`` are what the firmware transmitted; faults and silences act
+    on the line afterwards (``faults``, ``frames_silenced``).
+    """
+
+    requests_received: int
+    requests_processed: int
+    requests_rejected: Mapping[RejectKind, int]
+    #: Frames lost because they shared an idle window with an earlier frame,
+    #: or because the window started with 0x00 (§2.4).
+    collisions: int
+    queue_overflows: int
+    half_transfer_fragments: int
+    #: Idle windows that reached 256 bytes and were discarded.
+    oversize_windows: int
+    queue_depth: int
+    frames_sent: int
+    metadata_sent: int
+    samples_sent: Mapping[SensorKey, int]
+    text_lines_sent: int
+    #: P3: frames dropped because the previous one still sent after 25 ms.
+    tx_dropped: int
+    frames_silenced: int
+    faults: Mapping[FaultKind, int]
+    resets: int
+    in_bootloader: bool
+
+
+# --------------------------------------------------------------------------- helpers
+
+_ATOF = re.compile(
+    r"[ \t\n\v\f\r]*(?P<num>[+-]?(?:"
+    r"0[xX](?:[0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)(?:[pP][+-]?\d+)?"
+    r"|(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+    r"|inf(?:inity)?|nan))",
+    re.IGNORECASE,
+)
+
+
+def _atof(text: str) -> float:
+    """C ``atof``: the longest numeric prefix after blanks, else 0 (§4.6)."""
+    m = _ATOF.match(text)
+    if m is None:
+        return 0.0
+    num = m.group("num")
+    body = num.lstrip("+-")
+    if body[:2].lower() == "0x":
+        value = float.fromhex(body)
+        return -value if num.startswith("-") else value
+    return float(num)
+
+
+def _hz_to_ms(cfg: Configuration) -> int:
+    """``hz_to_ms(int(sample_freq))`` (§4.3): 1000 / hz in integer ms.
+
+    0 means "never": absent, below 1 Hz (the firmware divides by zero), not
+    finite, or above 1000 Hz (the integer division gives 0).
+    """
+    if not cfg.HasField("sample_freq") or not math.isfinite(cfg.sample_freq):
+        return 0
+    hz = int(cfg.sample_freq)
+    return _MS // hz if hz >= 1 else 0
+
+
+def _register(value: float, scale: int) -> int:
+    """``(uint32_t)(value * scale)``: truncated, negatives wrap (§4.8)."""
+    scaled = value * scale
+    if not math.isfinite(scaled):
+        return 0
+    return int(scaled) & _UINT32
+
+
+def _tx_us(size: int) -> int:
+    return -(-size * _BITS_PER_BYTE * _US // _BAUD)
+
+
+def _nanopb_accepts(req: SensorRequest) -> bool:
+    if req.WhichOneof("request_data") != "cfg":
+        return True
+    entries = req.cfg.cfg
+    if len(entries) > _CFG_MAX_COUNT:
+        return False
+    return all(
+        len(e.key.encode()) <= _CFG_KEY_MAX and len(e.value.encode()) <= _CFG_VALUE_MAX
+        for e in entries
+    )
+
+
+# Calibration actions (§4.8) on the Atlas chips' confirmation registers. The
+# registers follow the chips' datasheets: EC 0 none / 1 dry / 2 one point / 3
+# two points; DO bit 0 atmospheric, bit 1 zero; pH bit 0 low, bit 1 mid, bit 2
+# high (a mid-point calibration clears low and high on the chip).
+_CT = CalibrationType
+_START_TARGET = {
+    _CT.START_EC_CALIBRATION: _EC,
+    _CT.START_DO_CALIBRATION: _DO,
+    _CT.START_PH_CALIBRATION: _PH,
+}
+_EC_DRY, _EC_LOW, _EC_HIGH = 1, 2, 4
+#: calibration type -> (sensor, bits to clear, bits to set) in that sensor's point mask.
+_CAL_POINTS: Mapping[int, tuple[int, int, int]] = MappingProxyType(
+    {
+        _CT.CALIBRATE_EC_DRY: (_EC, _EC_LOW | _EC_HIGH, _EC_DRY),
+        _CT.CALIBRATE_EC_LOW: (_EC, 0, _EC_LOW),
+        _CT.CALIBRATE_EC_HIGH: (_EC, 0, _EC_HIGH),
+        _CT.CLEAR_EC_CALIBRATION: (_EC, 7, 0),
+        _CT.CALIBRATE_DO_HIGH: (_DO, 0, 1),
+        _CT.CALIBRATE_DO_LOW: (_DO, 0, 2),
+        _CT.CLEAR_DO_CALIBRATION: (_DO, 3, 0),
+        _CT.CALIBRATE_PH_LOW: (_PH, 0, 1),
+        _CT.CALIBRATE_PH_MID: (_PH, 5, 2),
+        _CT.CALIBRATE_PH_HIGH: (_PH, 0, 4),
+        _CT.CLEAR_PH_CALIBRATION: (_PH, 7, 0),
+    }
+)
+
+
+def _confirmation(sensor: int, points: int) -> int:
+    if sensor != _EC:
+        return points
+    two = points & (_EC_LOW | _EC_HIGH)
+    if two == _EC_LOW | _EC_HIGH:
+        return 3
+    if two:
+        return 2
+    return 1 if points & _EC_DRY else 0
+
+
+# --------------------------------------------------------------------------- board
+
+
+@dataclass(slots=True)
+class _Counters:
+    received: int = 0
+    processed: int = 0
+    rejected: dict[RejectKind, int] = field(default_factory=lambda: dict.fromkeys(RejectKind, 0))
+    collisions: int = 0
+    overflows: int = 0
+    fragments: int = 0
+    oversize: int = 0
+    frames: int = 0
+    metadata: int = 0
+    samples: dict[SensorKey, int] = field(default_factory=dict)
+    text: int = 0
+    tx_dropped: int = 0
+    silenced: int = 0
+    faults: dict[FaultKind, int] = field(default_factory=lambda: dict.fromkeys(FaultKind, 0))
+    resets: int = 0
+
+
+_INF = 1 << 62
+
+
+class SimulatedBoard:
+    """The firmware of a BIO payload board, as a pure object (see the module docstring).
+
+    Not thread-safe: one owner calls it (``PtyBoard`` runs it in one thread).
+    """
+
+    def __init__(
+        self,
+        config: SimConfig = SimConfig(),  # frozen, so sharing the default is safe
+        faults: FaultConfig = FaultConfig(),
+        *,
+        now: float = 0.0,
+    ) -> None:
+        """Power the board on at ``now`` (seconds on the caller's clock).
+
+        The board then answers requests only: it sends nothing unasked (§3.2).
+        """
+        self._cfg = config
+        self._faults_cfg = faults
+        self._facts = _PROFILES[config.profile]
+        self._keys = self._facts.keys
+        self._fitted = frozenset(config.fitted)
+        self._t0 = now
+        self._idle_us = max(1, round(config.idle_gap * _US))
+        delay = self._facts.loop_delay_ms if config.loop_delay_ms is None else config.loop_delay_ms
+        self._loop_delay_ms = delay
+        self._env = Environment(config.seed, constant=config.constant_values)
+        self._fault_rng = random.Random(f"jaiabot-sim-faults-{config.seed}")
+        self._n = _Counters()
+        self._n.samples = dict.fromkeys(self._keys, 0)
+        self._now_us = 0
+        # Chip state that survives an MCU reset: the Atlas calibration points (chip EEPROM).
+        self._cal_points: dict[int, int] = dict.fromkeys(_ATLAS, 0)
+        self._bootloader = False
+        #: Transmit line: (visible at µs, order, bytes, is a frame).
+        self._out: list[tuple[int, int, bytes, bool]] = []
+        self._out_seq = 0
+        self._silences: list[tuple[int, int]] = []
+        self._boot_id = 0
+        # Everything _boot sets, declared here for the type checker.
+        self._boot_us = 0
+        self._boot_tick = 0
+        self._rx: bytearray | None = None
+        self._rx_end_us = 0
+        self._queue: deque[bytes] = deque()
+        self._slot = 0
+        self._pass_us = 0
+        self._tx_free_us = 0
+        self._states: dict[SensorKey, McuState] = {}
+        self._periods: dict[SensorKey, int] = {}
+        self._last_ms: dict[SensorKey, int] = {}
+        self._fluor: dict[SensorKey, FluorometerCfg] = {}
+        self._compensation: dict[int, int] = {}
+        self._bar30_zero = 0.0
+        self._boot(0, config.boot_tick_ms)
+
+    # ------------------------------------------------------------------ public API
+
+    @property
+    def config(self) -> SimConfig:
+        return self._cfg
+
+    @property
+    def fault_config(self) -> FaultConfig:
+        return self._faults_cfg
+
+    def receive_data(self, data: bytes, now: float) -> None:
+        """Bytes from the host, written at ``now``.
+
+        Raises:
+            ValueError: if ``now`` is earlier than a previous call's.
+        """
+        now_us = self._advance_to(now)
+        if not data or self._bootloader:
+            return
+        if self._rx is None:
+            self._rx = bytearray()
+        # The bytes arrive one after another at 115200 baud; a write that
+        # starts before the previous one has finished simply extends it.
+        self._rx_end_us = max(now_us, self._rx_end_us) + _tx_us(len(data))
+        self._rx += data
+
+    def data_to_send(self, now: float) -> bytes:
+        """Advance the board to ``now``; the bytes it transmitted since the last call.
+
+        Raises:
+            ValueError: if ``now`` is earlier than a previous call's.
+        """
+        now_us = self._advance_to(now)
+        chunks = []
+        while self._out and self._out[0][0] <= now_us:
+            chunks.append(heapq.heappop(self._out)[2])
+        return b"".join(chunks)
+
+    def next_deadline(self) -> float:
+        """The earliest time at which the board will do something; ``math.inf`` if never.
+
+        "Something" is a byte becoming visible, an idle window closing, or a
+        main-loop pass with work to do; a driver loop may sleep until then
+        unless it has bytes to deliver.
+        """
+        t = self._out[0][0] if self._out else _INF
+        if not self._bootloader:
+            t = min(t, self._rx_close_us(), self._next_work_us())
+        return math.inf if t >= _INF else self._t0 + t / _US
+
+    def reset(self, now: float) -> None:
+        """A watchdog or power reset at ``now``.
+
+        The tick restarts at 0, every sensor goes back to INITIALIZED (or
+        FAILED, or UNINITIALIZED), the request queue, the RX window and any
+        frame not yet fully sent are lost, the Bar30 zero is re-taken, the
+        C-FLUOR coefficients and compensation registers are forgotten. The
+        Atlas calibrations survive (they live in the chips). Nothing is sent
+        unasked. A board in its bootloader stays there (§4.9).
+        """
+        now_us = self._advance_to(now)
+        self._n.resets += 1
+        self._cut_line(now_us)
+        if self._bootloader:
+            return
+        self._boot(now_us, 0)
+
+    def silence(self, now: float, duration: float) -> None:
+        """Transmit nothing from ``now`` for ``duration`` seconds.
+
+        The firmware keeps running (requests are processed, samples generated)
+        but the frames it sends meanwhile, and any still on their way, are lost.
+        """
+        if duration < 0:
+            raise ValueError("duration must be >= 0")
+        now_us = self._advance_to(now)
+        end_us = now_us + round(duration * _US)
+        self._silences.append((now_us, end_us))
+        kept = []
+        for item in self._out:
+            if now_us < item[0] <= end_us:
+                self._n.silenced += item[3]
+            else:
+                kept.append(item)
+        heapq.heapify(kept)
+        self._out = kept
+
+    @property
+    def stats(self) -> SimStats:
+        """The counters, as a frozen snapshot."""
+        n = self._n
+        return SimStats(
+            requests_received=n.received,
+            requests_processed=n.processed,
+            requests_rejected=MappingProxyType(dict(n.rejected)),
+            collisions=n.collisions,
+            queue_overflows=n.overflows,
+            half_transfer_fragments=n.fragments,
+            oversize_windows=n.oversize,
+            queue_depth=len(self._queue),
+            frames_sent=n.frames,
+            metadata_sent=n.metadata,
+            samples_sent=MappingProxyType(dict(n.samples)),
+            text_lines_sent=n.text,
+            tx_dropped=n.tx_dropped,
+            frames_silenced=n.silenced,
+            faults=MappingProxyType(dict(n.faults)),
+            resets=n.resets,
+            in_bootloader=self._bootloader,
+        )
+
+    @property
+    def sensor_states(self) -> Mapping[SensorKey, McuState]:
+        """Every state entry of the profile, fitted or not, in announcement order."""
+        return MappingProxyType(dict(self._states))
+
+    @property
+    def periods_ms(self) -> Mapping[SensorKey, int | None]:
+        """Each sensor's sample period; None when it would never send (never
+        configured, or a cfg without a usable ``sample_freq``, §4.3)."""
+        return MappingProxyType({k: (p or None) for k, p in self._periods.items()})
+
+    @property
+    def compensation(self) -> Mapping[int, int]:
+        """Last value written per ``CompensationType``: the uint32 register (value × 100)."""
+        return MappingProxyType(dict(self._compensation))
+
+    @property
+    def calibration_confirmation(self) -> Mapping[int, int]:
+        """The Atlas chips' calibration confirmation registers, by ``Sensor`` value."""
+        return MappingProxyType({s: _confirmation(s, p) for s, p in self._cal_points.items()})
+
+    @property
+    def fluorometer(self) -> Mapping[SensorKey, FluorometerCfg]:
+        """The C-FLUOR coefficients the board holds, per instance."""
+        return MappingProxyType(dict(self._fluor))
+
+    def tick_ms(self, now: float) -> int:
+        """The board's ``HAL_GetTick()`` at ``now``: ms since boot, 32-bit."""
+        return self._tick(self._us(now))
+
+    # ------------------------------------------------------------------ time
+
+    def _us(self, now: float) -> int:
+        return round((now - self._t0) * _US)
+
+    def _ms(self, t_us: int) -> int:
+        return (t_us - self._boot_us) // _MS
+
+    def _tick(self, t_us: int) -> int:
+        return (self._boot_tick + self._ms(t_us)) & _UINT32
+
+    def _hal_delay(self, t_us: int, ms: int) -> int:
+        # HAL_Delay(n) spins until the tick has advanced by n + 1 from the tick
+        # at the call ("add a freq to guarantee minimum wait", STM32 HAL).
+        return self._boot_us + (self._ms(t_us) + ms + 1) * _MS
+
+    def _advance_to(self, now: float) -> int:
+        now_us = self._us(now)
+        if now_us < self._now_us:
+            raise ValueError(
+                f"time went backwards: {now} is before the board's {self._t0 + self._now_us / _US}"
+            )
+        while not self._bootloader:
+            close = self._rx_close_us()
+            work = self._next_work_us()
+            if min(close, work) > now_us:
+                break
+            # An idle window closing (an interrupt) goes before a pass at the same µs.
+            if close <= work:
+                self._close_window(close)
+            else:
+                self._run_pass(work)
+        self._now_us = now_us
+        return now_us
+
+    def _rx_close_us(self) -> int:
+        return _INF if self._rx is None else self._rx_end_us + self._idle_us
+
+    def _step_us(self) -> int:
+        return (self._loop_delay_ms + 1) * _MS
+
+    def _next_work_us(self) -> int:
+        """The first main-loop pass that has something to do."""
+        due = _INF
+        if self._queue:
+            due = self._boot_us + (self._slot + 1) * _REQUEST_INTERVAL_MS * _MS
+        for key in self._keys:
+            period = self._periods[key]
+            if period and self._states[key] is McuState.REQUESTED and self._sends(key):
+                due = min(due, self._boot_us + (self._last_ms[key] + period) * _MS)
+        if due >= _INF:
+            return _INF
+        if due <= self._pass_us:
+            return self._pass_us
+        step = self._step_us()
+        return self._pass_us + -(-(due - self._pass_us) // step) * step
+
+    # ------------------------------------------------------------------ boot
+
+    def _boot(self, t_us: int, tick_ms: int) -> None:
+        self._boot_id += 1
+        self._boot_us = t_us
+        self._boot_tick = tick_ms
+        self._rx = None
+        self._rx_end_us = t_us
+        self._queue.clear()
+        self._slot = 0  # the request timer runs from boot: first slot at 1000 ms
+        self._pass_us = t_us
+        self._tx_free_us = t_us
+        failed = self._cfg.failed
+        self._states = {}
+        for key in self._keys:
+            if key not in self._fitted:
+                self._states[key] = McuState.UNINITIALIZED
+            elif key.sensor in failed:
+                self._states[key] = McuState.FAILED
+            else:
+                self._states[key] = McuState.INITIALIZED
+        self._periods = dict.fromkeys(self._keys, 0)
+        self._last_ms = dict.fromkeys(self._keys, 0)  # static array: 0 at boot
+        self._fluor = {k: FluorometerCfg() for k in self._keys if k.sensor == _C_FLUOR}
+        self._compensation = {}
+        # Bar30 pressure is relative to its first reading after boot (§1.5, §3.6).
+        self._bar30_zero = self._env.bar30_absolute(t_us / _US)
+
+    def _working(self, key: SensorKey) -> bool:
+        return key in self._fitted and key.sensor not in self._cfg.failed
+
+    def _sends(self, key: SensorKey) -> bool:
+        # The AML is sampled only when a new line came in on its UART (§4.7):
+        # a missing, failed or disconnected AML never sends, whatever its state.
+        if key.sensor == _AML:
+            return self._working(key) and key not in self._cfg.disconnected
+        return True
+
+    # ------------------------------------------------------------------ receive path
+
+    def _close_window(self, at_us: int) -> None:
+        raw = bytes(self._rx or b"")
+        self._rx = None
+        self._catch_up_timer(at_us)
+        pos = 0
+        # A full 256-byte DMA buffer ("Size == 256") is discarded, and the DMA
+        # restarts on what follows (§2.4).
+        while len(raw) - pos >= _RX_BUFFER:
+            self._fragment(raw[pos : pos + _HALF_TRANSFER], at_us)
+            self._n.oversize += 1
+            pos += _RX_BUFFER
+        rest = raw[pos:]
+        if len(rest) >= _HALF_TRANSFER:
+            # The unfiltered half-transfer event (§2.4, §6.2 #8).
+            self._fragment(rest[:_HALF_TRANSFER], at_us)
+        if rest:
+            # strcpy: the entry ends at the first 0x00; every later frame of the
+            # window is lost, all of them if the window starts with 0x00 (§2.4).
+            kept, *others = rest.split(b"\x00")
+            self._n.collisions += sum(1 for part in others if part)
+            self._push(kept, at_us)
+
+    def _fragment(self, head: bytes, at_us: int) -> None:
+        self._n.fragments += 1
+        self._push(head.split(b"\x00", 1)[0], at_us)
+
+    def _push(self, entry: bytes, at_us: int) -> None:
+        if len(self._queue) >= self._facts.queue_slots:
+            self._n.overflows += 1
+            self._send_text(QUEUE_FULL_TEXT, at_us)
+            return
+        self._n.received += 1
+        self._queue.append(entry)
+
+    def _catch_up_timer(self, at_us: int) -> None:
+        """Account for the request-timer slots that passes skipped while the queue was empty.
+
+        Skipped passes did nothing but notice a new 1000 ms slot, so a request
+        arriving at 1.5 s waits for the slot that starts at 2 s (§4.4 #2).
+        """
+        if self._queue or self._pass_us >= at_us:
+            return
+        step = self._step_us()
+        last_pass = self._pass_us + (at_us - 1 - self._pass_us) // step * step
+        self._slot = max(self._slot, self._ms(last_pass) // _REQUEST_INTERVAL_MS)
+
+    # ------------------------------------------------------------------ main loop
+
+    def _run_pass(self, p_us: int) -> None:
+        t = p_us
+        slot = self._ms(t) // _REQUEST_INTERVAL_MS
+        if slot > self._slot:
+            self._slot = slot
+            if self._queue:
+                t = self._process(self._queue.popleft(), t)
+                if self._bootloader:
+                    return
+        for key in self._keys:
+            period = self._periods[key]
+            if (
+                period
+                and self._states[key] is McuState.REQUESTED
+                and self._sends(key)
+                and self._ms(t) - self._last_ms[key] >= period
+            ):
+                t = self._sample(key, t)
+        self._pass_us = self._hal_delay(t, self._loop_delay_ms)
+
+    def _decode(self, entry: bytes) -> SensorRequest | RejectKind:
+        """§4.4 #2: COBS, length, CRC (MSB first), nanopb."""
+        decoded = _cobs_decode(entry)
+        if decoded is None:
+            return RejectKind.COBS
+        if self._cfg.uses_old_decoder:
+            # The old decoder guesses the length by scanning back for the last
+            # non-zero byte (§2.3): a CRC ending in 0x00 is cut short.
+            decoded = decoded.rstrip(b"\x00")
+        elif len(decoded) > _NEW_DECODER_MAX:
+            return RejectKind.TOO_LONG
+        if len(decoded) < _NEW_DECODER_MIN:
+            return RejectKind.TOO_SHORT
+        payload, crc = decoded[:-CRC_SIZE], decoded[-CRC_SIZE:]
+        if crc32(payload) != int.from_bytes(crc, "big"):
+            return RejectKind.CRC
+        req = decode_request(payload)
+        if isinstance(req, MessageError) or not _nanopb_accepts(req):
+            return RejectKind.PROTOBUF
+        return req
+
+    def _process(self, entry: bytes, t: int) -> int:
+        req = self._decode(entry)
+        if isinstance(req, RejectKind):
+            self._n.rejected[req] += 1
+            return t
+        self._n.processed += 1
+        # Dispatch order of §4.4 #3; one request may carry several of these.
+        which = req.WhichOneof("request_data")
+        if which == "request_metadata":
+            if req.request_metadata:
+                t = self._metadata_burst(t)
+        elif which == "cfg":
+            self._configure(req.cfg)
+        if req.HasField("mcu_command") and req.mcu_command == MCUCommand.ENTER_BOOTLOADER_MODE:
+            self._enter_bootloader(t)
+            return t
+        if req.HasField("calibration_type"):
+            t = self._calibrate(req, t)
+        if req.HasField("compensation_type"):
+            value = req.compensation_value if req.HasField("compensation_value") else 0.0
+            self._compensation[req.compensation_type] = _register(value, 100)
+        return t
+
+    def _transition(self, key: SensorKey, trigger: Trigger) -> McuState:
+        new = TRANSITIONS[self._states[key], trigger]
+        self._states[key] = new
+        return new
+
+    def _configure(self, cfg: Configuration) -> None:
+        """§4.6."""
+        instance = 1
+        if cfg.sensor == _C_FLUOR and self._facts.cfluor_keyed:
+            # P3: 1-based on the wire; absent or out of range -> instance 1. (A
+            # value outside the enum never reaches here as set: proto2 keeps it
+            # as an unknown field.) P2 does not know the field at all.
+            instance = cfg.instance if cfg.HasField("instance") else 1
+        key = SensorKey(cfg.sensor, instance)
+        if key not in self._states:
+            return  # NONE, or a sensor beyond this firmware's array
+        if self._transition(key, Trigger.CFG) is not McuState.REQUESTED:
+            return  # STOPPED by a calibration: the cfg is ignored (§6.2 #19)
+        self._periods[key] = _hz_to_ms(cfg)
+        if key.sensor == _C_FLUOR:
+            self._fluor[key] = self._fluor_cfg(cfg, self._fluor[key])
+
+    def _fluor_cfg(self, cfg: Configuration, old: FluorometerCfg) -> FluorometerCfg:
+        entries = cfg.cfg
+        if not self._facts.cfluor_keyed:
+            # P2 reads cfg[0..2] by position when there is any cfg entry; a
+            # missing entry reads as an empty string, so atof gives 0 (§4.6).
+            if not entries:
+                return old
+            values = [entries[i].value if i < len(entries) else "" for i in range(3)]
+            return FluorometerCfg(*(_atof(v) for v in values))
+        offset, coefficient, serial = old.offset, old.coefficient, old.serial_number
+        for e in entries:
+            if e.key == "offset":
+                offset = _atof(e.value)
+            elif e.key == "coefficient":
+                coefficient = _atof(e.value)
+            elif e.key == "serial_number":
+                serial = _atof(e.value)
+        return FluorometerCfg(offset, coefficient, serial)
+
+    def _calibrate(self, req: SensorRequest, t: int) -> int:
+        """§4.8, then the metadata burst every calibration command answers with (§3.5)."""
+        ct = req.calibration_type
+        if ct in _START_TARGET:
+            target = _START_TARGET[ct]
+            for key in self._keys:
+                trigger = Trigger.START_TARGET if key.sensor == target else Trigger.START_OTHER
+                self._transition(key, trigger)
+                if trigger is Trigger.START_TARGET:
+                    self._periods[key] = _START_RATE_PERIOD_MS
+        elif ct == _CT.STOP_CALIBRATION:
+            for key in self._keys:
+                self._transition(key, Trigger.STOP_CALIBRATION)
+                self._periods[key] = _STOP_RATE_PERIOD_MS
+        elif ct in _CAL_POINTS:
+            sensor, clear, points = _CAL_POINTS[ct]
+            if self._working(SensorKey(sensor)):
+                self._cal_points[sensor] = (self._cal_points[sensor] & ~clear) | points
+            # The firmware waits for the chip, then reads its confirmation register.
+            t = self._hal_delay(t, _CAL_SETTLE_MS)
+        return self._metadata_burst(t)
+
+    def _enter_bootloader(self, t: int) -> None:
+        # §4.9: page 0 erased, jump to the ROM bootloader, IRQs off: a frame
+        # still being sent is cut, nothing more is sent or received, ever.
+        self._bootloader = True
+        self._queue.clear()
+        self._rx = None
+        self._cut_line(t)
+
+    # ------------------------------------------------------------------ transmit path
+
+    def _metadata_burst(self, t: int) -> int:
+        """§4.5: one frame per entry not UNINITIALIZED, ascending enum."""
+        for key in self._keys:
+            state = self._states[key]
+            if state is McuState.UNINITIALIZED:
+                continue
+            data = SensorData()
+            md = data.metadata
+            md.sensor = key.sensor  # type: ignore[assignment]
+            md.calibration.SetInParent()  # always present, may be empty: 1a 00
+            if key.sensor in _ATLAS:
+                points = self._cal_points[key.sensor] if self._working(key) else 0
+                md.calibration.confirmation = _confirmation(key.sensor, points)
+            md.payload_board_version = self._facts.software_version
+            if state is McuState.FAILED:
+                md.init_failed = True
+            if key.sensor == _C_FLUOR and self._facts.cfluor_keyed:
+                md.instance = key.instance  # type: ignore[assignment]
+            data.time = self._tick(t)
+            t, sent = self._send_frame(encode_sensor_data(data), t)
+            self._n.metadata += sent
+        return t
+
+    def _sample(self, key: SensorKey, t: int) -> int:
+        """§4.7: a sample, or an empty sub-message when the sensor cannot be read."""
+        self._last_ms[key] = self._ms(t)
+        data = SensorData()
+        data.time = self._tick(t)
+        sub = getattr(data, PAYLOAD_FIELD[key.sensor])
+        sub.SetInParent()
+        if self._working(key):
+            values = self._env.read(
+                key,
+                t / _US,
+                connected=key not in self._cfg.disconnected,
+                bar30_zero=self._bar30_zero,
+                boot_id=self._boot_id,
+                ms_since_boot=self._ms(t),
+            )
+            for name, value in values.items():
+                setattr(sub, name, value)
+            if key.sensor == _C_FLUOR:
+                fl = self._fluor[key]
+                # §3.6: the board applies the coefficients it was sent.
+                sub.concentration = (values["concentration_voltage"] - fl.offset) * fl.coefficient
+            elif key.sensor == _AML:
+                sub.sensor = AML.CONDUCTIVITY
+        if key.sensor == _C_FLUOR and self._facts.cfluor_keyed:
+            sub.instance = key.instance
+        t, sent = self._send_frame(encode_sensor_data(data), t)
+        self._n.samples[key] += sent
+        return t
+
+    def _send_frame(self, frame: bytes, t: int) -> tuple[int, bool]:
+        """Put one frame on the TX line; the loop time after it, and whether it went."""
+        duration = _tx_us(len(frame))
+        if self._facts.blocking_tx:
+            start = max(t, self._tx_free_us)
+            self._tx_free_us = start + duration
+            after = self._hal_delay(self._tx_free_us, _P2_TX_DELAY_MS)
+        else:
+            if self._tx_free_us - t > _P3_TX_WAIT_US:
+                self._n.tx_dropped += 1
+                return t + _P3_TX_WAIT_US, False
+            start = max(t, self._tx_free_us)
+            self._tx_free_us = start + duration
+            after = start
+        self._n.frames += 1
+        self._on_line(frame, start, self._tx_free_us)
+        return after, True
+
+    def _send_text(self, text: bytes, t: int) -> None:
+        start = max(t, self._tx_free_us)
+        self._tx_free_us = start + _tx_us(len(text))
+        if self._silenced(start):
+            return
+        self._n.text += 1
+        self._emit(self._tx_free_us, text, is_frame=False)
+
+    def _silenced(self, t: int) -> bool:
+        self._silences = [s for s in self._silences if s[1] > self._now_us]
+        return any(start <= t < end for start, end in self._silences)
+
+    def _on_line(self, frame: bytes, start: int, done: int) -> None:
+        if self._silenced(start):
+            self._n.silenced += 1
+            return
+        f = self._faults_cfg
+        rng = self._fault_rng
+        # Always draw the same number of values per frame, so that one fault's
+        # probability does not change which frames another fault hits.
+        u_text, u_drop, u_corrupt, u_dup, u_delay = (rng.random() for _ in range(5))
+        position, flip, lag = rng.randrange(len(frame) - 1), rng.randrange(1, 256), rng.random()
+        if u_text < f.garbage_text:
+            self._n.faults[FaultKind.GARBAGE_TEXT] += 1
+            self._emit(done, QUEUE_FULL_TEXT, is_frame=False)
+        if u_drop < f.drop:
+            self._n.faults[FaultKind.DROP] += 1
+            return
+        if u_corrupt < f.corrupt:
+            self._n.faults[FaultKind.CORRUPT] += 1
+            frame = frame[:position] + bytes([frame[position] ^ flip]) + frame[position + 1 :]
+        if u_delay < f.delay:
+            self._n.faults[FaultKind.DELAY] += 1
+            done += round(lag * f.max_delay * _US)
+        self._emit(done, frame, is_frame=True)
+        if u_dup < f.duplicate:
+            self._n.faults[FaultKind.DUPLICATE] += 1
+            self._emit(done, frame, is_frame=True)
+
+    def _emit(self, at_us: int, data: bytes, *, is_frame: bool) -> None:
+        self._out_seq += 1
+        heapq.heappush(self._out, (at_us, self._out_seq, data, is_frame))
+
+    def _cut_line(self, t: int) -> None:
+        """Forget every byte not fully on the line by ``t`` (reset, bootloader)."""
+        kept = [item for item in self._out if item[0] <= t]
+        heapq.heapify(kept)
+        self._out = kept
+        self._tx_free_us = min(self._tx_free_us, t)
+
+
+def _cobs_decode(entry: bytes) -> bytes | None:
+    """COBS decode of one queue entry (no 0x00 in it); None when a code overruns.
+
+    The firmware does not bounds-check (§2.3) and would read stale bytes past
+    the entry; what it makes of them fails the CRC, so the outcome is the same.
+    """
+    try:
+        decoded: bytes = cobs.decode(entry)
+    except cobs.DecodeError:
+        return None
+    return decoded
