@@ -140,6 +140,9 @@ class _Sensor(SensorModel):
         self.info: SensorInfo | None = None
         self.fail_reason: _FailReason | None = None
         self.cfg_pending = False
+        # The board's cfg for this sensor is wrong or missing (new, reset,
+        # STOP_CALIBRATION): samples do not count until ours has left.
+        self.cfg_required = True
         self.cfg_attempts = 0
         self.cfg_sent_at: float | None = None
         self.retry_at: float | None = None
@@ -306,7 +309,7 @@ class Engine:
             t = self._sensor_deadline(s)
             if t is not None:
                 candidates.append(t)
-            expecting = expecting or s.state in (S.CONFIGURING, S.STREAMING, S.STALE)
+            expecting = expecting or s.state in (S.STREAMING, S.STALE)
         if expecting and self._host.state is not H.DISCOVERY:
             base = self._last_frame_at if self._last_frame_at is not None else self._connected_at
             if base is not None:
@@ -396,7 +399,10 @@ class Engine:
         """Bytes read from the port (any chunking), at ``now``."""
         if self._host.state is H.IDLE:
             raise ProtocolStateError("host", self._host.state, "receive_data")
+        bootloader = self._host.state is H.BOOTLOADER
         for item in self._decoder.feed(data):
+            if bootloader:
+                continue  # the ROM bootloader does not speak this protocol; count only
             if isinstance(item, Frame):
                 msg = decode_sensor_data(item.payload)
                 if isinstance(msg, MessageError):
@@ -585,6 +591,7 @@ class Engine:
             sensor.fail_reason = None
             sensor.cfg_attempts = 0
             sensor.retry_at = None
+            sensor.cfg_required = True
             self._sensor_fire(sensor, "announce", now, "announced")
         else:
             self._sensor_fire(sensor, "announce", now, "announced again")
@@ -620,7 +627,9 @@ class Engine:
         sensor.last_tick = tick
         sensor.last_sample_at = now
         sensor.samples += 1
-        if state in (S.CONFIGURING, S.STALE, S.FAILED):
+        if state in (S.CONFIGURING, S.STALE, S.FAILED) and not (
+            sensor.cfg_pending and sensor.cfg_required
+        ):
             sensor.cfg_attempts = 0
             sensor.retry_at = None
             sensor.fail_reason = None
@@ -660,6 +669,7 @@ class Engine:
             sensor.cfg_attempts = 0
             sensor.retry_at = None
             sensor.fail_reason = None
+            sensor.cfg_required = True
             self._sensor_fire(sensor, "reconfigure", now, reason)
             self._queue_cfg(sensor)
 
@@ -770,9 +780,10 @@ class Engine:
     def _silence_timer(self, now: float) -> None:
         if self._host.state is H.DISCOVERY:
             return
-        if not any(
-            s.state in (S.CONFIGURING, S.STREAMING, S.STALE) for s in self._sensors.values()
-        ):
+        # Only a board that was streaming can fall silent: while sensors are
+        # merely configuring, their own cfg timeouts decide (and a sensor that
+        # never answers must end FAILED, not loop through re-discovery).
+        if not any(s.state in (S.STREAMING, S.STALE) for s in self._sensors.values()):
             return
         base = self._last_frame_at if self._last_frame_at is not None else self._connected_at
         if base is None or now - base < self.settings.silence_timeout:
@@ -844,6 +855,7 @@ class Engine:
                     self._cfg_request(sensor), f"cfg {key} {sensor.settings.sample_rate} Hz", now
                 ):
                     sensor.cfg_attempts += 1
+                    sensor.cfg_required = False
                     sensor.cfgs_sent += 1
                     sensor.cfg_sent_at = now
                     sensor.period_ms = sensor.settings.period_ms

@@ -50,6 +50,7 @@ of a sensor that already streams).
 
 from __future__ import annotations
 
+import enum
 from typing import Any, Final
 
 from transitions import Machine, MachineError
@@ -191,6 +192,27 @@ class SensorModel:
     """One sensor's machine model: its state, nothing else."""
 
     state: SensorState
+
+
+def _bound_by_transitions(*_args: object, **_kwargs: object) -> bool:
+    raise RuntimeError("replaced by transitions when the model is added to its machine")
+
+
+def _declare(model: type, table: list[dict[str, Any]], states: type[enum.Enum]) -> None:
+    # model_override=True (libraries.md decisions) binds only the names the
+    # model declares, and logs a warning for every other one; declare them all
+    # here, from the table, so no name is missed and nothing is logged. The
+    # engine fires triggers through Machine.events (see fire), never through
+    # these attributes, so they need no static types.
+    names = {"trigger", "may_trigger"} | {f"is_{state.name}" for state in states}
+    for row in table:
+        names |= {row["trigger"], f"may_{row['trigger']}"}
+    for name in names:
+        setattr(model, name, _bound_by_transitions)
+
+
+_declare(HostModel, HOST_TRANSITIONS, HostState)
+_declare(SensorModel, SENSOR_TRANSITIONS, SensorState)
 
 
 def host_machine(model: HostModel) -> Machine:
