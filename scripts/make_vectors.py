@@ -328,7 +328,6 @@ def cobs_cases() -> tuple[list[Case], list[Case]]:
     framed: list[Case] = []
     sizes = (
         # (payload length, what it exercises)
-        (0, "empty payload: body is CRC32(b'') = 00 00 00 00"),
         (1, "one payload byte"),
         (249, "body of 253 zero-free bytes: one block, code 0xFE"),
         (250, "body of exactly 254 zero-free bytes: code 0xFF, alternative form ends in 01"),
@@ -340,7 +339,7 @@ def cobs_cases() -> tuple[list[Case], list[Case]]:
         (508, "508 zero-free payload bytes"),
     )
     for n, why in sizes:
-        payload = _zero_free_with_zero_free_crc(n) if n else b""
+        payload = _zero_free_with_zero_free_crc(n)
         frame = encode_frame(payload)
         case = {"name": f"payload_{n}", "note": why, "payload_hex": hexs(payload)}
         case["frame_hex"] = hexs(frame)
@@ -424,6 +423,12 @@ def bad_input_cases() -> tuple[list[Case], list[Case]]:
     flipped = bytearray(body)
     flipped[5] ^= 0x40
     text = b"UART Queue full!\r\n"
+    cfg = encode_frame(
+        text_format.Parse(_cfg("ATLAS_SCIENTIFIC__OEM_EC"), SensorRequest()).SerializeToString()
+    )
+    phantom = bytearray(cfg[:-1])
+    run = phantom.index(b"\x01\x01\x01\x01\x01") + 5
+    phantom[run] = 0
     stream_cases = [
         _bad("lone_delimiter", b"\x00", [{"error": "empty", "dropped": 1}], "counted, harmless"),
         _bad(
@@ -437,6 +442,24 @@ def bad_input_cases() -> tuple[list[Case], list[Case]]:
             frame + b"\x00" + frame,
             [{"frame": hexs(pb)}, {"error": "empty", "dropped": 1}, {"frame": hexs(pb)}],
             "goby closed the port here (§6.2 #4); we count and go on",
+        ),
+        _bad(
+            "empty_payload",
+            b"\x01\x01\x01\x01\x01\x00",
+            [{"error": "too_short", "dropped": 6}],
+            "COBS of 00 00 00 00: an empty payload with its CRC (CRC32 of nothing is 0); no "
+            "message of this link is empty, so refused",
+        ),
+        _bad(
+            "no_phantom_empty_frame_in_zero_run",
+            bytes(phantom) + b"\x00",
+            [
+                {"error": "crc_mismatch", "dropped": run + 1},
+                {"error": "cobs", "dropped": len(phantom) - run},
+            ],
+            "a cfg frame with its byte after the five 01 codes of sample_freq's zero run "
+            "corrupted to 00: the first half ends in 01 01 01 01 01, which must not be "
+            "recovered as an empty frame",
         ),
         _bad(
             "cobs_error",

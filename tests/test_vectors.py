@@ -12,9 +12,9 @@ import zlib
 
 import pytest
 from cobs import cobs
+from golden import VECTORS, Case, cases, ids, load, message_of, unhex
 from google.protobuf import text_format
 
-from golden import VECTORS, Case, cases, ids, load, message_of, unhex
 from jaiabot_sensors import wire
 from jaiabot_sensors.messages import SensorData, SensorRequest
 

@@ -89,7 +89,9 @@ def encode_frame(payload: bytes) -> bytes:
     """Frame ``payload``: COBS(payload + CRC32 big-endian) followed by one 0x00.
 
     No leading delimiter is ever written: the board would turn it into an empty
-    queue entry and lose the frame (§6.2 #7).
+    queue entry and lose the frame (§6.2 #7). An empty payload is framed
+    (``01 01 01 01 01 00``) but refused by :class:`FrameDecoder` as
+    ``TOO_SHORT``: no message of this link is empty.
     """
     body = bytes(payload) + (zlib.crc32(payload) & 0xFFFFFFFF).to_bytes(4, "big")
     encoded: bytes = cobs.encode(body)
@@ -106,7 +108,11 @@ class FrameErrorKind(enum.Enum):
     EMPTY = "empty"
     #: Not valid COBS (a length code pointing past the end of the frame).
     COBS = "cobs"
-    #: Fewer than the 4 CRC bytes after COBS decoding.
+    #: No payload: at most the 4 CRC bytes after COBS decoding. An empty
+    #: payload is refused too: no message of this link is empty (``time`` is
+    #: required), and its CRC is 0, so its frame ``01 01 01 01 01`` sits inside
+    #: the encoding of every run of 4+ zero bytes (every double like 10.0):
+    #: one corrupted byte there would otherwise make a "valid" frame.
     TOO_SHORT = "too_short"
     #: The CRC over the payload does not match the last 4 bytes.
     CRC_MISMATCH = "crc_mismatch"
@@ -197,10 +203,10 @@ class FrameDecoder:
                 for a valid frame behind garbage; 0 turns recovery off.
 
         Raises:
-            ValueError: if ``max_frame_size`` cannot hold even an empty payload.
+            ValueError: if ``max_frame_size`` cannot hold even a 1-byte payload.
         """
-        if max_frame_size < CRC_SIZE + 1:
-            raise ValueError(f"max_frame_size must be >= {CRC_SIZE + 1}, got {max_frame_size}")
+        if max_frame_size < CRC_SIZE + 2:
+            raise ValueError(f"max_frame_size must be >= {CRC_SIZE + 2}, got {max_frame_size}")
         if resync_window < 0:
             raise ValueError(f"resync_window must be >= 0, got {resync_window}")
         self._max = max_frame_size
@@ -295,7 +301,8 @@ class FrameDecoder:
         # Shortest suffixes last: prefer the longest valid frame, so that a
         # valid frame is never cut down to a valid-looking tail of itself.
         n = len(body)
-        for start in range(max(1, n - self._resync), n - CRC_SIZE):
+        # The shortest valid frame is 6 bytes: 1 payload + 4 CRC + 1 code byte.
+        for start in range(max(1, n - self._resync), n - CRC_SIZE - 1):
             payload = _check(body[start:])
             if isinstance(payload, bytes):
                 self._error(FrameErrorKind.GARBAGE_PREFIX, start, body[: min(start, _SAMPLE)], out)
@@ -322,7 +329,7 @@ def _check(body: bytes) -> bytes | FrameErrorKind:
         decoded: bytes = cobs.decode(body)
     except cobs.DecodeError:
         return FrameErrorKind.COBS
-    if len(decoded) < CRC_SIZE:
+    if len(decoded) <= CRC_SIZE:
         return FrameErrorKind.TOO_SHORT
     payload = decoded[:-CRC_SIZE]
     if zlib.crc32(payload) != int.from_bytes(decoded[-CRC_SIZE:], "big"):
