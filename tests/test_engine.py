@@ -357,8 +357,9 @@ def test_backwards_tick_is_a_reset_and_every_cfg_is_resent() -> None:
         e.tick(t + 0.1 * i)
         sent += requests(e)
     kinds = [0 if r.request_metadata else r.cfg.sensor for r in sent]
-    assert kinds[0] == 0
-    assert sorted(kinds[1:]) == sorted([EC.sensor, BAR30.sensor])
+    # cfgs first (data resumes), then the metadata request that relearns the board
+    assert sorted(kinds[:-1]) == sorted([EC.sensor, BAR30.sensor])
+    assert kinds[-1] == 0
     assert e.health(t + 7).resets == 1
 
 

@@ -244,6 +244,9 @@ class Engine:
         self._state_since = 0.0
         # scheduler
         self._want_metadata = False
+        # A metadata request that may wait for the cfgs (periodic refresh, after
+        # a reset): data resumes first, the new sensor set is learnt after.
+        self._want_refresh = False
         self._cfg_queue: OrderedDict[SensorKey, None] = OrderedDict()
         self._commands: deque[_Command] = deque()
         self._last_send: float = -math.inf
@@ -650,8 +653,9 @@ class Engine:
         self._commands.clear()  # calibration steps are meaningless after a reset
         self._reconfigure_all(now, f"board reset ({cause.value})", None)
         self._host_fire("board_reset", now, f"board reset ({cause.value})")
-        # Ask what the rebooted board has: sensors may have failed or recovered.
-        self._want_metadata = True
+        # Ask what the rebooted board has (sensors may have failed or
+        # recovered), once the cfgs that restart the data have left.
+        self._want_refresh = True
 
     def _reconfigure_all(self, now: float, reason: str, period_ms: int | None) -> None:
         """The board forgot or overrode every cfg: send each one again.
@@ -698,7 +702,7 @@ class Engine:
         if state is H.DISCOVERY:
             self._discovery_timers(now)
         elif self._next_refresh_at is not None and now >= self._next_refresh_at:
-            self._want_metadata = True
+            self._want_refresh = True
             self._schedule_refresh(now)
         self._sensor_timers(now)
         self._silence_timer(now)
@@ -728,6 +732,8 @@ class Engine:
     def _sensor_deadline(self, s: _Sensor) -> float | None:
         if s.cfg_pending:
             return None  # the scheduler's deadline covers it
+        if self._host.state is H.CALIBRATING and s.state is not S.STREAMING:
+            return None  # no cfg goes out while calibrating
         if s.state in (S.CONFIGURING, S.STALE) and s.cfg_sent_at is not None:
             return s.cfg_sent_at + s.response_timeout()
         if s.state is S.STREAMING and s.last_sample_at is not None:
@@ -810,7 +816,7 @@ class Engine:
     # ------------------------------------------------------------------ internals: sending
 
     def _has_work(self) -> bool:
-        return bool(self._want_metadata or self._cfg_queue or self._commands)
+        return bool(self._want_metadata or self._cfg_queue or self._want_refresh or self._commands)
 
     def _queue_cfg(self, sensor: _Sensor) -> None:
         sensor.cfg_pending = True
@@ -822,6 +828,7 @@ class Engine:
 
     def _clear_schedule(self) -> None:
         self._want_metadata = False
+        self._want_refresh = False
         self._cfg_queue.clear()
         self._commands.clear()
         for s in self._sensors.values():
@@ -837,12 +844,13 @@ class Engine:
         # One frame per min_send_interval, highest priority first: the board
         # processes one request per second from a queue, and a second frame
         # in the same idle window is lost (§2.4, §4.4). Priorities: metadata
-        # (nothing works without it), then cfgs, then commands.
+        # (nothing works without it), then cfgs, then a metadata refresh, then
+        # commands.
         if self._out or now - self._last_send < self.settings.min_send_interval:
             return
         while self._has_work():
-            if self._want_metadata:
-                self._want_metadata = False
+            if self._want_metadata or (self._want_refresh and not self._cfg_queue):
+                self._want_metadata = self._want_refresh = False
                 req = SensorRequest(time=0, request_metadata=True)
                 if self._send(req, "request_metadata", now):
                     self._solicited_until = now + self.settings.solicit_window
