@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 from jaiabot_sensors.messages import Sensor, SensorInstance
@@ -150,8 +150,9 @@ class SensorSettings:
         return max(self.min_stale_timeout, self.stale_periods * self.period_ms / 1000.0)
 
 
-def _default_sensors() -> dict[SensorKey, SensorSettings]:
-    return {SensorKey(C_FLUOR, 2): SensorSettings(enabled=False)}
+#: Off unless listed in ``EngineSettings.sensors``: the board always announces
+#: a second fluorometer channel, which reads a valid 0 when nothing is fitted.
+SECOND_FLUOROMETER = SensorKey(C_FLUOR, 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,7 +161,7 @@ class EngineSettings:
 
     Attributes:
         sensors: settings per (sensor, instance); a key not listed gets
-            ``default_sensor``.
+            ``default_sensor`` (the second fluorometer: disabled).
         min_send_interval: seconds between two frames to the board. The board
             processes one request per second and loses a frame that shares an
             idle window with another (§2.4, §4.4), so 1.1 s.
@@ -183,7 +184,7 @@ class EngineSettings:
             (see :func:`jaiabot_sensors.wire.encode_request`).
     """
 
-    sensors: Mapping[SensorKey, SensorSettings] = field(default_factory=_default_sensors)
+    sensors: Mapping[SensorKey, SensorSettings] = field(default_factory=dict)
     default_sensor: SensorSettings = field(default_factory=SensorSettings)
     min_send_interval: float = 1.1
     discovery_backoff: tuple[float, float] = (1.0, 30.0)
@@ -205,5 +206,14 @@ class EngineSettings:
             raise ValueError("max_queued_requests must be >= 1")
 
     def for_sensor(self, key: SensorKey) -> SensorSettings:
-        """The settings of one (sensor, instance)."""
-        return self.sensors.get(key, self.default_sensor)
+        """The settings of one (sensor, instance).
+
+        A key not in ``sensors`` gets ``default_sensor``, except the second
+        fluorometer, which is then disabled (§6.2 #20).
+        """
+        settings = self.sensors.get(key)
+        if settings is not None:
+            return settings
+        if key == SECOND_FLUOROMETER:
+            return replace(self.default_sensor, enabled=False)
+        return self.default_sensor

@@ -1,0 +1,241 @@
+"""The engine against the simulated firmware, in memory: each behaviour of the issue."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from jaiabot_sensors.engine import BOOTLOADER_CONFIRMATION, Engine
+from jaiabot_sensors.events import (
+    BoardReset,
+    CommandSent,
+    HostState,
+    Sample,
+    SensorAnnounced,
+    SensorState,
+)
+from jaiabot_sensors.messages import CalibrationType, Sensor
+from jaiabot_sensors.settings import (
+    EngineSettings,
+    FluorometerCoefficients,
+    SensorKey,
+    SensorSettings,
+)
+from jaiabot_sensors.sim import FaultConfig, McuState, SimConfig, SimulatedBoard
+from jaiabot_sensors.sim.pair import LinkPair
+
+EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
+BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
+PH = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"))
+DO = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"))
+FLUOR1 = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 1)
+FLUOR2 = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 2)
+
+
+def make(
+    config: SimConfig | None = None,
+    faults: FaultConfig | None = None,
+    settings: EngineSettings | None = None,
+) -> LinkPair:
+    board = SimulatedBoard(config or SimConfig(), faults or FaultConfig())
+    pair = LinkPair(Engine(settings), board)
+    pair.connect()
+    return pair
+
+
+def streaming(pair: LinkPair) -> bool:
+    return pair.engine.host_state is HostState.STREAMING
+
+
+def active_keys(pair: LinkPair) -> list[SensorKey]:
+    cfg = pair.board.config
+    return [
+        k
+        for k in cfg.fitted
+        if k.sensor not in cfg.failed and pair.engine.settings.for_sensor(k).enabled
+    ]
+
+
+def assert_converged(pair: LinkPair) -> None:
+    """Every fitted, healthy, enabled sensor streams at its configured rate, on both sides."""
+    assert streaming(pair)
+    for key in active_keys(pair):
+        wanted = pair.engine.settings.for_sensor(key)
+        assert pair.engine.sensor_state(key) is SensorState.STREAMING, key
+        assert pair.board.sensor_states[key] is McuState.REQUESTED, key
+        assert pair.board.periods_ms[key] == wanted.period_ms, key
+    assert pair.board.stats.collisions == 0
+    assert pair.board.stats.queue_overflows == 0
+
+
+def pacing_ok(pair: LinkPair) -> bool:
+    sent = pair.sent_at
+    return all(
+        b - a >= pair.engine.settings.min_send_interval - 1e-9 for a, b in itertools.pairwise(sent)
+    )
+
+
+@pytest.mark.parametrize("profile", ["p2", "p3"])
+def test_every_sensor_streams_at_its_rate(profile: str) -> None:
+    pair = make(SimConfig(profile=profile))  # type: ignore[arg-type]
+    assert pair.run_until(streaming, timeout=20)
+    n = len(active_keys(pair))
+    # pacing-bound: the metadata answer, then one cfg per 1.1 s
+    assert pair.now < 1.1 * (n + 1) + 1.0
+    pair.run(10)
+    assert_converged(pair)
+    assert pacing_ok(pair)
+    # A P2 board sends with a blocking write plus 10 ms per frame: six streams
+    # at 10 Hz saturate its main loop and it falls behind (§4.3).
+    tolerance = 0.15 if profile == "p2" else 0.05
+    for s in pair.engine.health(pair.now).sensors:
+        if s.enabled:
+            assert s.achieved_rate == pytest.approx(10.0, rel=tolerance)
+    sizes = [e.size for e in pair.events if isinstance(e, CommandSent)]
+    assert max(sizes) < 128
+
+
+def test_configured_rate_and_fluorometer_coefficients_reach_the_board() -> None:
+    settings = EngineSettings(
+        sensors={
+            EC: SensorSettings(sample_rate=3),
+            FLUOR2: SensorSettings(
+                enabled=True,
+                fluorometer=FluorometerCoefficients(offset=0.25, coefficient=2.5, serial_number=7),
+            ),
+        }
+    )
+    pair = make(SimConfig(profile="p3"), settings=settings)
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(5)
+    assert_converged(pair)
+    assert pair.board.periods_ms[EC] == 333  # int(1000 / 3)
+    fl = pair.board.fluorometer[FLUOR2]
+    assert (fl.offset, fl.coefficient, fl.serial_number) == (0.25, 2.5, 7)
+    (ec,) = [s for s in pair.engine.health(pair.now).sensors if s.key == EC]
+    assert ec.achieved_rate == pytest.approx(3.0, rel=0.05)
+
+
+def test_init_failed_sensor_is_reported_and_not_configured() -> None:
+    pair = make(SimConfig(profile="p3", failed=frozenset({BAR30.sensor})))
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(5)
+    assert pair.engine.sensor_state(BAR30) is SensorState.FAILED
+    assert pair.board.sensor_states[BAR30] is McuState.FAILED  # never sent a cfg
+    (bar,) = [s for s in pair.engine.health(pair.now).sensors if s.key == BAR30]
+    assert bar.init_failed
+    assert bar.cfgs_sent == 0
+    assert_converged(pair)
+
+
+def test_reset_is_detected_and_every_cfg_resent() -> None:
+    pair = make(
+        SimConfig(profile="p3"),
+        settings=EngineSettings(sensors={EC: SensorSettings(sample_rate=5)}),
+    )
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(3)
+    pair.reset_board()
+    t0 = pair.now
+    n0 = len(pair.events)
+    assert pair.run_until(
+        lambda p: any(isinstance(e, BoardReset) for e in p.events[n0:]) and streaming(p), timeout=30
+    )
+    recovery = pair.now - t0
+    assert recovery < 1.5 + 1.1 * (len(active_keys(pair)) + 1)
+    pair.run(3)
+    assert_converged(pair)  # EC back at 5 Hz, not the board's default
+
+
+def test_tick_wrap_is_not_a_reset() -> None:
+    pair = make(SimConfig(profile="p3", boot_tick_ms=2**32 - 15_000))
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(20)  # the tick wraps about 6 s after streaming starts
+    assert not [e for e in pair.events if isinstance(e, BoardReset)]
+    assert_converged(pair)
+    ticks = [e.mcu_time_ms for e in pair.events if isinstance(e, Sample)]
+    assert min(ticks) < 10_000 < 2**32 - 20_000 < max(ticks)
+
+
+def test_unplug_and_replug_resume_streaming() -> None:
+    pair = make()
+    assert pair.run_until(streaming, timeout=20)
+    pair.disconnect()
+    assert pair.engine.host_state is HostState.IDLE
+    assert all(pair.engine.sensor_state(k) is SensorState.LOST for k in active_keys(pair))
+    pair.run(3)
+    pair.connect()
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(3)
+    assert_converged(pair)
+
+
+def test_silent_board_is_rediscovered() -> None:
+    pair = make()
+    assert pair.run_until(streaming, timeout=20)
+    pair.silence_board(8.0)
+    pair.run(8.0)
+    assert any(getattr(e, "new", None) is HostState.DISCOVERY for e in pair.events), (
+        "silence did not lead back to discovery"
+    )
+    assert pair.run_until(streaming, timeout=30)
+    pair.run(3)
+    assert_converged(pair)
+
+
+def test_faults_on_the_line_are_survived() -> None:
+    faults = FaultConfig(corrupt=0.02, drop=0.01, duplicate=0.01, delay=0.01, garbage_text=0.01)
+    pair = make(SimConfig(profile="p3", seed=3), faults)
+    assert pair.run_until(streaming, timeout=60)
+    pair.run(30)
+    h = pair.engine.health(pair.now)
+    assert h.frame_errors_total > 0  # the faults happened and were counted
+    assert h.frames_recovered > 0  # frames behind the queue-full text were kept
+    assert pair.run_until(streaming, timeout=30)
+    pair.run(2)
+    assert_converged(pair)
+    assert pacing_ok(pair)
+
+
+def test_calibration_stops_others_then_restores_configured_rates() -> None:
+    settings = EngineSettings(sensors={PH: SensorSettings(sample_rate=4)})
+    pair = make(SimConfig(profile="p3"), settings=settings)
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(2)
+    pair.engine.calibrate(CalibrationType.Value("START_EC_CALIBRATION"))
+    assert pair.run_until(lambda p: p.engine.host_state is HostState.CALIBRATING, timeout=3)
+    pair.run(3)
+    assert pair.board.sensor_states[PH] is McuState.STOPPED
+    assert pair.engine.sensor_state(PH) is SensorState.STOPPED
+    assert pair.engine.sensor_state(EC) is SensorState.STREAMING  # at 1 Hz, not stale
+    n0 = len(pair.events)
+    pair.engine.calibrate(CalibrationType.Value("CALIBRATE_EC_DRY"), 0.0)
+    pair.run(4)
+    answers = [e for e in pair.events[n0:] if isinstance(e, SensorAnnounced) and e.info.key == EC]
+    assert answers
+    assert answers[-1].repeated
+    assert (
+        answers[-1].info.calibration_confirmation == pair.board.calibration_confirmation[EC.sensor]
+    )
+    assert not [e for e in pair.events[n0:] if isinstance(e, BoardReset)]
+    pair.engine.calibrate(CalibrationType.Value("STOP_CALIBRATION"))
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(3)
+    assert_converged(pair)  # PH at 4 Hz again, every other sensor at its rate
+    assert pair.board.periods_ms[PH] == 250
+    # the disabled second fluorometer streams after STOP (the board wakes
+    # everything, §6.2 #18); its samples are dropped and counted
+    assert pair.engine.health(pair.now).disabled_samples > 0
+
+
+def test_bootloader_then_silence_for_good() -> None:
+    pair = make()
+    assert pair.run_until(streaming, timeout=20)
+    pair.engine.enter_bootloader(BOOTLOADER_CONFIRMATION)
+    pair.run(2)
+    assert pair.board.stats.in_bootloader
+    assert pair.engine.host_state is HostState.BOOTLOADER
+    before = pair.bytes_to_board
+    pair.run(30)
+    assert pair.bytes_to_board == before
