@@ -221,8 +221,10 @@ class PtyBoard:
     # ------------------------------------------------------------------ caller side
 
     def _send(self, command: _Command) -> None:
-        if self._thread is None or self._wake_w < 0:
+        if self._thread is None:
             raise RuntimeError("PtyBoard is not started")
+        if self._wake_w < 0:
+            raise RuntimeError("PtyBoard is stopped")
         if command.kind != "stop" and not self._thread.is_alive():
             raise RuntimeError("the pty thread has ended") from self._error
         self._commands.put(command)

@@ -1,0 +1,146 @@
+"""The simulated board on a real pty (jaiabot_sensors.sim.pty), opened with pyserial.
+
+The boards here are created "powered on" 0.9 s ago, so that their first
+request slot (1 s after boot, §4.4 #2) comes at once.
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+import serial
+
+from jaiabot_sensors.messages import Sensor, SensorData, SensorRequest
+from jaiabot_sensors.sim import PtyBoard, SimulatedBoard
+from jaiabot_sensors.wire import (
+    Frame,
+    FrameDecoder,
+    MessageError,
+    decode_sensor_data,
+    encode_request,
+)
+
+pytestmark = pytest.mark.pty
+
+EC = Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC")
+METADATA = encode_request(SensorRequest(time=1, request_metadata=True))
+
+
+def _cfg_ec() -> bytes:
+    req = SensorRequest(time=2)
+    req.cfg.sensor = EC  # type: ignore[assignment]
+    req.cfg.sample_freq = 10.0
+    return encode_request(req)
+
+
+def booted_board() -> SimulatedBoard:
+    return SimulatedBoard(now=time.monotonic() - 0.9)
+
+
+def open_port(path: str | Path) -> serial.Serial:
+    return serial.Serial(str(path), 115200, timeout=0.05, exclusive=True)
+
+
+def read_messages(port: serial.Serial, count: int, within: float = 3.0) -> list[SensorData]:
+    decoder = FrameDecoder()
+    out: list[SensorData] = []
+    end = time.monotonic() + within
+    while len(out) < count and time.monotonic() < end:
+        for item in decoder.feed(port.read(512)):
+            assert isinstance(item, Frame), item
+            msg = decode_sensor_data(item.payload)
+            assert not isinstance(msg, MessageError), msg
+            out.append(msg)
+    return out
+
+
+def wait_for(condition: Callable[[], bool], within: float = 3.0) -> None:
+    end = time.monotonic() + within
+    while not condition() and time.monotonic() < end:
+        time.sleep(0.01)
+    assert condition(), "timed out"
+
+
+def test_pyserial_gets_the_metadata_burst(tmp_path: Path) -> None:
+    with PtyBoard(booted_board(), symlink=tmp_path / "bio-payload") as pty:
+        assert pty.path.startswith("/dev/pts/")
+        assert (tmp_path / "bio-payload").resolve() == Path(pty.path)
+        with open_port(tmp_path / "bio-payload") as port:
+            port.write(METADATA)
+            msgs = read_messages(port, 8)
+        assert [m.metadata.sensor for m in msgs] == [2, 3, 4, 5, 6, 6, 7, 8]
+        assert pty.stats().requests_processed == 1
+    assert not (tmp_path / "bio-payload").exists()  # removed at stop
+
+
+def test_unplug_fails_the_host_then_the_symlink_works_again(tmp_path: Path) -> None:
+    link = tmp_path / "bio-payload"
+    with PtyBoard(booted_board(), symlink=link) as pty:
+        port = open_port(link)
+        port.write(_cfg_ec())
+        assert read_messages(port, 3)
+        pty.unplug(0.3)
+        # pyserial raises SerialException or a bare OSError (libraries.md §3).
+        with pytest.raises(OSError):  # noqa: PT011, PT012 - the failing read is in the loop
+            end = time.monotonic() + 2.0
+            while time.monotonic() < end:
+                port.read(512)
+        port.close()
+        wait_for(lambda: pty.plugged and link.exists())
+        assert link.resolve() == Path(pty.path)
+        with open_port(link) as port:
+            port.write(METADATA)
+            msgs = read_messages(port, 8)
+        # The board powered up afresh: its tick restarted and the cfg is gone.
+        assert len(msgs) == 8
+        assert all(m.WhichOneof("data") == "metadata" for m in msgs)
+        assert msgs[0].time < 1100
+        assert pty.stats().resets == 1
+
+
+def test_reset_and_silence_are_forwarded(tmp_path: Path) -> None:
+    with PtyBoard(booted_board()) as pty, open_port(pty.path) as port:
+        port.write(_cfg_ec())
+        assert read_messages(port, 3)
+        pty.silence(0.4)
+        time.sleep(0.05)
+        port.reset_input_buffer()
+        assert read_messages(port, 1, within=0.3) == []
+        assert len(read_messages(port, 3, within=1.0)) == 3  # streaming resumes
+        pty.reset()
+        time.sleep(0.05)
+        port.reset_input_buffer()
+        assert read_messages(port, 1, within=0.4) == []  # a reset board only answers
+        assert pty.stats().resets == 1
+        assert pty.stats().frames_silenced > 0
+
+
+class _Broken(SimulatedBoard):
+    def receive_data(self, data: bytes, now: float) -> None:
+        raise RuntimeError("boom")
+
+
+def test_an_exception_in_the_thread_reaches_stop() -> None:
+    pty = PtyBoard(_Broken(now=time.monotonic()))
+    pty.start()
+    with open_port(pty.path) as port:
+        port.write(b"x")
+        wait_for(lambda: pty.error is not None)
+    assert isinstance(pty.error, RuntimeError)
+    with pytest.raises(RuntimeError, match="ended"):
+        pty.reset()
+    with pytest.raises(RuntimeError, match="boom"):
+        pty.stop()
+
+
+def test_idle_board_costs_no_cpu() -> None:
+    with PtyBoard(SimulatedBoard(now=time.monotonic())) as pty, open_port(pty.path):
+        before = resource.getrusage(resource.RUSAGE_SELF)
+        time.sleep(0.5)
+        after = resource.getrusage(resource.RUSAGE_SELF)
+    used = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    assert used < 0.05
