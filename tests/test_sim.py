@@ -368,6 +368,19 @@ def test_large_frame_also_queues_a_half_transfer_fragment() -> None:
     assert small.stats.half_transfer_fragments == 0
 
 
+def test_half_transfer_repeats_a_short_first_frame_of_a_long_window() -> None:
+    """§2.4: the fragment is strcpy'd too, so it stops at the first frame's 0x00."""
+    first = frame(metadata_request())
+    filler = frame(cfg_request(C_FLUOR, 10, pairs=[("offset", "1" * 60), ("coefficient", "2")]))
+    assert len(first) < 128 <= len(first + filler)
+    board = SimulatedBoard(SimConfig(sensors=(SensorKey(EC),)))
+    board.receive_data(first + filler, 0.1)
+    msgs = run(board, 3.0)
+    assert len(metadata_of(msgs)) == 2  # the same request, processed twice
+    s = board.stats
+    assert (s.half_transfer_fragments, s.collisions, s.requests_processed) == (1, 1, 2)
+
+
 def test_window_of_256_bytes_is_discarded() -> None:
     board = SimulatedBoard()
     board.receive_data(bytes(range(1, 256)) + b"\x01", 0.1)
@@ -670,6 +683,16 @@ def test_tick_wraps_at_32_bits() -> None:
     assert max(times) > WRAP - 1000
     assert min(times) < 1000
     assert all(100 <= d <= 103 for d in tick_deltas(ec))
+
+
+def test_output_a_caller_does_not_read_is_bounded(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("jaiabot_sensors.sim.board._MAX_UNREAD", 500)
+    board = board_with(*ALL_CFG)
+    board.receive_data(b"", 20.0)  # advances the board without reading it
+    s = board.stats
+    assert s.unread_dropped > 0
+    assert s.frames_sent - s.unread_dropped == 500
+    assert len(decode_all(board.data_to_send(20.0))) == 500
 
 
 def test_time_cannot_go_backwards() -> None:

@@ -116,6 +116,9 @@ _CFG_MAX_COUNT = 16
 _CFG_KEY_MAX = 15
 _CFG_VALUE_MAX = 63
 _UINT32 = 0xFFFF_FFFF
+#: Bound on what the board holds for a caller that does not read: beyond it the
+#: oldest bytes are lost, as on a line nobody listens to (counted).
+_MAX_UNREAD = 1 << 16
 
 
 @dataclass(frozen=True, slots=True)
@@ -342,6 +345,8 @@ class SimStats:
     #: P3: frames dropped because the previous one still sent after 25 ms.
     tx_dropped: int
     frames_silenced: int
+    #: Frames and text lines lost because the caller did not read them in time.
+    unread_dropped: int
     faults: Mapping[FaultKind, int]
     resets: int
     in_bootloader: bool
@@ -465,6 +470,7 @@ class _Counters:
     text: int = 0
     tx_dropped: int = 0
     silenced: int = 0
+    unread: int = 0
     faults: dict[FaultKind, int] = field(default_factory=lambda: dict.fromkeys(FaultKind, 0))
     resets: int = 0
 
@@ -571,7 +577,8 @@ class SimulatedBoard:
 
         "Something" is a byte becoming visible, an idle window closing, or a
         main-loop pass with work to do; a driver loop may sleep until then
-        unless it has bytes to deliver.
+        unless it has bytes to deliver. It may lie before the last ``now``
+        given: bytes are then already waiting for :meth:`data_to_send`.
         """
         t = self._out[0][0] if self._out else _INF
         if not self._bootloader:
@@ -634,6 +641,7 @@ class SimulatedBoard:
             text_lines_sent=n.text,
             tx_dropped=n.tx_dropped,
             frames_silenced=n.silenced,
+            unread_dropped=n.unread,
             faults=MappingProxyType(dict(n.faults)),
             resets=n.resets,
             in_bootloader=self._bootloader,
@@ -1064,6 +1072,9 @@ class SimulatedBoard:
     def _emit(self, at_us: int, data: bytes, *, is_frame: bool) -> None:
         self._out_seq += 1
         heapq.heappush(self._out, (at_us, self._out_seq, data, is_frame))
+        if len(self._out) > _MAX_UNREAD:
+            heapq.heappop(self._out)
+            self._n.unread += 1
 
     def _cut_line(self, t: int) -> None:
         """Forget every byte not fully on the line by ``t`` (reset, bootloader)."""
