@@ -15,12 +15,13 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import AML, Sensor
 from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
-from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "AMLReading"]
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AMLReading(Reading):
     aml_sensor: str | None = None
@@ -35,7 +36,8 @@ class AMLReading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> AMLReading:
-    msg, flags = begin(sample, "aml")
+    flags = begin(sample, "aml")
+    msg = sample.data.aml
     kind = AML.Sensor.Name(msg.sensor) if msg.HasField("sensor") else None
     reading = AMLReading(
         **meta(sample, host_time),

@@ -20,7 +20,7 @@ from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
 from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
-from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "Bar30Reading"]
@@ -28,6 +28,7 @@ __all__ = ["DRIVER", "Bar30Reading"]
 MBAR_PER_DBAR = 100.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Bar30Reading(Reading):
     pressure_raw: float | None = None
@@ -56,7 +57,8 @@ class Bar30Reading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> Bar30Reading:
-    msg, flags = begin(sample, "bar30")
+    flags = begin(sample, "bar30")
+    msg = sample.data.bar30
     p_raw = raw(msg, "pressure", flags)
     t = raw(msg, "temperature", flags)
     p = depth = None

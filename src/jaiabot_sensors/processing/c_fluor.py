@@ -19,12 +19,13 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
-from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "CFluorReading"]
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class CFluorReading(Reading):
     concentration: float | None = None
@@ -41,7 +42,8 @@ class CFluorReading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> CFluorReading:
-    msg, flags = begin(sample, "c_fluor")
+    flags = begin(sample, "c_fluor")
+    msg = sample.data.c_fluor
     reading = CFluorReading(
         **meta(sample, host_time),
         concentration=raw(msg, "concentration", flags),

@@ -30,7 +30,7 @@ from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
 from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, meta, raw
 from jaiabot_sensors.processing.flags import ASSUMED_INPUT, OUT_OF_DOMAIN
-from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import STANDARD_ATMOSPHERE_HPA, ProcessingSettings
 from jaiabot_sensors.settings import SensorKey
 
@@ -41,6 +41,7 @@ DO_T_DOMAIN = (-5.0, 50.0)
 DO_S_DOMAIN = (0.0, 42.0)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DOReading(Reading):
     do_raw: float | None = None
@@ -83,7 +84,8 @@ class DOReading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> DOReading:
-    msg, flags = begin(sample, "oem_do")
+    flags = begin(sample, "oem_do")
+    msg = sample.data.oem_do
     do_raw = raw(msg, "do_raw", flags)
     t = raw(msg, "temperature", flags)
     tv = raw(msg, "temperature_voltage", flags)

@@ -69,11 +69,11 @@ class Driver(Generic[R]):
     depends_on: Callable[[ProcessingSettings], tuple[SensorKey, ...]] = _no_dependencies
 
 
-def begin(sample: Sample, payload: str) -> tuple[Any, list[str]]:
-    """The payload message of ``sample`` and the reading-wide flags so far.
+def begin(sample: Sample, payload: str) -> list[str]:
+    """The reading-wide flags of ``sample``: announcement state, payload check.
 
-    A sample whose payload is another sensor's gets ``payload_mismatch`` and
-    an empty message (so every raw field reads as absent).
+    A sample whose payload is another sensor's gets ``payload_mismatch``; its
+    driver then reads an empty message, so every raw field is absent.
     """
     flags: list[str] = []
     info = sample.info
@@ -81,10 +81,9 @@ def begin(sample: Sample, payload: str) -> tuple[Any, list[str]]:
         flags.append(UNANNOUNCED)
     elif info.init_failed:
         flags.append(INIT_FAILED)
-    data = sample.data
-    if data.WhichOneof("data") != payload:
+    if sample.data.WhichOneof("data") != payload:
         flags.append(PAYLOAD_MISMATCH)
-    return getattr(data, payload), flags
+    return flags
 
 
 def meta(sample: Sample, host_time: float) -> dict[str, Any]:
@@ -148,18 +147,11 @@ def finish(reading: R, flags: list[str], settings: ProcessingSettings) -> R:
     anyone, so its ``flags`` are set in place (a frozen dataclass's own
     ``__init__`` does the same) instead of building a second object.
     """
-    sensor = reading.key.sensor
-    ranges = reading.RANGES
-    for name in reading.CHECKED:
+    for name, lo, hi in settings.checks(type(reading), reading.key.sensor):
         v = getattr(reading, name)
-        if v is None or isinstance(v, str):
+        if v is None or lo <= v <= hi:  # NaN and infinities fail the comparison
             continue
-        if not math.isfinite(v):
-            flags.append(f"{NONFINITE}:{name}")
-            continue
-        limits = settings.range_for(sensor, name, ranges.get(name))
-        if limits is not None and not (limits[0] <= v <= limits[1]):
-            flags.append(f"{OUT_OF_RANGE}:{name}")
+        flags.append(f"{NONFINITE if not math.isfinite(v) else OUT_OF_RANGE}:{name}")
     if flags:
         object.__setattr__(reading, "flags", tuple(flags))
     return reading

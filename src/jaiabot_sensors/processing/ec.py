@@ -29,7 +29,7 @@ from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas, seawater
 from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, meta, raw
 from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
-from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.settings import SensorKey
 
@@ -40,6 +40,7 @@ __all__ = ["DRIVER", "ECReading"]
 CONDUCTANCE_T_DOMAIN = (-10.0, 60.0)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ECReading(Reading):
     conductivity_raw: float | None = None
@@ -83,6 +84,17 @@ class ECReading(Reading):
     }
 
 
+_SOURCE_NAMES: dict[SensorKey, str] = {}
+
+
+def _source_name(key: SensorKey) -> str:
+    # str(SensorKey) goes through the protobuf enum's Name(): memoise it.
+    name = _SOURCE_NAMES.get(key)
+    if name is None:
+        name = _SOURCE_NAMES[key] = str(key)
+    return name
+
+
 def temperature_input(
     inputs: Inputs, host_time: float, settings: ProcessingSettings
 ) -> tuple[float | None, SensorKey | None, str | None]:
@@ -106,7 +118,8 @@ def temperature_input(
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> ECReading:
-    msg, flags = begin(sample, "oem_ec")
+    flags = begin(sample, "oem_ec")
+    msg = sample.data.oem_ec
     c_raw = raw(msg, "conductivity_raw", flags)
     tds = raw(msg, "total_dissolved_solids", flags)
     if msg.HasField("salinity_raw"):
@@ -149,7 +162,7 @@ def process(
         sound_speed=speed,
         input_temperature=t,
         input_pressure=p,
-        temperature_source=None if source is None else str(source),
+        temperature_source=None if source is None else _source_name(source),
     )
     return finish(reading, flags, settings)
 

@@ -15,7 +15,7 @@ from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
 from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
-from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "PHReading"]
@@ -24,6 +24,7 @@ __all__ = ["DRIVER", "PHReading"]
 PH_T_DOMAIN = (-10.0, 100.0)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PHReading(Reading):
     ph_raw: float | None = None
@@ -50,7 +51,8 @@ class PHReading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> PHReading:
-    msg, flags = begin(sample, "oem_ph")
+    flags = begin(sample, "oem_ph")
+    msg = sample.data.oem_ph
     ph_raw = raw(msg, "ph_raw", flags)
     t = raw(msg, "temperature", flags)
     tv = raw(msg, "temperature_voltage", flags)

@@ -8,16 +8,16 @@ the host time is an argument.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
+from operator import attrgetter
 from typing import Any, ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.processing.driver import Driver, meta
 from jaiabot_sensors.processing.flags import NO_DRIVER, OUTLIER, UNANNOUNCED
-from jaiabot_sensors.processing.qa import Hampel
-from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.qa import HampelBank
+from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.registry import DRIVERS
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.settings import SensorKey
@@ -25,6 +25,7 @@ from jaiabot_sensors.settings import SensorKey
 __all__ = ["Processor", "UnknownReading"]
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class UnknownReading(Reading):
     """A sample of a sensor type no driver handles: metadata only, ``no_driver``."""
@@ -54,7 +55,9 @@ class Processor:
         self._settings = settings if settings is not None else ProcessingSettings()
         self._drivers = drivers
         self._latest: dict[SensorKey, Reading] = {}
-        self._hampel: dict[SensorKey, dict[str, Hampel]] = {}
+        # Per key: the bank of flaggers over its reading type's CHECKED
+        # quantities, and a getter returning them as a tuple in one call.
+        self._hampel: dict[SensorKey, tuple[HampelBank, Callable[[Any], Any]]] = {}
 
     @property
     def settings(self) -> ProcessingSettings:
@@ -93,22 +96,21 @@ class Processor:
         return reading
 
     def _outliers(self, reading: Reading) -> Reading:
-        windows = self._hampel.get(reading.key)
-        if windows is None:
-            windows = self._hampel[reading.key] = {}
-        extra: list[str] | None = None
-        for name in reading.CHECKED:
-            v = getattr(reading, name)
-            if v is None or not math.isfinite(v):
-                continue
-            h = windows.get(name)
-            if h is None:
-                s = self._settings
-                h = windows[name] = Hampel(s.hampel_window, s.hampel_threshold)
-            if h.update(v):
-                if extra is None:
-                    extra = []
-                extra.append(f"{OUTLIER}:{name}")
-        if extra:
-            return replace(reading, flags=reading.flags + tuple(extra))
-        return reading
+        names = reading.CHECKED
+        if not names:
+            return reading
+        state = self._hampel.get(reading.key)
+        if state is None:
+            s = self._settings
+            get: Callable[[Any], Any] = attrgetter(*names)
+            if len(names) == 1:
+                one = get
+                get = lambda r: (one(r),)  # noqa: E731 - attrgetter of one name is no tuple
+            state = (HampelBank(len(names), s.hampel_window, s.hampel_threshold), get)
+            self._hampel[reading.key] = state
+        bank, get = state
+        hits = bank.update(get(reading))
+        if hits is None:
+            return reading
+        extra = tuple(f"{OUTLIER}:{names[i]}" for i in hits)
+        return replace(reading, flags=reading.flags + extra)

@@ -15,11 +15,21 @@ is called only inside a domain where gsw is quiet (:data:`SALINITY_DOMAIN`,
 :data:`DEPTH_DOMAIN`; a property test checks it), and returns None outside.
 The domains are far wider than natural waters, so they cut nothing real.
 
-Scalar calls (about 2 µs each, libraries.md §8): a sample is one value, and
-batching would hold readings back; see ``bench/pipeline.py`` for their share.
+Per-call cost: a sample is one value, and batching would hold readings back,
+so the calls are scalar. gsw's public functions wrap each ufunc in
+``match_args_return``, which inspects every argument for arrays, masked
+arrays and duck arrays, and costs more than the computation (2 µs against
+0.9 µs for ``SP_from_C``, libraries.md §8). Plain floats need none of it, so
+the EC chain calls the function it wraps, reached through ``__wrapped__``
+(the ``functools.wraps`` convention gsw's decorator follows), which is the
+same ufunc on the same numbers; if a gsw release drops the attribute, the
+public function is used. A test checks both give identical results.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
 
 import gsw
 
@@ -38,6 +48,17 @@ SALINITY_DOMAIN = ((0.0, 150.0), (-5.0, 50.0), (-20.0, 12000.0))
 DEPTH_DOMAIN = ((-100.0, 12000.0), (-90.0, 90.0))
 
 
+def _unwrapped(f: Callable[..., Any]) -> Callable[..., Any]:
+    inner: Callable[..., Any] = getattr(f, "__wrapped__", f)
+    return inner
+
+
+_SP_from_C = _unwrapped(gsw.SP_from_C)
+_SA_from_SP = _unwrapped(gsw.SA_from_SP)
+_CT_from_t = _unwrapped(gsw.CT_from_t)
+_sound_speed = _unwrapped(gsw.sound_speed)
+
+
 def _inside(x: float, limits: tuple[float, float]) -> bool:
     return limits[0] <= x <= limits[1]
 
@@ -51,7 +72,7 @@ def practical_salinity(c_ms_cm: float, t90: float, p_dbar: float) -> float | Non
     c_dom, t_dom, p_dom = SALINITY_DOMAIN
     if not (_inside(c_ms_cm, c_dom) and _inside(t90, t_dom) and _inside(p_dbar, p_dom)):
         return None
-    return float(gsw.SP_from_C(c_ms_cm, t90, p_dbar))
+    return float(_SP_from_C(c_ms_cm, t90, p_dbar))
 
 
 def sound_speed(sp: float, t90: float, p_dbar: float, lon: float, lat: float) -> float | None:
@@ -65,9 +86,9 @@ def sound_speed(sp: float, t90: float, p_dbar: float, lon: float, lat: float) ->
     _, t_dom, p_dom = SALINITY_DOMAIN
     if not (0.0 <= sp <= 120.0 and _inside(t90, t_dom) and _inside(p_dbar, p_dom)):
         return None
-    sa = gsw.SA_from_SP(sp, p_dbar, lon, lat)
-    ct = gsw.CT_from_t(sa, t90, p_dbar)
-    return float(gsw.sound_speed(sa, ct, p_dbar))
+    sa = _SA_from_SP(sp, p_dbar, lon, lat)
+    ct = _CT_from_t(sa, t90, p_dbar)
+    return float(_sound_speed(sa, ct, p_dbar))
 
 
 def depth(p_dbar: float, lat: float) -> float | None:

@@ -7,8 +7,10 @@ Plain frozen values whose defaults work with no configuration file
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.settings import SensorKey
@@ -84,6 +86,10 @@ class ProcessingSettings:
     hampel_window: int = 7
     hampel_threshold: float = 3.0
     ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(default_factory=dict)
+    # Memo of checks(); derived from the fields above, never compared or shown.
+    _checks: dict[tuple[type, int], tuple[tuple[str, float, float], ...]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         for key in self.temperature_sources:
@@ -119,3 +125,22 @@ class ProcessingSettings:
         if ranges:
             return ranges.get((sensor, name), default)
         return default
+
+    def checks(self, reading_type: Any, sensor: int) -> tuple[tuple[str, float, float], ...]:
+        """``(field, low, high)`` for each checked quantity of a reading type.
+
+        A field without a range gets (-max float, +max float), so that one
+        comparison ``low <= v <= high`` passes exactly the finite values.
+        Memoised: the settings are immutable.
+        """
+        memo_key = (reading_type, sensor)
+        found = self._checks.get(memo_key)
+        if found is None:
+            big = sys.float_info.max
+            rows = []
+            for name in reading_type.CHECKED:
+                limits = self.range_for(sensor, name, reading_type.RANGES.get(name))
+                lo, hi = limits if limits is not None else (-big, big)
+                rows.append((name, float(lo), float(hi)))
+            found = self._checks[memo_key] = tuple(rows)
+        return found

@@ -12,12 +12,13 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
-from jaiabot_sensors.processing.reading import Reading
+from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "TSYS01Reading"]
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class TSYS01Reading(Reading):
     temperature: float | None = None
@@ -30,7 +31,8 @@ class TSYS01Reading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> TSYS01Reading:
-    msg, flags = begin(sample, "tsys01")
+    flags = begin(sample, "tsys01")
+    msg = sample.data.tsys01
     reading = TSYS01Reading(**meta(sample, host_time), temperature=raw(msg, "temperature", flags))
     return finish(reading, flags, settings)
 
