@@ -12,7 +12,7 @@ import zlib
 from typing import cast
 
 import pytest
-from google.protobuf.message import Message
+from google.protobuf.message import DecodeError, Message
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -465,3 +465,77 @@ def test_decode_request_checks_required_fields() -> None:
     result = wire.decode_request(msg.SerializePartialToString())
     assert isinstance(result, MessageError)
     assert result.kind is MessageErrorKind.MISSING_REQUIRED
+
+
+# --------------------------------------------------------------------------- fast path
+
+
+def _all_text(msg: Message) -> bool:
+    """Reference: every string field, at any depth, holds a str (independent of wire.py)."""
+    for field, value in msg.ListFields():
+        values = list(value) if field.is_repeated else [value]
+        for v in values:
+            if field.message_type is not None:
+                if not _all_text(v):
+                    return False
+            elif field.type == field.TYPE_STRING and not isinstance(v, str):
+                return False
+    return True
+
+
+def _field(number: int, body: bytes) -> bytes:
+    return _varint(number << 3 | 2) + _varint(len(body)) + body
+
+
+def _without_time(msg: SensorData) -> bytes:
+    msg.ClearField("time")
+    return msg.SerializePartialToString()
+
+
+# Pieces whose concatenation is a SensorData payload that may lack a required
+# field, switch the oneof, or carry non-UTF-8 strings (concatenation merges).
+_pieces = st.one_of(
+    sensor_data().map(lambda m: m.SerializeToString()),
+    sensor_data().map(_without_time),
+    st.binary(max_size=8).map(lambda b: _field(16, _field(4, b))),  # c_fluor.analyte_name
+    st.tuples(st.binary(max_size=4), st.binary(max_size=4)).map(
+        lambda kv: _field(11, _field(5, _field(1, kv[0]) + _field(2, kv[1])))
+    ),  # metadata.metadata {key, value}, without metadata.sensor unless merged
+    st.binary(max_size=12),
+)
+
+
+@given(st.lists(_pieces, max_size=4))
+def test_decode_sensor_data_agrees_with_the_full_checks(pieces: list[bytes]) -> None:
+    # decode_sensor_data settles the common case with a per-class plan instead
+    # of IsInitialized and a walk of every string: it must agree with them.
+    payload = b"".join(pieces)
+    reference = SensorData()
+    try:
+        reference.ParseFromString(payload)
+    except DecodeError:
+        result = wire.decode_sensor_data(payload)
+        assert isinstance(result, MessageError)
+        assert result.kind is MessageErrorKind.DECODE
+        return
+    valid = reference.IsInitialized() and _all_text(reference)
+    result = wire.decode_sensor_data(payload)
+    if valid:
+        assert result == reference
+    else:
+        assert isinstance(result, MessageError)
+        assert result.kind in (MessageErrorKind.MISSING_REQUIRED, MessageErrorKind.DECODE)
+
+
+@given(st.lists(st.one_of(sensor_requests().map(lambda m: m.SerializeToString()), _pieces)))
+def test_decode_request_agrees_with_the_full_checks(pieces: list[bytes]) -> None:
+    payload = b"".join(pieces)
+    reference = SensorRequest()
+    try:
+        reference.ParseFromString(payload)
+    except DecodeError:
+        assert isinstance(wire.decode_request(payload), MessageError)
+        return
+    valid = reference.IsInitialized() and _all_text(reference)
+    result = wire.decode_request(payload)
+    assert (result == reference) if valid else isinstance(result, MessageError)

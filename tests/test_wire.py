@@ -259,11 +259,6 @@ def streams(draw: st.DrawFn) -> list[Piece]:
     return pieces
 
 
-def _at(pieces: Sequence[Piece], i: int) -> int:
-    """Where piece ``i`` starts in the stream."""
-    return sum(len(p.wire) for p in pieces[:i])
-
-
 def _garbage_runs(pieces: Sequence[Piece]) -> list[bytes]:
     """Stretches of pure garbage between two sent frames (intact or not)."""
     runs, run = [], b""
@@ -289,20 +284,12 @@ def test_garbage_never_makes_or_costs_an_untouched_frame(
     decoder = FrameDecoder()
     out = feed_all(decoder, data.draw(chunkings(stream)))
 
-    # A frame that lost only its delimiter is whole again if a 0x00 follows.
-    whole = {
-        i
-        for i, p in enumerate(pieces)
-        if p.kind == "frame"
-        or (
-            p.wire + b"\x00" == encode_frame(p.payload)
-            and stream[len(p.wire) + _at(pieces, i)] == 0
-        )
-    }
-    order = {p.payload: i for i, p in enumerate(pieces) if i in whole}
+    # A frame may only come out if its exact bytes are on the line: sent
+    # intact, or put back together by chance (a frame that lost only its
+    # delimiter, followed by a 0x00; two corruptions that cancel out).
+    order = {p.payload: i for i, p in enumerate(pieces) if encode_frame(p.payload) in stream}
     got = frames_of(out)
-    # Every frame out was sent whole (never a corrupted one), at most once, in order.
-    assert all(p in order for p in got), "a frame came out that was not sent whole"
+    assert all(p in order for p in got), "a frame came out that is not on the line"
     indices = [order[p] for p in got]
     assert indices == sorted(set(indices))
     # Every intact frame that garbage did not touch (one that starts right

@@ -17,10 +17,11 @@ board cannot take (an incomplete message, a frame of 128 bytes or more).
 from __future__ import annotations
 
 import enum
+import struct
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, TypeVar
+from typing import NamedTuple, Protocol, TypeVar
 
 from cobs import cobs
 from google.protobuf.descriptor import FieldDescriptor
@@ -55,6 +56,8 @@ __all__ = [
 
 DELIMITER = b"\x00"
 CRC_SIZE = 4
+#: Shortest valid frame body: 1 payload byte + 4 CRC bytes + 1 COBS code byte.
+_MIN_FRAME = CRC_SIZE + 2
 
 #: Largest frame the board can send or receive, delimiter included (its COBS
 #: buffers are 256 bytes with an 8-bit length counter, §2.4).
@@ -205,8 +208,8 @@ class FrameDecoder:
         Raises:
             ValueError: if ``max_frame_size`` cannot hold even a 1-byte payload.
         """
-        if max_frame_size < CRC_SIZE + 2:
-            raise ValueError(f"max_frame_size must be >= {CRC_SIZE + 2}, got {max_frame_size}")
+        if max_frame_size < _MIN_FRAME:
+            raise ValueError(f"max_frame_size must be >= {_MIN_FRAME}, got {max_frame_size}")
         if resync_window < 0:
             raise ValueError(f"resync_window must be >= 0, got {resync_window}")
         self._max = max_frame_size
@@ -265,12 +268,34 @@ class FrameDecoder:
                 parts[0] = bytes(self._buf)
                 self._buf.clear()
             max_size = self._max
+            append = out.append
+            decode, crc, be32, shortest = _cobs_decode, _crc32, _be32, _MIN_FRAME
+            new, set_payload, set_recovered = _frame_new, _set_payload, _set_recovered
+            good = 0
+            # The common case inline (a valid frame): this loop is the hot path
+            # of the whole host (bench/wire.py); anything else goes to _frame.
             for i in range(start, len(parts)):
                 part = parts[i]
+                if shortest <= len(part) <= max_size:
+                    try:
+                        decoded = decode(part)
+                    except cobs.DecodeError:
+                        pass
+                    else:
+                        end = len(decoded) - CRC_SIZE
+                        payload = decoded[:end]
+                        if end > 0 and crc(payload) == be32(decoded, end)[0]:
+                            good += 1
+                            frame: Frame = new(Frame)  # Frame(payload), see _frame_new
+                            set_payload(frame, payload)
+                            set_recovered(frame, False)
+                            append(frame)
+                            continue
                 if len(part) > max_size:
                     self._oversize(len(part) + 1, out)
                 else:
                     self._frame(part, out)
+            self._frames += good
         if tail:
             if self._discarded >= 0:
                 self._discarded += len(tail)
@@ -301,8 +326,7 @@ class FrameDecoder:
         # Shortest suffixes last: prefer the longest valid frame, so that a
         # valid frame is never cut down to a valid-looking tail of itself.
         n = len(body)
-        # The shortest valid frame is 6 bytes: 1 payload + 4 CRC + 1 code byte.
-        for start in range(max(1, n - self._resync), n - CRC_SIZE - 1):
+        for start in range(max(1, n - self._resync), n - _MIN_FRAME + 1):
             payload = _check(body[start:])
             if isinstance(payload, bytes):
                 self._error(FrameErrorKind.GARBAGE_PREFIX, start, body[: min(start, _SAMPLE)], out)
@@ -323,16 +347,33 @@ class FrameDecoder:
         out.append(FrameError(kind, dropped, sample))
 
 
+_cobs_decode = cobs.decode
+_crc32 = zlib.crc32
+_be32 = struct.Struct(">I").unpack_from
+
+
+# A frozen dataclass's __init__ goes through object.__setattr__ twice; on the
+# hot path that was a third of FrameDecoder.feed's time per frame, so feed
+# builds valid frames by setting the two slots directly: the same object as
+# Frame(payload) (test_wire checks equality everywhere).
+_frame_new = object.__new__
+_set_payload = vars(Frame)["payload"].__set__
+_set_recovered = vars(Frame)["recovered"].__set__
+
+
 def _check(body: bytes) -> bytes | FrameErrorKind:
-    """COBS-decode and CRC-check one frame body: the payload, or why not."""
+    """COBS-decode and CRC-check one frame body: the payload, or why not.
+
+    FrameDecoder.feed inlines the valid-frame path of this: change both.
+    """
     try:
-        decoded: bytes = cobs.decode(body)
+        decoded: bytes = _cobs_decode(body)
     except cobs.DecodeError:
         return FrameErrorKind.COBS
     if len(decoded) <= CRC_SIZE:
         return FrameErrorKind.TOO_SHORT
     payload = decoded[:-CRC_SIZE]
-    if zlib.crc32(payload) != int.from_bytes(decoded[-CRC_SIZE:], "big"):
+    if _crc32(payload) != _be32(decoded, len(decoded) - CRC_SIZE)[0]:
         return FrameErrorKind.CRC_MISMATCH
     return payload
 
@@ -380,6 +421,18 @@ def _parse(cls: type[_M], payload: bytes) -> _M | MessageError:
         msg.ParseFromString(payload)
     except _PbDecodeError as exc:
         return MessageError(MessageErrorKind.DECODE, str(exc), payload)
+    # The common case settled by the class's plan (see _Plan): for an oem_ec
+    # SensorData one HasField and one WhichOneof; anything else is looked at
+    # in full below.
+    plan = _PLANS.get(cls) or _plan(cls)
+    for name in plan.required:
+        if not msg.HasField(name):
+            break
+    else:
+        if not plan.look_always and (
+            plan.oneof is None or msg.WhichOneof(plan.oneof) not in plan.look_members
+        ):
+            return msg
     if not msg.IsInitialized():
         return MessageError(
             MessageErrorKind.MISSING_REQUIRED,
@@ -401,7 +454,16 @@ class _FieldDescriptor(Protocol):
     @property
     def is_repeated(self) -> bool: ...
     @property
+    def is_required(self) -> bool: ...
+    @property
     def message_type(self) -> _MessageDescriptor | None: ...
+    @property
+    def containing_oneof(self) -> _OneofDescriptor | None: ...
+
+
+class _OneofDescriptor(Protocol):
+    @property
+    def name(self) -> str: ...
 
 
 class _MessageDescriptor(Protocol):
@@ -411,14 +473,73 @@ class _MessageDescriptor(Protocol):
     def fields(self) -> Sequence[_FieldDescriptor]: ...
 
 
-# proto2 parsers do not check that a string field holds UTF-8: upb hands the
-# raw bytes back as ``bytes`` where the stubs promise ``str``, so a bad string
-# would surface as a TypeError far from the link. Neither end's nanopb checks
-# either. Per message type, the fields that are strings or can hold one:
+# Two checks the parser does not do for us, on every frame: required fields
+# (proto2 parsers accept a message without them, §6.2 #3) and UTF-8 in string
+# fields (upb hands non-UTF-8 back as ``bytes`` where the stubs promise
+# ``str``; neither end's nanopb checks either). IsInitialized plus a walk of
+# every string would cost more than the protobuf parse itself, so each message
+# class gets a plan, made once from its descriptor, that settles the common
+# case with a few calls (in _parse) and sends the rest to the full checks.
+
+_NEEDS_LOOK: dict[str, bool] = {}
+
+
+def _needs_look(desc: _MessageDescriptor) -> bool:
+    """Whether a message of this type can hold a required field or a string."""
+    found = _NEEDS_LOOK.get(desc.full_name)
+    if found is None:
+        _NEEDS_LOOK[desc.full_name] = False  # a recursive type ends here
+        found = any(
+            f.is_required
+            or f.type == FieldDescriptor.TYPE_STRING
+            or (f.message_type is not None and _needs_look(f.message_type))
+            for f in desc.fields
+        )
+        _NEEDS_LOOK[desc.full_name] = found
+    return found
+
+
+class _Plan(NamedTuple):
+    #: required fields of this message itself: one HasField each.
+    required: tuple[str, ...]
+    #: a oneof all of whose members that need a look belong to, or None.
+    oneof: str | None
+    #: the members of ``oneof`` that need a look (the full checks).
+    look_members: frozenset[str]
+    #: anything else needs a look: strings here, or sub-messages outside ``oneof``.
+    look_always: bool
+
+
+_PLANS: dict[type[Message], _Plan] = {}
+
+
+def _plan(cls: type[Message]) -> _Plan:
+    plan = _PLANS.get(cls)
+    if plan is None:
+        fields = cls.DESCRIPTOR.fields
+        look = [
+            f
+            for f in fields
+            if f.type == FieldDescriptor.TYPE_STRING
+            or (f.message_type is not None and _needs_look(f.message_type))
+        ]
+        oneofs = {f.containing_oneof.name if f.containing_oneof else None for f in look}
+        oneof = oneofs.pop() if len(oneofs) == 1 else None
+        plan = _Plan(
+            required=tuple(f.name for f in fields if f.is_required),
+            oneof=oneof,
+            look_members=frozenset(f.name for f in look) if oneof else frozenset(),
+            look_always=bool(look) and oneof is None,
+        )
+        _PLANS[cls] = plan
+    return plan
+
+
 _TEXT_FIELDS: dict[str, tuple[_FieldDescriptor, ...]] = {}
 
 
 def _text_fields(desc: _MessageDescriptor) -> tuple[_FieldDescriptor, ...]:
+    """The fields of a message type that are strings or can hold one."""
     found = _TEXT_FIELDS.get(desc.full_name)
     if found is None:
         _TEXT_FIELDS[desc.full_name] = ()  # a recursive type ends here
@@ -452,6 +573,15 @@ def _non_utf8_field(msg: Message) -> str | None:
     return None
 
 
+_SENSOR_DATA_PLAN = _plan(SensorData)
+if (_SENSOR_DATA_PLAN.required, _SENSOR_DATA_PLAN.oneof, _SENSOR_DATA_PLAN.look_always) != (
+    ("time",),
+    "data",
+    False,
+):  # pragma: no cover - only a schema change gets here
+    raise RuntimeError(f"update decode_sensor_data's fast path for {_SENSOR_DATA_PLAN}")
+
+
 def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
     """Parse a frame's payload as the board's ``SensorData``. Never raises.
 
@@ -460,8 +590,17 @@ def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
     announcement of a sensor type this schema does not know is reported as
     ``UNKNOWN_SENSOR`` with the value, so the caller can say what it ignored.
     """
-    msg = _parse(SensorData, payload)
-    if isinstance(msg, MessageError) and msg.kind is MessageErrorKind.MISSING_REQUIRED:
+    # The common case first, without _parse's generality: this runs once per
+    # frame. _SENSOR_DATA_PLAN says what needs a closer look.
+    msg = SensorData()
+    try:
+        msg.ParseFromString(payload)
+    except _PbDecodeError as exc:
+        return MessageError(MessageErrorKind.DECODE, str(exc), payload)
+    if msg.HasField("time") and msg.WhichOneof("data") not in _SENSOR_DATA_PLAN.look_members:
+        return msg
+    result = _parse(SensorData, payload)  # parses again: only announcements and errors
+    if isinstance(result, MessageError) and result.kind is MessageErrorKind.MISSING_REQUIRED:
         unknown = _unknown_metadata_sensor(payload)
         if unknown is not None:
             return MessageError(
@@ -470,7 +609,7 @@ def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
                 payload,
                 unknown,
             )
-    return msg
+    return result
 
 
 def _unknown_metadata_sensor(payload: bytes) -> int | None:
