@@ -140,14 +140,16 @@ def pipeline(data: bytes, chunk: int, settings: ProcessingSettings) -> int:
     return n
 
 
-def _best(fn: Callable[[], int], repeat: int) -> tuple[float, int]:
-    best = math.inf
+def _best(fn: Callable[[], int], repeat: int) -> tuple[float, float, int]:
+    """Best wall time, best CPU time of this process, and fn's count."""
+    wall = cpu = math.inf
     n = 0
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         n = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, n
+        cpu = min(cpu, time.process_time() - c0)
+        wall = min(wall, time.perf_counter() - w0)
+    return wall, cpu, n
 
 
 def _cpu() -> str:
@@ -170,17 +172,16 @@ def main() -> None:
 
     pinned = "no"
     if hasattr(os, "sched_setaffinity"):
-        cpu = min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpu})
-        pinned = f"CPU {cpu}"
+        core = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {core})
+        pinned = f"CPU {core}"
 
     data, bodies = make_stream(args.cycles)
     settings = ProcessingSettings(latitude=41.5, longitude=-70.7)
-    floor_s, floor_n = _best(lambda: floor(bodies), args.repeat)
-    pipe_s, pipe_n = _best(lambda: pipeline(data, args.chunk, settings), args.repeat)
+    floor_s, floor_cpu, floor_n = _best(lambda: floor(bodies), args.repeat)
+    pipe_s, pipe_cpu, pipe_n = _best(lambda: pipeline(data, args.chunk, settings), args.repeat)
     assert floor_n == pipe_n == len(bodies), (floor_n, pipe_n, len(bodies))
 
-    floor_fps = floor_n / floor_s
     pipe_fps = pipe_n / pipe_s
     cobs_c = (
         "C extension"
@@ -196,11 +197,23 @@ def main() -> None:
         f"frames  : {len(bodies)} ({args.cycles} cycles x 8 sensor instances), "
         f"{len(data)} bytes, chunks of {args.chunk} B, best of {args.repeat}"
     )
-    print(f"floor   : {floor_fps:12,.0f} frames/s  {1e6 / floor_fps:6.2f} µs/frame")
-    print(f"pipeline: {pipe_fps:12,.0f} frames/s  {1e6 / pipe_fps:6.2f} µs/frame")
-    print(f"ratio   : pipeline takes {floor_fps / pipe_fps:.1f}x the floor's time per frame")
+    try:
+        one, five, fifteen = os.getloadavg()
+        load = f"load average {one:.2f} {five:.2f} {fifteen:.2f}"
+    except OSError:
+        load = "load average unknown"
+    print(f"system  : {load} (other processes share the CPUs: compare the ratio)")
+    for name, wall, cpu, n in (
+        ("floor", floor_s, floor_cpu, floor_n),
+        ("pipeline", pipe_s, pipe_cpu, pipe_n),
+    ):
+        print(
+            f"{name:8s}: {n / wall:12,.0f} frames/s wall ({1e6 * wall / n:5.2f} µs/frame), "
+            f"{n / cpu:12,.0f} frames/s CPU ({1e6 * cpu / n:5.2f} µs/frame)"
+        )
+    print(f"ratio   : pipeline takes {pipe_s / floor_s:.1f}x the floor's time per frame (wall)")
     verdict = "meets" if pipe_fps >= 100_000 else "MISSES"
-    print(f"target  : >= 100,000 frames/s on one core: {verdict}")
+    print(f"target  : >= 100,000 frames/s on one core (wall): {verdict}")
 
 
 if __name__ == "__main__":

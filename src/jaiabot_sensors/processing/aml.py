@@ -14,7 +14,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import AML, Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, raw
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -36,11 +36,15 @@ class AMLReading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> AMLReading:
-    flags = begin(sample, "aml")
+    flags, version, confirmation = begin(sample, "aml")
     msg = sample.data.aml
     kind = AML.Sensor.Name(msg.sensor) if msg.HasField("sensor") else None
     reading = AMLReading(
-        **meta(sample, host_time),
+        key=sample.key,
+        mcu_time_ms=sample.mcu_time_ms,
+        host_time=host_time,
+        firmware_version=version,
+        calibration_confirmation=confirmation,
         aml_sensor=kind,
         conductivity=raw(msg, "conductivity", flags),
         temperature=raw(msg, "temperature", flags),

@@ -18,7 +18,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -57,7 +57,7 @@ class Bar30Reading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> Bar30Reading:
-    flags = begin(sample, "bar30")
+    flags, version, confirmation = begin(sample, "bar30")
     msg = sample.data.bar30
     p_raw = raw(msg, "pressure", flags)
     t = raw(msg, "temperature", flags)
@@ -68,7 +68,15 @@ def process(
         if depth is None:
             flags.append(f"{OUT_OF_DOMAIN}:depth")
     reading = Bar30Reading(
-        **meta(sample, host_time), pressure_raw=p_raw, temperature=t, pressure=p, depth=depth
+        key=sample.key,
+        mcu_time_ms=sample.mcu_time_ms,
+        host_time=host_time,
+        firmware_version=version,
+        calibration_confirmation=confirmation,
+        pressure_raw=p_raw,
+        temperature=t,
+        pressure=p,
+        depth=depth,
     )
     return finish(reading, flags, settings)
 

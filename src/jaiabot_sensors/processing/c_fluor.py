@@ -18,7 +18,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, raw
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -42,10 +42,14 @@ class CFluorReading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> CFluorReading:
-    flags = begin(sample, "c_fluor")
+    flags, version, confirmation = begin(sample, "c_fluor")
     msg = sample.data.c_fluor
     reading = CFluorReading(
-        **meta(sample, host_time),
+        key=sample.key,
+        mcu_time_ms=sample.mcu_time_ms,
+        host_time=host_time,
+        firmware_version=version,
+        calibration_confirmation=confirmation,
         concentration=raw(msg, "concentration", flags),
         concentration_voltage=raw(msg, "concentration_voltage", flags),
         analyte_name=settings.analyte_names.get(sample.key.instance),

@@ -28,7 +28,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, meta, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, raw
 from jaiabot_sensors.processing.flags import ASSUMED_INPUT, OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import STANDARD_ATMOSPHERE_HPA, ProcessingSettings
@@ -84,7 +84,7 @@ class DOReading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> DOReading:
-    flags = begin(sample, "oem_do")
+    flags, version, confirmation = begin(sample, "oem_do")
     msg = sample.data.oem_do
     do_raw = raw(msg, "do_raw", flags)
     t = raw(msg, "temperature", flags)
@@ -110,7 +110,11 @@ def process(
             flags.append(f"{OUT_OF_DOMAIN}:do_solubility")
 
     reading = DOReading(
-        **meta(sample, host_time),
+        key=sample.key,
+        mcu_time_ms=sample.mcu_time_ms,
+        host_time=host_time,
+        firmware_version=version,
+        calibration_confirmation=confirmation,
         do_raw=do_raw,
         do_solubility=solubility,
         do_saturation_percent=saturation,

@@ -69,21 +69,26 @@ class Driver(Generic[R]):
     depends_on: Callable[[ProcessingSettings], tuple[SensorKey, ...]] = _no_dependencies
 
 
-def begin(sample: Sample, payload: str) -> list[str]:
-    """The reading-wide flags of ``sample``: announcement state, payload check.
+def begin(sample: Sample, payload: str) -> tuple[list[str], int | None, int | None]:
+    """The reading-wide flags of ``sample``, its firmware version and confirmation.
 
-    A sample whose payload is another sensor's gets ``payload_mismatch``; its
-    driver then reads an empty message, so every raw field is absent.
+    Flags: ``unannounced`` or ``init_failed`` from the sensor's announcement;
+    ``payload_mismatch`` when the payload is another sensor's (the driver
+    then reads an empty message, so every raw field is absent).
     """
     flags: list[str] = []
     info = sample.info
     if info is None:
         flags.append(UNANNOUNCED)
-    elif info.init_failed:
-        flags.append(INIT_FAILED)
+        version = confirmation = None
+    else:
+        if info.init_failed:
+            flags.append(INIT_FAILED)
+        version = info.payload_board_version
+        confirmation = info.calibration_confirmation
     if sample.data.WhichOneof("data") != payload:
         flags.append(PAYLOAD_MISMATCH)
-    return flags
+    return flags, version, confirmation
 
 
 def meta(sample: Sample, host_time: float) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas, seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, meta, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, raw
 from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -118,7 +118,7 @@ def temperature_input(
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> ECReading:
-    flags = begin(sample, "oem_ec")
+    flags, version, confirmation = begin(sample, "oem_ec")
     msg = sample.data.oem_ec
     c_raw = raw(msg, "conductivity_raw", flags)
     tds = raw(msg, "total_dissolved_solids", flags)
@@ -153,7 +153,11 @@ def process(
                     flags.append(f"{OUT_OF_DOMAIN}:sound_speed")
 
     reading = ECReading(
-        **meta(sample, host_time),
+        key=sample.key,
+        mcu_time_ms=sample.mcu_time_ms,
+        host_time=host_time,
+        firmware_version=version,
+        calibration_confirmation=confirmation,
         conductivity_raw=c_raw,
         total_dissolved_solids=tds,
         salinity_raw=s_raw,

@@ -13,7 +13,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -51,7 +51,7 @@ class PHReading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> PHReading:
-    flags = begin(sample, "oem_ph")
+    flags, version, confirmation = begin(sample, "oem_ph")
     msg = sample.data.oem_ph
     ph_raw = raw(msg, "ph_raw", flags)
     t = raw(msg, "temperature", flags)
@@ -64,7 +64,15 @@ def process(
         else:
             flags.append(f"{OUT_OF_DOMAIN}:ph")
     reading = PHReading(
-        **meta(sample, host_time), ph_raw=ph_raw, ph=ph, temperature=t, temperature_voltage=tv
+        key=sample.key,
+        mcu_time_ms=sample.mcu_time_ms,
+        host_time=host_time,
+        firmware_version=version,
+        calibration_confirmation=confirmation,
+        ph_raw=ph_raw,
+        ph=ph,
+        temperature=t,
+        temperature_voltage=tv,
     )
     return finish(reading, flags, settings)
 

@@ -40,7 +40,7 @@ class Processor:
     engine.
     """
 
-    __slots__ = ("_drivers", "_hampel", "_latest", "_settings")
+    __slots__ = ("_drivers", "_keys", "_latest", "_settings")
 
     def __init__(
         self,
@@ -53,11 +53,13 @@ class Processor:
         drivers: sensor type -> driver (the registry by default).
         """
         self._settings = settings if settings is not None else ProcessingSettings()
-        self._drivers = drivers
+        self._drivers = dict(drivers)
         self._latest: dict[SensorKey, Reading] = {}
-        # Per key: the bank of flaggers over its reading type's CHECKED
-        # quantities, and a getter returning them as a tuple in one call.
-        self._hampel: dict[SensorKey, tuple[HampelBank, Callable[[Any], Any]]] = {}
+        # Per key, made at its first sample: its driver's function, the bank
+        # of Hampel flaggers over the reading type's CHECKED quantities, a
+        # getter returning those quantities as a tuple in one call, and their
+        # names. One dict lookup per sample.
+        self._keys: dict[SensorKey, _KeyState] = {}
 
     @property
     def settings(self) -> ProcessingSettings:
@@ -74,7 +76,7 @@ class Processor:
         re-zeroes at boot, §4.7, so old readings are not comparable).
         """
         self._latest.clear()
-        self._hampel.clear()
+        self._keys.clear()
 
     def process(self, sample: Sample, host_time: float) -> Reading:
         """Process one sample; return its reading, which also becomes ``latest``.
@@ -84,33 +86,44 @@ class Processor:
         as inputs (they must be fresher than ``stale_age`` by ``host_time``).
         """
         key = sample.key
-        driver = self._drivers.get(key.sensor)
-        if driver is None:
+        state = self._keys.get(key)
+        if state is None:
+            state = self._keys[key] = self._key_state(key)
+        process, bank, get, names = state
+        if process is None:
             info = sample.info
             flags = (NO_DRIVER,) if info is not None else (UNANNOUNCED, NO_DRIVER)
             reading: Reading = UnknownReading(**meta(sample, host_time), flags=flags)
         else:
-            reading = driver.process(sample, host_time, self._latest, self._settings)
-            reading = self._outliers(reading)
+            reading = process(sample, host_time, self._latest, self._settings)
+            hits = bank.update(get(reading))
+            if hits is not None:
+                extra = tuple(f"{OUTLIER}:{names[i]}" for i in hits)
+                reading = replace(reading, flags=reading.flags + extra)
         self._latest[key] = reading
         return reading
 
-    def _outliers(self, reading: Reading) -> Reading:
-        names = reading.CHECKED
-        if not names:
-            return reading
-        state = self._hampel.get(reading.key)
-        if state is None:
-            s = self._settings
-            get: Callable[[Any], Any] = attrgetter(*names)
-            if len(names) == 1:
-                one = get
-                get = lambda r: (one(r),)  # noqa: E731 - attrgetter of one name is no tuple
-            state = (HampelBank(len(names), s.hampel_window, s.hampel_threshold), get)
-            self._hampel[reading.key] = state
-        bank, get = state
-        hits = bank.update(get(reading))
-        if hits is None:
-            return reading
-        extra = tuple(f"{OUTLIER}:{names[i]}" for i in hits)
-        return replace(reading, flags=reading.flags + extra)
+    def _key_state(self, key: SensorKey) -> _KeyState:
+        driver = self._drivers.get(key.sensor)
+        if driver is None:
+            return (None, HampelBank(0), _none, ())
+        names: tuple[str, ...] = driver.reading_type.CHECKED
+        s = self._settings
+        bank = HampelBank(len(names), s.hampel_window, s.hampel_threshold)
+        if len(names) == 1:
+            one = attrgetter(names[0])
+            return (driver.process, bank, lambda r: (one(r),), names)
+        # attrgetter of several names returns them as a tuple, in one C call.
+        return (driver.process, bank, attrgetter(*names) if names else _none, names)
+
+
+def _none(reading: Reading) -> tuple[()]:
+    return ()
+
+
+_KeyState = tuple[
+    Callable[[Sample, float, Any, ProcessingSettings], Reading] | None,
+    HampelBank,
+    Callable[[Reading], Any],
+    tuple[str, ...],
+]

@@ -18,7 +18,7 @@ by the driver instead.
 
 from __future__ import annotations
 
-import sys
+from collections import deque
 from collections.abc import Sequence
 
 __all__ = ["MAD_SCALE", "Hampel", "HampelBank", "check_range"]
@@ -26,17 +26,16 @@ __all__ = ["MAD_SCALE", "Hampel", "HampelBank", "check_range"]
 #: 1 / Phi^-1(3/4): makes the MAD a consistent estimator of sigma for normal data.
 MAD_SCALE = 1.4826
 
-_BIG = sys.float_info.max
-
 
 class HampelBank:
     """Causal Hampel flaggers for several quantities of one sensor, updated together.
 
-    One call per reading instead of one per quantity: the pipeline's hot
-    loop (about 0.5 µs a quantity, most of it sorting seven floats).
+    One call per reading instead of one per quantity, in the pipeline's
+    hottest loop (about half a microsecond a quantity, a third of it sorting
+    seven floats).
     """
 
-    __slots__ = ("_bound", "_bufs", "_mid", "_next", "_odd", "threshold", "window")
+    __slots__ = ("_bufs", "_fast", "_hi", "_lo", "_mid", "_odd", "threshold", "window")
 
     def __init__(self, size: int, window: int = 7, threshold: float = 3.0) -> None:
         """Args:
@@ -53,17 +52,23 @@ class HampelBank:
             raise ValueError(f"threshold must be > 0, got {threshold}")
         self.window = window
         self.threshold = threshold
-        self._mid = window // 2
+        mid = window // 2
+        self._mid = mid
         self._odd = window % 2 == 1
-        self._bound = (self._mid - 1) // 2
-        self._bufs: list[list[float]] = [[] for _ in range(size)]
-        self._next = [0] * size
+        # The fast path's lower bound of the MAD (see update()): indices of
+        # s[m-1-j] and s[m+1+j] with j = (m-1)//2.
+        j = (mid - 1) // 2
+        self._lo = mid - 1 - j
+        self._hi = mid + 1 + j
+        # Its threshold, a hair below the exact test's so that rounding can
+        # only send a borderline sample to the exact test, never past it.
+        self._fast = threshold * MAD_SCALE * (1.0 - 1e-12)
+        self._bufs: list[deque[float]] = [deque(maxlen=window) for _ in range(size)]
 
     def reset(self) -> None:
         """Forget every sample (between missions, after a board reset)."""
         for buf in self._bufs:
             buf.clear()
-        self._next = [0] * len(self._next)
 
     def filled(self, i: int) -> int:
         """Samples in quantity ``i``'s window."""
@@ -76,23 +81,20 @@ class HampelBank:
         """
         n = self.window
         mid = self._mid
-        k_mads = self.threshold
+        lo = self._lo
+        hi = self._hi
+        fast = self._fast
+        odd = self._odd
         out: list[int] | None = None
-        bufs = self._bufs
         for i, x in enumerate(values):
-            if x is None or not -_BIG <= x <= _BIG:  # NaN and infinities fail
+            if x is None or x - x != 0.0:  # absent, NaN or infinite
                 continue
-            buf = bufs[i]
+            buf = self._bufs[i]
+            buf.append(x)  # the oldest drops out (maxlen)
             if len(buf) < n:
-                buf.append(x)
-                if len(buf) < n:
-                    continue
-            else:
-                k = self._next[i]
-                buf[k] = x
-                self._next[i] = k + 1 if k + 1 < n else 0
+                continue
             s = sorted(buf)
-            if self._odd:
+            if odd:
                 med = s[mid]
                 dev = x - med if x >= med else med - x
                 if dev == 0.0:
@@ -105,10 +107,9 @@ class HampelBank:
                 # sample within threshold x bound of the median is no outlier
                 # and the MAD need not be computed. (Tested against the full
                 # computation.)
-                j = self._bound
-                # Same association as the full test below, so rounding is
-                # monotonic between the two.
-                if dev <= k_mads * (MAD_SCALE * min(med - s[mid - 1 - j], s[mid + 1 + j] - med)):
+                a = med - s[lo]
+                b = s[hi] - med
+                if dev <= fast * (a if a < b else b):
                     continue
                 mad = sorted([abs(v - med) for v in s])[mid]
             else:
@@ -117,7 +118,7 @@ class HampelBank:
                 d = sorted([abs(v - med) for v in s])
                 mad = 0.5 * (d[mid - 1] + d[mid])
             # hampel_filter.h: |x - median| > num_mads * (1.4826 * MAD).
-            if mad > 0.0 and dev > k_mads * (MAD_SCALE * mad):
+            if mad > 0.0 and dev > self.threshold * (MAD_SCALE * mad):
                 if out is None:
                     out = []
                 out.append(i)

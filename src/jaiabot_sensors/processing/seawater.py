@@ -36,6 +36,7 @@ import gsw
 __all__ = [
     "DEPTH_DOMAIN",
     "SALINITY_DOMAIN",
+    "SP_DOMAIN",
     "depth",
     "practical_salinity",
     "sound_speed",
@@ -46,6 +47,14 @@ SALINITY_DOMAIN = ((0.0, 150.0), (-5.0, 50.0), (-20.0, 12000.0))
 
 #: (low, high) of sea pressure (dbar) and latitude (°N) for depth.
 DEPTH_DOMAIN = ((-100.0, 12000.0), (-90.0, 90.0))
+
+#: Practical salinity accepted for sound speed.
+SP_DOMAIN = (0.0, 120.0)
+
+# The same limits as plain floats, for the comparisons on the hot path.
+(_C_LO, _C_HI), (_T_LO, _T_HI), (_P_LO, _P_HI) = SALINITY_DOMAIN
+(_DP_LO, _DP_HI), (_LAT_LO, _LAT_HI) = DEPTH_DOMAIN
+_SP_LO, _SP_HI = SP_DOMAIN
 
 
 def _unwrapped(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -59,18 +68,13 @@ _CT_from_t = _unwrapped(gsw.CT_from_t)
 _sound_speed = _unwrapped(gsw.sound_speed)
 
 
-def _inside(x: float, limits: tuple[float, float]) -> bool:
-    return limits[0] <= x <= limits[1]
-
-
 def practical_salinity(c_ms_cm: float, t90: float, p_dbar: float) -> float | None:
     """PSS-78 practical salinity from in-situ C (mS/cm), T (°C ITS-90), sea pressure (dbar).
 
     None outside :data:`SALINITY_DOMAIN`; may be NaN inside it (gsw's answer
     for C = 0, for instance).
     """
-    c_dom, t_dom, p_dom = SALINITY_DOMAIN
-    if not (_inside(c_ms_cm, c_dom) and _inside(t90, t_dom) and _inside(p_dbar, p_dom)):
+    if not (_C_LO <= c_ms_cm <= _C_HI and _T_LO <= t90 <= _T_HI and _P_LO <= p_dbar <= _P_HI):
         return None
     return float(_SP_from_C(c_ms_cm, t90, p_dbar))
 
@@ -81,10 +85,9 @@ def sound_speed(sp: float, t90: float, p_dbar: float, lon: float, lat: float) ->
     TEOS-10: SA = SA_from_SP(SP, p, lon, lat) (the absolute salinity anomaly
     depends on the place), CT = CT_from_t(SA, t, p), then sound_speed(SA, CT, p)
     (the 75-term expression for specific volume). None outside the domain
-    (``sp`` within 0..120, T and p as :data:`SALINITY_DOMAIN`).
+    (``sp`` within :data:`SP_DOMAIN`, T and p as :data:`SALINITY_DOMAIN`).
     """
-    _, t_dom, p_dom = SALINITY_DOMAIN
-    if not (0.0 <= sp <= 120.0 and _inside(t90, t_dom) and _inside(p_dbar, p_dom)):
+    if not (_SP_LO <= sp <= _SP_HI and _T_LO <= t90 <= _T_HI and _P_LO <= p_dbar <= _P_HI):
         return None
     sa = _SA_from_SP(sp, p_dbar, lon, lat)
     ct = _CT_from_t(sa, t90, p_dbar)
@@ -96,7 +99,6 @@ def depth(p_dbar: float, lat: float) -> float | None:
 
     None outside :data:`DEPTH_DOMAIN`.
     """
-    p_dom, lat_dom = DEPTH_DOMAIN
-    if not (_inside(p_dbar, p_dom) and _inside(lat, lat_dom)):
+    if not (_DP_LO <= p_dbar <= _DP_HI and _LAT_LO <= lat <= _LAT_HI):
         return None
     return -float(gsw.z_from_p(p_dbar, lat))

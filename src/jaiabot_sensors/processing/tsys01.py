@@ -11,7 +11,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, meta, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, raw
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -31,9 +31,16 @@ class TSYS01Reading(Reading):
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> TSYS01Reading:
-    flags = begin(sample, "tsys01")
+    flags, version, confirmation = begin(sample, "tsys01")
     msg = sample.data.tsys01
-    reading = TSYS01Reading(**meta(sample, host_time), temperature=raw(msg, "temperature", flags))
+    reading = TSYS01Reading(
+        key=sample.key,
+        mcu_time_ms=sample.mcu_time_ms,
+        host_time=host_time,
+        firmware_version=version,
+        calibration_confirmation=confirmation,
+        temperature=raw(msg, "temperature", flags),
+    )
     return finish(reading, flags, settings)
 
 
