@@ -1,0 +1,803 @@
+"""Capture files: every byte the link read and wrote, with both clocks, for replay.
+
+A capture is what the runtime saw, in the order the engine saw it: the port
+opening and closing, each chunk read (``rx``), each chunk written (``tx``),
+each timer call with nothing read (``tick``), each supervisor command
+(``call``), and the engine's configuration (``engine``). Each record keeps the
+monotonic time the engine was given (``now``) and the wall time, both as exact
+IEEE-754 doubles, so :mod:`jaiabot_sensors.replay` feeds a fresh engine the
+very same floats and gets the very same events. ``specs/capture.md`` is the
+normative description of the format; in short::
+
+    file   := header record*
+    header := MAGIC (8 bytes) version (u16 BE) flags (u16 BE, 0)
+    record := kind (u8) now (f64 BE) wall (f64 BE) length (LEB128) data CRC32 (u32 BE)
+
+The CRC covers the record from its kind byte to the end of its data, so a
+torn or corrupted record is told apart from a good one.
+
+:class:`CaptureWriter` implements the runtime's ``Recorder``: it is bounded
+(rotation by size into ``path``, ``path.1`` ... ``path.N``, the oldest
+dropped), each file self-contained (its own header, the engine configuration
+again, and a ``resume`` marker saying whether the port was open), and it never
+lets a disk problem reach the link: a write error stops the capture, is logged
+once and counted. :func:`read_capture` reads one file; a last record cut short
+by a crash is reported (:attr:`CaptureReader.truncated`), not raised.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import enum
+import json
+import os
+import struct
+import threading
+import zlib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Final, Self
+
+from jaiabot_sensors._log import get_logger
+from jaiabot_sensors._version import __version__
+from jaiabot_sensors.settings import (
+    EngineSettings,
+    FluorometerCoefficients,
+    SensorKey,
+    SensorSettings,
+)
+from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
+
+__all__ = [
+    "CALLS",
+    "DEFAULT_BACKUPS",
+    "DEFAULT_MAX_BYTES",
+    "MAGIC",
+    "MAX_RECORD_DATA",
+    "VERSION",
+    "BadMagic",
+    "CaptureError",
+    "CaptureReader",
+    "CaptureStats",
+    "CaptureWriter",
+    "CorruptCapture",
+    "EngineConfig",
+    "Record",
+    "RecordKind",
+    "TruncatedCapture",
+    "Truncation",
+    "UnsupportedVersion",
+    "capture_files",
+    "decode_call",
+    "decode_engine_config",
+    "encode_call",
+    "encode_engine_config",
+    "read_capture",
+]
+
+_log = get_logger("jaiabot_sensors.capture")
+
+#: First 8 bytes of every capture file. The high byte, CR LF and the SUB
+#: (0x1a) catch a file mangled by a text-mode or 7-bit transfer, as PNG's do.
+MAGIC: Final = b"\x8aJSC\r\n\x1a\n"
+#: The format version this module writes and reads.
+VERSION: Final = 1
+
+#: Rotate when a file would grow past this (a record larger than it still
+#: gets a file of its own). 64 MiB holds about 4 h of a P3 board streaming
+#: seven sensors at 10 Hz, or about 3 days of an idle link.
+DEFAULT_MAX_BYTES: Final = 64 * 1024 * 1024
+#: Rotated files kept besides ``path``: at most (1 + 4) x 64 MiB on disk.
+DEFAULT_BACKUPS: Final = 4
+#: Largest data of one record; anything bigger in a file is corruption.
+MAX_RECORD_DATA: Final = 16 * 1024 * 1024
+#: The smallest ``max_bytes`` accepted: room for the header, the prologue and records.
+_MIN_MAX_BYTES = 4096
+
+_HEADER = struct.Struct(">8sHH")
+_HEAD = struct.Struct(">Bdd")
+_CRC = struct.Struct(">I")
+_MAX_VARINT = 10
+
+
+class RecordKind(enum.StrEnum):
+    """What a record says happened. The values are the ``Recorder`` kind strings."""
+
+    #: The port opened; the engine's ``connection_made(now)``.
+    OPEN = "open"
+    #: The port closed or vanished; ``connection_lost(now)``.
+    CLOSE = "close"
+    #: Bytes read; ``receive_data(data, now)``.
+    RX = "rx"
+    #: Bytes the engine handed out to be written (``data_to_send()``).
+    TX = "tx"
+    #: A read timed out with nothing read; ``tick(now)``.
+    TICK = "tick"
+    #: A supervisor command that the engine accepted (:func:`encode_call`).
+    CALL = "call"
+    #: The engine's settings, epoch offset and frame bound (:func:`encode_engine_config`).
+    ENGINE = "engine"
+    #: Written by :class:`CaptureWriter` at the start of a rotated file: the
+    #: capture continues from the previous file; data ``b"\x01"`` if the port
+    #: was open then, ``b"\x00"`` if not.
+    RESUME = "resume"
+
+
+# The codes are the format; never renumber (specs/capture.md).
+_CODE: Final[Mapping[RecordKind, int]] = {
+    RecordKind.OPEN: 1,
+    RecordKind.CLOSE: 2,
+    RecordKind.RX: 3,
+    RecordKind.TX: 4,
+    RecordKind.TICK: 5,
+    RecordKind.CALL: 6,
+    RecordKind.ENGINE: 7,
+    RecordKind.RESUME: 8,
+}
+_KIND: Final[Mapping[int, RecordKind]] = {code: kind for kind, code in _CODE.items()}
+_WITH_DATA: Final = frozenset({RecordKind.RX, RecordKind.TX, RecordKind.CALL, RecordKind.ENGINE})
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    """One record of a capture.
+
+    ``now`` is the monotonic time the engine was given, ``wall`` the wall
+    clock (Unix seconds) read beside it; both exactly as recorded.
+    """
+
+    kind: RecordKind
+    now: float
+    wall: float
+    data: bytes = b""
+
+
+# --------------------------------------------------------------------------- errors
+
+
+class CaptureError(Exception):
+    """A capture file that cannot be read (base of the errors below)."""
+
+
+class BadMagic(CaptureError):
+    """The file does not start with :data:`MAGIC`: not a capture file."""
+
+
+class UnsupportedVersion(CaptureError):
+    """The file is a capture of a format version this module does not read."""
+
+    def __init__(self, path: Path, version: int) -> None:
+        super().__init__(f"{path}: capture format version {version}; this reads {VERSION}")
+        self.version = version
+
+
+@dataclass(frozen=True, slots=True)
+class Truncation:
+    """A file that ends inside a record (or its header): a crash while writing.
+
+    ``offset`` is where the incomplete record starts, ``size`` how many of its
+    bytes are there, ``records`` how many complete records came before it.
+    """
+
+    offset: int
+    size: int
+    records: int
+
+    def __str__(self) -> str:
+        return (
+            f"truncated: {self.size} byte(s) of an incomplete record at offset "
+            f"{self.offset}, after {self.records} complete record(s)"
+        )
+
+
+class TruncatedCapture(CaptureError):
+    """Raised instead of reporting a :class:`Truncation` when reading with ``strict=True``."""
+
+    def __init__(self, path: Path, truncation: Truncation) -> None:
+        super().__init__(f"{path}: {truncation}")
+        self.truncation = truncation
+
+
+class CorruptCapture(CaptureError):
+    """A complete record that is not valid (bad CRC, unknown kind, bad length).
+
+    The records before it were good and have been yielded already.
+    """
+
+    def __init__(self, path: Path, offset: int, records: int, reason: str) -> None:
+        super().__init__(f"{path}: corrupt record at offset {offset} (after {records}): {reason}")
+        self.offset = offset
+        self.records = records
+        self.reason = reason
+
+
+# --------------------------------------------------------------------------- encoding
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(byte | 0x80)
+        else:
+            out.append(byte)
+            return bytes(out)
+
+
+def _header() -> bytes:
+    return _HEADER.pack(MAGIC, VERSION, 0)
+
+
+def _encode_record(kind: RecordKind, now: float, wall: float, data: bytes) -> bytes:
+    body = _HEAD.pack(_CODE[kind], now, wall) + _varint(len(data)) + data
+    return body + _CRC.pack(zlib.crc32(body))
+
+
+def _check_record(kind: str, now: float, wall: float, data: bytes) -> RecordKind:
+    try:
+        k = RecordKind(kind)
+    except ValueError:
+        raise ValueError(f"unknown capture record kind {kind!r}") from None
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise TypeError(f"record data must be bytes, got {type(data).__name__}")
+    if data and k not in _WITH_DATA:
+        raise ValueError(f"a {k.value!r} record carries no data")
+    if len(data) > MAX_RECORD_DATA:
+        raise ValueError(f"record data of {len(data)} bytes exceeds {MAX_RECORD_DATA}")
+    if not isinstance(now, int | float) or not isinstance(wall, int | float):
+        raise TypeError("now and wall must be numbers")
+    return k
+
+
+# --------------------------------------------------------------------------- engine config
+
+
+@dataclass(frozen=True, slots=True)
+class EngineConfig:
+    """What an ``engine`` record holds: enough to build the same :class:`Engine`.
+
+    ``Engine(settings, epoch_offset=epoch_offset, max_frame_size=max_frame_size)``.
+    """
+
+    settings: EngineSettings
+    epoch_offset: float
+    max_frame_size: int
+    library_version: str = __version__
+
+
+def _sensor_settings_to_json(s: SensorSettings) -> dict[str, Any]:
+    return dataclasses.asdict(s)
+
+
+def _sensor_settings_from_json(d: Mapping[str, Any]) -> SensorSettings:
+    d = dict(d)
+    fluor = d.pop("fluorometer", None)
+    return SensorSettings(
+        **d, fluorometer=FluorometerCoefficients(**fluor) if fluor is not None else None
+    )
+
+
+def _settings_to_json(s: EngineSettings) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(s):
+        value = getattr(s, f.name)
+        if f.name == "sensors":
+            value = [
+                {"sensor": k.sensor, "instance": k.instance, **_sensor_settings_to_json(v)}
+                for k, v in sorted(value.items())
+            ]
+        elif f.name == "default_sensor":
+            value = _sensor_settings_to_json(value)
+        elif isinstance(value, tuple):
+            value = list(value)
+        elif not isinstance(value, bool | int | float | str):
+            # A new compound field in EngineSettings: teach this function (a
+            # test walks every field, so this is found before a capture is lost).
+            raise TypeError(f"EngineSettings.{f.name}: no capture encoding for {value!r}")
+        out[f.name] = value
+    return out
+
+
+def _settings_from_json(d: Mapping[str, Any]) -> EngineSettings:
+    known = {f.name for f in dataclasses.fields(EngineSettings)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"unknown EngineSettings field(s) {', '.join(unknown)}")
+    kwargs: dict[str, Any] = {}
+    for name, value in d.items():
+        if name == "sensors":
+            sensors = {}
+            for raw in value:
+                entry = dict(raw)
+                key = SensorKey(entry.pop("sensor"), entry.pop("instance"))
+                sensors[key] = _sensor_settings_from_json(entry)
+            kwargs[name] = sensors
+        elif name == "default_sensor":
+            kwargs[name] = _sensor_settings_from_json(value)
+        elif isinstance(value, list):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    return EngineSettings(**kwargs)
+
+
+def encode_engine_config(
+    settings: EngineSettings | None = None,
+    *,
+    epoch_offset: float = 0.0,
+    max_frame_size: int = DEFAULT_MAX_FRAME_SIZE,
+) -> bytes:
+    """The data of an ``engine`` record: the arguments the runtime built its engine with.
+
+    JSON, with floats written by ``repr`` so that they read back bit for bit.
+
+    Raises:
+        TypeError: if ``settings`` holds a value this format cannot encode.
+    """
+    doc = {
+        "library_version": __version__,
+        "settings": _settings_to_json(settings if settings is not None else EngineSettings()),
+        "epoch_offset": float(epoch_offset),
+        "max_frame_size": int(max_frame_size),
+    }
+    return json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
+
+
+def decode_engine_config(data: bytes) -> EngineConfig:
+    """Parse the data of an ``engine`` record.
+
+    Raises:
+        ValueError: if it is not a valid engine configuration.
+    """
+    try:
+        doc = json.loads(bytes(data))
+        return EngineConfig(
+            settings=_settings_from_json(doc["settings"]),
+            epoch_offset=float(doc["epoch_offset"]),
+            max_frame_size=int(doc["max_frame_size"]),
+            library_version=str(doc.get("library_version", "")),
+        )
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise ValueError(f"bad engine record: {exc}") from exc
+
+
+#: The engine commands a ``call`` record may name, and so replay may make.
+CALLS: Final = frozenset({"request_metadata", "calibrate", "compensate", "enter_bootloader"})
+
+_Arg = bool | int | float | str | None
+
+
+def encode_call(method: str, *args: _Arg) -> bytes:
+    """The data of a ``call`` record: an engine command and its arguments.
+
+    Record it after the command returned (a refused command changes nothing).
+
+    Raises:
+        ValueError: for a method not in :data:`CALLS`.
+        TypeError: for an argument that is not a JSON scalar.
+    """
+    if method not in CALLS:
+        raise ValueError(f"{method!r} is not a recordable engine call ({', '.join(sorted(CALLS))})")
+    for arg in args:
+        if not isinstance(arg, bool | int | float | str | type(None)):
+            raise TypeError(f"call argument {arg!r} is not a JSON scalar")
+    return json.dumps({"method": method, "args": list(args)}, separators=(",", ":")).encode()
+
+
+def decode_call(data: bytes) -> tuple[str, tuple[_Arg, ...]]:
+    """Parse the data of a ``call`` record: ``(method, args)``.
+
+    Raises:
+        ValueError: if it is not a valid call.
+    """
+    try:
+        doc = json.loads(bytes(data))
+        method = doc["method"]
+        args = tuple(doc["args"])
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"bad call record: {exc}") from exc
+    if method not in CALLS:
+        raise ValueError(f"bad call record: {method!r} is not a recordable engine call")
+    return method, args
+
+
+# --------------------------------------------------------------------------- writer
+
+
+@dataclass(frozen=True, slots=True)
+class CaptureStats:
+    """A snapshot of a :class:`CaptureWriter`'s counters."""
+
+    path: Path
+    records: int
+    bytes_written: int
+    rotations: int
+    #: Records not written: after :meth:`CaptureWriter.close`, or after a write error.
+    records_dropped: int
+    error: str | None
+
+
+class CaptureWriter:
+    """Writes a capture, rotating by size; a ``Recorder`` for :class:`SensorLink`.
+
+    Files are ``path`` (the newest), ``path.1`` ... ``path.{backups}`` (the
+    oldest); each starts with its own header. A rotated file starts with the
+    last ``engine`` record again and a ``resume`` record, so that it can be read
+    and replayed alone (replay then knows it starts mid-session). A capture
+    already at ``path`` when the writer opens is rotated away, not overwritten.
+
+    Records reach the OS at least every ``flush_interval`` seconds of record
+    time, and at once for ``open``, ``close``, ``call`` and ``engine``; files are
+    fsync'ed when rotated and closed. One lock serialises :meth:`record`, so
+    the reader thread and a supervisor thread may both record.
+
+    A write error (disk full, card removed) never reaches the caller: it is
+    logged once, kept in :meth:`stats`, and the capture stops; the link goes on.
+
+    Args:
+        path: the capture file.
+        max_bytes: rotate before a file would grow past this.
+        backups: rotated files kept; 0 keeps only ``path`` (its old content is
+            dropped when it is full).
+        flush_interval: seconds (of record ``now``) between flushes.
+
+    Raises:
+        ValueError: for ``max_bytes`` below 4096 or a negative ``backups``.
+        OSError: if the file cannot be created.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        max_bytes: int = DEFAULT_MAX_BYTES,
+        backups: int = DEFAULT_BACKUPS,
+        flush_interval: float = 1.0,
+    ) -> None:
+        if max_bytes < _MIN_MAX_BYTES:
+            raise ValueError(f"max_bytes must be >= {_MIN_MAX_BYTES}, got {max_bytes}")
+        if backups < 0:
+            raise ValueError(f"backups must be >= 0, got {backups}")
+        self._path = Path(path)
+        self._max = max_bytes
+        self._backups = backups
+        self._interval = flush_interval
+        self._lock = threading.Lock()
+        self._file: IO[bytes] | None = None
+        self._size = 0
+        self._prologue_size = 0
+        self._engine_record: bytes | None = None
+        self._connected = False
+        self._last_flush: float | None = None
+        self._records = 0
+        self._bytes = 0
+        self._rotations = 0
+        self._dropped = 0
+        self._error: str | None = None
+        self._closed = False
+        if self._path.exists():
+            self._shift()
+        self._open(resume=None)
+
+    @property
+    def path(self) -> Path:
+        return self._path
+
+    def stats(self) -> CaptureStats:
+        """The counters as they stand now."""
+        with self._lock:
+            return CaptureStats(
+                path=self._path,
+                records=self._records,
+                bytes_written=self._bytes,
+                rotations=self._rotations,
+                records_dropped=self._dropped,
+                error=self._error,
+            )
+
+    def record(self, kind: str, now: float, wall: float, data: bytes = b"") -> None:
+        """Append one record (the runtime's ``Recorder.record``).
+
+        Raises:
+            ValueError: for an unknown kind, data on a kind that carries none,
+                or data over :data:`MAX_RECORD_DATA` (misuse, not I/O).
+            TypeError: for data that is not bytes.
+        """
+        k = _check_record(kind, now, wall, data)
+        if k is RecordKind.RESUME:
+            raise ValueError("'resume' records are written by the CaptureWriter itself")
+        encoded = _encode_record(k, float(now), float(wall), bytes(data))
+        with self._lock:
+            if self._file is None:
+                self._dropped += 1
+                return
+            try:
+                if self._size + len(encoded) > self._max and self._size > self._prologue_size:
+                    self._rotate(now, wall)
+                    if self._file is None:  # pragma: no cover - a failed rotation
+                        self._dropped += 1
+                        return
+                self._file.write(encoded)
+                self._size += len(encoded)
+                self._bytes += len(encoded)
+                self._records += 1
+                if k is RecordKind.ENGINE:
+                    self._engine_record = encoded
+                elif k is RecordKind.OPEN:
+                    self._connected = True
+                elif k is RecordKind.CLOSE:
+                    self._connected = False
+                if (
+                    k in (RecordKind.OPEN, RecordKind.CLOSE, RecordKind.CALL, RecordKind.ENGINE)
+                    or self._last_flush is None
+                    or not 0 <= now - self._last_flush < self._interval
+                ):
+                    self._file.flush()
+                    self._last_flush = now
+            except OSError as exc:
+                self._fail(exc)
+                self._dropped += 1
+
+    def flush(self) -> None:
+        """Push buffered records to the OS now."""
+        with self._lock:
+            if self._file is not None:
+                try:
+                    self._file.flush()
+                except OSError as exc:
+                    self._fail(exc)
+
+    def close(self) -> None:
+        """Flush, fsync and close. Later records are dropped (counted). Idempotent."""
+        with self._lock:
+            self._closed = True
+            self._close_file()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ internals
+
+    def _open(self, resume: tuple[float, float] | None) -> None:
+        f = open(self._path, "xb", buffering=64 * 1024)  # noqa: SIM115 - kept open across calls
+        prologue = _header()
+        if resume is not None:
+            if self._engine_record is not None:
+                prologue += self._engine_record
+            flag = b"\x01" if self._connected else b"\x00"
+            prologue += _encode_record(RecordKind.RESUME, resume[0], resume[1], flag)
+        f.write(prologue)
+        f.flush()
+        self._file = f
+        self._size = self._prologue_size = len(prologue)
+        self._bytes += len(prologue)
+
+    def _close_file(self) -> None:
+        f = self._file
+        self._file = None
+        if f is None:
+            return
+        try:
+            f.flush()
+            os.fsync(f.fileno())
+        except OSError as exc:
+            self._fail(exc)
+        finally:
+            with contextlib.suppress(OSError):
+                f.close()
+
+    def _shift(self) -> None:
+        # path.{N-1} -> path.N, ..., path -> path.1; the oldest is dropped.
+        if self._backups == 0:
+            self._path.unlink(missing_ok=True)
+            return
+        oldest = self._numbered(self._backups)
+        oldest.unlink(missing_ok=True)
+        for n in range(self._backups - 1, 0, -1):
+            src = self._numbered(n)
+            if src.exists():
+                os.replace(src, self._numbered(n + 1))
+        os.replace(self._path, self._numbered(1))
+
+    def _numbered(self, n: int) -> Path:
+        return self._path.with_name(f"{self._path.name}.{n}")
+
+    def _rotate(self, now: float, wall: float) -> None:
+        self._close_file()
+        if self._error is not None:
+            return
+        self._shift()
+        self._rotations += 1
+        self._open(resume=(float(now), float(wall)))
+
+    def _fail(self, exc: OSError) -> None:
+        if self._error is None:
+            self._error = f"{type(exc).__name__}: {exc}"
+            _log.error("capture_failed", path=str(self._path), error=self._error)
+        f = self._file
+        self._file = None
+        if f is not None:
+            with contextlib.suppress(OSError):
+                f.close()
+
+
+# --------------------------------------------------------------------------- reader
+
+
+class CaptureReader(Iterator[Record]):
+    """The records of one capture file, in order. Use :func:`read_capture`.
+
+    After the iteration ends, :attr:`truncated` tells whether the file ended
+    inside a record. The file is closed when the iteration ends (or on
+    :meth:`close` / leaving a ``with`` block).
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, strict: bool = False) -> None:
+        self.path = Path(path)
+        self.strict = strict
+        #: Complete records read so far.
+        self.records = 0
+        #: Set when the file ended inside a record (non-strict mode).
+        self.truncated: Truncation | None = None
+        #: The file's format version (None if its header is cut short).
+        self.version: int | None = None
+        self._offset = 0
+        self._f: IO[bytes] | None = open(self.path, "rb", buffering=1024 * 1024)  # noqa: SIM115
+        try:
+            head = self._f.read(_HEADER.size)
+            if len(head) < _HEADER.size:
+                if not MAGIC.startswith(head[: len(MAGIC)]):
+                    raise BadMagic(f"{self.path}: not a capture file (bad magic)")
+                self._truncate(len(head))
+                return
+            magic, version, _flags = _HEADER.unpack(head)
+            if magic != MAGIC:
+                raise BadMagic(f"{self.path}: not a capture file (bad magic)")
+            if version != VERSION:
+                raise UnsupportedVersion(self.path, version)
+            self.version = version
+            self._offset = _HEADER.size
+        except BaseException:
+            self.close()
+            raise
+
+    def __iter__(self) -> Self:
+        return self
+
+    def __next__(self) -> Record:
+        f = self._f
+        if f is None:
+            raise StopIteration
+        try:
+            record = self._read(f)
+        except BaseException:
+            self.close()
+            raise
+        if record is None:
+            self.close()
+            raise StopIteration
+        return record
+
+    def close(self) -> None:
+        f = self._f
+        self._f = None
+        if f is not None:
+            f.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _read(self, f: IO[bytes]) -> Record | None:
+        start = self._offset
+        head = f.read(_HEAD.size)
+        if not head:
+            return None
+        got = bytearray(head)
+        if len(head) < _HEAD.size:
+            self._truncate(len(got))
+            return None
+        length = 0
+        for shift in range(0, 7 * _MAX_VARINT, 7):
+            b = f.read(1)
+            if not b:
+                self._truncate(len(got))
+                return None
+            got += b
+            length |= (b[0] & 0x7F) << shift
+            if not b[0] & 0x80:
+                break
+        else:
+            raise CorruptCapture(self.path, start, self.records, "record length is not a varint")
+        if length > MAX_RECORD_DATA:
+            raise CorruptCapture(
+                self.path, start, self.records, f"record length {length} > {MAX_RECORD_DATA}"
+            )
+        rest = f.read(length + _CRC.size)
+        got += rest
+        if len(rest) < length + _CRC.size:
+            self._truncate(len(got))
+            return None
+        body = bytes(got[: -_CRC.size])
+        (crc,) = _CRC.unpack_from(got, len(got) - _CRC.size)
+        code, now, wall = _HEAD.unpack_from(body)
+        kind = _KIND.get(code)
+        if zlib.crc32(body) != crc or kind is None:
+            if not any(got) and _rest_is_zero(f):
+                # A power cut after the file grew but before its data reached
+                # the disk leaves zeros (ext4 delayed allocation): a crash tail.
+                self._truncate(len(got))
+                return None
+            reason = "CRC mismatch" if zlib.crc32(body) != crc else f"unknown record kind {code}"
+            raise CorruptCapture(self.path, start, self.records, reason)
+        self._offset += len(got)
+        self.records += 1
+        return Record(kind, now, wall, body[len(body) - length :])
+
+    def _truncate(self, size: int) -> None:
+        truncation = Truncation(self._offset, size, self.records)
+        if self.strict:
+            raise TruncatedCapture(self.path, truncation)
+        self.truncated = truncation
+        self.close()
+
+
+def _rest_is_zero(f: IO[bytes]) -> bool:
+    while chunk := f.read(64 * 1024):
+        if any(chunk):
+            return False
+    return True
+
+
+def read_capture(path: str | os.PathLike[str], *, strict: bool = False) -> CaptureReader:
+    """Open one capture file and check its header; iterate it for its records.
+
+    A file that ends inside a record (the writer was killed) yields every
+    complete record, then sets :attr:`CaptureReader.truncated` (or, with
+    ``strict=True``, raises :class:`TruncatedCapture`).
+
+    Raises:
+        BadMagic: the file is not a capture.
+        UnsupportedVersion: a capture of another format version.
+        CorruptCapture: (while iterating) a complete record is not valid.
+        OSError: the file cannot be read.
+    """
+    return CaptureReader(path, strict=strict)
+
+
+def capture_files(path: str | os.PathLike[str]) -> list[Path]:
+    """The files of a rotated capture, oldest first: ``path.N`` ... ``path.1``, ``path``.
+
+    Only files that exist are listed, numbered ones up to the first gap.
+    Replaying them in this order replays the whole capture that is left.
+    """
+    base = Path(path)
+    numbered = []
+    n = 1
+    while (p := base.with_name(f"{base.name}.{n}")).exists():
+        numbered.append(p)
+        n += 1
+    files = list(reversed(numbered))
+    if base.exists():
+        files.append(base)
+    return files
