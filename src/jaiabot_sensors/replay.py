@@ -1,0 +1,370 @@
+"""Replay a capture through a fresh engine: the same inputs at the same times.
+
+The engine is sans-I/O and reads no clock (STYLE.md §1), so given the inputs
+a live run gave it, with the same float ``now`` values, it gives the same
+events. A capture (:mod:`jaiabot_sensors.capture`) holds exactly those
+inputs; :class:`Replayer` feeds them back::
+
+    open   -> engine.connection_made(now)
+    rx     -> engine.receive_data(data, now)
+    tick   -> engine.tick(now)
+    close  -> engine.connection_lost(now)
+    call   -> engine.<command>(*args)     (request_metadata, calibrate, ...)
+    engine -> the settings, epoch offset and frame bound to build the engine with
+
+and checks every ``tx`` record against what the engine hands out after the
+input before it (``data_to_send()``): a live run and its replay that do not
+send the same bytes have diverged, which a capture from a faithful runtime
+never shows. Divergences are collected (or raised, ``strict=True``).
+
+What replay cannot know: the engine's state before the first record. A file
+that starts with a ``resume`` marker (a rotated file whose predecessors are
+gone) is replayed from a fresh engine connected at the marker; its events
+then only approximate the live ones, and nothing is compared
+(:attr:`ReplaySummary.partial`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+
+from jaiabot_sensors.capture import (
+    EngineConfig,
+    Record,
+    RecordKind,
+    decode_call,
+    decode_engine_config,
+)
+from jaiabot_sensors.engine import CommandRefused, Engine
+from jaiabot_sensors.events import Event, HostState
+from jaiabot_sensors.machines import ProtocolStateError
+from jaiabot_sensors.settings import EngineSettings
+from jaiabot_sensors.wire import (
+    DEFAULT_MAX_FRAME_SIZE,
+    Frame,
+    FrameDecoder,
+    MessageError,
+    decode_request,
+)
+
+__all__ = [
+    "Divergence",
+    "ReplayDivergence",
+    "ReplaySummary",
+    "Replayer",
+    "replay",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class Divergence:
+    """A point where the replayed engine did not do what the capture shows.
+
+    ``index`` is the 0-based position of the record in the replayed stream,
+    ``expected`` what the capture holds there (bytes sent), ``actual`` what
+    the engine gave (bytes it would send).
+    """
+
+    index: int
+    now: float
+    reason: str
+    expected: bytes = b""
+    actual: bytes = b""
+
+    def __str__(self) -> str:
+        text = f"record {self.index} (now={self.now!r}): {self.reason}"
+        if self.expected or self.actual:
+            text += f"; capture {self.expected.hex(' ')!r}, engine {self.actual.hex(' ')!r}"
+        return text
+
+
+class ReplayDivergence(Exception):
+    """Raised at the first divergence when replaying with ``strict=True``."""
+
+    def __init__(self, divergence: Divergence) -> None:
+        super().__init__(str(divergence))
+        self.divergence = divergence
+
+
+@dataclass(frozen=True, slots=True)
+class ReplaySummary:
+    """What a replay found, from :meth:`Replayer.finish`."""
+
+    records: int
+    events: int
+    #: ``tx`` records checked against the engine's output.
+    tx_checked: int
+    #: True when ``tx`` bytes were compared exactly: the epoch offset was known
+    #: (an ``engine`` record, or given). Otherwise requests were compared with
+    #: their ``time`` field cleared (it is the epoch offset plus ``now``).
+    tx_exact: bool
+    #: The replay started mid-session (a ``resume`` marker first): events
+    #: approximate, nothing compared.
+    partial: bool
+    divergences: tuple[Divergence, ...]
+    #: Engine output at the end of the capture that no ``tx`` record matched
+    #: (the capture ended, e.g. in a crash, before it was recorded).
+    unsent: bytes
+
+    @property
+    def ok(self) -> bool:
+        return not self.divergences
+
+
+class Replayer:
+    """Feeds capture records to a fresh :class:`Engine`; see the module docstring.
+
+    Args:
+        settings: the engine settings; None takes those of the capture's
+            ``engine`` record, or the defaults when it has none.
+        epoch_offset: overrides the capture's; None takes the capture's, or
+            leaves it unknown (``tx`` compared without the request time).
+        max_frame_size: overrides the capture's frame decoder bound.
+        strict: raise :class:`ReplayDivergence` at the first divergence
+            instead of collecting it.
+    """
+
+    def __init__(
+        self,
+        settings: EngineSettings | None = None,
+        *,
+        epoch_offset: float | None = None,
+        max_frame_size: int | None = None,
+        strict: bool = False,
+    ) -> None:
+        self._settings = settings
+        self._epoch_offset = epoch_offset
+        self._max_frame_size = max_frame_size
+        self.strict = strict
+        self._config: EngineConfig | None = None
+        self._engine: Engine | None = None
+        self._fed = False
+        self._compare = True
+        self._exact = epoch_offset is not None
+        self._pending: tuple[bytes, int] | None = None
+        self._records = 0
+        self._events = 0
+        self._tx_checked = 0
+        self._partial = False
+        self._divergences: list[Divergence] = []
+
+    @property
+    def engine(self) -> Engine | None:
+        """The engine being fed (None before the first input record)."""
+        return self._engine
+
+    @property
+    def divergences(self) -> list[Divergence]:
+        return list(self._divergences)
+
+    def feed(self, record: Record) -> list[Event]:
+        """Replay one record; the events the engine gave for it.
+
+        Raises:
+            ReplayDivergence: in strict mode, at the first divergence.
+        """
+        index = self._records
+        self._records += 1
+        kind = record.kind
+        if kind is RecordKind.ENGINE:
+            self._engine_record(index, record)
+            return []
+        if kind is RecordKind.TX:
+            self._match_tx(index, record)
+            return []
+        if kind is RecordKind.CALL:
+            self._call(index, record)
+            return []
+        if kind is RecordKind.RESUME:
+            self._resume(index, record)
+            return []
+        self._check_unsent(record)
+        engine = self._ensure_engine()
+        now = record.now
+        try:
+            if kind is RecordKind.OPEN:
+                events = engine.connection_made(now)
+            elif kind is RecordKind.RX:
+                events = engine.receive_data(record.data, now)
+            elif kind is RecordKind.TICK:
+                events = engine.tick(now)
+            else:
+                events = engine.connection_lost(now)
+        except ProtocolStateError as exc:
+            # A runtime never makes these calls out of order; this capture's did.
+            self._diverge(index, now, f"the engine refused {kind.value}: {exc}")
+            return []
+        out = engine.data_to_send()
+        if out:
+            self._pending = (out, index)
+        self._events += len(events)
+        return events
+
+    def finish(self) -> ReplaySummary:
+        """The summary of everything fed so far."""
+        pending = self._pending[0] if self._pending is not None else b""
+        return ReplaySummary(
+            records=self._records,
+            events=self._events,
+            tx_checked=self._tx_checked,
+            tx_exact=self._exact,
+            partial=self._partial,
+            divergences=tuple(self._divergences),
+            unsent=pending,
+        )
+
+    # ------------------------------------------------------------------ internals
+
+    def _ensure_engine(self) -> Engine:
+        if self._engine is None:
+            config = self._config
+            settings = self._settings
+            if settings is None:
+                settings = config.settings if config is not None else EngineSettings()
+            offset = self._epoch_offset
+            if offset is None:
+                offset = config.epoch_offset if config is not None else 0.0
+            bound = self._max_frame_size
+            if bound is None:
+                bound = config.max_frame_size if config is not None else DEFAULT_MAX_FRAME_SIZE
+            self._engine = Engine(settings, epoch_offset=offset, max_frame_size=bound)
+        self._fed = True
+        return self._engine
+
+    def _engine_record(self, index: int, record: Record) -> None:
+        try:
+            config = decode_engine_config(record.data)
+        except ValueError as exc:
+            self._diverge(index, record.now, str(exc))
+            return
+        if config == self._config:
+            return  # repeated at the start of a rotated file
+        if self._engine is not None and self._fed:
+            # Another session in the same stream (files of two runs, in order).
+            self._check_unsent(record)
+            self._engine = None
+            self._fed = False
+            self._compare = True
+        self._config = config
+        self._exact = True  # the capture knows its epoch offset
+
+    def _check_unsent(self, record: Record) -> None:
+        if self._pending is None:
+            return
+        out, at = self._pending
+        self._pending = None
+        if record.kind is RecordKind.CLOSE:
+            return  # the write failed and the port closed: the runtime records no tx
+        if self._compare:
+            self._diverge(
+                at,
+                record.now,
+                "the engine gave bytes to send that the capture does not show sent",
+                actual=out,
+            )
+
+    def _match_tx(self, index: int, record: Record) -> None:
+        pending = self._pending
+        self._pending = None
+        if not self._compare:
+            return
+        if pending is None:
+            self._diverge(
+                index,
+                record.now,
+                "the capture shows bytes sent that the engine did not give",
+                expected=record.data,
+            )
+            return
+        out, _ = pending
+        self._tx_checked += 1
+        same = out == record.data if self._exact else _same_requests(out, record.data)
+        if not same:
+            self._diverge(
+                index, record.now, "the bytes sent differ", expected=record.data, actual=out
+            )
+
+    def _call(self, index: int, record: Record) -> None:
+        try:
+            method, args = decode_call(record.data)
+        except ValueError as exc:
+            self._diverge(index, record.now, str(exc))
+            return
+        engine = self._ensure_engine()
+        try:
+            getattr(engine, method)(*args)
+        except (CommandRefused, ProtocolStateError, TypeError) as exc:
+            if self._compare:
+                self._diverge(
+                    index, record.now, f"{method}{args!r} was accepted live, refused here: {exc}"
+                )
+
+    def _resume(self, index: int, record: Record) -> None:
+        connected = record.data[:1] == b"\x01"
+        if self._engine is None or not self._fed:
+            # The file starts mid-session: what the engine knew is not here.
+            self._partial = True
+            self._compare = False
+            engine = self._ensure_engine()
+            if connected:
+                engine.connection_made(record.now)
+                engine.data_to_send()
+            return
+        replaying = self._engine.host_state is not HostState.IDLE
+        if replaying != connected and self._compare:
+            self._diverge(
+                index,
+                record.now,
+                f"the capture says the port was {'open' if connected else 'closed'} here, "
+                f"the replay has it {'open' if replaying else 'closed'}",
+            )
+
+    def _diverge(
+        self, index: int, now: float, reason: str, *, expected: bytes = b"", actual: bytes = b""
+    ) -> None:
+        divergence = Divergence(index, now, reason, expected, actual)
+        self._divergences.append(divergence)
+        if self.strict:
+            raise ReplayDivergence(divergence)
+
+
+def _requests(data: bytes) -> list[bytes] | None:
+    decoder = FrameDecoder()
+    out = []
+    for item in decoder.feed(data):
+        if not isinstance(item, Frame):
+            return None
+        req = decode_request(item.payload)
+        if isinstance(req, MessageError):
+            return None
+        req.time = 0
+        out.append(req.SerializeToString(deterministic=True))
+    return out if decoder.stats().buffered == 0 else None
+
+
+def _same_requests(a: bytes, b: bytes) -> bool:
+    """The same requests, ignoring ``time`` (it depends on the unknown epoch offset)."""
+    ra = _requests(a)
+    return ra is not None and ra == _requests(b)
+
+
+def replay(
+    records: Iterable[Record],
+    settings: EngineSettings | None = None,
+    *,
+    epoch_offset: float | None = None,
+    strict: bool = True,
+) -> Iterator[Event]:
+    """The events a fresh engine gives for ``records``, as the live run gave them.
+
+    A generator over a :class:`Replayer`. Settings, epoch offset and frame
+    bound come from the capture's ``engine`` record unless given; without
+    one, the defaults (and ``tx`` compared without the request time).
+
+    Raises:
+        ReplayDivergence: (strict, the default) at the first divergence.
+    """
+    replayer = Replayer(settings, epoch_offset=epoch_offset, strict=strict)
+    for record in records:
+        yield from replayer.feed(record)
