@@ -247,6 +247,9 @@ class Engine:
         # A metadata request that may wait for the cfgs (periodic refresh, after
         # a reset): data resumes first, the new sensor set is learnt after.
         self._want_refresh = False
+        # A STOP_CALIBRATION to send before anything else (see _board_reset).
+        self._want_stop = False
+        self._start_sent_at: float | None = None
         self._cfg_queue: OrderedDict[SensorKey, None] = OrderedDict()
         self._commands: deque[_Command] = deque()
         self._last_send: float = -math.inf
@@ -588,6 +591,10 @@ class Engine:
             self._cancel_cfg(sensor)
             self._sensor_fire(sensor, "announce_failed", now, "board reports init_failed")
             return
+        if sensor.fail_reason is _FailReason.INIT_FAILED:
+            # The board no longer reports the failure (it was re-initialised,
+            # or a calibration command moved it out of FAILED, §4.2).
+            sensor.fail_reason = None
         if sensor.state in (S.LOST, S.FAILED):
             # Back after a loss, or announced healthy after init_failed or
             # unanswered cfgs: a fresh start for this sensor.
@@ -630,8 +637,14 @@ class Engine:
         sensor.last_tick = tick
         sensor.last_sample_at = now
         sensor.samples += 1
-        if state in (S.CONFIGURING, S.STALE, S.FAILED) and not (
-            sensor.cfg_pending and sensor.cfg_required
+        # A sample proves a cfg worked, unless ours has not left yet (the board
+        # runs an old or default rate), or the board itself reported this
+        # sensor's init failed (after STOP_CALIBRATION it streams empty
+        # sub-messages for it, §4.2, §4.8).
+        if (
+            state in (S.CONFIGURING, S.STALE, S.FAILED)
+            and not (sensor.cfg_pending and sensor.cfg_required)
+            and sensor.fail_reason is not _FailReason.INIT_FAILED
         ):
             sensor.cfg_attempts = 0
             sensor.retry_at = None
@@ -651,6 +664,15 @@ class Engine:
         self._events.append(BoardReset(now, cause, last_tick, new_tick))
         _log.warning("board_reset", cause=cause.value, last_tick=last_tick, new_tick=new_tick)
         self._commands.clear()  # calibration steps are meaningless after a reset
+        if (
+            self._start_sent_at is not None
+            and now - self._start_sent_at <= self.settings.solicit_window
+        ):
+            # A START_x left around the reset: the rebooted board may have
+            # processed it and stopped every other sensor, ignoring our cfgs
+            # until a STOP. Send one first, so that the board's state is known.
+            self._want_stop = True
+        self._start_sent_at = None
         self._reconfigure_all(now, f"board reset ({cause.value})", None)
         self._host_fire("board_reset", now, f"board reset ({cause.value})")
         # Ask what the rebooted board has (sensors may have failed or
@@ -668,8 +690,8 @@ class Engine:
             sensor.period_ms = period_ms or sensor.settings.period_ms
             if sensor.state in (S.DISABLED, S.LOST):
                 continue
-            if sensor.fail_reason is _FailReason.INIT_FAILED:
-                continue
+            if sensor.state is S.FAILED and sensor.fail_reason is _FailReason.INIT_FAILED:
+                continue  # never configured; a healthy announcement clears it
             sensor.cfg_attempts = 0
             sensor.retry_at = None
             sensor.fail_reason = None
@@ -816,7 +838,13 @@ class Engine:
     # ------------------------------------------------------------------ internals: sending
 
     def _has_work(self) -> bool:
-        return bool(self._want_metadata or self._cfg_queue or self._want_refresh or self._commands)
+        return bool(
+            self._want_stop
+            or self._want_metadata
+            or self._cfg_queue
+            or self._want_refresh
+            or self._commands
+        )
 
     def _queue_cfg(self, sensor: _Sensor) -> None:
         sensor.cfg_pending = True
@@ -829,6 +857,7 @@ class Engine:
     def _clear_schedule(self) -> None:
         self._want_metadata = False
         self._want_refresh = False
+        self._want_stop = False
         self._cfg_queue.clear()
         self._commands.clear()
         for s in self._sensors.values():
@@ -849,7 +878,13 @@ class Engine:
         if self._out or now - self._last_send < self.settings.min_send_interval:
             return
         while self._has_work():
-            if self._want_metadata or (self._want_refresh and not self._cfg_queue):
+            if self._want_stop:
+                self._want_stop = False
+                req = SensorRequest(time=0, calibration_type="STOP_CALIBRATION")
+                if self._send(req, "calibration STOP_CALIBRATION (after a reset)", now):
+                    self._after_command(req, now)
+                    return
+            elif self._want_metadata or (self._want_refresh and not self._cfg_queue):
                 self._want_metadata = self._want_refresh = False
                 req = SensorRequest(time=0, request_metadata=True)
                 if self._send(req, "request_metadata", now):
@@ -921,6 +956,7 @@ class Engine:
         # Every calibration command is answered by a full metadata burst.
         self._solicited_until = now + self.settings.solicit_window
         target = _START_TARGETS.get(ctype)
+        self._start_sent_at = now if target is not None else None
         if target is not None:
             self._host_fire("start_calibration", now, CalibrationType.Name(ctype))
             for s in self._sensors.values():

@@ -103,11 +103,22 @@ HOST_TRANSITIONS: Final[list[dict[str, Any]]] = [
     # A reboot noticed while still discovering changes nothing: cfgs follow anyway.
     {"trigger": "board_reset", "source": H.DISCOVERY, "dest": None},
     # START_x_CALIBRATION left: the board stops every other sensor.
-    {"trigger": "start_calibration", "source": [H.CONFIGURING, H.STREAMING], "dest": H.CALIBRATING},
-    # Further calibration steps while calibrating.
+    {
+        "trigger": "start_calibration",
+        "source": [H.DISCOVERY, H.CONFIGURING, H.STREAMING],
+        "dest": H.CALIBRATING,
+    },
+    # Another START while calibrating (a different target, or the same again).
     {"trigger": "start_calibration", "source": H.CALIBRATING, "dest": None},
     # STOP_CALIBRATION left: the board set everything to 10 Hz; cfgs are re-sent.
     {"trigger": "stop_calibration", "source": H.CALIBRATING, "dest": H.CONFIGURING},
+    # A STOP with no calibration running (or one a reset already ended) still
+    # forces 10 Hz on every sensor: the cfgs are re-sent, the state says so.
+    {
+        "trigger": "stop_calibration",
+        "source": [H.DISCOVERY, H.CONFIGURING, H.STREAMING],
+        "dest": None,
+    },
     # ENTER_BOOTLOADER_MODE left: never send anything again.
     {"trigger": "enter_bootloader", "source": _TALKING, "dest": H.BOOTLOADER},
 ]
