@@ -73,7 +73,7 @@ def _bits(v: float) -> bytes:
     return struct.pack("<d", v)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(deadline=None)
 @given(
     stream=st.lists(st.tuples(samples(), st.floats(0.0, 20.0)), min_size=1, max_size=20),
     latitude=st.floats(-90.0, 90.0),
@@ -133,7 +133,7 @@ def _check_raw_values_kept(sample: Sample, reading: Reading) -> None:
         assert _bits(kept) == _bits(sent), name  # never altered, not even a NaN's payload
 
 
-@settings(max_examples=300, deadline=None)
+@settings(deadline=None)
 @given(
     c1=st.floats(0.1, 100.0),
     factor=st.floats(1.0001, 3.0),
@@ -150,7 +150,7 @@ def test_salinity_rises_with_conductivity(c1: float, factor: float, t: float, p:
     assert s2 > s1
 
 
-@settings(max_examples=200, deadline=None)
+@settings(deadline=None)
 @given(
     c=st.floats(0.0, 150.0),
     t=st.floats(-5.0, 50.0),

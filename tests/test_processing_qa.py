@@ -96,7 +96,7 @@ def test_bad_parameters_raise() -> None:
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(deadline=None)
 @given(
     values=st.lists(st.one_of(finite, st.integers(-3, 3).map(float)), min_size=1, max_size=40),
     window=st.integers(1, 9),

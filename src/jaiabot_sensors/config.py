@@ -1,0 +1,404 @@
+"""The configuration file: one TOML file, every key optional.
+
+:func:`load_config` reads it into a frozen :class:`Config` holding the
+engine's :class:`~jaiabot_sensors.settings.EngineSettings` and the
+pipeline's :class:`~jaiabot_sensors.processing.ProcessingSettings`. With no
+file the defaults apply, and they work. A file that is not valid TOML, has an
+unknown key, or a value of the wrong type or out of range raises
+:class:`ConfigError`, which names the key and says what was expected.
+
+Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
+
+    [link]                          # the link; EngineSettings
+    min_send_interval = 1.1         # s between frames to the board (>= 1, §4.4)
+    discovery_backoff = [1.0, 30.0] # s: first and longest metadata retry interval
+    discovery_quiet = 0.5           # s after the last announcement: discovery over
+    silence_timeout = 5.0           # s without a valid frame: back to discovery
+    solicit_window = 4.0            # s after a request in which announcements answer it
+    reset_tolerance = 2.0           # s the board's estimated boot time may move
+    metadata_refresh_interval = 60.0  # s between metadata requests once streaming; 0 off
+    max_queued_requests = 30        # bound on the outgoing command queue
+    avoid_zero_crc_lsb = true       # nudge `time` for old boards' decoder (§6.2 #1)
+
+    [sensor_defaults]               # SensorSettings of every sensor not listed below
+    enabled = true
+    sample_rate = 10                # integer Hz, 1..100 (§4.3, §6.2 #9)
+    first_sample_timeout = 3.0      # s after a cfg before it is re-sent
+    max_cfg_attempts = 4            # unanswered cfgs before the sensor is failed
+    failed_retry_interval = 60.0    # s between retries of a failed sensor
+    stale_periods = 5.0             # missed periods before a sensor is stale
+    min_stale_timeout = 1.0         # s, floor of the stale timeout
+
+    [sensors."TURNER__C_FLUOR/2"]   # one table per sensor: Sensor enum name[/instance]
+    enabled = true                  # any [sensor_defaults] key, plus for C-FLUOR:
+    analyte_name = "rhodamine"      #   the published analyte name (<= 31 bytes)
+    [sensors."TURNER__C_FLUOR/2".fluorometer]   # and the coefficients sent in its cfg
+    offset = 0.0
+    coefficient = 1.0
+    serial_number = 0
+
+    [processing]                    # ProcessingSettings
+    temperature_sources = ["TSYS01__SENSOR", "ATLAS_SCIENTIFIC__OEM_PH",
+                           "ATLAS_SCIENTIFIC__OEM_DO", "BLUE_ROBOTICS__BAR30"]
+    pressure_source = "BLUE_ROBOTICS__BAR30"
+    salinity_source = "ATLAS_SCIENTIFIC__OEM_EC"
+    latitude = 45.0                 # °N, for depth and absolute salinity
+    longitude = -30.0               # °E
+    stale_age = 5.0                 # s: an older input reading is not used
+    barometric_pressure = 1013.25   # hPa, for DO solubility
+    # assumed_salinity = 0.0        # PSU for DO when no EC salinity; unset: none
+    hampel_window = 7
+    hampel_threshold = 3.0
+    [processing.ranges.TSYS01__SENSOR]   # range check overrides, per sensor type
+    temperature = [-2.0, 35.0]      # [low, high], or false for no range check
+
+The second fluorometer is off unless its own ``[sensors."TURNER__C_FLUOR/2"]``
+table says ``enabled = true``: the board always announces both channels, and
+an unconnected one reads a valid 0 V (§6.2 #20). ``[sensor_defaults]`` does not
+switch it on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.settings import (
+    EngineSettings,
+    FluorometerCoefficients,
+    SensorKey,
+    SensorSettings,
+)
+
+__all__ = ["Config", "ConfigError", "load_config", "parse_config"]
+
+_C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
+
+#: ``analyte_name`` is published in ``TurnerCFluor.analyte_name``, nanopb
+#: max_size 32 including the terminating NUL (§1.4, §1.5).
+MAX_ANALYTE_BYTES = 31
+
+_UNSET = object()
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used.
+
+    Attributes:
+        key: the dotted key (``"sensors.TSYS01__SENSOR.sample_rate"``), or
+            ``""`` for the file as a whole.
+        expected: what would have been accepted.
+        got: the value found (absent for an unreadable file).
+        path: the file, when there is one.
+    """
+
+    def __init__(
+        self,
+        key: str,
+        expected: str,
+        got: object = _UNSET,
+        *,
+        path: Path | None = None,
+        reason: str | None = None,
+    ) -> None:
+        self.key = key
+        self.expected = expected
+        self.got = None if got is _UNSET else got
+        self.path = path
+        self.reason = reason
+        where = f"{path}: " if path is not None else ""
+        what = f"{key}: " if key else ""
+        if reason is not None:
+            # A check of the settings themselves refused the value; its
+            # message already says what was expected and what was found.
+            text = reason
+        else:
+            text = f"expected {expected}" + ("" if got is _UNSET else f", got {got!r}")
+        super().__init__(f"{where}{what}{text}")
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """Everything the configuration file sets.
+
+    Attributes:
+        engine: the protocol engine's settings.
+        processing: the processing pipeline's settings.
+        source: the file it was read from, or None for the defaults.
+    """
+
+    engine: EngineSettings = field(default_factory=EngineSettings)
+    processing: ProcessingSettings = field(default_factory=ProcessingSettings)
+    source: Path | None = None
+
+
+def load_config(path: Path | None) -> Config:
+    """Read the configuration file; the defaults if ``path`` is None.
+
+    Raises:
+        ConfigError: the file cannot be read, is not TOML, or a key is
+            unknown or has a bad value (the error names the key).
+    """
+    if path is None:
+        return Config()
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError("", "a readable UTF-8 TOML file", str(exc), path=path) from None
+    return parse_config(text, source=path)
+
+
+def parse_config(text: str, *, source: Path | None = None) -> Config:
+    """Parse configuration TOML text (see the module docstring for the schema).
+
+    Raises:
+        ConfigError: as :func:`load_config`.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("", "valid TOML", str(exc), path=source) from None
+    try:
+        return _config(data, source)
+    except ConfigError as exc:
+        if exc.path is None and source is not None:
+            raise ConfigError(
+                exc.key, exc.expected, _got(exc), path=source, reason=exc.reason
+            ) from None
+        raise
+
+
+def _got(exc: ConfigError) -> object:
+    return _UNSET if exc.got is None and exc.reason is None else exc.got
+
+
+# --------------------------------------------------------------------------- building
+
+
+def _config(data: Mapping[str, Any], source: Path | None) -> Config:
+    _only(data, "", ("link", "sensor_defaults", "sensors", "processing"))
+    base = EngineSettings()
+
+    defaults = base.default_sensor
+    if "sensor_defaults" in data:
+        table = _table(data, "sensor_defaults")
+        defaults = _build(SensorSettings, "sensor_defaults", table, _sensor_fields(), defaults)
+
+    # A sensor's table starts from what the engine would use without it:
+    # [sensor_defaults], except that the second fluorometer stays off unless
+    # its own table switches it on (EngineSettings.for_sensor, §6.2 #20).
+    unlisted = dataclasses.replace(base, default_sensor=defaults)
+    sensors: dict[SensorKey, SensorSettings] = {}
+    analytes: dict[int, str] = {}
+    for name, raw_table in _table(data, "sensors").items():
+        where = f"sensors.{_quote(name)}"
+        key = _sensor_key(name, where, name)
+        if not isinstance(raw_table, dict):
+            raise ConfigError(where, "a table", raw_table)
+        table = dict(raw_table)
+        coefficients = None
+        if key.sensor == _C_FLUOR:
+            if "analyte_name" in table:
+                name_key = f"{where}.analyte_name"
+                analytes[key.instance] = _analyte(name_key, table.pop("analyte_name"))
+            if "fluorometer" in table:
+                coefficients = _coefficients(f"{where}.fluorometer", table.pop("fluorometer"))
+        start = unlisted.for_sensor(key)
+        built = _build(SensorSettings, where, table, _sensor_fields(), start)
+        if coefficients is not None:
+            built = _replace(SensorSettings, where, built, fluorometer=coefficients)
+        sensors[key] = built
+
+    link_fields = _engine_fields()
+    link = _table(data, "link") if "link" in data else {}
+    engine = _build(EngineSettings, "link", link, link_fields, base)
+    engine = _replace(EngineSettings, "link", engine, sensors=sensors, default_sensor=defaults)
+
+    processing = _processing(_table(data, "processing"), analytes)
+    return Config(engine=engine, processing=processing, source=source)
+
+
+def _processing(table: Mapping[str, Any], analytes: dict[int, str]) -> ProcessingSettings:
+    table = dict(table)
+    ranges: dict[tuple[int, str], tuple[float, float] | None] = {}
+    if "ranges" in table:
+        raw = table.pop("ranges")
+        if not isinstance(raw, dict):
+            raise ConfigError("processing.ranges", "a table of sensor tables", raw)
+        for name, limits in raw.items():
+            where = f"processing.ranges.{_quote(name)}"
+            sensor = _sensor_key(name, "processing.ranges", name).sensor
+            if not isinstance(limits, dict):
+                raise ConfigError(where, "a table of field = [low, high] or false", limits)
+            ranges.update(_ranges(where, sensor, limits))
+    fields = {
+        f: t
+        for f, t in _hints(ProcessingSettings).items()
+        if f not in ("ranges", "analyte_names", "_checks")
+    }
+    base = ProcessingSettings(analyte_names=analytes, ranges=ranges)
+    return _build(ProcessingSettings, "processing", table, fields, base)
+
+
+def _ranges(
+    where: str, sensor: int, limits: Mapping[str, Any]
+) -> dict[tuple[int, str], tuple[float, float] | None]:
+    from jaiabot_sensors.processing import DRIVERS
+
+    driver = DRIVERS.get(sensor)
+    checked = driver.reading_type.CHECKED if driver is not None else ()
+    out: dict[tuple[int, str], tuple[float, float] | None] = {}
+    for name, value in limits.items():
+        key = f"{where}.{name}"
+        if name not in checked:
+            raise ConfigError(key, f"one of the checked quantities {', '.join(checked)}", name)
+        if value is False:
+            out[sensor, name] = None
+            continue
+        lo, hi = _coerce(value, tuple[float, float], key)
+        if lo > hi:
+            raise ConfigError(key, "[low, high] with low <= high", value)
+        out[sensor, name] = (lo, hi)
+    return out
+
+
+def _coefficients(where: str, table: object) -> FluorometerCoefficients:
+    if not isinstance(table, dict):
+        raise ConfigError(where, "a table with offset, coefficient, serial_number", table)
+    fields = _hints(FluorometerCoefficients)
+    return _build(FluorometerCoefficients, where, table, fields, FluorometerCoefficients())
+
+
+def _analyte(where: str, value: object) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(where, "a string", value)
+    if len(value.encode("utf-8")) > MAX_ANALYTE_BYTES:
+        raise ConfigError(where, f"at most {MAX_ANALYTE_BYTES} UTF-8 bytes", value)
+    return value
+
+
+# --------------------------------------------------------------------------- helpers
+
+_T = typing.TypeVar("_T")
+
+
+def _build(
+    cls: type[_T], where: str, table: Mapping[str, Any], fields: Mapping[str, Any], start: _T
+) -> _T:
+    """``start`` with the keys of ``table`` (each of ``fields``, coerced to its type)."""
+    _only(table, where, tuple(fields))
+    changes = {
+        name: _coerce(value, fields[name], f"{where}.{name}") for name, value in table.items()
+    }
+    return _replace(cls, where, start, **changes)
+
+
+def _replace(cls: type[_T], where: str, obj: _T, **changes: Any) -> _T:
+    try:
+        return dataclasses.replace(obj, **changes)  # type: ignore[type-var]
+    except (TypeError, ValueError) as exc:
+        error = exc
+    # The settings' own checks failed (a range, a combination): name the key
+    # whose value alone is refused, else the table.
+    for name, value in changes.items():
+        try:
+            dataclasses.replace(obj, **{name: value})  # type: ignore[type-var]
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{where}.{name}", str(exc), value, reason=str(exc)) from None
+    raise ConfigError(where, "a valid combination", reason=str(error)) from None
+
+
+def _coerce(value: Any, hint: Any, key: str) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(key, "true or false", value)
+    if hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise ConfigError(key, "an integer", value)
+    if hint is float:
+        if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
+            return float(value)
+        raise ConfigError(key, "a finite number", value)
+    if hint is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(key, "a string", value)
+    if hint is SensorKey:
+        return _sensor_key(value, key, value)
+    if origin in (typing.Union, types.UnionType):
+        # TOML has no null: an optional key is simply left out.
+        (inner,) = (a for a in args if a is not type(None))
+        return _coerce(value, inner, key)
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(key, "an array", value)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(key, f"an array of {len(args)} values", value)
+        return tuple(
+            _coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))
+        )
+    raise TypeError(f"config: no rule for {hint!r} ({key})")  # pragma: no cover - our bug
+
+
+def _sensor_key(text: object, key: str, shown: object) -> SensorKey:
+    expected = 'a sensor name such as "TSYS01__SENSOR" or "TURNER__C_FLUOR/2"'
+    if not isinstance(text, str):
+        raise ConfigError(key, expected, shown)
+    try:
+        parsed = SensorKey.parse(text)
+    except ValueError:
+        raise ConfigError(key, expected, shown) from None
+    if parsed.sensor == Sensor.Value("NONE"):
+        raise ConfigError(key, expected, shown)
+    if parsed.instance != 1 and parsed.sensor != _C_FLUOR:
+        raise ConfigError(key, "instance 1 (only the C-FLUOR has two)", shown)
+    return parsed
+
+
+def _table(data: Mapping[str, Any], name: str) -> dict[str, Any]:
+    table = data.get(name, {})
+    if not isinstance(table, dict):
+        raise ConfigError(name, "a table", table)
+    return table
+
+
+def _only(table: Mapping[str, Any], where: str, allowed: tuple[str, ...]) -> None:
+    for name in table:
+        if name not in allowed:
+            key = f"{where}.{_quote(name)}" if where else _quote(name)
+            raise ConfigError(key, f"one of the keys {', '.join(allowed)} (unknown key)")
+
+
+def _quote(name: str) -> str:
+    bare = name.replace("_", "").replace("-", "").isalnum()
+    return name if bare else f'"{name}"'
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls) if f.init}
+
+
+def _sensor_fields() -> dict[str, Any]:
+    return {k: v for k, v in _hints(SensorSettings).items() if k != "fluorometer"}
+
+
+def _engine_fields() -> dict[str, Any]:
+    return {
+        k: v for k, v in _hints(EngineSettings).items() if k not in ("sensors", "default_sensor")
+    }

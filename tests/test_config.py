@@ -1,0 +1,306 @@
+"""The TOML configuration: defaults, every key, and errors that name the key."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from jaiabot_sensors import config as config_module
+from jaiabot_sensors.config import Config, ConfigError, load_config, parse_config
+from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing import ProcessingSettings
+from jaiabot_sensors.settings import (
+    EngineSettings,
+    FluorometerCoefficients,
+    SensorKey,
+    SensorSettings,
+)
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "jaiabot-sensors.toml"
+CF2 = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 2)
+CF1 = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 1)
+TSYS = SensorKey(Sensor.Value("TSYS01__SENSOR"))
+
+
+def _error(text: str) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        parse_config(text)
+    return info.value
+
+
+def test_no_file_gives_working_defaults() -> None:
+    c = load_config(None)
+    assert c == Config()
+    assert c.engine == EngineSettings()
+    assert c.processing == ProcessingSettings()
+    assert not c.engine.for_sensor(CF2).enabled  # §6.2 #20
+    assert c.engine.for_sensor(CF1).enabled
+
+
+def test_empty_file_equals_the_defaults(tmp_path: Path) -> None:
+    f = tmp_path / "c.toml"
+    f.write_text("")
+    c = load_config(f)
+    assert (c.engine, c.processing, c.source) == (EngineSettings(), ProcessingSettings(), f)
+
+
+def test_example_file_loads_and_shows_every_key() -> None:
+    c = load_config(EXAMPLE)
+    assert c.processing.latitude == 41.52
+    assert c.processing.analyte_names == {1: "chlorophyll", 2: "rhodamine"}
+    assert not c.engine.for_sensor(CF2).enabled
+    assert c.engine.for_sensor(CF1).fluorometer == FluorometerCoefficients()
+    text = EXAMPLE.read_text()
+    doc = config_module.__doc__ or ""
+    names = [f.name for cls in (EngineSettings, SensorSettings) for f in dataclasses.fields(cls)]
+    names += [f.name for f in dataclasses.fields(ProcessingSettings) if f.init]
+    names += [f.name for f in dataclasses.fields(FluorometerCoefficients)]
+    skip = {"sensors", "default_sensor", "fluorometer", "analyte_names", "ranges"}
+    for name in names:
+        if name not in skip:
+            assert re.search(rf"^#? ?{name} = ", text, re.M), f"{name} missing in the example"
+            assert f"{name} = " in doc, f"{name} missing in the schema docstring"
+
+
+def test_every_key_is_applied() -> None:
+    c = parse_config(
+        """
+        [link]
+        min_send_interval = 2
+        discovery_backoff = [2.0, 60]
+        max_queued_requests = 10
+        avoid_zero_crc_lsb = false
+
+        [sensor_defaults]
+        sample_rate = 5
+        stale_periods = 3.0
+
+        [sensors.TSYS01__SENSOR]
+        sample_rate = 2
+
+        [sensors."TURNER__C_FLUOR/2"]
+        enabled = true
+        analyte_name = "rhodamine"
+        [sensors."TURNER__C_FLUOR/2".fluorometer]
+        offset = 0.125
+        coefficient = 12.5
+        serial_number = 1234
+
+        [processing]
+        temperature_sources = ["ATLAS_SCIENTIFIC__OEM_DO", "AML__SENSOR"]
+        latitude = -33.9
+        longitude = 151.2
+        stale_age = 2.5
+        barometric_pressure = 990
+        assumed_salinity = 0
+        hampel_window = 9
+        hampel_threshold = 4
+
+        [processing.ranges.ATLAS_SCIENTIFIC__OEM_PH]
+        temperature = [0, 30]
+        ph = false
+        """
+    )
+    e, p = c.engine, c.processing
+    assert (e.min_send_interval, e.discovery_backoff, e.max_queued_requests) == (
+        2.0,
+        (2.0, 60.0),
+        10,
+    )
+    assert e.avoid_zero_crc_lsb is False
+    assert (e.default_sensor.sample_rate, e.default_sensor.stale_periods) == (5, 3.0)
+    assert e.for_sensor(TSYS).sample_rate == 2
+    assert e.for_sensor(TSYS).stale_periods == 3.0  # from [sensor_defaults]
+    cf2 = e.for_sensor(CF2)
+    assert (cf2.enabled, cf2.sample_rate) == (True, 5)
+    assert cf2.fluorometer == FluorometerCoefficients(0.125, 12.5, 1234)
+    assert p.analyte_names == {2: "rhodamine"}
+    assert p.temperature_sources == (
+        SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO")),
+        SensorKey(Sensor.Value("AML__SENSOR")),
+    )
+    assert (p.latitude, p.longitude, p.stale_age) == (-33.9, 151.2, 2.5)
+    assert (p.barometric_pressure, p.assumed_salinity) == (990.0, 0.0)
+    assert (p.hampel_window, p.hampel_threshold) == (9, 4.0)
+    ph = Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH")
+    assert p.ranges == {(ph, "temperature"): (0.0, 30.0), (ph, "ph"): None}
+
+
+def test_sensor_defaults_do_not_switch_the_second_fluorometer_on() -> None:
+    c = parse_config("[sensor_defaults]\nenabled = true\nsample_rate = 4\n")
+    assert not c.engine.for_sensor(CF2).enabled
+    c = parse_config('[sensors."TURNER__C_FLUOR/2"]\nanalyte_name = "x"\n')
+    assert not c.engine.for_sensor(CF2).enabled
+    assert c.engine.for_sensor(CF2).sample_rate == 10
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "expected"),
+    [
+        ("colour = 1", "colour", "unknown key"),
+        ("[link]\nspeed = 1", "link.speed", "unknown key"),
+        ("[link]\nmin_send_interval = 0.5", "link.min_send_interval", "overruns"),
+        ("[link]\nmin_send_interval = 'fast'", "link.min_send_interval", "a finite number"),
+        ("[link]\ndiscovery_backoff = [1]", "link.discovery_backoff", "an array of 2"),
+        ("[link]\ndiscovery_backoff = [1, 'x']", "link.discovery_backoff[1]", "a finite number"),
+        ("[link]\navoid_zero_crc_lsb = 1", "link.avoid_zero_crc_lsb", "true or false"),
+        ("[sensor_defaults]\nsample_rate = 0", "sensor_defaults.sample_rate", "1..100"),
+        ("[sensor_defaults]\nsample_rate = 2.5", "sensor_defaults.sample_rate", "an integer"),
+        ("[sensor_defaults]\nsample_rate = true", "sensor_defaults.sample_rate", "an integer"),
+        ("[sensors.NOPE]", "sensors.NOPE", "a sensor name"),
+        ("[sensors.NONE]", "sensors.NONE", "a sensor name"),
+        (
+            '[sensors."ATLAS_SCIENTIFIC__OEM_EC/2"]',
+            'sensors."ATLAS_SCIENTIFIC__OEM_EC/2"',
+            "instance 1",
+        ),
+        ('[sensors."TURNER__C_FLUOR/3"]', 'sensors."TURNER__C_FLUOR/3"', "a sensor name"),
+        ("sensors = 3", "sensors", "a table"),
+        (
+            "[sensors.TSYS01__SENSOR]\nanalyte_name = 'x'",
+            "sensors.TSYS01__SENSOR.analyte_name",
+            "unknown key",
+        ),
+        (
+            "[sensors.TSYS01__SENSOR.fluorometer]\noffset = 1",
+            "sensors.TSYS01__SENSOR.fluorometer",
+            "unknown key",
+        ),
+        (
+            "[sensors.TURNER__C_FLUOR]\nanalyte_name = 5",
+            "sensors.TURNER__C_FLUOR.analyte_name",
+            "a string",
+        ),
+        (
+            f"[sensors.TURNER__C_FLUOR]\nanalyte_name = '{'x' * 32}'",
+            "sensors.TURNER__C_FLUOR.analyte_name",
+            "31 UTF-8 bytes",
+        ),
+        (
+            "[sensors.TURNER__C_FLUOR.fluorometer]\ngain = 1",
+            "sensors.TURNER__C_FLUOR.fluorometer.gain",
+            "unknown key",
+        ),
+        (
+            "[sensors.TURNER__C_FLUOR.fluorometer]\noffset = nan",
+            "sensors.TURNER__C_FLUOR.fluorometer.offset",
+            "a finite number",
+        ),
+        (
+            "[sensors.TURNER__C_FLUOR.fluorometer]\nserial_number = 1.5",
+            "sensors.TURNER__C_FLUOR.fluorometer.serial_number",
+            "an integer",
+        ),
+        ("[processing]\nlatitude = 91", "processing.latitude", "-90..90"),
+        ("[processing]\nlatitude = inf", "processing.latitude", "a finite number"),
+        (
+            "[processing]\ntemperature_sources = 'TSYS01__SENSOR'",
+            "processing.temperature_sources",
+            "an array",
+        ),
+        (
+            "[processing]\ntemperature_sources = ['X']",
+            "processing.temperature_sources[0]",
+            "a sensor name",
+        ),
+        (
+            "[processing]\ntemperature_sources = ['ATLAS_SCIENTIFIC__OEM_EC']",
+            "processing.temperature_sources",
+            "no water temperature",
+        ),
+        ("[processing]\nassumed_salinity = 50", "processing.assumed_salinity", "0..42"),
+        ("[processing]\nhampel_window = 0", "processing.hampel_window", ">= 1"),
+        ("[processing]\nanalyte_names = {}", "processing.analyte_names", "unknown key"),
+        (
+            "[processing.ranges.TSYS01__SENSOR]\nph = [0, 14]",
+            "processing.ranges.TSYS01__SENSOR.ph",
+            "checked quantities",
+        ),
+        (
+            "[processing.ranges.TSYS01__SENSOR]\ntemperature = [5, 1]",
+            "processing.ranges.TSYS01__SENSOR.temperature",
+            "low <= high",
+        ),
+        (
+            "[processing.ranges.TSYS01__SENSOR]\ntemperature = true",
+            "processing.ranges.TSYS01__SENSOR.temperature",
+            "an array",
+        ),
+        ("[processing.ranges]\nTSYS01__SENSOR = 1", "processing.ranges.TSYS01__SENSOR", "a table"),
+    ],
+)
+def test_errors_name_the_key(text: str, key: str, expected: str) -> None:
+    err = _error(text)
+    assert err.key == key
+    assert expected in str(err)
+    assert str(err).startswith(f"{key}: ")
+
+
+def test_not_toml() -> None:
+    err = _error("[link\nx = ")
+    assert err.key == ""
+    assert "valid TOML" in str(err)
+    assert "line 1" in str(err)  # tomllib says where
+
+
+def test_file_errors_name_the_file(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text("[processing]\nlatitude = 'north'\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(f)
+    assert info.value.path == f
+    assert str(info.value).startswith(f"{f}: processing.latitude: expected a finite number")
+    with pytest.raises(ConfigError, match="readable"):
+        load_config(tmp_path / "missing.toml")
+
+
+toml_values = st.recursive(
+    st.one_of(
+        st.booleans(),
+        st.integers(-(2**63), 2**63 - 1),
+        st.floats(),
+        st.text(max_size=40),
+        st.sampled_from(["TSYS01__SENSOR", "TURNER__C_FLUOR/2", "BLUE_ROBOTICS__BAR30"]),
+    ),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=3)
+    ),
+    max_leaves=8,
+)
+
+known = {
+    "link": list(config_module._engine_fields()),
+    "sensor_defaults": list(config_module._sensor_fields()),
+    "processing": [*ProcessingSettings.__dataclass_fields__, "ranges"],
+}
+
+
+@st.composite
+def documents(draw: st.DrawFn) -> dict[str, Any]:
+    doc: dict[str, Any] = {}
+    for table, keys in known.items():
+        if draw(st.booleans()):
+            doc[table] = draw(st.dictionaries(st.sampled_from(keys), toml_values, max_size=4))
+    if draw(st.booleans()):
+        sensor_names = st.sampled_from(["TSYS01__SENSOR", "TURNER__C_FLUOR/2", "X", "AML__SENSOR"])
+        sensor_keys = st.sampled_from([*known["sensor_defaults"], "fluorometer", "analyte_name"])
+        tables = st.dictionaries(sensor_keys, toml_values, max_size=3)
+        doc["sensors"] = draw(st.dictionaries(sensor_names, tables, max_size=3))
+    return doc
+
+
+@settings(deadline=None)
+@given(doc=documents())
+def test_any_document_gives_a_config_or_a_config_error(doc: dict[str, Any]) -> None:
+    try:
+        c = config_module._config(doc, None)
+    except ConfigError:
+        return  # any other exception fails the test
+    assert isinstance(c.engine, EngineSettings)
+    assert isinstance(c.processing, ProcessingSettings)
