@@ -1,0 +1,181 @@
+"""The runtime over a real pty against the simulated board (pyserial end to end)."""
+
+from __future__ import annotations
+
+import json
+import queue
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from jaiabot_sensors.dryrun import run_dry
+from jaiabot_sensors.engine import CommandRefused
+from jaiabot_sensors.events import BoardReset, HostState, Sample
+from jaiabot_sensors.messages import CalibrationType, Sensor
+from jaiabot_sensors.runtime import LinkFailure, SensorLink
+from jaiabot_sensors.settings import SensorKey
+from jaiabot_sensors.sim import FaultConfig, PtyBoard, SimConfig, SimulatedBoard
+
+pytestmark = pytest.mark.pty
+
+EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
+BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
+SMALL = SimConfig(profile="p3", sensors=(EC, BAR30))
+
+
+@pytest.fixture
+def board(tmp_path: Path) -> Iterator[PtyBoard]:
+    with PtyBoard(
+        SimulatedBoard(SMALL, now=time.monotonic()), symlink=tmp_path / "bio-payload"
+    ) as b:
+        yield b
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+def drain(link: SensorLink) -> list[Any]:
+    items = []
+    try:
+        while True:
+            items.append(link.get(timeout=0))
+    except queue.Empty:
+        return items
+
+
+def test_dry_run_against_the_simulated_board_passes(board: PtyBoard) -> None:
+    with SensorLink(str(board.symlink)) as link:
+        report = run_dry(link, timeout=15, settle=1.5)
+    assert report.passed, report.reason
+    assert {(s.sensor, s.instance) for s in report.sensors if s.enabled} == {
+        ("ATLAS_SCIENTIFIC__OEM_EC", 1),
+        ("BLUE_ROBOTICS__BAR30", 1),
+    }
+    assert report.board_version == 5
+    assert report.frame_errors == {}
+
+
+def test_unplug_and_replug_resume_streaming(board: PtyBoard) -> None:
+    with SensorLink(str(board.symlink), reconnect_backoff=(0.1, 0.5)) as link:
+        assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
+        board.unplug(1.0)
+        assert wait_for(lambda: link.host_state is not HostState.STREAMING, 3)
+        assert wait_for(lambda: link.host_state is HostState.STREAMING, 20)
+        h = link.health()
+    assert h.reconnects == 1
+    assert h.engine.connections == 2
+    assert all(s.state.value == "streaming" for s in h.engine.sensors if s.enabled)
+
+
+def test_reset_is_detected_and_recovered(board: PtyBoard) -> None:
+    with SensorLink(str(board.symlink)) as link:
+        assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
+        drain(link)
+        board.reset()
+        seen: list[Any] = []
+
+        def recovered() -> bool:
+            seen.extend(drain(link))
+            return any(isinstance(i, BoardReset) for i in seen) and (
+                link.host_state is HostState.STREAMING
+            )
+
+        assert wait_for(recovered, 15)
+        samples = [i for i in seen if isinstance(i, Sample)]
+    assert samples, "no data after the reset"
+    assert link.health().engine.resets == 1
+
+
+def test_faults_on_the_line_do_not_stop_the_link(tmp_path: Path) -> None:
+    faults = FaultConfig(corrupt=0.05, garbage_text=0.05, duplicate=0.02)
+    with (
+        PtyBoard(SimulatedBoard(SMALL, faults, now=time.monotonic())) as board,
+        SensorLink(board.path) as link,
+    ):
+        assert wait_for(lambda: link.host_state is HostState.STREAMING, 20)
+        time.sleep(2.0)
+        h = link.health()
+    assert h.engine.frame_errors_total > 0
+    assert h.reconnects == 0  # a bad frame never closes the port
+
+
+def test_a_slow_consumer_is_counted_never_blocks(board: PtyBoard) -> None:
+    with SensorLink(str(board.symlink), queue_size=5) as link:
+        assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
+        time.sleep(1.0)
+        h = link.health()
+    assert h.items_dropped > 0
+    assert h.queue_size == 5
+    assert h.engine.sensors[0].samples > 5  # the reader went on
+
+
+def test_second_opener_is_refused_by_the_exclusive_lock(board: PtyBoard) -> None:
+    with SensorLink(str(board.symlink)) as first:
+        assert wait_for(lambda: first.host_state is not HostState.IDLE, 5)
+        with SensorLink(str(board.symlink), reconnect_backoff=(0.1, 0.1)) as second:
+            assert wait_for(lambda: second.health().open_failures >= 2, 5)
+            assert second.host_state is HostState.IDLE
+            assert "lock" in (second.health().last_open_error or "").lower()
+
+
+def test_commands_are_gated_on_the_firmware_version(tmp_path: Path) -> None:
+    missing = tmp_path / "nothing-here"
+    with SensorLink(str(missing), reconnect_backoff=(0.1, 0.1)) as link:
+        with pytest.raises(CommandRefused):
+            link.calibrate(CalibrationType.Value("START_EC_CALIBRATION"))
+        assert wait_for(lambda: link.health().open_failures >= 2, 3)
+
+
+def test_an_exception_in_the_reader_reaches_the_caller(board: PtyBoard) -> None:
+    link = SensorLink(str(board.symlink))
+
+    def boom(data: bytes, now: float) -> list[Any]:
+        raise RuntimeError("engine bug")
+
+    link.call(lambda engine: setattr(engine, "receive_data", boom))
+    link.start()
+    assert wait_for(lambda: not link.alive, 10)
+    with pytest.raises(LinkFailure) as info:
+        link.stop()
+    assert isinstance(info.value.__cause__, RuntimeError)
+
+
+def test_cli_dry_run_json_exits_zero_and_lists_every_sensor() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaiabot_sensors", "--dry-run", "--json", "--timeout", "30"],
+        capture_output=True,
+        text=True,
+        timeout=90,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert all("event" in line for line in lines)
+    last = lines[-1]
+    assert last["event"] == "dry_run"
+    assert last["passed"] is True
+    streaming = {(s["sensor"], s["instance"]) for s in last["sensors"] if s["state"] == "streaming"}
+    assert len(streaming) == 7  # P3: every sensor but the disabled second fluorometer
+    assert ("TURNER__C_FLUOR", 2) not in streaming
+
+
+def test_cli_usage_error_exits_two() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaiabot_sensors", "--baud", "fast"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert proc.returncode == 2
