@@ -1,0 +1,525 @@
+"""Calibration and compensation of the Atlas OEM EC, DO and pH chips (pure part).
+
+The procedures are data: ordered steps, each naming the ``CalibrationType``
+it sends (numbering C, the only one of firmware versions 4 and 5, §1.1),
+whether it takes a value and in what unit, and what to tell the technician.
+Functions here validate a step's value, build the ``SensorRequest`` (the
+caller sets ``time``), and read the confirmation register that the board's
+metadata burst carries after every calibration command (§3.5, §4.8). Nothing
+here sends anything; the engine's command path and the ``calibrate`` CLI do.
+
+What the board does with each request (§4.8): START_x stops every other
+sensor and streams x at 1 Hz; each calibrate call writes the chip's
+registers, waits 1 s, reads the confirmation register, then sends a full
+metadata burst; STOP sets *every* sensor to 10 Hz, so the host must re-send
+each cfg afterwards (§6.2 #18). A compensation writes ``value x 100`` cast to
+an unsigned 32-bit register and gets no reply: a negative value cannot be
+represented (§4.8).
+
+The confirmation registers are bit fields ([I]: the Atlas OEM datasheets as
+the RIOT OS ``ec_oem``/``do_oem``/``ph_oem`` drivers document them; not yet
+checked on a board): EC bit 0 dry, 1 single point, 2 dual-point low, 3
+dual-point high; DO bit 0 atmospheric, 1 zero; pH bit 0 low, 1 mid, 2 high.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
+from jaiabot_sensors.messages import CalibrationType, CompensationType, Sensor, SensorRequest
+
+__all__ = [
+    "CALIBRATION_FIRMWARE_VERSIONS",
+    "COMPENSATIONS",
+    "PROCEDURES",
+    "CalibrationError",
+    "CalibrationProcedure",
+    "CalibrationStep",
+    "Compensation",
+    "Confirmation",
+    "ValueSpec",
+    "calibration_request",
+    "check_firmware",
+    "compensation_request",
+    "decode_confirmation",
+    "step_confirmed",
+    "validate_compensation",
+    "validate_value",
+]
+
+#: ``payload_board_version`` values whose firmware uses CalibrationType
+#: numbering C (P2 = 4, P3 = 5, §0.1, §4.10). Any other board, or one whose
+#: version is unknown, may run a different calibration for the same number
+#: (§6.2 #11): refuse.
+CALIBRATION_FIRMWARE_VERSIONS: frozenset[int] = frozenset({4, 5})
+
+#: The board casts ``value x scale`` to an unsigned 32-bit register (§4.8).
+_UINT32_MAX = 2**32 - 1
+
+
+class CalibrationError(ValueError):
+    """A calibration or compensation request the board must not be sent."""
+
+
+@dataclass(frozen=True, slots=True)
+class ValueSpec:
+    """The value a step takes.
+
+    Attributes:
+        unit: its unit, as the technician types it.
+        scale: the board sends ``value x scale`` to the chip as uint32 (§4.8).
+        low: smallest accepted value (inclusive).
+        high: largest accepted value (inclusive).
+        typical: the usual standards, for the prompt.
+    """
+
+    unit: str
+    scale: int
+    low: float
+    high: float
+    typical: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationStep:
+    """One step of a procedure.
+
+    Attributes:
+        name: ``"start"``, ``"clear"``, ``"dry"``, ``"low"``, ``"mid"``,
+            ``"high"`` or ``"stop"``.
+        calibration_type: the ``CalibrationType`` value it sends (numbering C).
+        prompt: what the technician does before it is sent.
+        value: the value the technician gives, or None when the step takes none.
+        fixed_value: sent as ``calibration_value`` without asking (EC dry: 0).
+        optional: the procedure is complete without it.
+        confirms: the confirmation bit set once it succeeded; None when the
+            register does not tell (start, stop, clear: see ``clears``).
+        clears: the register reads 0 once it succeeded.
+    """
+
+    name: str
+    calibration_type: int
+    prompt: str
+    value: ValueSpec | None = None
+    fixed_value: float | None = None
+    optional: bool = False
+    confirms: int | None = None
+    clears: bool = False
+
+    @property
+    def type_name(self) -> str:
+        """The ``CalibrationType`` name."""
+        return CalibrationType.Name(self.calibration_type)
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationProcedure:
+    """One chip's calibration, in the order the technician runs it.
+
+    Attributes:
+        name: ``"ec"``, ``"do"`` or ``"ph"``.
+        sensor: the ``Sensor`` value of the chip.
+        steps: the steps, in order; the first is start, the last stop.
+        points: the meaning of each confirmation bit, by bit number.
+    """
+
+    name: str
+    sensor: int
+    steps: tuple[CalibrationStep, ...]
+    points: Mapping[int, str]
+
+    def step(self, name: str) -> CalibrationStep:
+        """The step called ``name``.
+
+        Raises:
+            KeyError: there is none.
+        """
+        for s in self.steps:
+            if s.name == name:
+                return s
+        raise KeyError(f"{self.name} calibration has no step {name!r}")
+
+
+def _c(name: str) -> int:
+    return CalibrationType.Value(name)
+
+
+_START_NOTE = (
+    "The board stops every other sensor and streams this one at 1 Hz until the "
+    "calibration is stopped."
+)
+_STOP = CalibrationStep(
+    "stop",
+    _c("STOP_CALIBRATION"),
+    "End the calibration. The board then streams every sensor at 10 Hz; the host "
+    "re-sends each sensor's configured rate.",
+)
+
+# Atlas K 1.0 probe: 5-200 000 µS/cm. The board sends value x 100 as uint32.
+_EC_SOLUTION = ValueSpec("µS/cm", 100, 1.0, 500_000.0, (1413.0, 12_880.0, 80_000.0))
+_PH_BUFFER = ValueSpec("pH", 1000, 0.001, 14.0, (4.0, 7.0, 10.0))
+
+EC = CalibrationProcedure(
+    "ec",
+    Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
+    (
+        CalibrationStep(
+            "start", _c("START_EC_CALIBRATION"), f"Start EC calibration. {_START_NOTE}"
+        ),
+        CalibrationStep(
+            "clear",
+            _c("CLEAR_EC_CALIBRATION"),
+            "Clear the stored EC calibration (optional: the dry step clears it too).",
+            optional=True,
+            clears=True,
+        ),
+        CalibrationStep(
+            "dry",
+            _c("CALIBRATE_EC_DRY"),
+            "Rinse the probe, dry it completely and hold it in air. Continue once the "
+            "readings have settled.",
+            fixed_value=0.0,  # the documented procedure sends 0 (§3.5); the board writes 0
+            confirms=0,
+        ),
+        CalibrationStep(
+            "low",
+            _c("CALIBRATE_EC_LOW"),
+            "Put the probe in the low-point standard (e.g. 12 880 µS/cm) and wait for the "
+            "readings to settle. Enter the standard's conductivity at its present "
+            "temperature (from the bottle's table), in µS/cm.",
+            value=_EC_SOLUTION,
+            confirms=2,
+        ),
+        CalibrationStep(
+            "high",
+            _c("CALIBRATE_EC_HIGH"),
+            "Rinse, then put the probe in the high-point standard (e.g. 80 000 µS/cm) and "
+            "wait for the readings to settle. Enter its conductivity at its present "
+            "temperature, in µS/cm. Repeat low and high if needed; the readings should "
+            "then be within 2 % of each standard.",
+            value=_EC_SOLUTION,
+            confirms=3,
+        ),
+        _STOP,
+    ),
+    MappingProxyType({0: "dry", 1: "single", 2: "low", 3: "high"}),
+)
+
+DO = CalibrationProcedure(
+    "do",
+    Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"),
+    (
+        CalibrationStep(
+            "start", _c("START_DO_CALIBRATION"), f"Start DO calibration. {_START_NOTE}"
+        ),
+        CalibrationStep(
+            "clear",
+            _c("CLEAR_DO_CALIBRATION"),
+            "Clear the stored DO calibration (optional).",
+            optional=True,
+            clears=True,
+        ),
+        # CALIBRATE_DO_HIGH writes 2 (atmospheric) and CALIBRATE_DO_LOW 3 (zero)
+        # to the chip (§4.8); atmospheric first, zero optional after it.
+        CalibrationStep(
+            "high",
+            _c("CALIBRATE_DO_HIGH"),
+            "Atmospheric point: hold the probe in air, membrane dry and out of the sun, "
+            "until the readings have settled.",
+            confirms=0,
+        ),
+        CalibrationStep(
+            "low",
+            _c("CALIBRATE_DO_LOW"),
+            "Zero point (optional): put the probe in zero-oxygen solution, stir out "
+            "bubbles, and wait until the readings have settled near 0.",
+            optional=True,
+            confirms=1,
+        ),
+        _STOP,
+    ),
+    MappingProxyType({0: "atmospheric", 1: "zero"}),
+)
+
+PH = CalibrationProcedure(
+    "ph",
+    Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"),
+    (
+        CalibrationStep(
+            "start", _c("START_PH_CALIBRATION"), f"Start pH calibration. {_START_NOTE}"
+        ),
+        CalibrationStep(
+            "clear",
+            _c("CLEAR_PH_CALIBRATION"),
+            "Clear the stored pH calibration (optional: the mid point clears it too).",
+            optional=True,
+            clears=True,
+        ),
+        # The mid point comes first: calibrating it clears the low and high
+        # points (Atlas pH OEM datasheet, as the RIOT ph_oem driver notes).
+        CalibrationStep(
+            "mid",
+            _c("CALIBRATE_PH_MID"),
+            "Put the probe in the mid-point buffer (usually pH 7.00) and wait for the "
+            "readings to settle. Enter the buffer's pH at its present temperature.",
+            value=_PH_BUFFER,
+            confirms=1,
+        ),
+        CalibrationStep(
+            "low",
+            _c("CALIBRATE_PH_LOW"),
+            "Rinse, then put the probe in the low-point buffer (usually pH 4.00). Enter "
+            "its pH at its present temperature.",
+            value=_PH_BUFFER,
+            optional=True,
+            confirms=0,
+        ),
+        CalibrationStep(
+            "high",
+            _c("CALIBRATE_PH_HIGH"),
+            "Rinse, then put the probe in the high-point buffer (usually pH 10.00). Enter "
+            "its pH at its present temperature.",
+            value=_PH_BUFFER,
+            optional=True,
+            confirms=2,
+        ),
+        _STOP,
+    ),
+    MappingProxyType({0: "low", 1: "mid", 2: "high"}),
+)
+
+#: The procedures by name.
+PROCEDURES: Mapping[str, CalibrationProcedure] = MappingProxyType({"ec": EC, "do": DO, "ph": PH})
+
+
+@dataclass(frozen=True, slots=True)
+class Compensation:
+    """One compensation register of a chip (§4.8).
+
+    Attributes:
+        name: short name, e.g. ``"ec_temperature"``.
+        compensation_type: the ``CompensationType`` value.
+        sensor: the chip's ``Sensor`` value.
+        quantity: what the chip compensates for.
+        unit: the unit of the value.
+        high: largest value the register takes (``value x 100`` as uint32).
+    """
+
+    name: str
+    compensation_type: int
+    sensor: int
+    quantity: str
+    unit: str
+    high: float = _UINT32_MAX / 100
+
+    @property
+    def type_name(self) -> str:
+        return CompensationType.Name(self.compensation_type)
+
+
+def _comp(name: str, type_name: str, sensor: str, quantity: str, unit: str) -> Compensation:
+    return Compensation(
+        name, CompensationType.Value(type_name), Sensor.Value(sensor), quantity, unit
+    )
+
+
+#: The compensations by name.
+COMPENSATIONS: Mapping[str, Compensation] = MappingProxyType(
+    {
+        c.name: c
+        for c in (
+            _comp(
+                "ec_temperature",
+                "SET_EC_TEMPERATURE_COMPENSATION",
+                "ATLAS_SCIENTIFIC__OEM_EC",
+                "water temperature",
+                "°C",
+            ),
+            # The DO chip takes the water's *conductivity* for its salinity
+            # correction (µS/cm, §1.1, §4.8), not a practical salinity.
+            _comp(
+                "do_salinity",
+                "SET_DO_SALINITY_COMPENSATION",
+                "ATLAS_SCIENTIFIC__OEM_DO",
+                "water conductivity",
+                "µS/cm",
+            ),
+            _comp(
+                "do_pressure",
+                "SET_DO_PRESSURE_COMPENSATION",
+                "ATLAS_SCIENTIFIC__OEM_DO",
+                "air pressure",
+                "kPa",
+            ),
+            _comp(
+                "do_temperature",
+                "SET_DO_TEMPERATURE_COMPENSATION",
+                "ATLAS_SCIENTIFIC__OEM_DO",
+                "water temperature",
+                "°C",
+            ),
+            _comp(
+                "ph_temperature",
+                "SET_PH_TEMPERATURE_COMPENSATION",
+                "ATLAS_SCIENTIFIC__OEM_PH",
+                "water temperature",
+                "°C",
+            ),
+        )
+    }
+)
+
+
+# --------------------------------------------------------------------------- checks and requests
+
+
+def check_firmware(version: int | None) -> None:
+    """Refuse a board whose calibration numbering is not known to be C.
+
+    Raises:
+        CalibrationError: ``version`` is None (no announcement seen) or not
+            one of :data:`CALIBRATION_FIRMWARE_VERSIONS`.
+    """
+    if version is None:
+        raise CalibrationError(
+            "the board's firmware version is unknown (no announcement seen): calibration "
+            "numbers changed between firmware releases, so nothing is sent (§6.2 #11)"
+        )
+    if version not in CALIBRATION_FIRMWARE_VERSIONS:
+        known = ", ".join(map(str, sorted(CALIBRATION_FIRMWARE_VERSIONS)))
+        raise CalibrationError(
+            f"firmware version {version} is not one whose calibration numbering is known "
+            f"({known}); nothing is sent (§6.2 #11)"
+        )
+
+
+def validate_value(step: CalibrationStep, value: float | None) -> float | None:
+    """The ``calibration_value`` to send for ``step`` given the technician's ``value``.
+
+    Raises:
+        CalibrationError: a value is required and missing, given where the
+            step takes none, not finite, or outside the step's range.
+    """
+    spec = step.value
+    if spec is None:
+        if value is not None:
+            raise CalibrationError(f"{step.type_name} takes no value, got {value!r}")
+        return step.fixed_value
+    if value is None:
+        raise CalibrationError(f"{step.type_name} needs a value in {spec.unit}")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise CalibrationError(f"{step.type_name}: the value must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or not spec.low <= v <= spec.high:
+        raise CalibrationError(
+            f"{step.type_name}: the value must be within {spec.low:g}..{spec.high:g} "
+            f"{spec.unit}, got {value!r}"
+        )
+    if round(v * spec.scale) > _UINT32_MAX:  # pragma: no cover - ranges stay below
+        raise CalibrationError(f"{step.type_name}: {value!r} does not fit the chip's register")
+    return v
+
+
+def calibration_request(
+    step: CalibrationStep, value: float | None = None, *, time_us: int
+) -> SensorRequest:
+    """The ``SensorRequest`` for one step (``time`` = ``time_us``, µs since the epoch).
+
+    Raises:
+        CalibrationError: as :func:`validate_value`.
+    """
+    send = validate_value(step, value)
+    req = SensorRequest(time=time_us, calibration_type=step.calibration_type)  # type: ignore[arg-type]
+    if send is not None:
+        req.calibration_value = send
+    return req
+
+
+def validate_compensation(compensation: Compensation, value: float) -> float:
+    """The ``compensation_value`` to send.
+
+    Raises:
+        CalibrationError: not a finite number, negative (the board casts
+            ``value x 100`` to an unsigned register, §4.8), or too large for it.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise CalibrationError(f"{compensation.type_name}: the value must be a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise CalibrationError(f"{compensation.type_name}: the value must be finite, got {value!r}")
+    if v < 0.0:
+        raise CalibrationError(
+            f"{compensation.type_name}: {value!r} {compensation.unit} is negative, which the "
+            "board cannot represent (it casts value x 100 to an unsigned register, §4.8)"
+        )
+    if v > compensation.high:
+        raise CalibrationError(
+            f"{compensation.type_name}: {value!r} {compensation.unit} does not fit the "
+            f"chip's register (at most {compensation.high:g})"
+        )
+    return v
+
+
+def compensation_request(
+    compensation: Compensation, value: float, *, time_us: int
+) -> SensorRequest:
+    """The ``SensorRequest`` setting one compensation register. The board sends no reply.
+
+    Raises:
+        CalibrationError: as :func:`validate_compensation`.
+    """
+    v = validate_compensation(compensation, value)
+    return SensorRequest(
+        time=time_us,
+        compensation_type=compensation.compensation_type,  # type: ignore[arg-type]
+        compensation_value=v,
+    )
+
+
+# --------------------------------------------------------------------------- confirmation
+
+
+@dataclass(frozen=True, slots=True)
+class Confirmation:
+    """A decoded confirmation register.
+
+    Attributes:
+        value: the raw register value.
+        points: the calibration points it says are stored, in bit order.
+        unknown_bits: bits set that the procedure does not name (0 normally).
+    """
+
+    value: int
+    points: tuple[str, ...]
+    unknown_bits: int
+
+    @property
+    def calibrated(self) -> bool:
+        """True if any calibration point is stored."""
+        return bool(self.points)
+
+
+def decode_confirmation(procedure: CalibrationProcedure, value: int) -> Confirmation:
+    """Decode ``calibration.confirmation`` of the procedure's chip."""
+    points = tuple(name for bit, name in sorted(procedure.points.items()) if value >> bit & 1)
+    known = sum(1 << bit for bit in procedure.points)
+    return Confirmation(value, points, value & ~known)
+
+
+def step_confirmed(step: CalibrationStep, confirmation: int | None) -> bool | None:
+    """Does the confirmation read after ``step`` show that it took effect?
+
+    True or False for a calibrate step (its bit is set) and for clear (the
+    register reads 0); None when the register says nothing about the step
+    (start, stop) or no confirmation was received.
+    """
+    if confirmation is None:
+        return None
+    if step.clears:
+        return confirmation == 0
+    if step.confirms is None:
+        return None
+    return bool(confirmation >> step.confirms & 1)
