@@ -169,6 +169,7 @@ def test_unplug_and_replug_resume_streaming() -> None:
     assert pair.run_until(streaming, timeout=20)
     pair.run(3)
     assert_converged(pair)
+    assert pair.engine.sensor_state(FLUOR2) is SensorState.DISABLED  # not LOST
 
 
 def test_silent_board_is_rediscovered() -> None:

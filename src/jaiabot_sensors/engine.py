@@ -583,6 +583,8 @@ class Engine:
         sensor.info = info
         self._events.append(SensorAnnounced(now, info, repeated, tick))
         if not sensor.settings.enabled:
+            if sensor.state is S.LOST:
+                self._sensor_fire(sensor, "announce", now, "announced")
             if sensor.state is S.ANNOUNCED:
                 self._sensor_fire(sensor, "disable", now, "disabled in settings")
             return
