@@ -80,28 +80,29 @@ def main(argv: list[str] | None = None) -> int:
     after_reset = streaming_after(min((r for r in resets if r >= args.reset_at), default=1e9))
     after_unplug = streaming_after(args.unplug_at + args.unplug_for)
     e = health.engine
-    print(
-        f"machine: {platform.platform()}, python {platform.python_version()}, {os.cpu_count()} CPUs"
-    )
+    cpus = os.cpu_count()
+    print(f"machine: {platform.platform()}, python {platform.python_version()}, {cpus} CPUs")
     print(f"faults: {args.faults:.0%} corrupted frames, {args.garbage:.0%} queue-full text")
     print(f"start -> all streaming:         {first:.2f} s" if first else "never streamed")
     if after_reset is not None:
-        print(
-            f"reset -> BoardReset seen:       {min(r for r in resets if r >= args.reset_at) - args.reset_at:.2f} s"
-        )
+        seen = min(r for r in resets if r >= args.reset_at) - args.reset_at
+        print(f"reset -> BoardReset seen:       {seen:.2f} s")
         print(f"reset -> streaming again:       {after_reset - args.reset_at:.2f} s")
     else:
         print("reset: not recovered")
     if after_unplug is not None:
+        total = after_unplug - args.unplug_at
         print(
-            f"unplug ({args.unplug_for:g} s) -> streaming again: {after_unplug - args.unplug_at:.2f} s "
-            f"({after_unplug - args.unplug_at - args.unplug_for:.2f} s after the replug)"
+            f"unplug ({args.unplug_for:g} s) -> streaming again: {total:.2f} s "
+            f"({total - args.unplug_for:.2f} s after the replug)"
         )
     else:
         print("unplug: not recovered")
+    errors = {k: v for k, v in e.frame_errors.items() if v}
     print(
-        f"frames good {e.frames_ok}, errors {e.frame_errors_total} {dict((k, v) for k, v in e.frame_errors.items() if v)}, "
-        f"recovered behind garbage {e.frames_recovered}, resets {e.resets}, reconnects {health.reconnects}"
+        f"frames good {e.frames_ok}, errors {e.frame_errors_total} {errors}, "
+        f"recovered behind garbage {e.frames_recovered}, resets {e.resets}, "
+        f"reconnects {health.reconnects}"
     )
     print("sensors:", ", ".join(f"{s.key}={s.state.value}" for s in e.sensors))
     ok = first is not None and after_reset is not None and after_unplug is not None
