@@ -55,7 +55,9 @@ def generate(out: Path) -> list[Path]:
             dest.write_text(_HEADER + text)
             written.append(dest)
         init = out / "__init__.py"
-        init.write_text('"""Generated protobuf modules; import them through jaiabot_sensors.messages."""\n')
+        init.write_text(
+            '"""Generated protobuf modules; import them through jaiabot_sensors.messages."""\n'
+        )
         written.append(init)
     return written
 
