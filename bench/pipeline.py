@@ -13,7 +13,8 @@ The frames are encoded once, up front; then, in the same run:
   ``zlib.crc32``, ``SensorData.ParseFromString`` (frames already split);
 * **pipeline**: the byte stream fed in chunks through ``wire.FrameDecoder``,
   ``wire.decode_sensor_data``, a ``Sample`` built from the oneof (as the
-  engine keys it), and ``Processor.process``.
+  engine keys it), and ``Processor.process``;
+* **samples**: the same without ``Processor.process``, to split the time.
 
 The pipeline runs pinned to one CPU where the OS allows it. Target: >= 100 000
 frames/s on one core; the 115200-baud line carries at most about 400 frames/s.
@@ -103,14 +104,14 @@ def floor(bodies: list[bytes]) -> int:
     return n
 
 
-def pipeline(data: bytes, chunk: int, settings: ProcessingSettings) -> int:
-    """Bytes -> readings; returns readings made.
+def pipeline(data: bytes, chunk: int, settings: ProcessingSettings | None) -> int:
+    """Bytes -> readings; returns readings made (samples, with ``settings`` None).
 
     The block marked below is the one to replace with the engine
     (``engine.receive_data(chunk, now)`` and its ``Sample`` events) once it
     is wired in; the rest stays.
     """
-    processor = Processor(settings)
+    processor = Processor(settings) if settings is not None else None
     infos: dict[SensorKey, SensorInfo] = {}
     decoder = wire.FrameDecoder()
     host_time = 1.7e9
@@ -135,7 +136,8 @@ def pipeline(data: bytes, chunk: int, settings: ProcessingSettings) -> int:
             host_time += dt
             sample = Sample(host_time, key, msg.time & 0xFFFF_FFFF, msg, info)
             # --- Sample -> Reading -------------------------------------------
-            processor.process(sample, host_time)
+            if processor is not None:
+                processor.process(sample, host_time)
             n += 1
     return n
 
@@ -180,7 +182,8 @@ def main() -> None:
     settings = ProcessingSettings(latitude=41.5, longitude=-70.7)
     floor_s, floor_cpu, floor_n = _best(lambda: floor(bodies), args.repeat)
     pipe_s, pipe_cpu, pipe_n = _best(lambda: pipeline(data, args.chunk, settings), args.repeat)
-    assert floor_n == pipe_n == len(bodies), (floor_n, pipe_n, len(bodies))
+    wire_s, wire_cpu, wire_n = _best(lambda: pipeline(data, args.chunk, None), args.repeat)
+    assert floor_n == pipe_n == wire_n == len(bodies), (floor_n, pipe_n, wire_n, len(bodies))
 
     pipe_fps = pipe_n / pipe_s
     cobs_c = (
@@ -205,6 +208,7 @@ def main() -> None:
     print(f"system  : {load} (other processes share the CPUs: compare the ratio)")
     for name, wall, cpu, n in (
         ("floor", floor_s, floor_cpu, floor_n),
+        ("samples", wire_s, wire_cpu, wire_n),
         ("pipeline", pipe_s, pipe_cpu, pipe_n),
     ):
         print(
@@ -212,6 +216,8 @@ def main() -> None:
             f"{n / cpu:12,.0f} frames/s CPU ({1e6 * cpu / n:5.2f} µs/frame)"
         )
     print(f"ratio   : pipeline takes {pipe_s / floor_s:.1f}x the floor's time per frame (wall)")
+    share = (pipe_s - wire_s) / pipe_s
+    print(f"split   : Processor.process is {share:.0%} of the pipeline's time (pipeline - samples)")
     verdict = "meets" if pipe_fps >= 100_000 else "MISSES"
     print(f"target  : >= 100,000 frames/s on one core (wall): {verdict}")
 

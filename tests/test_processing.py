@@ -181,6 +181,14 @@ def test_ec_all_temperatures_stale_is_flagged_stale() -> None:
     assert "stale_input:temperature" in r.flags
 
 
+def test_an_input_from_the_future_is_stale_too() -> None:
+    # The host clock stepped back (NTP at boot): an input stamped later than
+    # now by more than stale_age is not fresh.
+    deps = inputs(tsys01_at(15.0, host_time=500.0), bar30_at(0.0, host_time=100.0))
+    r = ec.process(sample(EC, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
+    assert "stale_input:temperature" in r.flags
+
+
 def test_ec_configured_precedence() -> None:
     settings = dataclasses.replace(SETTINGS, temperature_sources=(BAR30,))
     deps = inputs(tsys01_at(15.0), bar30_at(0.0, temperature=20.0))

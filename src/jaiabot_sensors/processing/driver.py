@@ -2,7 +2,9 @@
 
 A driver is pure: it takes one :class:`~jaiabot_sensors.events.Sample`, the
 host time, the latest readings of other sensors (by key; it reads only the
-ones it depends on) and the settings, and returns a new frozen reading. It
+ones it depends on) and the settings, and returns a new frozen reading (a
+new object every call: the pipeline completes its flags before anyone sees
+it). It
 keeps no state (the :class:`~jaiabot_sensors.processing.Processor` holds the
 latest readings and the Hampel windows) and raises for no input value,
 finite or not.
@@ -128,8 +130,8 @@ def lookup(
     Returns ``(value, None)`` for a fresh, finite value; ``(value,
     "suspect_input")`` if its own reading flagged it out of range or
     outlier (still used); ``(None, "missing_input")`` with no reading or no
-    finite value; ``(None, "stale_input")`` when the reading is older than
-    ``settings.stale_age``.
+    finite value; ``(None, "stale_input")`` when the reading's host time is
+    more than ``settings.stale_age`` away from ``host_time``.
     """
     r = inputs.get(key)
     if r is None:
@@ -137,7 +139,9 @@ def lookup(
     v = getattr(r, name, None)
     if not isinstance(v, float) or not math.isfinite(v):
         return None, MISSING_INPUT
-    if host_time - r.host_time > settings.stale_age:
+    # Either way: the host clock is wall time, which a Pi without an RTC
+    # steps at boot when NTP syncs; a reading "from the future" is no fresher.
+    if abs(host_time - r.host_time) > settings.stale_age:
         return None, STALE_INPUT
     f = r.flags
     if f and (f"{OUTLIER}:{name}" in f or f"{OUT_OF_RANGE}:{name}" in f):

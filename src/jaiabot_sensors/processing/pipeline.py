@@ -9,7 +9,7 @@ the host time is an argument.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from operator import attrgetter
 from typing import Any, ClassVar
 
@@ -98,8 +98,13 @@ class Processor:
             reading = process(sample, host_time, self._latest, self._settings)
             hits = bank.update(get(reading))
             if hits is not None:
+                # Noisy data makes this common (a few % of samples per
+                # quantity with a 7-sample window); the reading is the
+                # driver's new object, seen by no one yet, so its flags are
+                # completed in place as the driver's own finish() does,
+                # rather than copied by dataclasses.replace (6 µs).
                 extra = tuple(f"{OUTLIER}:{names[i]}" for i in hits)
-                reading = replace(reading, flags=reading.flags + extra)
+                object.__setattr__(reading, "flags", reading.flags + extra)
         self._latest[key] = reading
         return reading
 
