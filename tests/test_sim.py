@@ -571,7 +571,14 @@ def test_calibration_points_update_the_confirmation_in_the_next_burst() -> None:
     )
     msgs = metadata_of(run(board, 20.0))
     ec = [m for m in msgs if m.metadata.sensor == EC]
-    assert [m.metadata.calibration.confirmation for m in ec] == [0, 1, 2, 3, 3, 0]
+    assert [m.metadata.calibration.confirmation for m in ec] == [
+        0,
+        1,
+        5,
+        13,
+        13,
+        0,
+    ]  # bit 0 dry, 2 low, 3 high
     ph = [m.metadata.calibration.confirmation for m in msgs if m.metadata.sensor == PH]
     assert ph == [0, 0, 0, 0, 2, 2]
     # The settle delay: the DRY burst goes out a second after its slot.

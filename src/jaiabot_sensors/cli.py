@@ -21,22 +21,22 @@ from typing import Any, TextIO
 
 import click
 import structlog
-from google.protobuf.json_format import MessageToDict
 
 from jaiabot_sensors._version import __version__
+from jaiabot_sensors.config import Config, ConfigError, load_config
 from jaiabot_sensors.dryrun import DryRunReport, run_dry
 from jaiabot_sensors.events import (
     BoardReset,
     CommandSent,
     FrameRejected,
     HostStateChanged,
-    Sample,
     SensorAnnounced,
     SensorStateChanged,
     UnknownSensor,
 )
+from jaiabot_sensors.output import ReadingWriter
+from jaiabot_sensors.processing import Processor
 from jaiabot_sensors.runtime import SensorLink
-from jaiabot_sensors.settings import EngineSettings
 
 EXIT_PASS = 0
 EXIT_FAIL = 1
@@ -74,23 +74,6 @@ def _configure_logging(log_format: str, verbose: int) -> None:
 
 
 # --------------------------------------------------------------------------- output
-
-
-class _RawProcessor:
-    """Readings as the board sent them (before the drivers' processing)."""
-
-    def process(self, sample: Sample, host_time: float) -> dict[str, Any]:
-        payload = getattr(sample.data, sample.field)
-        return {
-            "event": "reading",
-            "sensor": sample.key.name,
-            "instance": sample.key.instance,
-            "mcu_time_ms": sample.mcu_time_ms,
-            "host_time": host_time,
-            "firmware_version": sample.info.payload_board_version if sample.info else None,
-            "values": MessageToDict(payload, preserving_proto_field_name=True),
-            "flags": [],
-        }
 
 
 def _event_json(item: Any) -> dict[str, Any] | None:
@@ -188,12 +171,22 @@ def _human(item: Any) -> str | None:
 
 
 class _Printer:
-    def __init__(self, as_json: bool, out: TextIO, *, readings: bool = True) -> None:
+    def __init__(
+        self,
+        as_json: bool,
+        out: TextIO,
+        *,
+        readings: bool = True,
+        writer: ReadingWriter | None = None,
+    ) -> None:
         self.as_json = as_json
         self.out = out
         self.readings = readings
+        self.writer = writer
 
     def emit(self, item: Any) -> None:
+        if self.writer is not None and hasattr(item, "csv_row"):
+            self.writer.write(item)
         if self.as_json:
             data = _event_json(item)
             if data is None or (not self.readings and data.get("event") == "reading"):
@@ -239,6 +232,17 @@ def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
     "--timeout", default=40.0, show_default=True, help="Dry run: seconds to reach streaming."
 )
 @click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="TOML configuration (rates, timeouts, fluorometers, processing); defaults without.",
+)
+@click.option(
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Also write every reading to FILE.csv or FILE.jsonl.",
+)
+@click.option(
     "--log-format", type=click.Choice(["console", "json"]), default="console", show_default=True
 )
 @click.option("-v", "--verbose", count=True, help="More logging on stderr (-v info, -vv debug).")
@@ -253,6 +257,8 @@ def main(
     as_json: bool,
     profile: str,
     timeout: float,
+    config_path: Path | None,
+    output: Path | None,
     log_format: str,
     verbose: int,
 ) -> None:
@@ -263,21 +269,38 @@ def main(
     against the built-in simulated board (or the board at --port) and reports.
     """
     _configure_logging(log_format, verbose)
+    config = _load(config_path)
     ctx.ensure_object(dict)
-    ctx.obj.update(as_json=as_json)
+    ctx.obj.update(as_json=as_json, config=config, port=port, baud=baud)
     if ctx.invoked_subcommand is not None:
         return
+    if output is not None and output.suffix.lower() not in (".csv", ".jsonl"):
+        raise click.BadParameter("must end in .csv or .jsonl", param_hint="--output")
     if dry_run:
-        ctx.exit(_dry_run(port, baud, as_json, profile, timeout))
+        ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config))
     if port is None:
         raise click.UsageError("give --port PATH (or --dry-run to check against a simulated board)")
-    ctx.exit(_run(port, baud, duration, as_json))
+    ctx.exit(_run(port, baud, duration, as_json, config, output))
 
 
-def _dry_run(port: str | None, baud: int, as_json: bool, profile: str, timeout: float) -> int:
+def _load(path: Path | None) -> Config:
+    try:
+        return load_config(path)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc), param_hint="--config") from None
+
+
+def _dry_run(
+    port: str | None, baud: int, as_json: bool, profile: str, timeout: float, config: Config
+) -> int:
     printer = _Printer(as_json, sys.stdout, readings=False)
     with _board(port, profile) as path:
-        link = SensorLink(path, baudrate=baud, settings=EngineSettings(), processor=_RawProcessor())
+        link = SensorLink(
+            path,
+            baudrate=baud,
+            settings=config.engine,
+            processor=Processor(config.processing),
+        )
         with link:
             report = run_dry(link, timeout=timeout, on_poll=lambda: _drain(link, printer))
             _drain(link, printer)
@@ -334,11 +357,26 @@ def _print_report(report: DryRunReport, where: str) -> None:
     out.flush()
 
 
-def _run(port: str, baud: int, duration: float | None, as_json: bool) -> int:
-    printer = _Printer(as_json, sys.stdout)
+def _run(
+    port: str,
+    baud: int,
+    duration: float | None,
+    as_json: bool,
+    config: Config,
+    output: Path | None,
+) -> int:
     stop = threading.Event()
-    with _signals(stop):
-        link = SensorLink(port, baudrate=baud, settings=EngineSettings(), processor=_RawProcessor())
+    writer = ReadingWriter(output) if output is not None else None
+    printer = _Printer(as_json, sys.stdout, writer=writer)
+    with _signals(stop), contextlib.ExitStack() as stack:
+        if writer is not None:
+            stack.callback(writer.close)
+        link = SensorLink(
+            port,
+            baudrate=baud,
+            settings=config.engine,
+            processor=Processor(config.processing),
+        )
         with link:
             end = time.monotonic() + duration if duration is not None else math.inf
             last_health = time.monotonic()
@@ -482,3 +520,199 @@ def simulate(
                 else:
                     board.unplug(unplug_for)
             stop.wait(0.05)
+
+
+# --------------------------------------------------------------------------- calibration
+
+
+def _link_for_command(ctx: click.Context) -> SensorLink:
+    port = ctx.obj.get("port")
+    if port is None:
+        raise click.UsageError("give --port PATH before the command")
+    config: Config = ctx.obj["config"]
+    return SensorLink(port, baudrate=ctx.obj["baud"], settings=config.engine)
+
+
+def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        link.check()
+        with contextlib.suppress(queue.Empty):
+            item = link.get(timeout=0.1)
+            if isinstance(item, SensorAnnounced) and item.info.payload_board_version is not None:
+                return item.info.payload_board_version
+    return None
+
+
+def _await_answer(
+    link: SensorLink, what: str, sensor: int | None, timeout: float
+) -> tuple[bool, SensorAnnounced | None]:
+    """Wait until the request ``what`` left, then (unless ``sensor`` is None) for
+    that sensor's announcement in the metadata burst that answers it."""
+    end = time.monotonic() + timeout
+    sent = False
+    while time.monotonic() < end:
+        link.check()
+        try:
+            item = link.get(timeout=0.1)
+        except queue.Empty:
+            continue
+        if isinstance(item, CommandSent) and item.what.startswith(what):
+            sent = True
+            if sensor is None:
+                return True, None
+        elif sent and isinstance(item, SensorAnnounced) and item.info.key.sensor == sensor:
+            return True, item
+    return sent, None
+
+
+@main.command()
+@click.argument("procedure", type=click.Choice(["ec", "do", "ph"]))
+@click.option(
+    "--value",
+    "values",
+    multiple=True,
+    metavar="STEP=VALUE",
+    help="The value of a step (e.g. low=12880), instead of asking.",
+)
+@click.option("--yes", is_flag=True, help="Run the optional steps too, without asking.")
+@click.option("--timeout", default=20.0, show_default=True, help="Seconds to wait for the board.")
+@click.pass_context
+def calibrate(
+    ctx: click.Context, procedure: str, values: tuple[str, ...], yes: bool, timeout: float
+) -> None:
+    """Guide a calibration of the EC, DO or pH chip, step by step.
+
+    Needs --port. Refuses to run unless the board announced a firmware version
+    whose calibration numbering is known (4 or 5): other versions run a
+    different calibration for the same request (§6.2 #11). Always ends with
+    STOP_CALIBRATION, after which every sensor's rate is restored.
+    """
+    from jaiabot_sensors.calibration import (
+        PROCEDURES,
+        CalibrationError,
+        check_firmware,
+        decode_confirmation,
+        step_confirmed,
+        validate_value,
+    )
+
+    proc = PROCEDURES[procedure]
+    given: dict[str, float] = {}
+    for item in values:
+        name, sep, text = item.partition("=")
+        try:
+            proc.step(name)
+            given[name] = float(text)
+        except (KeyError, ValueError):
+            raise click.BadParameter(
+                f"{item!r}: expected STEP=NUMBER", param_hint="--value"
+            ) from None
+        if not sep:
+            raise click.BadParameter(f"{item!r}: expected STEP=NUMBER", param_hint="--value")
+    link = _link_for_command(ctx)
+    failures = 0
+    started = stopped = False
+    with link:
+        version = _wait_for_version(link, timeout)
+        try:
+            check_firmware(version)
+        except CalibrationError as exc:
+            click.echo(f"refused: {exc}", err=True)
+            ctx.exit(EXIT_FAIL)
+        click.echo(f"board firmware version {version}: {procedure.upper()} calibration")
+        try:
+            for n, step in enumerate(proc.steps, 1):
+                click.echo(f"\n[{n}/{len(proc.steps)}] {step.name}: {step.prompt}")
+                if step.optional and not yes and not click.confirm("Run this step?", default=False):
+                    continue
+                value: float | None = None
+                if step.value is not None:
+                    spec = step.value
+                    while True:
+                        raw = given.get(step.name)
+                        if raw is None:
+                            default = spec.typical[0] if spec.typical else None
+                            raw = click.prompt(f"value ({spec.unit})", type=float, default=default)
+                        try:
+                            value = validate_value(step, raw)
+                            break
+                        except CalibrationError as exc:
+                            click.echo(str(exc), err=True)
+                            if step.name in given:
+                                ctx.exit(EXIT_FAIL)
+                elif step.name not in ("start", "stop") and not given and sys.stdin.isatty():
+                    click.prompt("Press Enter when ready", default="", show_default=False)
+                if step.fixed_value is not None:
+                    value = step.fixed_value
+                link.calibrate(step.calibration_type, value)
+                started = started or step.name == "start"
+                left, answer = _await_answer(
+                    link, f"calibration {step.type_name}", proc.sensor, timeout
+                )
+                if step.name == "stop":
+                    stopped = left
+                if not left:
+                    click.echo("  the request did not leave in time", err=True)
+                    failures += 1
+                    continue
+                conf = answer.info.calibration_confirmation if answer else None
+                if conf is None:
+                    click.echo("  no confirmation received")
+                    if step.confirms is not None or step.clears:
+                        failures += 1
+                    continue
+                decoded = decode_confirmation(proc, conf)
+                verdict = step_confirmed(step, conf)
+                points = ", ".join(decoded.points) or "none"
+                mark = {True: "confirmed", False: "NOT confirmed", None: "ok"}[verdict]
+                click.echo(f"  confirmation {conf} (points stored: {points}): {mark}")
+                if verdict is False:
+                    failures += 1
+        finally:
+            if started and not stopped:
+                # Never leave the board calibrating: every other sensor is stopped.
+                with contextlib.suppress(Exception):
+                    link.calibrate(proc.step("stop").calibration_type)
+                    _await_answer(link, "calibration STOP_CALIBRATION", proc.sensor, timeout)
+    click.echo(
+        "\ncalibration " + ("done" if failures == 0 else f"ended with {failures} problem(s)")
+    )
+    ctx.exit(EXIT_PASS if failures == 0 else EXIT_FAIL)
+
+
+@main.command()
+@click.argument(
+    "name",
+    type=click.Choice(
+        ["ec_temperature", "do_salinity", "do_pressure", "do_temperature", "ph_temperature"]
+    ),
+)
+@click.argument("value", type=float)
+@click.option("--timeout", default=20.0, show_default=True, help="Seconds to wait for the board.")
+@click.pass_context
+def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> None:
+    """Set a compensation register of the EC, DO or pH chip (no reply from the board)."""
+    from jaiabot_sensors.calibration import (
+        COMPENSATIONS,
+        CalibrationError,
+        check_firmware,
+        validate_compensation,
+    )
+
+    comp = COMPENSATIONS[name]
+    try:
+        value = validate_compensation(comp, value)
+    except CalibrationError as exc:
+        raise click.BadParameter(str(exc), param_hint="VALUE") from None
+    with _link_for_command(ctx) as link:
+        version = _wait_for_version(link, timeout)
+        try:
+            check_firmware(version)
+        except CalibrationError as exc:
+            click.echo(f"refused: {exc}", err=True)
+            ctx.exit(EXIT_FAIL)
+        link.compensate(comp.compensation_type, value)
+        left, _ = _await_answer(link, f"compensation {comp.type_name}", None, timeout)
+    click.echo(f"{comp.type_name} {value:g} {comp.unit}: " + ("sent" if left else "NOT sent"))
+    ctx.exit(EXIT_PASS if left else EXIT_FAIL)

@@ -33,7 +33,7 @@ import serial
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.engine import Engine, EngineHealth
-from jaiabot_sensors.events import Event, HostState, Sample
+from jaiabot_sensors.events import BoardReset, Event, HostState, Sample
 from jaiabot_sensors.settings import EngineSettings
 
 __all__ = [
@@ -58,6 +58,9 @@ class SampleProcessor(Protocol):
     """Turns a raw :class:`Sample` into a processed reading (see ``processing``)."""
 
     def process(self, sample: Sample, host_time: float) -> Any: ...
+
+    def reset(self) -> None:
+        """Forget history (called on a board reset: the Bar30 re-zeroes at boot, §4.7)."""
 
 
 class Recorder(Protocol):
@@ -383,6 +386,8 @@ class SensorLink:
     def _dispatch(self, events: list[Event], wall: float) -> None:
         for event in events:
             self._deliver(event)
+            if self._processor is not None and isinstance(event, BoardReset):
+                self._processor.reset()
             if self._processor is not None and isinstance(event, Sample):
                 try:
                     reading = self._processor.process(event, wall)

@@ -442,14 +442,21 @@ _CAL_POINTS: Mapping[int, tuple[int, int, int]] = MappingProxyType(
 
 
 def _confirmation(sensor: int, points: int) -> int:
+    """The chip's calibration confirmation register, a bit field per point.
+
+    [I] As the Atlas OEM datasheets lay the registers out (and the RIOT
+    ``ec_oem``/``do_oem``/``ph_oem`` drivers read them; not checked on a
+    board): EC bit 0 dry, 1 single point, 2 dual-point low, 3 dual-point high;
+    DO bit 0 atmospheric, 1 zero; pH bit 0 low, 1 mid, 2 high. The host's
+    ``calibration.decode_confirmation`` reads the same layout.
+    """
     if sensor != _EC:
         return points
-    two = points & (_EC_LOW | _EC_HIGH)
-    if two == _EC_LOW | _EC_HIGH:
-        return 3
-    if two:
-        return 2
-    return 1 if points & _EC_DRY else 0
+    return (
+        (1 if points & _EC_DRY else 0)
+        | (4 if points & _EC_LOW else 0)
+        | (8 if points & _EC_HIGH else 0)
+    )
 
 
 # --------------------------------------------------------------------------- board
