@@ -1,0 +1,146 @@
+"""The command line against the simulated board over a real pty, as a user runs it."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import gsw
+import pytest
+from test_processing_formulas import reference_do_solubility, reference_specific_conductance
+
+from jaiabot_sensors.sim import CONSTANT_VALUES, PtyBoard, SimConfig, SimulatedBoard
+
+pytestmark = pytest.mark.pty
+
+CONFIG = """
+[sensors."TURNER__C_FLUOR/1"]
+analyte_name = "chlorophyll"
+[processing]
+latitude = 41.5
+longitude = -70.7
+"""
+
+
+def cli(*args: str, timeout: float = 90, stdin: str = "") -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "jaiabot_sensors", *args],
+        input=stdin,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+@pytest.fixture
+def constant_board() -> Iterator[PtyBoard]:
+    config = SimConfig(profile="p3", constant_values=True)
+    with PtyBoard(SimulatedBoard(config, now=time.monotonic())) as board:
+        yield board
+
+
+def test_json_readings_carry_derived_values_equal_to_the_reference(
+    constant_board: PtyBoard, tmp_path: Path
+) -> None:
+    cfg = tmp_path / "sensors.toml"
+    cfg.write_text(CONFIG)
+    out = tmp_path / "readings.csv"
+    proc = cli(
+        "--port", constant_board.path, "--json", "--duration", "13",
+        "--config", str(cfg), "--output", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    readings = [r for r in lines if r["event"] == "reading"]
+    latest = {(r["sensor"], r["instance"]): r for r in readings}
+    assert set(latest) == {
+        ("ATLAS_SCIENTIFIC__OEM_EC", 1),
+        ("BLUE_ROBOTICS__BAR30", 1),
+        ("ATLAS_SCIENTIFIC__OEM_PH", 1),
+        ("ATLAS_SCIENTIFIC__OEM_DO", 1),
+        ("TURNER__C_FLUOR", 1),
+        ("AML__SENSOR", 1),
+        ("TSYS01__SENSOR", 1),
+    }
+    for r in latest.values():
+        assert {"mcu_time_ms", "host_time", "values", "units", "flags"} <= set(r)
+        assert r["firmware_version"] == 5
+    assert {"host_state", "sensor_state", "health"} <= {line["event"] for line in lines}
+
+    sent = CONSTANT_VALUES
+    ec = latest[("ATLAS_SCIENTIFIC__OEM_EC", 1)]["values"]
+    c = sent["oem_ec"]["conductivity_raw"]
+    t = sent["tsys01"]["temperature"]
+    p = sent["bar30"]["pressure"] / 100.0
+    sp = float(gsw.SP_from_C(c / 1000.0, t, p))
+    assert ec["salinity"] == pytest.approx(sp, rel=1e-9)
+    assert ec["salinity_raw"] == sent["oem_ec"]["salinity"]
+    assert ec["conductivity"] == pytest.approx(reference_specific_conductance(c, t), rel=1e-9)
+    sa = gsw.SA_from_SP(sp, p, -70.7, 41.5)
+    speed = float(gsw.sound_speed(sa, gsw.CT_from_t(sa, t, p), p))
+    assert ec["sound_speed"] == pytest.approx(speed, rel=1e-9)
+    do = latest[("ATLAS_SCIENTIFIC__OEM_DO", 1)]["values"]
+    sol = reference_do_solubility(sent["oem_do"]["temperature"], sp)
+    assert do["do_solubility"] == pytest.approx(sol, rel=1e-9)
+    ph = latest[("ATLAS_SCIENTIFIC__OEM_PH", 1)]["values"]
+    t_ph = sent["oem_ph"]["temperature"]
+    assert ph["ph"] == pytest.approx(
+        7 + (sent["oem_ph"]["ph_raw"] - 7) * 59.16 / (0.1984 * (t_ph + 273.15)), rel=1e-9
+    )
+    bar30 = latest[("BLUE_ROBOTICS__BAR30", 1)]["values"]
+    assert bar30["depth"] == pytest.approx(-float(gsw.z_from_p(p, 41.5)), abs=1e-12)
+    fluor = latest[("TURNER__C_FLUOR", 1)]["values"]
+    assert fluor["analyte_name"] == "chlorophyll"
+
+    with out.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(readings)
+    assert {row["sensor"] for row in rows} == {k[0] for k in latest}
+
+
+def test_calibrate_runs_every_step_and_surfaces_confirmations() -> None:
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        proc = cli(
+            "--port", pty.path, "calibrate", "ec", "--yes",
+            "--value", "low=12880", "--value", "high=80000",
+        )  # fmt: skip
+        states = pty.board.sensor_states
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+    assert "points stored: dry, low, high): confirmed" in proc.stdout
+    assert "calibration done" in proc.stdout
+    # it ended with STOP_CALIBRATION: nothing is left stopped
+    assert all(state.name != "STOPPED" for state in states.values())
+
+
+def test_calibrate_refuses_a_board_whose_version_is_unknown() -> None:
+    master, slave = os.openpty()  # a port nobody answers on
+    try:
+        proc = cli("--port", os.ttyname(slave), "calibrate", "ph", "--timeout", "2")
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 1
+    assert "firmware version is unknown" in proc.stderr
+
+
+def test_bad_config_names_the_key(tmp_path: Path) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text('[sensor_defaults]\nsample_rate = "fast"\n')
+    proc = cli("--config", str(cfg), "--dry-run")
+    assert proc.returncode == 2
+    assert "sample_rate" in proc.stderr
+
+
+def test_negative_compensation_is_a_usage_error() -> None:
+    proc = cli("--port", "/dev/null", "compensate", "ec_temperature", "--", "-1")
+    assert proc.returncode == 2
+    assert "negative" in proc.stderr
