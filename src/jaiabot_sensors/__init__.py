@@ -83,4 +83,5 @@ __all__ = [
     "SensorStateChanged",
     "UnknownSensor",
     "__version__",
+    "load_config",
 ]
