@@ -381,7 +381,7 @@ def _run(
             end = time.monotonic() + duration if duration is not None else math.inf
             last_health = time.monotonic()
             while not stop.is_set() and time.monotonic() < end:
-                _drain(link, printer, timeout=0.1)
+                _drain(link, printer, timeout=min(0.5, max(0.0, end - time.monotonic())))
                 link.check()
                 if as_json and time.monotonic() - last_health >= 10.0:
                     last_health = time.monotonic()

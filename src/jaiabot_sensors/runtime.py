@@ -46,8 +46,12 @@ __all__ = [
 
 _log = get_logger("jaiabot_sensors.runtime")
 
-#: Seconds a read blocks at most: the resolution of the engine's timers.
+#: Seconds a read blocks at most while the engine has a deadline soon: the
+#: resolution of its timers.
 READ_TIMEOUT = 0.1
+#: The read timeouts the reader picks from (see _read_timeout): a few fixed
+#: values, so that pyserial reconfigures the port (a termios call) rarely.
+_TIMEOUT_STEPS = (READ_TIMEOUT, 0.25, 0.5, 1.0)
 
 
 class LinkFailure(RuntimeError):
@@ -304,6 +308,9 @@ class SensorLink:
             port = self._serial
             assert port is not None
             try:
+                timeout = self._read_timeout()
+                if port.timeout != timeout:
+                    port.timeout = timeout
                 data = port.read(1)
                 if data:
                     waiting = port.in_waiting
@@ -333,6 +340,20 @@ class SensorLink:
                 if self._recorder is not None:
                     self._recorder.record("tx", now, wall, out)
             self._dispatch(events, wall)
+
+    def _read_timeout(self) -> float:
+        # Block until the engine's next deadline (a command from the supervisor
+        # wakes the read at once through cancel_read): an idle or silent link
+        # wakes about once a second, a busy one as its data arrives.
+        with self._lock:
+            deadline = self._engine.next_deadline()
+        if deadline is None:
+            return _TIMEOUT_STEPS[-1]
+        wait = deadline - self._clock()
+        for step in _TIMEOUT_STEPS:
+            if wait <= step:
+                return step
+        return _TIMEOUT_STEPS[-1]
 
     def _open(self) -> bool:
         try:
