@@ -259,6 +259,15 @@ def streams(draw: st.DrawFn) -> list[Piece]:
     return pieces
 
 
+def _on_line(payload: bytes, stream: bytes) -> int:
+    """The wire size of ``payload``'s frame if either COBS form of it is in ``stream``, else 0."""
+    frame = encode_frame(payload)
+    if frame in stream:
+        return len(frame)
+    alt = alt_form(frame)
+    return len(alt) if alt is not None and alt in stream else 0
+
+
 def _garbage_runs(pieces: Sequence[Piece]) -> list[bytes]:
     """Stretches of pure garbage between two sent frames (intact or not)."""
     runs, run = [], b""
@@ -286,8 +295,11 @@ def test_garbage_never_makes_or_costs_an_untouched_frame(
 
     # A frame may only come out if its exact bytes are on the line: sent
     # intact, or put back together by chance (a frame that lost only its
-    # delimiter, followed by a 0x00; two corruptions that cancel out).
-    order = {p.payload: i for i, p in enumerate(pieces) if encode_frame(p.payload) in stream}
+    # delimiter, followed by a 0x00; two corruptions that cancel out; a lost
+    # delimiter followed by 01 00, which is the firmware's form of a frame
+    # ending in a 254 run).
+    on_line = {p.payload: _on_line(p.payload, stream) for p in pieces}
+    order = {p.payload: i for i, p in enumerate(pieces) if on_line[p.payload]}
     got = frames_of(out)
     assert all(p in order for p in got), "a frame came out that is not on the line"
     indices = [order[p] for p in got]
@@ -300,7 +312,7 @@ def test_garbage_never_makes_or_costs_an_untouched_frame(
             assert i in indices, f"untouched frame {i} lost"
     # Every byte is either in a frame that came out or counted as dropped.
     dropped = sum(e.dropped for e in errors_of(out))
-    assert dropped + sum(len(encode_frame(p)) for p in got) == len(stream)
+    assert dropped + sum(on_line[p] for p in got) == len(stream)
     stats = decoder.stats()
     assert stats.bytes_in == len(stream)
     assert stats.bytes_dropped == dropped
