@@ -119,7 +119,8 @@ class RecordedSession:
     def run(self, duration: float) -> None:
         end = self.now + duration
         while self.now < end:
-            wake = min(self.board.next_deadline(), self._last_input + READ_TIMEOUT, end)
+            timeout = self._last_input + READ_TIMEOUT if self.connected else end
+            wake = min(self.board.next_deadline(), timeout, end)
             self.now = max(wake, self.now + 1e-4)
             data = self.board.data_to_send(self.now)
             if not self.connected:
