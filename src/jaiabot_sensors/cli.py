@@ -30,6 +30,7 @@ from jaiabot_sensors.events import (
     CommandSent,
     FrameRejected,
     HostStateChanged,
+    Sample,
     SensorAnnounced,
     SensorStateChanged,
     UnknownSensor,
@@ -243,6 +244,18 @@ def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
     help="Also write every reading to FILE.csv or FILE.jsonl.",
 )
 @click.option(
+    "--record",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Record every byte and engine input to FILE (rotated by size) for `replay`.",
+)
+@click.option(
+    "--record-max-mb",
+    default=64,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Rotate the capture at this size; 4 older files are kept.",
+)
+@click.option(
     "--log-format", type=click.Choice(["console", "json"]), default="console", show_default=True
 )
 @click.option("-v", "--verbose", count=True, help="More logging on stderr (-v info, -vv debug).")
@@ -259,6 +272,8 @@ def main(
     timeout: float,
     config_path: Path | None,
     output: Path | None,
+    record: Path | None,
+    record_max_mb: int,
     log_format: str,
     verbose: int,
 ) -> None:
@@ -276,11 +291,23 @@ def main(
         return
     if output is not None and output.suffix.lower() not in (".csv", ".jsonl"):
         raise click.BadParameter("must end in .csv or .jsonl", param_hint="--output")
+    recorder = _recorder(record, record_max_mb)
     if dry_run:
-        ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config))
+        ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder))
     if port is None:
         raise click.UsageError("give --port PATH (or --dry-run to check against a simulated board)")
-    ctx.exit(_run(port, baud, duration, as_json, config, output))
+    ctx.exit(_run(port, baud, duration, as_json, config, output, recorder))
+
+
+def _recorder(path: Path | None, max_mb: int) -> Any:
+    if path is None:
+        return None
+    from jaiabot_sensors.capture import CaptureWriter
+
+    try:
+        return CaptureWriter(path, max_bytes=max_mb * 1024 * 1024)
+    except OSError as exc:
+        raise click.BadParameter(str(exc), param_hint="--record") from None
 
 
 def _load(path: Path | None) -> Config:
@@ -291,7 +318,13 @@ def _load(path: Path | None) -> Config:
 
 
 def _dry_run(
-    port: str | None, baud: int, as_json: bool, profile: str, timeout: float, config: Config
+    port: str | None,
+    baud: int,
+    as_json: bool,
+    profile: str,
+    timeout: float,
+    config: Config,
+    recorder: Any = None,
 ) -> int:
     printer = _Printer(as_json, sys.stdout, readings=False)
     with _board(port, profile) as path:
@@ -300,10 +333,11 @@ def _dry_run(
             baudrate=baud,
             settings=config.engine,
             processor=Processor(config.processing),
+            recorder=recorder,
         )
         with link:
             report = run_dry(link, timeout=timeout, on_poll=lambda: _drain(link, printer))
-            _drain(link, printer)
+        _drain(link, printer)
     if as_json:
         printer.emit_obj(report.to_json())
     else:
@@ -364,6 +398,7 @@ def _run(
     as_json: bool,
     config: Config,
     output: Path | None,
+    recorder: Any = None,
 ) -> int:
     stop = threading.Event()
     writer = ReadingWriter(output) if output is not None else None
@@ -376,6 +411,7 @@ def _run(
             baudrate=baud,
             settings=config.engine,
             processor=Processor(config.processing),
+            recorder=recorder,
         )
         with link:
             end = time.monotonic() + duration if duration is not None else math.inf
@@ -386,9 +422,9 @@ def _run(
                 if as_json and time.monotonic() - last_health >= 10.0:
                     last_health = time.monotonic()
                     printer.emit_obj(_health_json(link))
-            _drain(link, printer)
             if as_json:
                 printer.emit_obj(_health_json(link))
+        _drain(link, printer)  # what the link said on its way down (port closed)
     return EXIT_PASS
 
 
@@ -716,3 +752,64 @@ def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> N
         left, _ = _await_answer(link, f"compensation {comp.type_name}", None, timeout)
     click.echo(f"{comp.type_name} {value:g} {comp.unit}: " + ("sent" if left else "NOT sent"))
     ctx.exit(EXIT_PASS if left else EXIT_FAIL)
+
+
+# --------------------------------------------------------------------------- replay
+
+
+@main.command()
+@click.argument("capture", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
+@click.pass_context
+def replay(ctx: click.Context, capture: Path, as_json: bool) -> None:
+    """Feed a capture (from --record) through the engine with its recorded times.
+
+    Prints the events and readings the live run gave (--json: one object per
+    line, as the live run printed them) and checks every frame the live run
+    sent against what the engine sends now. Rotated files (CAPTURE.1, ...) are
+    replayed oldest first. Exit 0: replayed without divergence; 1: diverged
+    or the capture is damaged.
+    """
+    from jaiabot_sensors.capture import CaptureError, capture_files, read_capture
+    from jaiabot_sensors.replay import Replayer
+
+    config: Config = ctx.obj["config"]
+    as_json = as_json or ctx.obj["as_json"]
+    printer = _Printer(as_json, sys.stdout)
+    processor = Processor(config.processing)
+    replayer = Replayer(strict=False)
+    problems: list[str] = []
+    for path in capture_files(capture):
+        try:
+            reader = read_capture(path)
+            for record in reader:
+                offset = record.wall - record.now  # the run's wall clock beside its `now`
+                for event in replayer.feed(record):
+                    printer.emit(event)
+                    if isinstance(event, BoardReset):
+                        processor.reset()
+                    if isinstance(event, Sample):
+                        printer.emit(processor.process(event, event.now + offset))
+            if reader.truncated is not None:
+                problems.append(f"{path}: {reader.truncated}")
+        except (CaptureError, OSError) as exc:
+            problems.append(str(exc))
+            break
+    summary = replayer.finish()
+    problems += [str(d) for d in summary.divergences]
+    if as_json:
+        printer.emit_obj(
+            {
+                "event": "replay",
+                "ok": not problems,
+                "records": summary.records,
+                "events": summary.events,
+                "tx_checked": summary.tx_checked,
+                "tx_exact": summary.tx_exact,
+                "partial": summary.partial,
+                "problems": problems,
+            }
+        )
+    for problem in problems:
+        click.echo(f"replay: {problem}", err=True)
+    ctx.exit(EXIT_PASS if not problems else EXIT_FAIL)

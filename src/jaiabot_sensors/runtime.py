@@ -35,6 +35,7 @@ from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.engine import Engine, EngineHealth
 from jaiabot_sensors.events import BoardReset, Event, HostState, Sample
 from jaiabot_sensors.settings import EngineSettings
+from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
 
 __all__ = [
     "LinkFailure",
@@ -115,6 +116,7 @@ class SensorLink:
         recorder: receives every byte read and written (capture/replay).
         clock, wall_clock: time sources (monotonic for the engine, wall time
             for readings' ``host_time``).
+        max_frame_size: bound of the frame decoder (see ``wire.FrameDecoder``).
     """
 
     def __init__(
@@ -130,12 +132,17 @@ class SensorLink:
         recorder: Recorder | None = None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
+        max_frame_size: int = DEFAULT_MAX_FRAME_SIZE,
     ) -> None:
         self.port = port
         self.baudrate = baudrate
         self._clock = clock
         self._wall = wall_clock
-        self._engine = Engine(settings, epoch_offset=wall_clock() - clock())
+        self._epoch_offset = wall_clock() - clock()
+        self._max_frame_size = max_frame_size
+        self._engine = Engine(
+            settings, epoch_offset=self._epoch_offset, max_frame_size=max_frame_size
+        )
         self._processor = processor
         self._on_item = on_item
         self._queue: queue.Queue[Item] | None = (
@@ -162,6 +169,19 @@ class SensorLink:
         """Start the reader thread (it opens the port, retrying until it exists)."""
         if self._thread is not None:
             raise RuntimeError("SensorLink already started")
+        if self._recorder is not None:
+            from jaiabot_sensors.capture import encode_engine_config
+
+            self._record(
+                "engine",
+                self._clock(),
+                self._wall(),
+                encode_engine_config(
+                    self._engine.settings,
+                    epoch_offset=self._epoch_offset,
+                    max_frame_size=self._max_frame_size,
+                ),
+            )
         self._thread = threading.Thread(
             target=self._main, name="jaiabot-sensors-reader", daemon=True
         )
@@ -245,26 +265,28 @@ class SensorLink:
 
     def calibrate(self, calibration_type: int, value: float | None = None) -> None:
         """See :meth:`Engine.calibrate`; raises :class:`~jaiabot_sensors.engine.CommandRefused`."""
-        with self._lock:
-            self._engine.calibrate(calibration_type, value)
-        self._wake()
+        self._command("calibrate", calibration_type, value)
 
     def compensate(self, compensation_type: int, value: float) -> None:
         """See :meth:`Engine.compensate`."""
-        with self._lock:
-            self._engine.compensate(compensation_type, value)
-        self._wake()
+        self._command("compensate", compensation_type, value)
 
     def request_metadata(self) -> None:
         """See :meth:`Engine.request_metadata`."""
-        with self._lock:
-            self._engine.request_metadata()
-        self._wake()
+        self._command("request_metadata")
 
     def enter_bootloader(self, confirm: str) -> None:
         """See :meth:`Engine.enter_bootloader`: erases the board's application."""
+        self._command("enter_bootloader", confirm)
+
+    def _command(self, method: str, *args: bool | int | float | str | None) -> None:
         with self._lock:
-            self._engine.enter_bootloader(confirm)
+            getattr(self._engine, method)(*args)
+            if self._recorder is not None:
+                # After it returned: a refused command changed nothing.
+                from jaiabot_sensors.capture import encode_call
+
+                self._record("call", self._clock(), self._wall(), encode_call(method, *args))
         self._wake()
 
     def call(self, fn: Callable[[Engine], Any]) -> Any:
@@ -322,14 +344,19 @@ class SensorLink:
                 continue
             now = self._clock()
             wall = self._wall()
-            if data and self._recorder is not None:
-                self._recorder.record("rx", now, wall, data)
             with self._lock:
+                # Every engine input is recorded under the engine's lock, with
+                # the `now` it is given, so a capture replays exactly
+                # (specs/capture.md §3).
                 if data:
+                    self._record("rx", now, wall, data)
                     events = self._engine.receive_data(data, now)
                 else:
+                    self._record("tick", now, wall)
                     events = self._engine.tick(now)
                 out = self._engine.data_to_send()
+                if out:
+                    self._record("tx", now, wall, out)
             if out:
                 try:
                     port.write(out)
@@ -337,9 +364,11 @@ class SensorLink:
                     _log.warning("port_lost", port=self.port, error=str(exc))
                     self._close(notify=True)
                     continue
-                if self._recorder is not None:
-                    self._recorder.record("tx", now, wall, out)
             self._dispatch(events, wall)
+
+    def _record(self, kind: str, now: float, wall: float, data: bytes = b"") -> None:
+        if self._recorder is not None:
+            self._recorder.record(kind, now, wall, data)
 
     def _read_timeout(self) -> float:
         # Block until the engine's next deadline (a command from the supervisor
@@ -377,17 +406,23 @@ class SensorLink:
         self._connected_once = True
         self._last_open_error = None
         _log.info("port_open", port=self.port)
-        if self._recorder is not None:
-            self._recorder.record("open", now, self._wall())
+        wall = self._wall()
         with self._lock:
             self._serial = port
+            self._record("open", now, wall)
             events = self._engine.connection_made(now)
             out = self._engine.data_to_send()
+            if out:
+                self._record("tx", now, wall, out)
         if out:
-            port.write(out)
-            if self._recorder is not None:
-                self._recorder.record("tx", now, self._wall(), out)
-        self._dispatch(events, self._wall())
+            try:
+                port.write(out)
+            except (serial.SerialException, OSError) as exc:
+                _log.warning("port_lost", port=self.port, error=str(exc))
+                self._dispatch(events, wall)
+                self._close(notify=True)
+                return True
+        self._dispatch(events, wall)
         return True
 
     def _close(self, *, notify: bool) -> None:
@@ -397,12 +432,14 @@ class SensorLink:
         with contextlib.suppress(Exception):
             port.close()
         now = self._clock()
+        wall = self._wall()
         with self._lock:
             self._serial = None
-            events = self._engine.connection_lost(now) if notify else []
-        if self._recorder is not None:
-            self._recorder.record("close", now, self._wall())
-        self._dispatch(events, self._wall())
+            events: list[Event] = []
+            if notify:
+                self._record("close", now, wall)
+                events = self._engine.connection_lost(now)
+        self._dispatch(events, wall)
 
     def _dispatch(self, events: list[Event], wall: float) -> None:
         for event in events:
