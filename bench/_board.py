@@ -1,0 +1,47 @@
+"""A simulated board on a pty, in its own process, for the benchmarks (not one itself).
+
+    python bench/_board.py [--profile p3] [--sensors all|none] [--seed 0]
+
+Prints the pty path on one line, then serves it until its stdin closes (or
+SIGTERM). ``--sensors none`` is a board with nothing fitted: it answers a
+metadata request with nothing, so the host stays connected and hears nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+
+from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--profile", choices=("p2", "p3"), default="p3")
+    p.add_argument("--sensors", choices=("all", "none"), default="all")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    config = SimConfig(
+        profile=args.profile,
+        sensors=() if args.sensors == "none" else None,
+        seed=args.seed,
+    )
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+
+    def stdin_closed() -> None:
+        sys.stdin.read()
+        done.set()
+
+    threading.Thread(target=stdin_closed, daemon=True).start()
+    with PtyBoard(SimulatedBoard(config, now=time.monotonic())) as board:
+        print(board.path, flush=True)
+        done.wait()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
