@@ -68,6 +68,11 @@ class SensorKey(NamedTuple):
 C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
 
 
+#: Bound on a fluorometer offset or coefficient: physically absurd beyond, and
+#: it keeps the ten-digit text a finite number (see cfg_pairs).
+_MAX_COEFFICIENT = 1e30
+
+
 @dataclass(frozen=True, slots=True)
 class FluorometerCoefficients:
     """What the board needs to turn a C-FLUOR voltage into a concentration.
@@ -82,19 +87,25 @@ class FluorometerCoefficients:
     serial_number: int = 0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.offset) and math.isfinite(self.coefficient)):
-            raise ValueError("fluorometer offset and coefficient must be finite")
+        for name in ("offset", "coefficient"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and abs(value) < _MAX_COEFFICIENT):
+                raise ValueError(f"fluorometer {name} must be finite and below 1e30, got {value}")
+        if not -(2**31) <= self.serial_number < 2**31:
+            raise ValueError("fluorometer serial_number must fit an int32")
 
     def cfg_pairs(self) -> tuple[tuple[str, str], ...]:
         """The cfg key/value strings, in the order the board expects.
 
-        ``repr`` of a float is the shortest string that reads back to the same
-        double (at most 24 characters), well inside the board's 63-byte limit,
-        and ``atof`` on the board parses it (the original's ``%f`` lost digits).
+        Ten significant digits: more than the board's ``atof`` into a float
+        keeps (about 7), unlike the original's ``%f``, which turned 0.0000123
+        into "0.000012" (§6.2 #14); and at most 16 characters each, so that the
+        cfg of the second channel with all three stays a frame under 128 bytes
+        (a full ``repr`` can reach 135, §2.4).
         """
         return (
-            ("offset", repr(float(self.offset))),
-            ("coefficient", repr(float(self.coefficient))),
+            ("offset", format(float(self.offset), ".10g")),
+            ("coefficient", format(float(self.coefficient), ".10g")),
             ("serial_number", str(int(self.serial_number))),
         )
 

@@ -1,0 +1,68 @@
+"""Settings: validation, and that every fluorometer cfg fits one frame to the board."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from jaiabot_sensors.engine import Engine, _Sensor
+from jaiabot_sensors.settings import (
+    SECOND_FLUOROMETER,
+    EngineSettings,
+    FluorometerCoefficients,
+    SensorKey,
+    SensorSettings,
+)
+from jaiabot_sensors.wire import MAX_REQUEST_FRAME, encode_request
+
+_FINITE = st.floats(min_value=-9.999e29, max_value=9.999e29)
+
+
+@given(
+    offset=_FINITE,
+    coefficient=_FINITE,
+    serial=st.integers(min_value=-(2**31), max_value=2**31 - 1),
+    rate=st.integers(min_value=1, max_value=100),
+)
+def test_any_fluorometer_cfg_fits_a_frame_under_128_bytes(
+    offset: float, coefficient: float, serial: int, rate: int
+) -> None:
+    coeffs = FluorometerCoefficients(offset, coefficient, serial)
+    sensor = _Sensor(SECOND_FLUOROMETER, SensorSettings(sample_rate=rate, fluorometer=coeffs))
+    req = Engine()._cfg_request(sensor)
+    req.time = 2**64 - 1  # the longest varint
+    assert len(encode_request(req)) <= MAX_REQUEST_FRAME
+    # ten significant digits survive the board's atof
+    for (_, text), value in zip(coeffs.cfg_pairs()[:2], (offset, coefficient), strict=True):
+        assert float(text) == pytest.approx(value, rel=1e-9, abs=0.0)
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), 1e30, -1e31])
+def test_absurd_fluorometer_coefficients_are_refused(value: float) -> None:
+    with pytest.raises(ValueError, match="coefficient"):
+        FluorometerCoefficients(coefficient=value)
+
+
+@pytest.mark.parametrize("rate", [0, 101, 2.5, True])
+def test_sample_rate_must_be_an_integer_hz_from_1_to_100(rate: object) -> None:
+    with pytest.raises((ValueError, TypeError)):
+        SensorSettings(sample_rate=rate)  # type: ignore[arg-type]
+
+
+def test_pacing_below_one_second_is_refused() -> None:
+    with pytest.raises(ValueError, match="1 s"):
+        EngineSettings(min_send_interval=0.5)
+
+
+def test_second_fluorometer_is_off_unless_listed() -> None:
+    assert not EngineSettings().for_sensor(SECOND_FLUOROMETER).enabled
+    other = EngineSettings(sensors={SensorKey(2): SensorSettings(sample_rate=5)})
+    assert not other.for_sensor(SECOND_FLUOROMETER).enabled
+    on = EngineSettings(sensors={SECOND_FLUOROMETER: SensorSettings()})
+    assert on.for_sensor(SECOND_FLUOROMETER).enabled
+
+
+def test_period_is_the_boards_integer_division() -> None:
+    assert SensorSettings(sample_rate=3).period_ms == 333
+    assert SensorSettings(sample_rate=7).period_ms == 142
