@@ -342,7 +342,7 @@ def test_a_refused_call_is_a_divergence() -> None:
 
 @pytest.mark.pty
 def test_replay_of_a_live_link_over_a_pty_gives_its_events(tmp_path: Path) -> None:
-    """SensorLink + PtyBoard with faults, a reset and an unplug; the capture replays exactly."""
+    """SensorLink + PtyBoard, faults, a command, a reset, an unplug: the capture replays exactly."""
     pytest.importorskip("termios")
     from jaiabot_sensors.runtime import SensorLink
     from jaiabot_sensors.sim import PtyBoard
@@ -385,6 +385,7 @@ def test_replay_of_a_live_link_over_a_pty_gives_its_events(tmp_path: Path) -> No
         )
         with link:
             wait_for(lambda items: samples(items) >= 20, 10.0)
+            link.request_metadata()  # a supervisor command: a "call" record
             pty.reset()
             n = samples(live)
             wait_for(lambda items: samples(items) >= n + 20, 10.0)
@@ -395,8 +396,10 @@ def test_replay_of_a_live_link_over_a_pty_gives_its_events(tmp_path: Path) -> No
     kinds = [r.kind for r in records]
     assert kinds.count(RecordKind.OPEN) == 2
     assert any(isinstance(e, FrameRejected) for e in live)
-    if RecordKind.TICK not in kinds:
-        pytest.xfail("the runtime does not record its ticks yet (specs/capture.md, issue 5)")
+    # The runtime records its ticks (specs/capture.md §3): without them, no exact replay.
+    assert RecordKind.TICK in kinds
+    assert kinds[0] is RecordKind.ENGINE
+    assert RecordKind.CALL in kinds
     replayer = Replayer(strict=True)
     replayed = [e for r in records for e in replayer.feed(r)]
     assert replayed == live
