@@ -9,7 +9,8 @@ Bytes and time go in, events and bytes come out (STYLE.md §1)::
     port.write(engine.data_to_send())             # at most one frame per ~1.1 s
 
 The engine never reads a clock, never sleeps, never touches a port. Every
-input method runs the timers due at ``now`` and the send scheduler, so the
+input method runs the timers due at ``now`` and the send scheduler (a read of
+routine samples skips the pass when it provably has nothing to do), so the
 caller only has to call :meth:`tick` when nothing else happens before
 :meth:`next_deadline`.
 
@@ -57,6 +58,7 @@ from jaiabot_sensors.messages import (
     Metadata,
     Sensor,
     SensorData,
+    SensorInstance,
     SensorRequest,
 )
 from jaiabot_sensors.settings import (
@@ -99,6 +101,37 @@ FIELD_SENSORS: Final[dict[str, int]] = {
     "tsys01": Sensor.Value("TSYS01__SENSOR"),
 }
 
+# The key of each payload field's sensor, made once: a SensorKey per frame
+# was a tenth of the engine's time per sample. C-FLUOR's depends on its instance.
+_FIELD_KEYS: Final[dict[str, SensorKey]] = {
+    field: SensorKey(sensor) for field, sensor in FIELD_SENSORS.items() if sensor != C_FLUOR
+}
+_C_FLUOR_KEYS: Final[dict[int, SensorKey]] = {
+    i: SensorKey(C_FLUOR, i) for i in SensorInstance.values()
+}
+
+# A frozen dataclass's __init__ sets each field through object.__setattr__;
+# one Sample per frame made that half the cost of emitting it, so samples
+# are built by setting the slots directly, as wire.FrameDecoder builds its
+# Frames: the same object as Sample(now, key, mcu_time_ms, data, info).
+_new = object.__new__
+_set_now, _set_key, _set_tick, _set_data, _set_info = (
+    vars(Sample)[name].__set__ for name in ("now", "key", "mcu_time_ms", "data", "info")
+)
+
+
+def _sample(
+    now: float, key: SensorKey, tick: int, data: SensorData, info: SensorInfo | None
+) -> Sample:
+    sample: Sample = _new(Sample)
+    _set_now(sample, now)
+    _set_key(sample, key)
+    _set_tick(sample, tick)
+    _set_data(sample, data)
+    _set_info(sample, info)
+    return sample
+
+
 #: What :meth:`Engine.enter_bootloader` must be given: the command erases the
 #: board's application (§4.9), so it is never sent by accident.
 BOOTLOADER_CONFIRMATION: Final = "erase-application"
@@ -106,6 +139,8 @@ BOOTLOADER_CONFIRMATION: Final = "erase-application"
 #: Firmware versions that use CalibrationType numbering C and know CompensationType.
 _MIN_COMMAND_VERSION = 4
 
+#: Seconds by which a skipped timer pass stays clear of a deadline (see _quiet_after).
+_TIMER_SLACK = 1e-3
 _WRAP_S = 2**32 / 1000.0  # the board's 32-bit ms tick wraps after this many seconds
 _CALIBRATION_PERIOD_MS = 1000  # START_x puts the target at 1 Hz (§4.8)
 _BOARD_DEFAULT_PERIOD_MS = 100  # STOP_CALIBRATION puts every sensor at 10 Hz (§4.8)
@@ -253,6 +288,11 @@ class Engine:
         self._cfg_queue: OrderedDict[SensorKey, None] = OrderedDict()
         self._commands: deque[_Command] = deque()
         self._last_send: float = -math.inf
+        # From the last timer pass's ``now`` until when a pass would find
+        # nothing due (see _quiet_after).
+        self._quiet_from = math.inf
+        self._quiet_until = -math.inf
+        self._state_changes = 0  # counted for _run
         # discovery
         self._discovery_interval = self.settings.discovery_backoff[0]
         self._next_discovery_at: float | None = None
@@ -394,6 +434,7 @@ class Engine:
     def connection_lost(self, now: float) -> list[Event]:
         """The port closed or vanished. Everything becomes unknown."""
         self._host_fire("disconnect", now, "port lost")
+        self._quiet_until = -math.inf
         self._lose_all(now, "port lost")
         self._clear_schedule()
         self._decoder.reset()
@@ -406,6 +447,7 @@ class Engine:
         if self._host.state is H.IDLE:
             raise ProtocolStateError("host", self._host.state, "receive_data")
         bootloader = self._host.state is H.BOOTLOADER
+        routine = True
         for item in self._decoder.feed(data):
             if bootloader:
                 continue  # the ROM bootloader does not speak this protocol; count only
@@ -413,10 +455,23 @@ class Engine:
                 msg = decode_sensor_data(item.payload)
                 if isinstance(msg, MessageError):
                     self._message_error(msg, now)
-                else:
-                    self._on_data(msg, now)
+                    routine = False
+                elif not self._on_data(msg, now):
+                    routine = False
             else:
                 self._events.append(FrameRejected(now, item))
+                routine = False
+        if (
+            routine
+            and self._quiet_from <= now < self._quiet_until
+            and self._host.state is H.STREAMING
+            and not self._has_work()
+        ):
+            # Only samples of streaming (or disabled) sensors came in, no
+            # earlier than the last pass: they move deadlines later, never
+            # earlier, and change no state, so the timer pass would find
+            # nothing due (see _quiet_after).
+            return self._drain()
         return self._run(now)
 
     def tick(self, now: float) -> list[Event]:
@@ -505,22 +560,38 @@ class Engine:
         else:
             self._events.append(FrameRejected(now, err))
 
-    def _on_data(self, msg: SensorData, now: float) -> None:
+    def _on_data(self, msg: SensorData, now: float) -> bool:
+        """Take one message; True if it was routine (see :meth:`_on_sample`)."""
+        routine = True
         tick = msg.time & 0xFFFF_FFFF
         self._last_frame_at = now
-        self._check_tick(tick, now)
+        # _check_tick's usual case inline (this runs once per frame): the
+        # boot-time estimate moved later by no more than the tolerance, so
+        # neither a reset nor a wrap; the same arithmetic, the same result.
+        boot = self._boot_est
+        est = now - (tick + self._wraps * 2**32) / 1000.0
+        if boot is not None and est - boot <= self.settings.reset_tolerance:
+            if est < boot:
+                self._boot_est = est
+            self._max_tick = tick
+        else:
+            self._check_tick(tick, now)
+            routine = False  # the first frame, a wrap or a reset
         field = msg.WhichOneof("data")
-        if field == "metadata":
-            self._on_metadata(msg.metadata, tick, now)
-            return
-        sensor_value = FIELD_SENSORS.get(field) if field is not None else None
-        if sensor_value is None:
-            # Only `time`: a newer board's payload under a tag this schema lacks.
-            self._unknown_sensors += 1
-            self._events.append(UnknownSensor(now, None, "SensorData with no known payload"))
-            return
-        instance = msg.c_fluor.instance if sensor_value == C_FLUOR else 1
-        self._on_sample(SensorKey(sensor_value, instance), msg, tick, now)
+        key = _FIELD_KEYS.get(field) if field is not None else None
+        if key is None:
+            if field == "c_fluor":
+                instance = msg.c_fluor.instance
+                key = _C_FLUOR_KEYS.get(instance) or SensorKey(C_FLUOR, instance)
+            elif field == "metadata":
+                self._on_metadata(msg.metadata, tick, now)
+                return False
+            else:
+                # Only `time`: a newer board's payload under a tag this schema lacks.
+                self._unknown_sensors += 1
+                self._events.append(UnknownSensor(now, None, "SensorData with no known payload"))
+                return False
+        return self._on_sample(key, msg, tick, now) and routine
 
     def _check_tick(self, tick: int, now: float) -> None:
         # The board's tick is ms since it booted (§6.2 #10). Each frame gives an
@@ -610,7 +681,12 @@ class Engine:
         if sensor.state is S.ANNOUNCED and self._host.state is not H.CALIBRATING:
             self._queue_cfg(sensor)
 
-    def _on_sample(self, key: SensorKey, msg: SensorData, tick: int, now: float) -> None:
+    def _on_sample(self, key: SensorKey, msg: SensorData, tick: int, now: float) -> bool:
+        """Take one sample; True if routine: a STREAMING or DISABLED sensor's.
+
+        A routine sample changes no state and nothing the scheduler reads; it
+        only moves the sensor's stale deadline (and the silence deadline) later.
+        """
         sensor = self._sensors.get(key)
         if sensor is None:
             # The board streams a sensor we were not told about (it kept our
@@ -620,11 +696,11 @@ class Engine:
             if self._host.state is not H.DISCOVERY and now > self._solicited_until:
                 self._want_metadata = True
                 self._solicited_until = now + self.settings.solicit_window
-            self._events.append(Sample(now, key, tick, msg, None))
-            return
+            self._events.append(_sample(now, key, tick, msg, None))
+            return False
         if sensor.state is S.DISABLED:
             self._disabled_samples += 1
-            return
+            return True
         state = sensor.state
         if state is S.STREAMING and sensor.last_tick is not None:
             delta = (tick - sensor.last_tick) & 0xFFFF_FFFF
@@ -654,7 +730,8 @@ class Engine:
             sensor.ewma_period_ms = None
             self._cancel_cfg(sensor)
             self._sensor_fire(sensor, "sample", now, "first sample")
-        self._events.append(Sample(now, key, tick, msg, sensor.info))
+        self._events.append(_sample(now, key, tick, msg, sensor.info))
+        return state is S.STREAMING
 
     # ------------------------------------------------------------------ internals: recovery
 
@@ -720,8 +797,10 @@ class Engine:
     # ------------------------------------------------------------------ internals: timers
 
     def _run(self, now: float) -> list[Event]:
+        changes = self._state_changes
         state = self._host.state
         if state in (H.IDLE, H.BOOTLOADER):
+            self._quiet_until = -math.inf
             return self._drain()
         if state is H.DISCOVERY:
             self._discovery_timers(now)
@@ -732,7 +811,48 @@ class Engine:
         self._silence_timer(now)
         self._evaluate_host(now)
         self._schedule(now)
+        # A state changed in this pass (the scheduler's send_cfg comes after
+        # _evaluate_host): the next pass must run to see it.
+        self._quiet_from = now
+        self._quiet_until = self._quiet_after() if changes == self._state_changes else -math.inf
         return self._drain()
+
+    def _quiet_after(self) -> float:
+        """A time before which this pass, repeated, provably does nothing; -inf if none.
+
+        receive_data skips the pass while ``now`` is before it (and not before
+        this pass's ``now``) and only routine samples came in: the hot path,
+        where for reads of a frame or two, as a serial port returns them, the
+        pass cost as much as the frames (~5 µs a read). Only in STREAMING with
+        nothing to send: then the pass can only act on a timer, each of which
+        fires at or after the deadline computed here (those of
+        next_deadline), and a routine sample at a ``now`` no earlier than this
+        pass only moves deadlines later, so a deadline from an earlier pass is
+        early, never late. Anything else (any state change, metadata, errors,
+        a command, time going backwards) runs the pass and computes this anew.
+        The slack absorbs rounding between ``now - t >= d`` and ``now < t + d``;
+        an early pass finds nothing and changes nothing. Deterministic: it
+        depends only on the inputs, as the pass does.
+        """
+        if self._host.state is not H.STREAMING or self._has_work():
+            return -math.inf
+        due = math.inf if self._next_refresh_at is None else self._next_refresh_at
+        watching = False
+        for s in self._sensors.values():
+            t = self._sensor_deadline(s)
+            if t is not None:
+                if math.isnan(t):  # a NaN ``now`` came in: never skip on it
+                    return -math.inf
+                due = min(due, t)
+            watching = watching or s.state in (S.STREAMING, S.STALE)
+        if watching:
+            base = self._last_frame_at if self._last_frame_at is not None else self._connected_at
+            if base is not None:
+                t = base + self.settings.silence_timeout
+                if math.isnan(t):
+                    return -math.inf
+                due = min(due, t)
+        return due - _TIMER_SLACK
 
     def _discovery_timers(self, now: float) -> None:
         if self._last_announce_at is not None:
@@ -979,6 +1099,7 @@ class Engine:
     def _host_fire(self, trigger: str, now: float, reason: str) -> None:
         old = self._host.state
         if fire(self._host_machine, "host", self._host, trigger):
+            self._state_changes += 1
             self._state_since = now
             self._events.append(HostStateChanged(now, old, self._host.state, reason))
             _log.info("host_state", old=old.value, new=self._host.state.value, reason=reason)
@@ -991,6 +1112,7 @@ class Engine:
     def _sensor_changed(
         self, sensor: _Sensor, old: SensorState | None, now: float, reason: str
     ) -> None:
+        self._state_changes += 1
         self._events.append(SensorStateChanged(now, sensor.key, old, sensor.state, reason))
         _log.info(
             "sensor_state",
