@@ -349,6 +349,30 @@ def test_non_utf8_string_is_decode(payload: bytes) -> None:
     assert "UTF-8" in result.detail
 
 
+@given(
+    st.floats(allow_nan=True),
+    st.sampled_from([None, 1, 2]),
+    st.one_of(st.none(), st.binary(max_size=8)),
+    st.binary(max_size=12),
+    st.booleans(),
+)
+def test_c_fluor_fast_path_agrees_with_the_full_checks(
+    concentration: float, instance: int | None, name: bytes | None, extra: bytes, time: bool
+) -> None:
+    # decode_sensor_data settles a C-FLUOR frame without an analyte_name
+    # without parsing twice; any C-FLUOR payload (a name of any bytes, trailing
+    # junk inside the sub-message, no time) must come out as the full checks say.
+    sub = messages.TurnerCFluor(concentration=concentration)
+    if instance is not None:
+        sub.instance = instance  # type: ignore[assignment]
+    body = sub.SerializeToString()
+    if name is not None:
+        body += b"\x22" + _varint(len(name)) + name
+    body += extra
+    payload = (b"\x08\x05" if time else b"") + b"\x82\x01" + _varint(len(body)) + body
+    assert wire.decode_sensor_data(payload) == wire._parse(SensorData, payload)
+
+
 @given(st.binary(max_size=300))
 def test_decode_sensor_data_never_raises(payload: bytes) -> None:
     result = wire.decode_sensor_data(payload)

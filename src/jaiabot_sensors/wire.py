@@ -582,6 +582,38 @@ if (_SENSOR_DATA_PLAN.required, _SENSOR_DATA_PLAN.oneof, _SENSOR_DATA_PLAN.look_
     raise RuntimeError(f"update decode_sensor_data's fast path for {_SENSOR_DATA_PLAN}")
 
 
+def _plain_strings(desc: _MessageDescriptor) -> tuple[str, ...] | None:
+    """The string fields of a message type whose only possible problem is their text.
+
+    None if the type has a required field, a repeated string, or a
+    sub-message that needs a look: then only the full checks will do.
+    """
+    names: list[str] = []
+    for f in desc.fields:
+        if f.is_required or (f.message_type is not None and _needs_look(f.message_type)):
+            return None
+        if f.type == FieldDescriptor.TYPE_STRING:
+            if f.is_repeated:
+                return None
+            names.append(f.name)
+    return tuple(names)
+
+
+# For a oneof member of SensorData that needs a look only for its strings
+# (C-FLUOR and its analyte_name, which the board never sets, §1.5): the
+# string fields to test. With none of them set the full checks cannot fail
+# (``time`` is checked, the member has nothing required, no other field needs
+# a look), so the frame is not parsed a second time; two frames in eight of a
+# P3 board's stream are C-FLUOR.
+_PLAIN_STRINGS: dict[str, tuple[str, ...]] = {
+    f.name: names
+    for f in SensorData.DESCRIPTOR.fields
+    if f.name in _SENSOR_DATA_PLAN.look_members
+    and f.message_type is not None
+    and (names := _plain_strings(f.message_type)) is not None
+}
+
+
 def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
     """Parse a frame's payload as the board's ``SensorData``. Never raises.
 
@@ -597,8 +629,18 @@ def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
         msg.ParseFromString(payload)
     except _PbDecodeError as exc:
         return MessageError(MessageErrorKind.DECODE, str(exc), payload)
-    if msg.HasField("time") and msg.WhichOneof("data") not in _SENSOR_DATA_PLAN.look_members:
-        return msg
+    if msg.HasField("time"):
+        field = msg.WhichOneof("data")
+        if field not in _SENSOR_DATA_PLAN.look_members:
+            return msg
+        strings = _PLAIN_STRINGS.get(field)
+        if strings is not None:
+            sub = getattr(msg, field)
+            for name in strings:
+                if sub.HasField(name):
+                    break
+            else:
+                return msg
     result = _parse(SensorData, payload)  # parses again: only announcements and errors
     if isinstance(result, MessageError) and result.kind is MessageErrorKind.MISSING_REQUIRED:
         unknown = _unknown_metadata_sensor(payload)
