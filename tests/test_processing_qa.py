@@ -117,3 +117,41 @@ def test_check_range() -> None:
     assert not check_range(1.5, (0.0, 1.0))
     assert not check_range(math.nan, (0.0, 1.0))
     assert check_range(1e300, None)
+
+
+@settings(deadline=None)
+@given(
+    rows=st.lists(
+        st.tuples(
+            st.one_of(st.none(), finite, st.sampled_from([0.0, -0.0, 1.0, math.nan, math.inf])),
+            st.one_of(st.none(), st.integers(-2, 2).map(float)),
+        ),
+        max_size=60,
+    ),
+    window=st.integers(1, 9),
+    threshold=st.floats(0.5, 5.0),
+    reset_at=st.integers(0, 60),
+)
+def test_bank_matches_the_definition_per_quantity(
+    rows: list[tuple[float | None, float | None]], window: int, threshold: float, reset_at: int
+) -> None:
+    # The bank keeps each window sorted incrementally (bisect out, insort
+    # in); each quantity must still get the verdict of the plain computation
+    # over its own last `window` finite values, with absent and non-finite
+    # samples skipped, and a reset forgetting everything.
+    bank = HampelBank(2, window, threshold)
+    seen: list[list[float]] = [[], []]
+    for n, row in enumerate(rows):
+        if n == reset_at:
+            bank.reset()
+            seen = [[], []]
+        expected = []
+        for i, x in enumerate(row):
+            if x is None or not math.isfinite(x):
+                continue
+            seen[i].append(x)
+            last = seen[i][-window:]
+            if len(last) == window and naive_is_outlier(last, x, threshold):
+                expected.append(i)
+        assert bank.update(row) == (expected or None)
+        assert [bank.filled(i) for i in (0, 1)] == [min(len(v), window) for v in seen]
