@@ -477,3 +477,25 @@ def test_board_limits() -> None:
     assert BOARD_MAX_FRAME == 255
     assert DEFAULT_MAX_FRAME_SIZE >= BOARD_MAX_FRAME
     assert DEFAULT_RESYNC_WINDOW == BOARD_MAX_FRAME
+
+
+def test_a_frame_glued_to_the_end_of_a_flood_is_recovered() -> None:
+    """A flood of non-zero bytes, then a valid frame with no 0x00 between them."""
+    frame = encode_frame(b"\x08\x01payload")
+    for chunk in (1, 7, 4096, None):
+        decoder = FrameDecoder(max_frame_size=1024)
+        stream = b"\x41" * 100_000 + frame + encode_frame(b"\x08\x02next")
+        items: list[Frame | FrameError] = []
+        if chunk is None:
+            items = decoder.feed(stream)
+        else:
+            for i in range(0, len(stream), chunk):
+                items += decoder.feed(stream[i : i + chunk])
+                assert decoder.stats().buffered <= 1024
+        frames = [i for i in items if isinstance(i, Frame)]
+        assert [f.payload for f in frames] == [b"\x08\x01payload", b"\x08\x02next"]
+        assert frames[0].recovered
+        errors = [i for i in items if isinstance(i, FrameError)]
+        assert [e.kind for e in errors] == [FrameErrorKind.OVERSIZE]
+        assert errors[0].dropped == 100_000  # the flood exactly, not the frame
+        assert decoder.stats().bytes_dropped == 100_000

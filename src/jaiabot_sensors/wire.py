@@ -188,6 +188,7 @@ class FrameDecoder:
         "_max",
         "_recovered",
         "_resync",
+        "_tail",
     )
 
     def __init__(
@@ -215,6 +216,8 @@ class FrameDecoder:
         self._max = max_frame_size
         self._resync = min(resync_window, max_frame_size)
         self._buf = bytearray()
+        #: the last resync_window bytes of an oversize frame being dropped
+        self._tail = bytearray()
         #: bytes of the current (oversize) frame dropped so far; -1 when not discarding
         self._discarded = -1
         self._bytes_in = 0
@@ -245,6 +248,7 @@ class FrameDecoder:
             self._bytes_dropped += self._discarded
         self._bytes_dropped += len(self._buf)
         self._buf.clear()
+        self._tail.clear()
         self._discarded = -1
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame | FrameError]:
@@ -260,7 +264,8 @@ class FrameDecoder:
         if parts:
             start = 0
             if self._discarded >= 0:
-                self._oversize(self._discarded + len(parts[0]) + 1, out)
+                self._tail += parts[0]
+                self._end_oversize(self._discarded + len(parts[0]), out)
                 self._discarded = -1
                 start = 1
             elif self._buf:
@@ -292,21 +297,55 @@ class FrameDecoder:
                             append(frame)
                             continue
                 if len(part) > max_size:
-                    self._oversize(len(part) + 1, out)
+                    self._tail[:] = part[-self._resync :] if self._resync else b""
+                    self._end_oversize(len(part), out)
                 else:
                     self._frame(part, out)
             self._frames += good
         if tail:
             if self._discarded >= 0:
                 self._discarded += len(tail)
+                self._keep_tail(tail)
             elif len(self._buf) + len(tail) > self._max:
                 # Give the partial frame up now instead of growing: count it,
-                # report it at the delimiter that ends it.
+                # report it at the delimiter that ends it. Keep only its last
+                # resync_window bytes: a frame glued to the end of a flood of
+                # garbage (no 0x00 between) is found there.
                 self._discarded = len(self._buf) + len(tail)
+                self._tail.clear()
+                self._keep_tail(bytes(self._buf))
+                self._keep_tail(tail)
                 self._buf.clear()
             else:
                 self._buf += tail
         return out
+
+    def _keep_tail(self, data: bytes) -> None:
+        if not self._resync:
+            return
+        self._tail += data[-self._resync :]
+        excess = len(self._tail) - self._resync
+        if excess > 0:
+            del self._tail[:excess]
+
+    def _end_oversize(self, total: int, out: list[Frame | FrameError]) -> None:
+        """An oversize frame of ``total`` bytes ended; ``_tail`` holds its last bytes.
+
+        The longest valid frame ending the run is delivered (recovered), the
+        rest reported as one OVERSIZE error.
+        """
+        tail = bytes(self._tail[-self._resync :]) if self._resync else b""
+        self._tail.clear()
+        n = len(tail)
+        for start in range(n - _MIN_FRAME + 1):
+            payload = _check(tail[start:])
+            if isinstance(payload, bytes):
+                self._oversize(total - (n - start), out)
+                self._frames += 1
+                self._recovered += 1
+                out.append(Frame(payload, recovered=True))
+                return
+        self._oversize(total + 1, out)
 
     # One frame's worth of bytes, delimiter already removed.
     def _frame(self, body: bytes, out: list[Frame | FrameError]) -> None:
