@@ -6,11 +6,14 @@ that no input makes gsw or NumPy emit a RuntimeWarning.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import struct
+from typing import Any
 
 import gsw
+import pytest
 from google.protobuf.descriptor import FieldDescriptor
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
@@ -18,6 +21,7 @@ from hypothesis import strategies as st
 from jaiabot_sensors.events import Sample, SensorInfo
 from jaiabot_sensors.messages import Sensor, SensorData
 from jaiabot_sensors.processing import DRIVERS, ProcessingSettings, Processor, Reading, seawater
+from jaiabot_sensors.processing.driver import builder, finish
 from jaiabot_sensors.settings import SensorKey
 
 #: Every double the wire can carry, NaN and infinities included, plus the
@@ -169,3 +173,42 @@ def test_gsw_is_quiet_inside_the_domains(
         seawater.sound_speed(min(sp, 120.0), t, p, lon, lat)
     seawater.depth(max(-100.0, p), lat)
     assert gsw.SP_from_C(c, t, p) == sp or math.isnan(sp)
+
+
+_value = st.one_of(st.none(), any_double, st.text(max_size=3))
+
+
+@settings(deadline=None)
+@given(
+    reading_type=st.sampled_from([d.reading_type for d in DRIVERS.values()]),
+    data=st.data(),
+    before=st.lists(st.sampled_from(["absent:x", "stale_input:temperature"]), max_size=2),
+    ranges=st.dictionaries(
+        st.sampled_from(["temperature", "pressure", "salinity", "concentration"]),
+        st.one_of(st.none(), st.tuples(st.floats(-10, 0), st.floats(0, 10))),
+    ),
+)
+def test_builder_equals_the_class_and_finish(
+    reading_type: type[Reading],
+    data: st.DataObject,
+    before: list[str],
+    ranges: dict[str, tuple[float, float] | None],
+) -> None:
+    # The drivers build readings with driver.builder (a twin class, then a
+    # __class__ assignment); it must give what the class and finish() give.
+    key = SensorKey(next(d.sensor for d in DRIVERS.values() if d.reading_type is reading_type))
+    settings_ = ProcessingSettings(ranges={(key.sensor, n): r for n, r in ranges.items()})
+    values: dict[str, Any] = {
+        name: data.draw(_value if name not in reading_type.CHECKED else st.none() | any_double)
+        for name in reading_type.value_names()
+    }
+    meta: dict[str, Any] = {"key": key, "mcu_time_ms": 7, "host_time": 1.5, "firmware_version": 5}
+    built = builder(reading_type)(list(before), settings_, **meta, **values)
+    expected = finish(reading_type(**meta, **values), list(before), settings_)
+    assert type(built) is reading_type
+    assert repr(built) == repr(expected)  # NaN != NaN, so compare the text
+    assert built.flags == expected.flags
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        built.flags = ()  # type: ignore[misc]
+    assert dataclasses.replace(built, host_time=2.0).host_time == 2.0
+    assert hash(built) == hash(expected)  # the same value objects, NaN included

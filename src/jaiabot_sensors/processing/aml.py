@@ -14,7 +14,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import AML, Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, raw
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -33,13 +33,18 @@ class AMLReading(Reading):
     RANGES: ClassVar = {"conductivity": (0.0, 200.0), "temperature": (-5.0, 45.0)}
 
 
+_build = builder(AMLReading)
+
+
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> AMLReading:
     flags, version, confirmation = begin(sample, "aml")
     msg = sample.data.aml
     kind = AML.Sensor.Name(msg.sensor) if msg.HasField("sensor") else None
-    reading = AMLReading(
+    return _build(
+        flags,
+        settings,
         key=sample.key,
         mcu_time_ms=sample.mcu_time_ms,
         host_time=host_time,
@@ -49,7 +54,6 @@ def process(
         conductivity=raw(msg, "conductivity", flags),
         temperature=raw(msg, "temperature", flags),
     )
-    return finish(reading, flags, settings)
 
 
 DRIVER = Driver(

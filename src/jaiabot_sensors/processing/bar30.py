@@ -18,7 +18,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -54,6 +54,9 @@ class Bar30Reading(Reading):
     }
 
 
+_build = builder(Bar30Reading)
+
+
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> Bar30Reading:
@@ -67,7 +70,9 @@ def process(
         depth = seawater.depth(p, settings.latitude)
         if depth is None:
             flags.append(f"{OUT_OF_DOMAIN}:depth")
-    reading = Bar30Reading(
+    return _build(
+        flags,
+        settings,
         key=sample.key,
         mcu_time_ms=sample.mcu_time_ms,
         host_time=host_time,
@@ -78,7 +83,6 @@ def process(
         pressure=p,
         depth=depth,
     )
-    return finish(reading, flags, settings)
 
 
 DRIVER = Driver(

@@ -28,7 +28,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, lookup, raw
 from jaiabot_sensors.processing.flags import ASSUMED_INPUT, OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import STANDARD_ATMOSPHERE_HPA, ProcessingSettings
@@ -81,6 +81,9 @@ class DOReading(Reading):
     }
 
 
+_build = builder(DOReading)
+
+
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> DOReading:
@@ -109,7 +112,9 @@ def process(
         else:
             flags.append(f"{OUT_OF_DOMAIN}:do_solubility")
 
-    reading = DOReading(
+    return _build(
+        flags,
+        settings,
         key=sample.key,
         mcu_time_ms=sample.mcu_time_ms,
         host_time=host_time,
@@ -123,7 +128,6 @@ def process(
         temperature_voltage=tv,
         input_salinity=s,
     )
-    return finish(reading, flags, settings)
 
 
 def _depends_on(settings: ProcessingSettings) -> tuple[SensorKey, ...]:

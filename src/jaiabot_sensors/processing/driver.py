@@ -15,9 +15,10 @@ a ``DRIVER``, and listing that module in :mod:`.registry`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass
 from typing import Any, Generic, TypeVar
 
 from google.protobuf.message import Message
@@ -39,7 +40,7 @@ from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.settings import SensorKey
 
-__all__ = ["Driver", "Inputs", "begin", "finish", "lookup", "meta", "raw"]
+__all__ = ["Driver", "Inputs", "begin", "builder", "finish", "lookup", "meta", "raw"]
 
 R = TypeVar("R", bound=Reading)
 
@@ -164,3 +165,77 @@ def finish(reading: R, flags: list[str], settings: ProcessingSettings) -> R:
     if flags:
         object.__setattr__(reading, "flags", tuple(flags))
     return reading
+
+
+def builder(reading_type: type[R]) -> Callable[..., R]:
+    """A function that builds a new ``reading_type`` and does :func:`finish`'s work.
+
+    ``build(flags, settings, *, key, mcu_time_ms, host_time, ...)`` takes the
+    reading's fields as keywords (``flags`` excepted: the list so far), adds
+    the non-finite and range flags of the checked quantities as
+    :func:`finish` does (same flags, same order), and returns the reading
+    with its flags sealed: an object equal to ``finish(reading_type(...),
+    flags, settings)``, of that type, as frozen.
+
+    Why: a reading was the driver's largest cost after gsw (a class call
+    packs the keywords into a dict for ``__init__``, each slot is then set
+    through its descriptor, and finish reads each checked value back). The
+    generated function tests the values it was given, fills the slots of a
+    twin class (the same base, the same slots, and plain attribute
+    assignment, which the interpreter specialises), and then gives the
+    object its real class: ``__class__`` assignment between two classes of
+    identical layout, which CPython allows for exactly this kind of class.
+    Four times cheaper for the EC's fifteen fields. Generated once per
+    reading type, at import, as dataclasses generates ``__init__``.
+    """
+    fields = dataclasses.fields(reading_type)
+    names = [f.name for f in fields]
+    checked: tuple[str, ...] = reading_type.CHECKED
+    if "flags" not in names or any(name not in names for name in checked):
+        raise TypeError(f"{reading_type.__name__}: not a Reading")
+    twin = type(
+        f"_{reading_type.__name__}Builder",
+        reading_type.__bases__,
+        {
+            "__slots__": vars(reading_type)["__slots__"],
+            "__setattr__": object.__setattr__,
+            "__delattr__": object.__delattr__,
+        },
+    )
+    ns: dict[str, Any] = {
+        "_cls": reading_type,
+        "_twin": twin,
+        "_new": object.__new__,
+        "_isfinite": math.isfinite,
+    }
+    params: list[str] = []
+    for f in fields:
+        if f.name == "flags":
+            continue
+        if f.default_factory is not MISSING:
+            raise TypeError(f"{reading_type.__name__}.{f.name}: no default factory allowed")
+        if f.default is MISSING:
+            params.append(f.name)
+        else:
+            ns[f"_d_{f.name}"] = f.default
+            params.append(f"{f.name}=_d_{f.name}")
+    body: list[str] = []
+    if checked:
+        limits = ", ".join(f"(_, _lo{i}, _hi{i})" for i in range(len(checked)))
+        body.append(f"    {limits}, = _settings_.checks(_cls, key.sensor)")
+    for i, name in enumerate(checked):
+        ns[f"_out{i}"] = f"{OUT_OF_RANGE}:{name}"
+        ns[f"_nonfinite{i}"] = f"{NONFINITE}:{name}"
+        body += [  # NaN and infinities fail the comparison, as in finish()
+            f"    if {name} is not None and not _lo{i} <= {name} <= _hi{i}:",
+            f"        _flags_.append(_out{i} if _isfinite({name}) else _nonfinite{i})",
+        ]
+    body.append("    self = _new(_twin)")
+    for name in names:
+        body.append(f"    self.{name} = " + ("tuple(_flags_)" if name == "flags" else name))
+    body += ["    self.__class__ = _cls", "    return self"]
+    src = f"def build(_flags_, _settings_, /, *, {', '.join(params)}):\n" + "\n".join(body) + "\n"
+    exec(src, ns)
+    build: Callable[..., R] = ns["build"]
+    build.__qualname__ = f"builder({reading_type.__name__})"
+    return build

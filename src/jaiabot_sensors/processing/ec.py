@@ -27,7 +27,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas, seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, lookup, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, lookup, raw
 from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -83,6 +83,8 @@ class ECReading(Reading):
         "sound_speed": (1375.0, 1700.0),
     }
 
+
+_build = builder(ECReading)
 
 _SOURCE_NAMES: dict[SensorKey, str] = {}
 
@@ -152,7 +154,9 @@ def process(
                 if speed is None:
                     flags.append(f"{OUT_OF_DOMAIN}:sound_speed")
 
-    reading = ECReading(
+    return _build(
+        flags,
+        settings,
         key=sample.key,
         mcu_time_ms=sample.mcu_time_ms,
         host_time=host_time,
@@ -168,7 +172,6 @@ def process(
         input_pressure=p,
         temperature_source=None if source is None else _source_name(source),
     )
-    return finish(reading, flags, settings)
 
 
 def _depends_on(settings: ProcessingSettings) -> tuple[SensorKey, ...]:

@@ -13,7 +13,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, finish, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -48,6 +48,9 @@ class PHReading(Reading):
     }
 
 
+_build = builder(PHReading)
+
+
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> PHReading:
@@ -63,7 +66,9 @@ def process(
             ph = formulas.ph_at_25(ph_raw, t)
         else:
             flags.append(f"{OUT_OF_DOMAIN}:ph")
-    reading = PHReading(
+    return _build(
+        flags,
+        settings,
         key=sample.key,
         mcu_time_ms=sample.mcu_time_ms,
         host_time=host_time,
@@ -74,7 +79,6 @@ def process(
         temperature=t,
         temperature_voltage=tv,
     )
-    return finish(reading, flags, settings)
 
 
 DRIVER = Driver(
