@@ -163,14 +163,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=float, default=10.0, help="seconds measured per case")
     parser.add_argument("--skip-cli", action="store_true")
     parser.add_argument("--skip-capture", action="store_true")
+    parser.add_argument("--only", choices=("idle", "load"), help="one case only")
     args = parser.parse_args(argv)
     print(machine())
     print(f"window: {args.window:g} s per case, after start-up; % of one core")
-    rows: list[tuple[str, dict[str, Any]]] = [
-        ("idle", library(True, args.window)),
-        ("load", library(False, args.window)),
-    ]
-    if not args.skip_capture:
+    cases = [("idle", True), ("load", False)]
+    if args.only:
+        cases = [c for c in cases if c[0] == args.only]
+    rows: list[tuple[str, dict[str, Any]]] = [(n, library(idle, args.window)) for n, idle in cases]
+    if not args.skip_capture and args.only != "idle":
         with tempfile.TemporaryDirectory() as tmp:
             rows.append(("load+capture", library(False, args.window, Path(tmp) / "c.capture")))
     for name, r in rows:
@@ -186,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             f"board process {r['board']:5.2f} %{extra})"
         )
     if not args.skip_cli:
-        for name, idle in (("idle", True), ("load", False)):
+        for name, idle in cases:
             r = cli(idle, args.window)
             print(
                 f"CLI --port --json {name:6} process {r['process']:5.2f} %"
