@@ -156,6 +156,13 @@ _STOP = _CT.Value("STOP_CALIBRATION")
 H = HostState
 S = SensorState
 
+# The states the per-frame path compares with, as module globals: on Python
+# 3.11 reading a member off its Enum class costs about 70 ns (a descriptor
+# lookup), and _on_sample made six such reads per frame.
+_H_IDLE, _H_BOOTLOADER, _H_STREAMING = H.IDLE, H.BOOTLOADER, H.STREAMING
+_S_STREAMING, _S_DISABLED = S.STREAMING, S.DISABLED
+_S_ANSWERING = (S.CONFIGURING, S.STALE, S.FAILED)  # a first sample moves these on
+
 
 class CommandRefused(RuntimeError):
     """A command the engine will not send, and why (local misuse, not corruption)."""
@@ -444,9 +451,9 @@ class Engine:
 
     def receive_data(self, data: bytes, now: float) -> list[Event]:
         """Bytes read from the port (any chunking), at ``now``."""
-        if self._host.state is H.IDLE:
+        if self._host.state is _H_IDLE:
             raise ProtocolStateError("host", self._host.state, "receive_data")
-        bootloader = self._host.state is H.BOOTLOADER
+        bootloader = self._host.state is _H_BOOTLOADER
         routine = True
         for item in self._decoder.feed(data):
             if bootloader:
@@ -464,7 +471,7 @@ class Engine:
         if (
             routine
             and self._quiet_from <= now < self._quiet_until
-            and self._host.state is H.STREAMING
+            and self._host.state is _H_STREAMING
             and not self._has_work()
         ):
             # Only samples of streaming (or disabled) sensors came in, no
@@ -698,11 +705,11 @@ class Engine:
                 self._solicited_until = now + self.settings.solicit_window
             self._events.append(_sample(now, key, tick, msg, None))
             return False
-        if sensor.state is S.DISABLED:
+        state = sensor.state
+        if state is _S_DISABLED:
             self._disabled_samples += 1
             return True
-        state = sensor.state
-        if state is S.STREAMING and sensor.last_tick is not None:
+        if state is _S_STREAMING and sensor.last_tick is not None:
             delta = (tick - sensor.last_tick) & 0xFFFF_FFFF
             if 0 < delta < 2**31:
                 missed = round(delta / sensor.period_ms) - 1
@@ -720,7 +727,7 @@ class Engine:
         # sensor's init failed (after STOP_CALIBRATION it streams empty
         # sub-messages for it, §4.2, §4.8).
         if (
-            state in (S.CONFIGURING, S.STALE, S.FAILED)
+            state in _S_ANSWERING
             and not (sensor.cfg_pending and sensor.cfg_required)
             and sensor.fail_reason is not _FailReason.INIT_FAILED
         ):
@@ -731,7 +738,7 @@ class Engine:
             self._cancel_cfg(sensor)
             self._sensor_fire(sensor, "sample", now, "first sample")
         self._events.append(_sample(now, key, tick, msg, sensor.info))
-        return state is S.STREAMING
+        return state is _S_STREAMING
 
     # ------------------------------------------------------------------ internals: recovery
 
