@@ -77,6 +77,8 @@ def test_unwrapped_gsw_calls_equal_the_public_functions() -> None:
         sa = gsw.SA_from_SP(sp, p, -30.0, 45.0)
         expected = float(gsw.sound_speed(sa, gsw.CT_from_t(sa, t, p), p))
         assert seawater.sound_speed(sp, t, p, -30.0, 45.0) == expected
+    for p, lat in [(10.0, 41.5), (0.0, 0.0), (-100.0, -90.0), (12000.0, 90.0), (1234.5, -33.3)]:
+        assert seawater.depth(p, lat) == -float(gsw.z_from_p(p, lat))
 
 
 def test_outside_the_domain_there_is_no_value_and_no_warning() -> None:

@@ -95,7 +95,7 @@ class HampelBank:
         wins = self._wins
         out: list[int] | None = None
         for i, x in enumerate(values):
-            if x is None or x - x != 0.0:  # absent, NaN or infinite
+            if x is None or x - x:  # absent, or NaN or infinite (x - x is NaN: true)
                 continue
             buf, s = wins[i]
             if len(buf) == n:

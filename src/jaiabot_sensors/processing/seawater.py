@@ -24,6 +24,9 @@ the EC chain calls the function it wraps, reached through ``__wrapped__``
 (the ``functools.wraps`` convention gsw's decorator follows), which is the
 same ufunc on the same numbers; if a gsw release drops the attribute, the
 public function is used. A test checks both give identical results.
+``z_from_p`` sits behind one more layer (a plain function that fills in its
+two optional arguments with 0, around the decorated one): depth calls the
+innermost function with those zeros, 1 µs instead of 2.
 """
 
 from __future__ import annotations
@@ -68,6 +71,16 @@ _CT_from_t = _unwrapped(gsw.CT_from_t)
 _sound_speed = _unwrapped(gsw.sound_speed)
 
 
+def _unwrapped_z_from_p() -> Callable[..., Any]:
+    # (p, lat, geo_strf_dyn_height, sea_surface_geopotential), as the public one.
+    decorated = getattr(gsw.z_from_p, "__globals__", {}).get("_z_from_p")
+    inner: Callable[..., Any] = getattr(decorated, "__wrapped__", gsw.z_from_p)
+    return inner
+
+
+_z_from_p = _unwrapped_z_from_p()
+
+
 def practical_salinity(c_ms_cm: float, t90: float, p_dbar: float) -> float | None:
     """PSS-78 practical salinity from in-situ C (mS/cm), T (°C ITS-90), sea pressure (dbar).
 
@@ -101,4 +114,4 @@ def depth(p_dbar: float, lat: float) -> float | None:
     """
     if not (_DP_LO <= p_dbar <= _DP_HI and _LAT_LO <= lat <= _LAT_HI):
         return None
-    return -float(gsw.z_from_p(p_dbar, lat))
+    return -float(_z_from_p(p_dbar, lat, 0.0, 0.0))
