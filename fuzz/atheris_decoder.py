@@ -28,20 +28,12 @@ PYTHON_BACKEND = os.environ.get("PROTOCOL_BUFFERS_PYTHON_IMPLEMENTATION") == "py
 #: Findings reported and not fixed yet. A hit is not a crash: the input is kept
 #: as ``fuzz/crashes/known-<name>`` and ``fuzz/run`` prints it on every run, so
 #: the search goes on past a bug that is already someone's work.
-KNOWN = {
-    "python-protobuf-unicode": (
-        "decode_sensor_data/decode_request raise UnicodeDecodeError on a non-UTF-8 string "
-        "under the pure-Python protobuf backend (wire._parse catches only "
-        "google.protobuf.message.DecodeError; upb raises DecodeError)"
-    ),
-}
+KNOWN: dict[str, str] = {}
 _noted: set[str] = set()
 
 
 def known_finding(exc: BaseException) -> str | None:
-    """The name of the known finding ``exc`` is, or None."""
-    if PYTHON_BACKEND and isinstance(exc, UnicodeDecodeError):
-        return "python-protobuf-unicode"
+    """The name of the known finding ``exc`` is, or None (none is open now)."""
     return None
 
 

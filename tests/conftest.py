@@ -17,8 +17,16 @@ import os
 from hypothesis import settings
 
 settings.register_profile("ci", settings.get_profile("ci"), max_examples=200)
-settings.register_profile("dev", max_examples=30)
-settings.register_profile("fuzz", max_examples=20_000, deadline=None, stateful_step_count=200)
+settings.register_profile("dev", settings.get_profile("default"), max_examples=30)
+# From "default", not from whatever is loaded: under CI=true that is "ci"
+# (derandomized, no database), which a fuzz run must not inherit.
+settings.register_profile(
+    "fuzz",
+    settings.get_profile("default"),
+    max_examples=20_000,
+    deadline=None,
+    stateful_step_count=200,
+)
 
 if profile := os.getenv("HYPOTHESIS_PROFILE"):
     settings.load_profile(profile)

@@ -162,8 +162,11 @@ class EngineAgainstBoard(RuleBasedStateMachine):
         try:
             self.p.engine.calibrate(CalibrationType.Value(which))
         except CommandRefused:
-            # Only refused while the board's firmware version is unknown.
-            assert self.p.engine.board_version is None
+            # Only refused while the board's firmware version is unknown, or
+            # with the command queue at its bound.
+            engine = self.p.engine
+            full = engine.health(self.p.now).commands_queued >= engine.settings.max_queued_requests
+            assert engine.board_version is None or full
 
     # ------------------------------------------------------------------ invariants
 
@@ -206,17 +209,25 @@ class EngineAgainstBoard(RuleBasedStateMachine):
         p.run_until(lambda q: q.engine.health(q.now).commands_queued == 0, timeout=60.0)
         if p.engine.host_state is HostState.CALIBRATING:
             p.engine.calibrate(CalibrationType.Value("STOP_CALIBRATION"))
-        # Enough for a refresh to find every sensor and a cfg backoff to finish.
-        p.run(45.0)
+        # Enough for a refresh to find every sensor and a cfg backoff to finish;
+        # then a window in which to see which sensors the board really streams.
+        p.run(35.0)
+        sent_before = dict(p.board.stats.samples_sent)
+        p.run(10.0)
+        sent_after = p.board.stats.samples_sent
+        streamed = {k for k, n in sent_after.items() if n > sent_before.get(k, 0)}
         # Compare with the board's own view: after a STOP_CALIBRATION a sensor
         # whose init failed runs and is announced healthy (§4.8).
         board_states = p.board.sensor_states
+        # A sensor the board runs but cannot read (a failed AML sends nothing,
+        # §4.7) is not expected to stream; it ends FAILED after its attempts.
         expected = [
             k
             for k, state in board_states.items()
             if state is not McuState.FAILED
             and k in p.board.config.fitted
             and p.engine.settings.for_sensor(k).enabled
+            and k in streamed
         ]
         for key in expected:
             state = p.engine.sensor_state(key)

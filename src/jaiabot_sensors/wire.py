@@ -454,12 +454,20 @@ class MessageError:
 _M = TypeVar("_M", bound=Message)
 
 
+def _decode_detail(exc: Exception) -> str:
+    # upb hands a non-UTF-8 string back as bytes (checked after the parse);
+    # the pure-Python backend raises UnicodeDecodeError: say the same either way.
+    if isinstance(exc, UnicodeDecodeError):
+        return f"a string field is not valid UTF-8 ({exc.reason})"
+    return str(exc)
+
+
 def _parse(cls: type[_M], payload: bytes) -> _M | MessageError:
     msg = cls()
     try:
         msg.ParseFromString(payload)
-    except _PbDecodeError as exc:
-        return MessageError(MessageErrorKind.DECODE, str(exc), payload)
+    except (_PbDecodeError, UnicodeDecodeError) as exc:
+        return MessageError(MessageErrorKind.DECODE, _decode_detail(exc), payload)
     # The common case settled by the class's plan (see _Plan): for an oem_ec
     # SensorData one HasField and one WhichOneof; anything else is looked at
     # in full below.
@@ -666,8 +674,8 @@ def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
     msg = SensorData()
     try:
         msg.ParseFromString(payload)
-    except _PbDecodeError as exc:
-        return MessageError(MessageErrorKind.DECODE, str(exc), payload)
+    except (_PbDecodeError, UnicodeDecodeError) as exc:
+        return MessageError(MessageErrorKind.DECODE, _decode_detail(exc), payload)
     if msg.HasField("time"):
         field = msg.WhichOneof("data")
         if field not in _SENSOR_DATA_PLAN.look_members:
@@ -699,7 +707,7 @@ def _unknown_metadata_sensor(payload: bytes) -> int | None:
     msg = SensorData()
     try:
         msg.ParseFromString(payload)
-    except _PbDecodeError:  # pragma: no cover - _parse already succeeded
+    except (_PbDecodeError, UnicodeDecodeError):  # pragma: no cover - _parse succeeded
         return None
     if msg.WhichOneof("data") != "metadata" or msg.metadata.HasField("sensor"):
         return None
