@@ -124,7 +124,21 @@ class HampelBank:
                 b = s[hi] - med
                 if dev <= fast * (a if a < b else b):
                     continue
-                mad = sorted([abs(v - med) for v in s])[mid]
+                # The MAD itself, without sorting the deviations: the m-th
+                # smallest of two rising sequences is the least, over the
+                # m + 1 ways of taking k of the a and m - k of the b, of the
+                # larger of the last ones taken (a_{k-1} = med - s[m-k],
+                # b_{m-k-1} = s[2m-k] - med; both exactly |v - med|).
+                mad = s[n - 1] - med  # k = 0
+                for k in range(1, mid):
+                    a = med - s[mid - k]
+                    b = s[n - 1 - k] - med
+                    c = a if a > b else b
+                    if c < mad:  # noqa: PLR1730 (min() is a call, on the hot path)
+                        mad = c
+                a = med - s[0]  # k = m
+                if a < mad:  # noqa: PLR1730
+                    mad = a
             else:
                 med = 0.5 * (s[mid - 1] + s[mid])
                 dev = abs(x - med)
