@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from jaiabot_sensors.events import Sample, SensorInfo
 from jaiabot_sensors.messages import Sensor, SensorData
 from jaiabot_sensors.processing import DRIVERS, ProcessingSettings, Processor, Reading, seawater
-from jaiabot_sensors.processing.driver import builder, finish
+from jaiabot_sensors.processing.driver import Driver, begin, builder, finish, meta
 from jaiabot_sensors.settings import SensorKey
 
 #: Every double the wire can carry, NaN and infinities included, plus the
@@ -180,31 +180,49 @@ _value = st.one_of(st.none(), any_double, st.text(max_size=3))
 
 @settings(deadline=None)
 @given(
-    reading_type=st.sampled_from([d.reading_type for d in DRIVERS.values()]),
+    driver=st.sampled_from(list(DRIVERS.values())),
     data=st.data(),
-    before=st.lists(st.sampled_from(["absent:x", "stale_input:temperature"]), max_size=2),
+    flags=st.lists(st.sampled_from(["absent:x", "stale_input:temperature"]), max_size=2),
     ranges=st.dictionaries(
         st.sampled_from(["temperature", "pressure", "salinity", "concentration"]),
         st.one_of(st.none(), st.tuples(st.floats(-10, 0), st.floats(0, 10))),
     ),
 )
-def test_builder_equals_the_class_and_finish(
-    reading_type: type[Reading],
+def test_builder_equals_begin_the_class_and_finish(
+    driver: Driver[Reading],
     data: st.DataObject,
-    before: list[str],
+    flags: list[str],
     ranges: dict[str, tuple[float, float] | None],
 ) -> None:
-    # The drivers build readings with driver.builder (a twin class, then a
-    # __class__ assignment); it must give what the class and finish() give.
-    key = SensorKey(next(d.sensor for d in DRIVERS.values() if d.reading_type is reading_type))
+    # The drivers build readings with driver.builder (begin's flags, a twin
+    # class, a __class__ assignment, finish's flags); it must give what
+    # begin(), the class and finish() give.
+    reading_type = driver.reading_type
+    key = SensorKey(driver.sensor)
     settings_ = ProcessingSettings(ranges={(key.sensor, n): r for n, r in ranges.items()})
     values: dict[str, Any] = {
         name: data.draw(_value if name not in reading_type.CHECKED else st.none() | any_double)
         for name in reading_type.value_names()
     }
-    meta: dict[str, Any] = {"key": key, "mcu_time_ms": 7, "host_time": 1.5, "firmware_version": 5}
-    built = builder(reading_type)(list(before), settings_, **meta, **values)
-    expected = finish(reading_type(**meta, **values), list(before), settings_)
+    msg = SensorData(time=7)
+    getattr(msg, data.draw(st.sampled_from([driver.payload, "bar30", "tsys01"]))).SetInParent()
+    info = data.draw(
+        st.one_of(
+            st.none(),
+            st.builds(
+                SensorInfo,
+                st.just(key),
+                st.sampled_from([None, 5]),
+                st.booleans(),
+                st.sampled_from([None, 3]),
+            ),
+        )
+    )
+    sample = Sample(0.0, key, 7, msg, info)
+    built = builder(reading_type, driver.payload)(sample, 1.5, list(flags), settings_, **values)
+    head, version, confirmation = begin(sample, driver.payload)
+    expected = finish(reading_type(**meta(sample, 1.5), **values), [*head, *flags], settings_)
+    assert (expected.firmware_version, expected.calibration_confirmation) == (version, confirmation)
     assert type(built) is reading_type
     assert repr(built) == repr(expected)  # NaN != NaN, so compare the text
     assert built.flags == expected.flags

@@ -14,7 +14,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import AML, Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -33,23 +33,24 @@ class AMLReading(Reading):
     RANGES: ClassVar = {"conductivity": (0.0, 200.0), "temperature": (-5.0, 45.0)}
 
 
-_build = builder(AMLReading)
+_build = builder(AMLReading, "aml")
+
+# AML.Sensor.Name() is a Python-level lookup (0.2 us a sample); the enum is
+# closed, so a set field holds one of these values.
+_SENSOR_NAMES: dict[int, str] = {v: AML.Sensor.Name(v) for v in AML.Sensor.values()}
 
 
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> AMLReading:
-    flags, version, confirmation = begin(sample, "aml")
+    flags: list[str] = []
     msg = sample.data.aml
-    kind = AML.Sensor.Name(msg.sensor) if msg.HasField("sensor") else None
+    kind = _SENSOR_NAMES[msg.sensor] if msg.HasField("sensor") else None
     return _build(
+        sample,
+        host_time,
         flags,
         settings,
-        key=sample.key,
-        mcu_time_ms=sample.mcu_time_ms,
-        host_time=host_time,
-        firmware_version=version,
-        calibration_confirmation=confirmation,
         aml_sensor=kind,
         conductivity=raw(msg, "conductivity", flags),
         temperature=raw(msg, "temperature", flags),

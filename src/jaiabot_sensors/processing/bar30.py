@@ -18,7 +18,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -54,13 +54,13 @@ class Bar30Reading(Reading):
     }
 
 
-_build = builder(Bar30Reading)
+_build = builder(Bar30Reading, "bar30")
 
 
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> Bar30Reading:
-    flags, version, confirmation = begin(sample, "bar30")
+    flags: list[str] = []
     msg = sample.data.bar30
     p_raw = raw(msg, "pressure", flags)
     t = raw(msg, "temperature", flags)
@@ -71,13 +71,10 @@ def process(
         if depth is None:
             flags.append(f"{OUT_OF_DOMAIN}:depth")
     return _build(
+        sample,
+        host_time,
         flags,
         settings,
-        key=sample.key,
-        mcu_time_ms=sample.mcu_time_ms,
-        host_time=host_time,
-        firmware_version=version,
-        calibration_confirmation=confirmation,
         pressure_raw=p_raw,
         temperature=t,
         pressure=p,

@@ -18,7 +18,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -39,22 +39,19 @@ class CFluorReading(Reading):
     RANGES: ClassVar = {"concentration_voltage": (0.0, 5.0)}
 
 
-_build = builder(CFluorReading)
+_build = builder(CFluorReading, "c_fluor")
 
 
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> CFluorReading:
-    flags, version, confirmation = begin(sample, "c_fluor")
+    flags: list[str] = []
     msg = sample.data.c_fluor
     return _build(
+        sample,
+        host_time,
         flags,
         settings,
-        key=sample.key,
-        mcu_time_ms=sample.mcu_time_ms,
-        host_time=host_time,
-        firmware_version=version,
-        calibration_confirmation=confirmation,
         concentration=raw(msg, "concentration", flags),
         concentration_voltage=raw(msg, "concentration_voltage", flags),
         analyte_name=settings.analyte_names.get(sample.key.instance),

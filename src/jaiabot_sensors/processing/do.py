@@ -28,7 +28,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, lookup, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, builder, lookup, raw
 from jaiabot_sensors.processing.flags import ASSUMED_INPUT, OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import STANDARD_ATMOSPHERE_HPA, ProcessingSettings
@@ -81,13 +81,13 @@ class DOReading(Reading):
     }
 
 
-_build = builder(DOReading)
+_build = builder(DOReading, "oem_do")
 
 
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> DOReading:
-    flags, version, confirmation = begin(sample, "oem_do")
+    flags: list[str] = []
     msg = sample.data.oem_do
     do_raw = raw(msg, "do_raw", flags)
     t = raw(msg, "temperature", flags)
@@ -113,13 +113,10 @@ def process(
             flags.append(f"{OUT_OF_DOMAIN}:do_solubility")
 
     return _build(
+        sample,
+        host_time,
         flags,
         settings,
-        key=sample.key,
-        mcu_time_ms=sample.mcu_time_ms,
-        host_time=host_time,
-        firmware_version=version,
-        calibration_confirmation=confirmation,
         do_raw=do_raw,
         do_solubility=solubility,
         do_saturation_percent=saturation,

@@ -168,17 +168,19 @@ def finish(reading: R, flags: list[str], settings: ProcessingSettings) -> R:
     return reading
 
 
-def builder(reading_type: type[R]) -> Callable[..., R]:
-    """A function that builds a new ``reading_type`` and does :func:`finish`'s work.
+def builder(reading_type: type[R], payload: str) -> Callable[..., R]:
+    """The function a driver builds its reading with: :func:`begin`, the class, :func:`finish`.
 
-    ``build(flags, settings, *, key, mcu_time_ms, host_time, ...)`` takes the
-    reading's fields as keywords (``flags`` excepted: the list so far), adds
-    the non-finite and range flags of the checked quantities as
-    :func:`finish` does (same flags, same order), and returns the reading
-    with its flags sealed: an object equal to ``finish(reading_type(...),
-    flags, settings)``, of that type, as frozen.
+    ``build(sample, host_time, flags, settings, **values)`` takes the value
+    fields as keywords and the flags the driver added (a new list, in the
+    driver's order), and returns the reading ``finish(reading_type(**meta(
+    sample, host_time), **values), begin_flags + flags, settings)`` would
+    be: the metadata from ``sample``, :func:`begin`'s flags first (with
+    ``payload`` as the sensor's payload field), then the driver's, then the
+    non-finite and range flags of the checked quantities, sealed; of that
+    type, as frozen.
 
-    Why: a reading was the driver's largest cost after gsw (a class call
+    Why: a reading was the drivers' largest cost after gsw (a class call
     packs the keywords into a dict for ``__init__``, each slot is then set
     through its descriptor, and finish reads each checked value back). The
     generated function tests the values it was given, fills the slots of a
@@ -186,13 +188,14 @@ def builder(reading_type: type[R]) -> Callable[..., R]:
     assignment, which the interpreter specialises), and then gives the
     object its real class: ``__class__`` assignment between two classes of
     identical layout, which CPython allows for exactly this kind of class.
-    Four times cheaper for the EC's fifteen fields. Generated once per
-    reading type, at import, as dataclasses generates ``__init__``.
+    Generated once per reading type, at import, as dataclasses generates
+    ``__init__``.
     """
     fields = dataclasses.fields(reading_type)
     names = [f.name for f in fields]
     checked: tuple[str, ...] = reading_type.CHECKED
-    if "flags" not in names or any(name not in names for name in checked):
+    meta_names = ("key", "mcu_time_ms", "host_time", "firmware_version", "calibration_confirmation")
+    if any(name not in names for name in (*meta_names, "flags", *checked)):
         raise TypeError(f"{reading_type.__name__}: not a Reading")
     twin = type(
         f"_{reading_type.__name__}Builder",
@@ -208,10 +211,14 @@ def builder(reading_type: type[R]) -> Callable[..., R]:
         "_twin": twin,
         "_new": object.__new__,
         "_isfinite": math.isfinite,
+        "_payload": payload,
+        "_UNANNOUNCED": UNANNOUNCED,
+        "_INIT_FAILED": INIT_FAILED,
+        "_PAYLOAD_MISMATCH": PAYLOAD_MISMATCH,
     }
     params: list[str] = []
     for f in fields:
-        if f.name == "flags":
+        if f.name in meta_names or f.name == "flags":
             continue
         if f.default_factory is not MISSING:
             raise TypeError(f"{reading_type.__name__}.{f.name}: no default factory allowed")
@@ -220,22 +227,41 @@ def builder(reading_type: type[R]) -> Callable[..., R]:
         else:
             ns[f"_d_{f.name}"] = f.default
             params.append(f"{f.name}=_d_{f.name}")
-    body: list[str] = []
+    body = [  # begin()
+        "    _info_ = _sample_.info",
+        "    if _info_ is None:",
+        "        _head_ = [_UNANNOUNCED]",
+        "        firmware_version = calibration_confirmation = None",
+        "    else:",
+        "        _head_ = [_INIT_FAILED] if _info_.init_failed else None",
+        "        firmware_version = _info_.payload_board_version",
+        "        calibration_confirmation = _info_.calibration_confirmation",
+        "    if not _sample_.data.HasField(_payload):",
+        "        _head_ = [*(_head_ or ()), _PAYLOAD_MISMATCH]",
+        "    if _head_:",
+        "        _flags_[:0] = _head_",
+    ]
     if checked:
         limits = ", ".join(f"(_, _lo{i}, _hi{i})" for i in range(len(checked)))
-        body.append(f"    {limits}, = _settings_.checks(_cls, key.sensor)")
+        body.append(f"    {limits}, = _settings_.checks(_cls, _sample_.key.sensor)")
     for i, name in enumerate(checked):
         ns[f"_out{i}"] = f"{OUT_OF_RANGE}:{name}"
         ns[f"_nonfinite{i}"] = f"{NONFINITE}:{name}"
-        body += [  # NaN and infinities fail the comparison, as in finish()
+        body += [  # finish(): NaN and infinities fail the comparison
             f"    if {name} is not None and not _lo{i} <= {name} <= _hi{i}:",
             f"        _flags_.append(_out{i} if _isfinite({name}) else _nonfinite{i})",
         ]
-    body.append("    self = _new(_twin)")
-    for name in names:
-        body.append(f"    self.{name} = " + ("tuple(_flags_)" if name == "flags" else name))
-    body += ["    self.__class__ = _cls", "    return self"]
-    src = f"def build(_flags_, _settings_, /, *, {', '.join(params)}):\n" + "\n".join(body) + "\n"
+    body.append("    _r_ = _new(_twin)")
+    source = {
+        "key": "_sample_.key",
+        "mcu_time_ms": "_sample_.mcu_time_ms",
+        "host_time": "_host_time_",
+        "flags": "tuple(_flags_)",
+    }
+    body += [f"    _r_.{name} = {source.get(name, name)}" for name in names]
+    body += ["    _r_.__class__ = _cls", "    return _r_"]
+    signature = f"_sample_, _host_time_, _flags_, _settings_, /, *, {', '.join(params)}"
+    src = f"def build({signature}):\n" + "\n".join(body) + "\n"
     exec(src, ns)
     build: Callable[..., R] = ns["build"]
     build.__qualname__ = f"builder({reading_type.__name__})"

@@ -27,7 +27,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas, seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, lookup, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, builder, lookup, raw
 from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -84,7 +84,7 @@ class ECReading(Reading):
     }
 
 
-_build = builder(ECReading)
+_build = builder(ECReading, "oem_ec")
 
 _SOURCE_NAMES: dict[SensorKey, str] = {}
 
@@ -120,7 +120,7 @@ def temperature_input(
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> ECReading:
-    flags, version, confirmation = begin(sample, "oem_ec")
+    flags: list[str] = []
     msg = sample.data.oem_ec
     c_raw = raw(msg, "conductivity_raw", flags)
     tds = raw(msg, "total_dissolved_solids", flags)
@@ -155,13 +155,10 @@ def process(
                     flags.append(f"{OUT_OF_DOMAIN}:sound_speed")
 
     return _build(
+        sample,
+        host_time,
         flags,
         settings,
-        key=sample.key,
-        mcu_time_ms=sample.mcu_time_ms,
-        host_time=host_time,
-        firmware_version=version,
-        calibration_confirmation=confirmation,
         conductivity_raw=c_raw,
         total_dissolved_solids=tds,
         salinity_raw=s_raw,

@@ -13,7 +13,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -48,13 +48,13 @@ class PHReading(Reading):
     }
 
 
-_build = builder(PHReading)
+_build = builder(PHReading, "oem_ph")
 
 
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> PHReading:
-    flags, version, confirmation = begin(sample, "oem_ph")
+    flags: list[str] = []
     msg = sample.data.oem_ph
     ph_raw = raw(msg, "ph_raw", flags)
     t = raw(msg, "temperature", flags)
@@ -67,13 +67,10 @@ def process(
         else:
             flags.append(f"{OUT_OF_DOMAIN}:ph")
     return _build(
+        sample,
+        host_time,
         flags,
         settings,
-        key=sample.key,
-        mcu_time_ms=sample.mcu_time_ms,
-        host_time=host_time,
-        firmware_version=version,
-        calibration_confirmation=confirmation,
         ph_raw=ph_raw,
         ph=ph,
         temperature=t,

@@ -11,7 +11,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, begin, builder, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -28,22 +28,19 @@ class TSYS01Reading(Reading):
     RANGES: ClassVar = {"temperature": (-5.0, 45.0)}
 
 
-_build = builder(TSYS01Reading)
+_build = builder(TSYS01Reading, "tsys01")
 
 
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> TSYS01Reading:
-    flags, version, confirmation = begin(sample, "tsys01")
+    flags: list[str] = []
     msg = sample.data.tsys01
     return _build(
+        sample,
+        host_time,
         flags,
         settings,
-        key=sample.key,
-        mcu_time_ms=sample.mcu_time_ms,
-        host_time=host_time,
-        firmware_version=version,
-        calibration_confirmation=confirmation,
         temperature=raw(msg, "temperature", flags),
     )
 
