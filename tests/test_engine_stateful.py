@@ -206,7 +206,8 @@ class EngineAgainstBoard(RuleBasedStateMachine):
             p.connect()
         # Let queued commands leave first: a START still queued would begin a
         # calibration after the STOP below.
-        p.run_until(lambda q: q.engine.health(q.now).commands_queued == 0, timeout=60.0)
+        # (Each STOP puts every cfg ahead of the next command: allow for it.)
+        p.run_until(lambda q: q.engine.health(q.now).commands_queued == 0, timeout=600.0)
         if p.engine.host_state is HostState.CALIBRATING:
             p.engine.calibrate(CalibrationType.Value("STOP_CALIBRATION"))
         # Enough for a refresh to find every sensor and a cfg backoff to finish;

@@ -1102,6 +1102,15 @@ class Engine:
                 if s.key.sensor == target:
                     s.period_ms = _CALIBRATION_PERIOD_MS
                     s.last_tick = None
+                    if s.state is S.STOPPED:
+                        # Stopped by an earlier START for another chip: the
+                        # board streams it again now, at 1 Hz; no cfg of ours
+                        # goes out until STOP_CALIBRATION.
+                        self._cancel_cfg(s)
+                        s.cfg_required = False
+                        self._sensor_fire(
+                            s, "reconfigure", now, f"{CalibrationType.Name(ctype)} sent"
+                        )
                 else:
                     self._cancel_cfg(s)
                     self._sensor_fire(s, "stop", now, f"{CalibrationType.Name(ctype)} sent")
