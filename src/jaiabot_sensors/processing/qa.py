@@ -18,7 +18,7 @@ by the driver instead.
 
 from __future__ import annotations
 
-from bisect import bisect_left, insort
+from bisect import insort
 from collections import deque
 from collections.abc import Sequence
 
@@ -33,9 +33,9 @@ class HampelBank:
 
     One call per reading instead of one per quantity, in the pipeline's
     hottest loop. Each quantity keeps its window twice: in arrival order (to
-    know which sample leaves) and sorted (kept sorted by one bisect-delete
-    and one insort per sample, C calls both, instead of sorting the window
-    again each time: 150 ns against 270 ns for seven floats).
+    know which sample leaves) and sorted (kept sorted by one remove and one
+    insort per sample, C calls both, instead of sorting the window again
+    each time: 150 ns against 270 ns for seven floats).
     """
 
     __slots__ = ("_fast", "_hi", "_lo", "_mid", "_odd", "_wins", "threshold", "window")
@@ -98,15 +98,18 @@ class HampelBank:
             if x is None or x - x:  # absent, or NaN or infinite (x - x is NaN: true)
                 continue
             buf, s = wins[i]
-            if len(buf) == n:
+            if len(s) == n:
                 # The oldest leaves both (maxlen drops it from buf). NaN never
-                # enters, so bisect finds it, or an equal value (the same
+                # enters, so remove finds it, or an equal value (the same
                 # multiset: a 0.0 for a -0.0 changes no comparison, no |v - med|).
-                del s[bisect_left(s, buf[0])]
-            buf.append(x)
-            insort(s, x)
-            if len(s) < n:
-                continue
+                s.remove(buf[0])
+                buf.append(x)
+                insort(s, x)
+            else:
+                buf.append(x)
+                insort(s, x)
+                if len(s) < n:
+                    continue
             if odd:
                 med = s[mid]
                 dev = x - med if x >= med else med - x
