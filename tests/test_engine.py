@@ -636,3 +636,24 @@ def test_skipped_timer_passes_are_never_observable(
     assert dataclasses.astuple(engines[0].health(now)) == dataclasses.astuple(
         engines[1].health(now)
     )
+
+
+def test_refresh_still_runs_when_discovery_ends_in_a_calibration() -> None:
+    """A START sent while rediscovering skips the quiet period; the refresh must survive."""
+    e = Engine(EngineSettings(metadata_refresh_interval=10.0))
+    e.connection_made(0.0)
+    requests(e)
+    e.receive_data(md(1000, EC), 0.3)
+    run(e, [EC], 0.3, 2.0)
+    assert host(e) is HostState.STREAMING
+    run(e, [], 2.0, 8.0)  # silent: back to discovery, the board version still known
+    assert host(e) is HostState.DISCOVERY
+    e.calibrate(CalibrationType.Value("START_EC_CALIBRATION"))
+    sent = run(e, [], 8.0, 10.5)
+    assert CalibrationType.Value("START_EC_CALIBRATION") in [r.calibration_type for r in sent]
+    assert host(e) is HostState.CALIBRATING
+    e.calibrate(CalibrationType.Value("STOP_CALIBRATION"))
+    run(e, [], 10.5, 12.0)
+    assert host(e) is not HostState.CALIBRATING
+    sent = run(e, [], 12.0, 25.0)
+    assert any(r.request_metadata for r in sent), "no metadata refresh after the calibration"

@@ -821,7 +821,12 @@ class Engine:
             return self._drain()
         if state is H.DISCOVERY:
             self._discovery_timers(now)
-        elif self._next_refresh_at is not None and now >= self._next_refresh_at:
+        elif self._next_refresh_at is None:
+            # Discovery can end without its quiet period (a START_x sent while
+            # discovering goes straight to CALIBRATING): the refresh, which
+            # finds a sensor whose announcement was lost, must run all the same.
+            self._schedule_refresh(now)
+        elif now >= self._next_refresh_at:
             self._want_refresh = True
             self._schedule_refresh(now)
         self._sensor_timers(now)
