@@ -45,6 +45,7 @@ from collections.abc import Callable
 
 import gsw
 import numpy
+from _machine import cpu_model
 from cobs import cobs
 
 from jaiabot_sensors import wire
@@ -233,17 +234,6 @@ def _best(
     return wall, cpu, n
 
 
-def _cpu() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith(("model name", "Model")):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cycles", type=int, default=12_500, help="cycles of 8 frames (default 12500)")
@@ -290,7 +280,7 @@ def main() -> None:
         if "_cobs_ext" in type(cobs.decode).__name__ or not hasattr(cobs.decode, "__code__")
         else "pure Python"
     )
-    print(f"machine : {_cpu()}, {platform.machine()}, {os.cpu_count()} CPUs, pinned: {pinned}")
+    print(f"machine : {cpu_model()}, {platform.machine()}, {os.cpu_count()} CPUs, pinned: {pinned}")
     print(
         f"python  : {platform.python_implementation()} {platform.python_version()}; "
         f"gsw {gsw.__version__}, numpy {numpy.__version__}, cobs {cobs_c}"
