@@ -357,14 +357,21 @@ class SensorLink:
                 out = self._engine.data_to_send()
                 if out:
                     self._record("tx", now, wall, out)
-            if out:
-                try:
-                    port.write(out)
-                except (serial.SerialException, OSError) as exc:
-                    _log.warning("port_lost", port=self.port, error=str(exc))
-                    self._close(notify=True)
-                    continue
-            self._dispatch(events, wall)
+            written = self._write(port, out)
+            self._dispatch(events, wall)  # before the close: what was read is delivered
+            if not written:
+                self._close(notify=True)
+
+    def _write(self, port: serial.Serial, out: bytes) -> bool:
+        """Write ``out`` (if any); False if the port is gone (the caller closes it)."""
+        if not out:
+            return True
+        try:
+            port.write(out)
+        except (serial.SerialException, OSError) as exc:
+            _log.warning("port_lost", port=self.port, error=str(exc))
+            return False
+        return True
 
     def _record(self, kind: str, now: float, wall: float, data: bytes = b"") -> None:
         if self._recorder is not None:
@@ -414,15 +421,10 @@ class SensorLink:
             out = self._engine.data_to_send()
             if out:
                 self._record("tx", now, wall, out)
-        if out:
-            try:
-                port.write(out)
-            except (serial.SerialException, OSError) as exc:
-                _log.warning("port_lost", port=self.port, error=str(exc))
-                self._dispatch(events, wall)
-                self._close(notify=True)
-                return True
+        written = self._write(port, out)
         self._dispatch(events, wall)
+        if not written:
+            self._close(notify=True)
         return True
 
     def _close(self, *, notify: bool) -> None:
