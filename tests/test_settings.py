@@ -66,3 +66,10 @@ def test_second_fluorometer_is_off_unless_listed() -> None:
 def test_period_is_the_boards_integer_division() -> None:
     assert SensorSettings(sample_rate=3).period_ms == 333
     assert SensorSettings(sample_rate=7).period_ms == 142
+
+
+def test_stale_timeout_follows_the_period_the_board_runs() -> None:
+    ten_hz = SensorSettings(sample_rate=10)
+    assert ten_hz.stale_timeout() == 1.0  # five 100 ms periods is below the 1 s floor
+    assert ten_hz.stale_timeout(1000) == 5.0  # a calibration target at 1 Hz
+    assert SensorSettings(sample_rate=1).stale_timeout() == 5.0

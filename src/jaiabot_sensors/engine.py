@@ -903,13 +903,10 @@ class Engine:
         if s.state in (S.CONFIGURING, S.STALE) and s.cfg_sent_at is not None:
             return s.cfg_sent_at + s.response_timeout()
         if s.state is S.STREAMING and s.last_sample_at is not None:
-            return s.last_sample_at + self._stale_timeout(s)
+            return s.last_sample_at + s.settings.stale_timeout(s.period_ms)
         if s.state is S.FAILED and s.retry_at is not None:
             return s.retry_at
         return None
-
-    def _stale_timeout(self, s: _Sensor) -> float:
-        return max(s.settings.min_stale_timeout, s.settings.stale_periods * s.period_ms / 1000.0)
 
     def _sensor_timers(self, now: float) -> None:
         calibrating = self._host.state is H.CALIBRATING
@@ -918,7 +915,10 @@ class Engine:
                 continue
             state = s.state
             if state is S.STREAMING:
-                if s.last_sample_at is not None and now - s.last_sample_at > self._stale_timeout(s):
+                if (
+                    s.last_sample_at is not None
+                    and now - s.last_sample_at > s.settings.stale_timeout(s.period_ms)
+                ):
                     self._sensor_fire(
                         s, "stale", now, f"no sample for {now - s.last_sample_at:.1f} s"
                     )

@@ -155,10 +155,14 @@ class SensorSettings:
         """The period the board will use: ``int(1000 / int(hz))`` ms (§4.3)."""
         return 1000 // self.sample_rate
 
-    @property
-    def stale_timeout(self) -> float:
-        """Seconds without a sample after which a streaming sensor is stale."""
-        return max(self.min_stale_timeout, self.stale_periods * self.period_ms / 1000.0)
+    def stale_timeout(self, period_ms: int | None = None) -> float:
+        """Seconds without a sample after which a streaming sensor is stale.
+
+        ``period_ms`` is the period the board runs the sensor at now (1 s
+        while it is a calibration's target); None means the configured one.
+        """
+        period = self.period_ms if period_ms is None else period_ms
+        return max(self.min_stale_timeout, self.stale_periods * period / 1000.0)
 
 
 #: Off unless listed in ``EngineSettings.sensors``: the board always announces
