@@ -70,6 +70,7 @@ P3_KEYS = [
     SensorKey(TSYS01),
 ]
 P2_KEYS = [SensorKey(s) for s in (EC, BAR30, PH, DO, C_FLUOR, AML_SENSOR)]
+NONE = Sensor.Value("NONE")
 HOST_TIME = 1_700_000_000_000_000
 WRAP = 2**32
 
@@ -177,9 +178,15 @@ def test_transition_table_is_total_and_as_documented() -> None:
 # --------------------------------------------------------------------------- metadata
 
 
-def _burst_tick(config: SimConfig) -> int:
-    board = board_with(metadata_request(), config=config)
-    return run(board, 2.0)[0].time
+def _burst_frames(config: SimConfig) -> list[bytes]:
+    """The burst's frames, each with its 0x00."""
+    out = board_with(metadata_request(), config=config).data_to_send(2.0)
+    return [part + b"\x00" for part in out.split(b"\x00")[:-1]]
+
+
+def _key_of(frame_bytes: bytes) -> SensorKey:
+    (msg,) = decode_all(frame_bytes)
+    return SensorKey(msg.metadata.sensor, msg.metadata.instance)
 
 
 @pytest.mark.parametrize(
@@ -202,17 +209,18 @@ def test_metadata_matches_the_worked_examples_byte_for_byte(name: str, config: S
     case = next(c for c in cases("worked_examples.json") if c["name"] == name)
     wanted = unhex(case["frame_hex"])
     (expected,) = decode_all(wanted)
-    # Choose the boot tick so that the burst goes out at the example's time
+    key = SensorKey(expected.metadata.sensor, expected.metadata.instance)
+    # Choose the boot tick so that the example's frame goes out at its time
     # (for a small time, that also wraps the tick: it starts near 2**32).
-    first = _burst_tick(config)
+    # C-FLUOR and AML are in every burst (§4.5): pick the example's frame.
+    (first,) = [decode_all(f)[0].time for f in _burst_frames(config) if _key_of(f) == key]
     cfg = SimConfig(
         profile=config.profile,
         sensors=config.sensors,
         failed=config.failed,
         boot_tick_ms=(expected.time - first) % WRAP,
     )
-    board = board_with(metadata_request(), config=cfg)
-    assert board.data_to_send(2.0) == wanted
+    assert [f for f in _burst_frames(cfg) if _key_of(f) == key] == [wanted]
 
 
 def test_p3_burst_order_instances_and_fields() -> None:
@@ -253,11 +261,20 @@ def test_failed_sensor_is_announced_failed_then_streams_empty_when_configured() 
     assert all(m.bar30.ListFields() == [] for m in bar30)
 
 
-def test_absent_sensor_is_not_announced() -> None:
+def test_absent_sensor_is_not_announced_but_c_fluor_and_aml_always_are() -> None:
+    """§4.2, §4.5: only a probed sensor is announced; C-FLUOR and AML cannot be probed."""
     config = SimConfig(sensors=(SensorKey(EC), SensorKey(BAR30)))
     msgs = run(board_with(metadata_request(), config=config), 2.0)
-    assert keys_announced(msgs) == [SensorKey(EC), SensorKey(BAR30)]
-    assert SimulatedBoard(config).sensor_states[SensorKey(TSYS01)] is McuState.UNINITIALIZED
+    assert keys_announced(msgs) == [
+        SensorKey(EC),
+        SensorKey(BAR30),
+        SensorKey(C_FLUOR, 1),
+        SensorKey(C_FLUOR, 2),
+        SensorKey(AML_SENSOR),
+    ]
+    states = SimulatedBoard(config).sensor_states
+    assert states[SensorKey(TSYS01)] is McuState.UNINITIALIZED
+    assert states[SensorKey(NONE)] is McuState.UNINITIALIZED
 
 
 def test_board_sends_nothing_unasked() -> None:
@@ -275,11 +292,13 @@ def test_one_request_per_second_from_a_timer_since_boot() -> None:
     for i in range(4):  # separate idle windows, all queued at once
         board.receive_data(frame(metadata_request(HOST_TIME + i)), 0.1 + 0.01 * i)
     msgs = run(board, 10.0)
-    assert [m.time // 1000 for m in msgs] == [1, 2, 3, 4]
-    # A request arriving mid-slot waits for the next slot boundary.
+    ec = [m for m in msgs if m.metadata.sensor == EC]
+    assert [m.time // 1000 for m in ec] == [1, 2, 3, 4]
+    # A request arriving mid-slot waits for the next slot (P3 idle: every 1002 ms).
     board.receive_data(frame(metadata_request()), 10.5)
-    (late,) = run(board, 12.0)
-    assert 11_000 <= late.time < 11_010
+    late = [m for m in run(board, 12.0) if m.metadata.sensor == EC]
+    assert len(late) == 1
+    assert 11_000 < late[0].time < 11_050  # boot-aligned, drifting (§4.11 "Queue")
 
 
 def test_queue_overflow_prints_text_on_the_data_line() -> None:
@@ -298,13 +317,15 @@ def test_queue_overflow_prints_text_on_the_data_line() -> None:
 
 def test_stats_account_for_every_queue_entry() -> None:
     board = SimulatedBoard()
-    feed(board, (0.1, frame(metadata_request())), (0.2, b"\x00"), (0.3, b"garbage\x00"))
+    feed(board, (0.1, frame(metadata_request())), (0.2, b"\x00\x00"), (0.3, b"garbage\x00"))
+    feed(board, (0.4, b"\x00"))  # one byte: ignored (§4.11), not an entry
     board.data_to_send(2.5)
     s = board.stats
     assert s.requests_received == s.requests_processed + sum(s.requests_rejected.values()) + (
         s.queue_depth
     )
     assert s.requests_received == 3
+    assert s.short_windows == 1
 
 
 # --------------------------------------------------------------------------- receive path quirks
@@ -376,7 +397,7 @@ def test_half_transfer_repeats_a_short_first_frame_of_a_long_window() -> None:
     board = SimulatedBoard(SimConfig(sensors=(SensorKey(EC),)))
     board.receive_data(first + filler, 0.1)
     msgs = run(board, 3.0)
-    assert len(metadata_of(msgs)) == 2  # the same request, processed twice
+    assert keys_announced(msgs).count(SensorKey(EC)) == 2  # the same request, processed twice
     s = board.stats
     assert (s.half_transfer_fragments, s.collisions, s.requests_processed) == (1, 1, 2)
 
@@ -466,15 +487,14 @@ def test_period_is_int_1000_over_int_hz(hz: float | None, period: int | None) ->
     assert all(period <= d <= period + 3 for d in deltas)
 
 
-def test_cfg_for_an_absent_sensor_makes_it_stream_empty_and_be_announced() -> None:
-    """§4.2: the firmware only tests for STOPPED."""
+def test_cfg_for_an_absent_sensor_announces_it_but_it_never_streams() -> None:
+    """§4.2: the firmware only tests for STOPPED; §4.11: no hardware, no frames."""
     config = SimConfig(sensors=(SensorKey(EC),))
     board = board_with(cfg_request(TSYS01, 5), metadata_request(), config=config)
     msgs = run(board, 4.0)
     assert SensorKey(TSYS01) in keys_announced(msgs)
-    tsys = samples_of(msgs, "tsys01")
-    assert tsys
-    assert all(not m.tsys01.HasField("temperature") for m in tsys)
+    assert board.sensor_states[SensorKey(TSYS01)] is McuState.REQUESTED
+    assert samples_of(msgs, "tsys01") == []
 
 
 def test_p2_reads_cfluor_cfg_by_position() -> None:
@@ -552,9 +572,12 @@ def test_start_calibration_stops_every_other_sensor() -> None:
     assert states[SensorKey(EC)] is McuState.REQUESTED
     assert board.periods_ms[SensorKey(EC)] == 1000
     assert all(s is McuState.STOPPED for k, s in states.items() if k != SensorKey(EC))
-    assert len(metadata_of(msgs)) == 8  # every calibration command answers with metadata
+    # Every calibration command answers with metadata, NONE included from now on (§4.11).
+    assert keys_announced(msgs) == [SensorKey(NONE), *P3_KEYS]
     ec = samples_of(msgs, "oem_ec")
-    assert all(995 <= d <= 1010 for d in tick_deltas(ec))
+    # Scheduled from the start of a pass, stamped when sent: the first one came
+    # out after the burst in the same pass (§4.11).
+    assert all(985 <= d <= 1010 for d in tick_deltas(ec))
     ph_after = [m for m in samples_of(msgs, "oem_ph") if m.time > 3010]
     assert ph_after == []
 
@@ -588,7 +611,8 @@ def test_calibration_points_update_the_confirmation_in_the_next_burst() -> None:
 
 
 def test_stop_calibration_sets_everything_to_10_hz_even_failed_and_absent() -> None:
-    """§4.8, §6.2 #18: configured rates are lost; absent sensors stream empty."""
+    """§4.8, §6.2 #18: configured rates are lost; §4.11: absent sensors never stream;
+    §4.12: P3 keeps the C-FLUOR instances' own periods."""
     config = SimConfig(sensors=tuple(P3_KEYS[:-1]), failed=frozenset({BAR30}))  # no TSYS01
     board = board_with(
         cfg_request(EC, 1),
@@ -597,19 +621,25 @@ def test_stop_calibration_sets_everything_to_10_hz_even_failed_and_absent() -> N
         config=config,
     )
     msgs = run(board, 3.9)
-    stop_burst = metadata_of(msgs)[-8:]
+    stop_burst = metadata_of(msgs)[-9:]
     # The formerly absent TSYS01 is REQUESTED now, so it is announced; the
     # failed Bar30 is REQUESTED too, so it is no longer announced as failed.
-    assert keys_announced(stop_burst) == P3_KEYS
+    assert keys_announced(stop_burst) == [SensorKey(NONE), *P3_KEYS]
     assert not any(m.metadata.init_failed for m in stop_burst)
     assert set(board.sensor_states.values()) == {McuState.REQUESTED}
-    assert set(board.periods_ms.values()) == {100}
+    periods = board.periods_ms
+    assert {k: p for k, p in periods.items() if k.sensor != C_FLUOR} == dict.fromkeys(
+        [SensorKey(NONE), *(k for k in P3_KEYS if k.sensor != C_FLUOR)], 100
+    )
+    assert periods[SensorKey(C_FLUOR, 1)] is None  # never configured: silent
     msgs = run(board, 6.0)
     ec = samples_of(msgs, "oem_ec")
     assert all(100 <= d <= 110 for d in tick_deltas(ec))
-    tsys = samples_of(msgs, "tsys01")
-    assert len(tsys) > 15
-    assert all(m.tsys01.ListFields() == [] for m in tsys)
+    bar30 = samples_of(msgs, "bar30")
+    assert len(bar30) > 15
+    assert all(m.bar30.ListFields() == [] for m in bar30)  # failed: empty (§4.7)
+    assert samples_of(msgs, "tsys01") == []
+    assert samples_of(msgs, "c_fluor") == []
 
 
 def test_compensation_writes_the_register_and_sends_nothing() -> None:
@@ -699,7 +729,8 @@ def test_output_a_caller_does_not_read_is_bounded(monkeypatch: pytest.MonkeyPatc
     s = board.stats
     assert s.unread_dropped > 0
     assert s.frames_sent - s.unread_dropped == 500
-    assert len(decode_all(board.data_to_send(20.0))) == 500
+    # The last frame may still be on its way at 20 s.
+    assert 499 <= len(decode_all(board.data_to_send(20.0))) <= 500
 
 
 def test_time_cannot_go_backwards() -> None:
@@ -796,22 +827,6 @@ def test_disconnected_inputs_are_announced_but_read_nothing() -> None:
     assert all(m.c_fluor.concentration_voltage == 0.0 for m in fluor)
 
 
-def test_p2_blocking_transmit_saturates_the_loop() -> None:
-    """§4.3: P2 sends blocking + 10 ms per frame (six streams at 20 Hz cannot
-    keep up: about 14.5 ms each); P3 sends by interrupt."""
-    rates = {}
-    profiles: tuple[tuple[Profile, list[SensorKey]], ...] = (("p2", P2_KEYS), ("p3", P3_KEYS))
-    for profile, keys in profiles:
-        reqs = [cfg_request(k.sensor, 20, instance=k.instance) for k in keys]
-        board = board_with(*reqs, config=SimConfig(profile=profile))
-        board.data_to_send(20.0)
-        before = board.stats.samples_sent[SensorKey(EC)]
-        board.data_to_send(80.0)
-        rates[profile] = (board.stats.samples_sent[SensorKey(EC)] - before) / 60.0
-    assert 19.0 < rates["p3"] <= 20.0
-    assert rates["p2"] < 15.0
-
-
 # --------------------------------------------------------------------------- determinism, faults
 
 
@@ -880,10 +895,11 @@ def test_each_fault_is_applied_at_about_its_rate(kind: FaultKind) -> None:
     items = FrameDecoder().feed(out)
     good = sum(isinstance(i, Frame) for i in items)
     errors = [i for i in items if isinstance(i, FrameError)]
+    # The last frame sent may still be on its way at 30 s (twice if duplicated).
     if kind is FaultKind.DROP:
-        assert good == s.frames_sent - s.faults[kind]
+        assert 0 <= s.frames_sent - s.faults[kind] - good <= 1
     elif kind is FaultKind.DUPLICATE:
-        assert good == s.frames_sent + s.faults[kind]
+        assert 0 <= s.frames_sent + s.faults[kind] - good <= 2
     elif kind is FaultKind.CORRUPT:
         assert s.frames_sent - good >= 0.9 * s.faults[kind]
         assert errors

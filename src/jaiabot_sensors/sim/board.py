@@ -87,6 +87,7 @@ Profile = Literal["p2", "p3"]
 #: (§4.4 #1). No 0x00: the host sees it glued to the front of the next frame.
 QUEUE_FULL_TEXT = b"UART Queue full!\r\n"
 
+_NONE = 1
 _EC = 2
 _BAR30 = 3
 _PH = 4
@@ -95,6 +96,8 @@ _C_FLUOR = 6
 _AML = 7
 _TSYS01 = 8
 _ATLAS = (_EC, _PH, _DO)
+#: The board cannot detect these: always INITIALIZED at boot, fitted or not (§4.2, §4.5).
+_UNDETECTABLE = (_C_FLUOR, _AML)
 
 _US = 1_000_000
 _MS = 1000
@@ -107,6 +110,14 @@ _REQUEST_INTERVAL_MS = 1000
 _P3_TX_WAIT_US = 25 * _MS
 _P2_TX_DELAY_MS = 10
 _CAL_SETTLE_MS = 1000
+#: MS5837 (Bar30): two conversions, each followed by HAL_Delay(20) (§4.11).
+_BAR30_CONVERSIONS = 2
+_BAR30_CONVERSION_MS = 20
+#: TSYS01 (P3): one conversion, HAL_Delay(10) (§4.3).
+_TSYS01_CONVERSION_MS = 10
+#: What P2 prints onto the data line while START_x_CALIBRATION walks its
+#: array (§4.10, §4.11): seven lines, no 0x00, glued to the next frame.
+_P2_START_TEXT = tuple(f"SENSOR: {i}\r\n".encode() for i in range(7))
 _START_RATE_PERIOD_MS = 1000  # START_x: target at 1 Hz (§4.8)
 _STOP_RATE_PERIOD_MS = 100  # STOP_CALIBRATION: everything at 10 Hz (§4.8)
 _NEW_DECODER_MIN = CRC_SIZE
@@ -130,11 +141,22 @@ class _ProfileFacts:
     old_decoder: bool
     blocking_tx: bool
     cfluor_keyed: bool
+    #: P2 prints ``SENSOR: n`` lines on START_x_CALIBRATION (§4.11).
+    start_text: bool
+    #: P3's STOP_CALIBRATION leaves the C-FLUOR instances' own periods (§4.12).
+    stop_keeps_cfluor_rate: bool
+
+    @property
+    def fittable(self) -> tuple[SensorKey, ...]:
+        """The entries that stand for hardware (every one but NONE)."""
+        return tuple(k for k in self.keys if k.sensor != _NONE)
 
 
-_P2_KEYS = tuple(SensorKey(s) for s in (_EC, _BAR30, _PH, _DO, _C_FLUOR, _AML))
+# The firmware's Sensors[] array, indexed by enum value from NONE (1) on
+# (§4.2, §4.11): NONE is an entry like any other, with no hardware behind it.
+_P2_KEYS = tuple(SensorKey(s) for s in (_NONE, _EC, _BAR30, _PH, _DO, _C_FLUOR, _AML))
 _P3_KEYS = (
-    *(SensorKey(s) for s in (_EC, _BAR30, _PH, _DO)),
+    *(SensorKey(s) for s in (_NONE, _EC, _BAR30, _PH, _DO)),
     SensorKey(_C_FLUOR, 1),
     SensorKey(_C_FLUOR, 2),
     SensorKey(_AML),
@@ -152,6 +174,8 @@ _PROFILES: Mapping[str, _ProfileFacts] = MappingProxyType(
             old_decoder=True,
             blocking_tx=True,
             cfluor_keyed=False,
+            start_text=True,
+            stop_keeps_cfluor_rate=False,
         ),
         "p3": _ProfileFacts(
             software_version=5,
@@ -161,6 +185,8 @@ _PROFILES: Mapping[str, _ProfileFacts] = MappingProxyType(
             old_decoder=False,
             blocking_tx=False,
             cfluor_keyed=True,
+            start_text=False,
+            stop_keeps_cfluor_rate=True,
         ),
     }
 )
@@ -174,13 +200,20 @@ class SimConfig:
         profile: ``"p2"`` (SOFTWARE_VERSION 4) or ``"p3"`` (5), §0.1, §4.10.
         sensors: the fitted sensors; None = the profile's full set, P3: EC,
             BAR30, PH, DO, C_FLUOR/1, C_FLUOR/2, AML, TSYS01; P2: EC, BAR30,
-            PH, DO, C_FLUOR (one, announced without instance), AML.
+            PH, DO, C_FLUOR (one, announced without instance), AML. An entry
+            left out has no hardware behind it. EC, pH, DO, Bar30 and TSYS01
+            are then UNINITIALIZED at boot (not announced) and never stream,
+            even once a calibration command or a cfg has made them announced
+            (§4.11; a real board would report a missing Bar30 as failed, use
+            ``failed`` for that, and reset in a loop without an Atlas chip,
+            §4.2). C-FLUOR and AML cannot be detected, so they are announced
+            whether fitted or not (§4.5, §4.12): a C-FLUOR left out reads 0 V,
+            an AML left out never sends anything.
         failed: ``Sensor`` values whose init fails: announced with
             ``init_failed``, state FAILED; if configured they stream empty
             sub-messages (§4.2, §4.7).
-        disconnected: C-FLUOR or AML keys with nothing on the input. The board
-            cannot tell (§6.2 #20): it announces them; a C-FLUOR streams 0 V,
-            an AML never sends (no line arrives).
+        disconnected: fitted C-FLUOR or AML keys with nothing on the input:
+            the same as leaving them out of ``sensors`` (§6.2 #20).
         seed: seeds the values and, separately, the fault injection.
         constant_values: every sample carries ``values.CONSTANT_VALUES``.
         boot_tick_ms: tick at the first boot, to reach the 32-bit wrap;
@@ -209,7 +242,7 @@ class SimConfig:
         facts = _PROFILES[self.profile]
         keys = self.fitted
         for key in keys:
-            if key not in facts.keys:
+            if key not in facts.fittable:
                 raise ValueError(f"{key} does not exist on a {self.profile.upper()} board")
         fitted_sensors = {k.sensor for k in keys}
         for sensor in self.failed:
@@ -228,7 +261,7 @@ class SimConfig:
     @property
     def fitted(self) -> tuple[SensorKey, ...]:
         """The fitted sensors, resolved against the profile, in announcement order."""
-        keys = _PROFILES[self.profile].keys if self.sensors is None else self.sensors
+        keys = _PROFILES[self.profile].fittable if self.sensors is None else self.sensors
         return tuple(sorted({SensorKey(*k) for k in keys}))
 
     @property
@@ -306,12 +339,12 @@ class FluorometerCfg:
     """The C-FLUOR coefficients a board holds for one instance (§4.6).
 
     The board reports ``(V - offset) * coefficient`` as the concentration.
-    Before any cfg they are 0 and 1 (the firmware's defaults are not
-    documented; these make the concentration the voltage).
+    Everything starts at 0, so the concentration reads 0 until a cfg with
+    entries sets a coefficient (§4.11 "C-FLUOR before its cfg").
     """
 
     offset: float = 0.0
-    coefficient: float = 1.0
+    coefficient: float = 0.0
     serial_number: float = 0.0
 
 
@@ -337,6 +370,8 @@ class SimStats:
     half_transfer_fragments: int
     #: Idle windows that reached 256 bytes and were discarded.
     oversize_windows: int
+    #: Idle windows of a single byte, which the firmware ignores (§4.11).
+    short_windows: int
     queue_depth: int
     frames_sent: int
     metadata_sent: int
@@ -471,6 +506,7 @@ class _Counters:
     overflows: int = 0
     fragments: int = 0
     oversize: int = 0
+    short_windows: int = 0
     frames: int = 0
     metadata: int = 0
     samples: dict[SensorKey, int] = field(default_factory=dict)
@@ -530,7 +566,7 @@ class SimulatedBoard:
         self._rx: bytearray | None = None
         self._rx_end_us = 0
         self._queue: deque[bytes] = deque()
-        self._slot = 0
+        self._last_request_ms = 0
         self._pass_us = 0
         self._tx_free_us = 0
         self._states: dict[SensorKey, McuState] = {}
@@ -641,6 +677,7 @@ class SimulatedBoard:
             queue_overflows=n.overflows,
             half_transfer_fragments=n.fragments,
             oversize_windows=n.oversize,
+            short_windows=n.short_windows,
             queue_depth=len(self._queue),
             frames_sent=n.frames,
             metadata_sent=n.metadata,
@@ -725,15 +762,19 @@ class SimulatedBoard:
     def _step_us(self) -> int:
         return (self._loop_delay_ms + 1) * _MS
 
+    def _streams(self, key: SensorKey) -> bool:
+        return bool(self._periods[key]) and self._states[key] is McuState.REQUESTED and (
+            self._sends(key)
+        )
+
     def _next_work_us(self) -> int:
         """The first main-loop pass that has something to do."""
         due = _INF
         if self._queue:
-            due = self._boot_us + (self._slot + 1) * _REQUEST_INTERVAL_MS * _MS
+            due = self._boot_us + (self._last_request_ms + _REQUEST_INTERVAL_MS) * _MS
         for key in self._keys:
-            period = self._periods[key]
-            if period and self._states[key] is McuState.REQUESTED and self._sends(key):
-                due = min(due, self._boot_us + (self._last_ms[key] + period) * _MS)
+            if self._streams(key):
+                due = min(due, self._boot_us + (self._last_ms[key] + self._periods[key]) * _MS)
         if due >= _INF:
             return _INF
         if due <= self._pass_us:
@@ -750,13 +791,17 @@ class SimulatedBoard:
         self._rx = None
         self._rx_end_us = t_us
         self._queue.clear()
-        self._slot = 0  # the request timer runs from boot: first slot at 1000 ms
+        # The request timer runs from boot: the first slot is the first pass
+        # 1000 ms after boot (§4.11 "Queue").
+        self._last_request_ms = 0
         self._pass_us = t_us
         self._tx_free_us = t_us
         failed = self._cfg.failed
         self._states = {}
         for key in self._keys:
-            if key not in self._fitted:
+            if key.sensor == _NONE:
+                self._states[key] = McuState.UNINITIALIZED
+            elif key not in self._fitted and key.sensor not in _UNDETECTABLE:
                 self._states[key] = McuState.UNINITIALIZED
             elif key.sensor in failed:
                 self._states[key] = McuState.FAILED
@@ -772,18 +817,34 @@ class SimulatedBoard:
     def _working(self, key: SensorKey) -> bool:
         return key in self._fitted and key.sensor not in self._cfg.failed
 
+    def _connected(self, key: SensorKey) -> bool:
+        return key in self._fitted and key not in self._cfg.disconnected
+
     def _sends(self, key: SensorKey) -> bool:
-        # The AML is sampled only when a new line came in on its UART (§4.7):
-        # a missing, failed or disconnected AML never sends, whatever its state.
+        """Whether a REQUESTED entry produces frames at all.
+
+        NONE and an entry whose hardware is absent are REQUESTED after
+        STOP_CALIBRATION (or a cfg) and announced, but never stream (§4.11).
+        The AML is sampled only when a new line came in on its UART (§4.7,
+        §4.12): a missing, failed or disconnected AML never sends. A C-FLUOR
+        input always converts (0 V when nothing is on it), and a FAILED
+        sensor that is fitted streams empty sub-messages (§4.2, §4.7).
+        """
+        if key.sensor == _NONE:
+            return False
         if key.sensor == _AML:
-            return self._working(key) and key not in self._cfg.disconnected
-        return True
+            return self._working(key) and self._connected(key)
+        return key in self._fitted or key.sensor == _C_FLUOR
 
     # ------------------------------------------------------------------ receive path
 
     def _close_window(self, at_us: int) -> None:
         raw = bytes(self._rx or b"")
         self._rx = None
+        if len(raw) <= 1:
+            # The firmware ignores idle events of a single byte (§4.11 "Queue").
+            self._n.short_windows += 1
+            return
         self._catch_up_timer(at_us)
         pos = 0
         # A full 256-byte DMA buffer ("Size == 256") is discarded, and the DMA
@@ -815,37 +876,55 @@ class SimulatedBoard:
         self._n.received += 1
         self._queue.append(entry)
 
-    def _catch_up_timer(self, at_us: int) -> None:
-        """Account for the request-timer slots that passes skipped while the queue was empty.
+    def _catch_up_timer(self, until_us: int) -> None:
+        """Replay the request timer over the idle passes skipped before ``until_us``.
 
-        Skipped passes did nothing but notice a new 1000 ms slot, so a request
-        arriving at 1.5 s waits for the slot that starts at 2 s (§4.4 #2).
+        Every pass tests ``tick - last >= 1000`` and then sets ``last = tick``
+        (§4.4 #2), queue empty or not, so the slots stay boot-aligned but drift
+        by the part of a pass that overshoots each second (§4.11 "Queue").
+        Passes with nothing to do are skipped arithmetically: they lie on the
+        grid ``pass_us + k * step``, so the slots they open are computed here.
+        With requests queued no skipped pass can open a slot (that pass would
+        have had work), so this only runs while the queue is empty; replaying
+        the same passes twice changes nothing.
         """
-        if self._queue or self._pass_us >= at_us:
+        if self._queue or self._pass_us >= until_us:
             return
-        step = self._step_us()
-        last_pass = self._pass_us + (at_us - 1 - self._pass_us) // step * step
-        self._slot = max(self._slot, self._ms(last_pass) // _REQUEST_INTERVAL_MS)
+        step_us = self._step_us()
+        passes = -(-(until_us - self._pass_us) // step_us)
+        step_ms = self._loop_delay_ms + 1
+        first_ms = self._ms(self._pass_us)
+        k = max(0, -(-(self._last_request_ms + _REQUEST_INTERVAL_MS - first_ms) // step_ms))
+        if k >= passes:
+            return
+        # From a pass on the grid, the next slot opens ceil(1000 / step) passes later.
+        per_slot = -(-_REQUEST_INTERVAL_MS // step_ms)
+        k += (passes - 1 - k) // per_slot * per_slot
+        self._last_request_ms = first_ms + k * step_ms
 
     # ------------------------------------------------------------------ main loop
 
     def _run_pass(self, p_us: int) -> None:
+        """One pass of the main loop, starting at ``p_us`` (§4.3, §4.11).
+
+        The tick is read once at the start of the pass; the request timer and
+        every sensor's period are tested against it, and a sensor that fires
+        is scheduled from it: ``last = start of pass``, however long the
+        frames before it in the pass took. The pass then ends with the loop's
+        ``HAL_Delay``.
+        """
+        self._catch_up_timer(p_us)
         t = p_us
-        slot = self._ms(t) // _REQUEST_INTERVAL_MS
-        if slot > self._slot:
-            self._slot = slot
+        start_ms = self._ms(p_us)
+        if start_ms - self._last_request_ms >= _REQUEST_INTERVAL_MS:
+            self._last_request_ms = start_ms
             if self._queue:
                 t = self._process(self._queue.popleft(), t)
                 if self._bootloader:
                     return
         for key in self._keys:
-            period = self._periods[key]
-            if (
-                period
-                and self._states[key] is McuState.REQUESTED
-                and self._sends(key)
-                and self._ms(t) - self._last_ms[key] >= period
-            ):
+            if self._streams(key) and start_ms - self._last_ms[key] >= self._periods[key]:
+                self._last_ms[key] = start_ms
                 t = self._sample(key, t)
         self._pass_us = self._hal_delay(t, self._loop_delay_ms)
 
@@ -908,7 +987,7 @@ class SimulatedBoard:
             instance = cfg.instance if cfg.HasField("instance") else 1
         key = SensorKey(cfg.sensor, instance)
         if key not in self._states:
-            return  # NONE, or a sensor beyond this firmware's array
+            return  # a sensor beyond this firmware's array (NONE is in it, §4.11)
         if self._transition(key, Trigger.CFG) is not McuState.REQUESTED:
             return  # STOPPED by a calibration: the cfg is ignored (§6.2 #19)
         self._periods[key] = _hz_to_ms(cfg)
@@ -939,15 +1018,25 @@ class SimulatedBoard:
         ct = req.calibration_type
         if ct in _START_TARGET:
             target = _START_TARGET[ct]
+            # Every entry of the array, NONE and absent hardware included
+            # (§4.11): those become STOPPED, and so announced from now on.
             for key in self._keys:
                 trigger = Trigger.START_TARGET if key.sensor == target else Trigger.START_OTHER
                 self._transition(key, trigger)
                 if trigger is Trigger.START_TARGET:
                     self._periods[key] = _START_RATE_PERIOD_MS
+            if self._facts.start_text:
+                # P2 prints one debug line per entry onto the data UART, blocking.
+                for line in _P2_START_TEXT:
+                    self._send_text(line, t)
+                t = max(t, self._tx_free_us)
         elif ct == _CT.STOP_CALIBRATION:
+            # Every entry REQUESTED at 10 Hz (§4.8, §4.11); P3 keeps each
+            # C-FLUOR instance's own period, 0 (silent) if never configured (§4.12).
             for key in self._keys:
                 self._transition(key, Trigger.STOP_CALIBRATION)
-                self._periods[key] = _STOP_RATE_PERIOD_MS
+                if key.sensor != _C_FLUOR or not self._facts.stop_keeps_cfluor_rate:
+                    self._periods[key] = _STOP_RATE_PERIOD_MS
         elif ct in _CAL_POINTS:
             sensor, clear, points = _CAL_POINTS[ct]
             if self._working(SensorKey(sensor)):
@@ -990,20 +1079,33 @@ class SimulatedBoard:
         return t
 
     def _sample(self, key: SensorKey, t: int) -> int:
-        """§4.7: a sample, or an empty sub-message when the sensor cannot be read."""
-        self._last_ms[key] = self._ms(t)
+        """§4.7: a sample, or an empty sub-message when the sensor cannot be read.
+
+        The frame's ``time`` is the tick before the read: the Bar30's two
+        conversions (2 × HAL_Delay(20)) make its tick ≈ 44 ms older than the
+        frame on the line (§4.11), the TSYS01's one (HAL_Delay(10), §4.3) ≈ 12
+        ms; the Atlas chips and the ADC answer at once.
+        """
         data = SensorData()
         data.time = self._tick(t)
+        read_at = t
+        if key.sensor == _BAR30:
+            for _ in range(_BAR30_CONVERSIONS):
+                t = self._hal_delay(t, _BAR30_CONVERSION_MS)
+        elif key.sensor == _TSYS01:
+            t = self._hal_delay(t, _TSYS01_CONVERSION_MS)
         sub = getattr(data, PAYLOAD_FIELD[key.sensor])
         sub.SetInParent()
-        if self._working(key):
+        # The ADC converts whatever is on a C-FLUOR input, fitted or not.
+        adc = key.sensor == _C_FLUOR and key.sensor not in self._cfg.failed
+        if self._working(key) or adc:
             values = self._env.read(
                 key,
-                t / _US,
-                connected=key not in self._cfg.disconnected,
+                read_at / _US,
+                connected=self._connected(key),
                 bar30_zero=self._bar30_zero,
                 boot_id=self._boot_id,
-                ms_since_boot=self._ms(t),
+                ms_since_boot=self._ms(read_at),
             )
             for name, value in values.items():
                 setattr(sub, name, value)
