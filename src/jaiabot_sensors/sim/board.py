@@ -763,8 +763,10 @@ class SimulatedBoard:
         return (self._loop_delay_ms + 1) * _MS
 
     def _streams(self, key: SensorKey) -> bool:
-        return bool(self._periods[key]) and self._states[key] is McuState.REQUESTED and (
-            self._sends(key)
+        return (
+            bool(self._periods[key])
+            and self._states[key] is McuState.REQUESTED
+            and (self._sends(key))
         )
 
     def _next_work_us(self) -> int:
@@ -799,9 +801,9 @@ class SimulatedBoard:
         failed = self._cfg.failed
         self._states = {}
         for key in self._keys:
-            if key.sensor == _NONE:
-                self._states[key] = McuState.UNINITIALIZED
-            elif key not in self._fitted and key.sensor not in _UNDETECTABLE:
+            # NONE has no hardware; C-FLUOR and AML cannot be probed (§4.2).
+            absent = key not in self._fitted and key.sensor not in _UNDETECTABLE
+            if key.sensor == _NONE or absent:
                 self._states[key] = McuState.UNINITIALIZED
             elif key.sensor in failed:
                 self._states[key] = McuState.FAILED
