@@ -504,6 +504,21 @@ def _signals(stop: threading.Event) -> Iterator[None]:
 @click.option("--unplug-at", multiple=True, type=float, help="Unplug S seconds after start.")
 @click.option("--unplug-for", default=2.0, show_default=True, help="Seconds an unplug lasts.")
 @click.option("--failed", multiple=True, help="Sensor whose init fails, e.g. BLUE_ROBOTICS__BAR30.")
+@click.option(
+    "--no-aml",
+    is_flag=True,
+    help="No AML probe fitted: the board still announces AML (it cannot detect it) "
+    "but never sends anything for it.",
+)
+@click.option(
+    "--absent",
+    multiple=True,
+    metavar="SENSOR[/N]",
+    help="Hardware not fitted, e.g. TSYS01__SENSOR or TURNER__C_FLUOR/2. An absent EC, pH, "
+    "DO, Bar30 or TSYS01 is not announced until a calibration command (then announced, "
+    "never streaming); an absent C-FLUOR is still announced and reads 0 V; an absent AML "
+    "is --no-aml.",
+)
 @click.option("--constant", is_flag=True, help="Constant sensor values (for derived-value checks).")
 @click.option("--duration", type=click.FloatRange(min=0), help="Exit after S seconds.")
 def simulate(
@@ -519,23 +534,47 @@ def simulate(
     unplug_at: tuple[float, ...],
     unplug_for: float,
     failed: tuple[str, ...],
+    no_aml: bool,
+    absent: tuple[str, ...],
     constant: bool,
     duration: float | None,
 ) -> None:
-    """Run the simulated board on a pty and print its device path."""
+    """Run the simulated board on a pty and print its device path.
+
+    The board behaves like the firmware of the chosen profile, timing included
+    (bio-payload-protocol.md §4.11, §4.12): a P2 board streams five sensors asked
+    for 10 Hz at about 7.6 Hz each, a P3 board six at about 9.9 Hz.
+    """
     from jaiabot_sensors.messages import Sensor
+    from jaiabot_sensors.settings import SensorKey
     from jaiabot_sensors.sim import FaultConfig, PtyBoard, SimConfig, SimulatedBoard
 
     try:
         failed_values = frozenset(Sensor.Value(name) for name in failed)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--failed") from None
-    config = SimConfig(
-        profile=profile,  # type: ignore[arg-type]
-        failed=failed_values,
-        seed=seed,
-        constant_values=constant,
-    )
+    fitted = SimConfig(profile=profile).fitted  # type: ignore[arg-type]
+    try:
+        missing = {SensorKey.parse(text) for text in absent}
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--absent") from None
+    unknown = sorted(missing - set(fitted))
+    if unknown:
+        raise click.BadParameter(
+            f"{unknown[0]} is not on a {profile.upper()} board", param_hint="--absent"
+        )
+    if no_aml:
+        missing.add(SensorKey(Sensor.Value("AML__SENSOR")))
+    try:
+        config = SimConfig(
+            profile=profile,  # type: ignore[arg-type]
+            sensors=tuple(k for k in fitted if k not in missing),
+            failed=failed_values,
+            seed=seed,
+            constant_values=constant,
+        )
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
     faults = FaultConfig(
         corrupt=corrupt, drop=drop, duplicate=duplicate, delay=delay, garbage_text=garbage
     )
