@@ -13,8 +13,12 @@ Time. ``now`` is in seconds on the caller's clock; inside, time is integer
 microseconds since the ``now`` the board was created with. The board's tick is
 ``HAL_GetTick()``: ms since boot, 32-bit (§1.1, §6.2 #10).
 
+Every behaviour §4.11 (P2) and §4.12 (P3) observed in the firmware's own code
+has a test named after its row in ``tests/test_sim_fidelity.py``.
+
 Receive path (§2.4, §4.4 #1). Bytes arrive at 115200 baud. Bytes closer than
-``idle_gap`` form one *idle window*; when it closes the firmware NUL-terminates
+``idle_gap`` form one *idle window*; a window of one byte is ignored (§4.11
+"Queue"); when a longer one closes the firmware NUL-terminates
 its 256-byte DMA buffer and ``strcpy``s it into the next queue slot, so only the
 bytes up to the first 0x00 survive: a second frame in the same window is lost
 (counted in ``collisions``), and a window that starts with 0x00 becomes an
@@ -25,20 +29,37 @@ bogus fragment. The queue has 31 usable slots on P3 (lock-free ring), 32 on
 P2; an entry that does not fit prints ``UART Queue full!`` onto the *data*
 line (§6.2 #5).
 
-Main loop (§4.3). A pass runs every ``loop_delay_ms`` + 1 ms (``HAL_Delay(n)``
-waits until the tick has advanced by n + 1, so a ``HAL_Delay(2)`` loop with a
-short body turns every 3 ms). In each pass: if a new 1000 ms slot since boot
-has begun, pop and process one queued request (§4.4 #2, #3); then every
-REQUESTED sensor whose ``tick - last >= period`` sends a sample (§4.7). Passes
-that would do nothing are skipped arithmetically, so an idle board costs
-nothing to simulate.
+Main loop (§4.3, §4.11). A pass ends with ``HAL_Delay(loop_delay_ms)``, which
+waits until the tick has advanced by n + 1 (so an idle P2 pass takes 11 ms, a
+P3 one 3 ms). The tick is read once at the start of a pass. If it is 1000 ms
+past the last request slot, that pass is the next slot (``last = tick``, queue
+empty or not: the slots are boot-aligned and drift by the part of a pass that
+overshoots each second) and pops one queued request (§4.4 #2, #3). Then every
+REQUESTED sensor with ``start - last >= period`` sends a sample and is
+scheduled from the *start* of the pass (``last = start``), however long the
+frames before it took. A sample's ``time`` is the tick before its read; the
+Bar30's read blocks 2 × HAL_Delay(20), the TSYS01's HAL_Delay(10), the others
+none. Passes that would do nothing are skipped arithmetically, so an idle
+board costs nothing to simulate.
+
+Sensors[] (§4.2, §4.11). One state per enum value from NONE (1) on (per
+instance for P3's C-FLUOR). NONE and hardware that is not fitted start
+UNINITIALIZED, C-FLUOR and AML always INITIALIZED (the board cannot detect
+them). START_x makes every other entry STOPPED and STOP_CALIBRATION every
+entry REQUESTED at 10 Hz (P3: C-FLUOR instances keep their own periods), so
+from then on NONE and absent hardware are announced, but they never stream;
+an AML without a probe never sends either. P2 prints seven ``SENSOR: n``
+lines onto the data line on START_x. Each calibrate call blocks 1 s before
+the confirmation register is read and the burst sent.
 
 Transmit (§4.3, §4.10). Each frame takes 10 bits per byte at 115200 baud. P2
-transmits blocking and then waits 10 ms, so the loop stalls (six sensors at
-10 Hz nearly saturate it); P3 transmits by interrupt, waits up to 25 ms for the
-previous frame and drops the new one on timeout. A frame becomes visible to
-the host when its last byte has left. Fault injection (:class:`FaultConfig`)
-then acts on each frame on the line, with its own seeded generator.
+transmits blocking and then waits 10 ms, so the loop stalls: five sensors
+asked for 10 Hz get ≈ 7.6 Hz each (§4.11), a metadata burst goes out ≈ 12 ms
+per frame. P3 transmits by interrupt, waits up to 25 ms for the previous frame
+and drops the new one on timeout; six sensors get ≈ 9.9 Hz (§4.12). A frame
+becomes visible to the host when its last byte has left. Fault injection
+(:class:`FaultConfig`) then acts on each frame on the line, with its own
+seeded generator.
 """
 
 from __future__ import annotations

@@ -15,12 +15,21 @@ pair is in :data:`TRANSITIONS` (a missing key would be a bug, not a quirk):
 * ``CFG``: a ``cfg`` for the sensor. Anything but STOPPED becomes REQUESTED,
   *including* FAILED (§4.2: "a later cfg still switches it to REQUESTED") and
   UNINITIALIZED: the firmware only tests for STOPPED, so a cfg for an absent
-  sensor makes it REQUESTED, announced, and streaming empty sub-messages.
+  sensor (or for NONE) makes it REQUESTED and announced.
 * ``START_TARGET`` / ``START_OTHER``: START_x_CALIBRATION makes the target
   REQUESTED (at 1 Hz) and *every other* entry STOPPED (§4.8); a STOPPED sensor
   ignores cfgs until the calibration ends (§6.2 #19).
 * ``STOP_CALIBRATION``: every entry, failed and absent ones too, becomes
-  REQUESTED at 10 Hz; configured rates are lost (§4.8, §6.2 #18).
+  REQUESTED at 10 Hz; configured rates are lost (§4.8, §6.2 #18), except
+  P3's C-FLUOR periods (§4.12).
+
+The array has an entry for NONE (1), so START_x and STOP_CALIBRATION make NONE
+announced from the first calibration command on (§4.11). REQUESTED is
+necessary for streaming, not sufficient: NONE and an entry whose hardware is
+absent never send a frame (§4.11 "those entries never stream"; this outranks
+§4.7's empty sub-message, which is what a FAILED but fitted sensor sends),
+nor does an AML without a probe (§4.12). The board decides that
+(``SimulatedBoard._sends``), not this table.
 """
 
 from __future__ import annotations

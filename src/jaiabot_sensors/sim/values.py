@@ -80,7 +80,7 @@ _TDS_FACTOR = 0.54
 
 #: Every sample's content with ``SimConfig(constant_values=True)``, by payload field.
 #: C-FLUOR's ``concentration`` is ``(concentration_voltage - offset) * coefficient``
-#: with the coefficients of the last cfg (board defaults 0 and 1, §4.6).
+#: with the coefficients of the last cfg (both 0 until a cfg sets them, §4.11).
 CONSTANT_VALUES: Mapping[str, Mapping[str, float]] = MappingProxyType(
     {
         "oem_ec": MappingProxyType(
