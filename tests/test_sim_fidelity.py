@@ -557,3 +557,26 @@ def test_row_aml_is_always_announced_and_silent_without_a_probe(config: SimConfi
     fitted = SimulatedBoard(SimConfig(profile=config.profile))
     feed(fitted, (0.1, frame(cfg_request(AML_SENSOR, 10))))
     assert samples_of(run(fitted, 3.0), "aml")  # with a probe it streams
+
+
+# --------------------------------------------------------------------------- P3 transmit
+
+
+def test_p3_tx_waits_for_the_previous_frame_and_drops_after_the_timeout(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """§4.3, §4.10: P3 transmits by interrupt; a new frame waits for the previous
+    one (at most 25 ms), else it is dropped. No frame lasts 25 ms (≤ 255 bytes),
+    so a shortened timeout shows the drop: a burst then loses every other frame."""
+    board = SimulatedBoard(SimConfig())
+    board.receive_data(frame(metadata_request()), 0.1)
+    whole = metadata_of(run(board, 3.0))
+    assert board.stats.tx_dropped == 0
+    # Waiting is what spaces the burst: each frame starts when the previous ended.
+    assert whole[-1].time - whole[0].time >= 8
+    monkeypatch.setattr("jaiabot_sensors.sim.board._P3_TX_WAIT_US", 500)
+    short = SimulatedBoard(SimConfig())
+    short.receive_data(frame(metadata_request()), 0.1)
+    got = metadata_of(run(short, 3.0))
+    assert short.stats.tx_dropped > 0
+    assert len(got) + short.stats.tx_dropped == len(whole)

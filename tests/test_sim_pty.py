@@ -15,7 +15,8 @@ import pytest
 import serial
 
 from jaiabot_sensors.messages import Sensor, SensorData, SensorRequest
-from jaiabot_sensors.sim import PtyBoard, SimulatedBoard
+from jaiabot_sensors.settings import SensorKey
+from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
 from jaiabot_sensors.wire import (
     Frame,
     FrameDecoder,
@@ -27,6 +28,7 @@ from jaiabot_sensors.wire import (
 pytestmark = pytest.mark.pty
 
 EC = Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC")
+AML = Sensor.Value("AML__SENSOR")
 METADATA = encode_request(SensorRequest(time=1, request_metadata=True))
 
 
@@ -75,6 +77,28 @@ def test_pyserial_gets_the_metadata_burst(tmp_path: Path) -> None:
         assert [m.metadata.sensor for m in msgs] == [2, 3, 4, 5, 6, 6, 7, 8]
         assert pty.stats().requests_processed == 1
     assert not (tmp_path / "bio-payload").exists()  # removed at stop
+
+
+def test_p2_board_without_aml_over_the_pty_announces_it_and_sends_only_the_text_and_ec() -> None:
+    """§4.11/§4.12 through PtyBoard: a P2 board without an AML probe announces it,
+    prints its SENSOR lines on START_EC, and streams the EC at 1 Hz, nothing for the AML."""
+    fitted = tuple(k for k in SimConfig(profile="p2").fitted if k.sensor != AML)
+    board = SimulatedBoard(SimConfig(profile="p2", sensors=fitted), now=time.monotonic() - 0.9)
+    start = SensorRequest(time=3)
+    start.calibration_type = 1  # type: ignore[assignment]  # START_EC_CALIBRATION
+    with PtyBoard(board) as pty, open_port(pty.path) as port:
+        port.write(encode_request(start))
+        raw = bytearray()
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and raw.count(b"\x00") < 9:  # burst of 7 + 2 EC
+            raw += port.read(512)
+    text = b"".join(f"SENSOR: {i}\r\n".encode() for i in range(7))
+    assert raw.startswith(text)
+    msgs = [decode_sensor_data(i.payload) for i in FrameDecoder().feed(bytes(raw[len(text) :]))]
+    announced = [m.metadata.sensor for m in msgs if m.WhichOneof("data") == "metadata"]
+    assert announced == [1, 2, 3, 4, 5, 6, 7]  # NONE first, the AML too
+    assert {m.WhichOneof("data") for m in msgs} == {"metadata", "oem_ec"}
+    assert SensorKey(AML) not in fitted
 
 
 def test_unplug_fails_the_host_then_the_symlink_works_again(tmp_path: Path) -> None:
