@@ -94,7 +94,12 @@ def test_p2_board_without_aml_over_the_pty_announces_it_and_sends_only_the_text_
             raw += port.read(512)
     text = b"".join(f"SENSOR: {i}\r\n".encode() for i in range(7))
     assert raw.startswith(text)
-    msgs = [decode_sensor_data(i.payload) for i in FrameDecoder().feed(bytes(raw[len(text) :]))]
+    msgs = []
+    for item in FrameDecoder().feed(bytes(raw[len(text) :])):
+        assert isinstance(item, Frame), item
+        msg = decode_sensor_data(item.payload)
+        assert not isinstance(msg, MessageError), msg
+        msgs.append(msg)
     announced = [m.metadata.sensor for m in msgs if m.WhichOneof("data") == "metadata"]
     assert announced == [1, 2, 3, 4, 5, 6, 7]  # NONE first, the AML too
     assert {m.WhichOneof("data") for m in msgs} == {"metadata", "oem_ec"}
