@@ -7,6 +7,8 @@ request slot (1 s after boot, §4.4 #2) comes at once.
 from __future__ import annotations
 
 import resource
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -173,3 +175,44 @@ def test_idle_board_costs_no_cpu() -> None:
         after = resource.getrusage(resource.RUSAGE_SELF)
     used = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     assert used < 0.05
+
+
+_SIMULATE = (sys.executable, "-m", "jaiabot_sensors", "simulate")
+
+
+def test_simulate_no_aml_announces_the_aml_and_never_sends_for_it() -> None:
+    """``jaiabot-sensors simulate --no-aml`` (§4.12 "AML"): the AML is in every burst,
+    its cfg is taken, and nothing ever comes for it; the EC still streams."""
+    aml_cfg = SensorRequest(time=4)
+    aml_cfg.cfg.sensor = AML  # type: ignore[assignment]
+    aml_cfg.cfg.sample_freq = 10.0
+    with subprocess.Popen(
+        [*_SIMULATE, "--no-aml", "--duration", "30"], stdout=subprocess.PIPE, text=True
+    ) as proc:
+        try:
+            assert proc.stdout is not None
+            path = proc.stdout.readline().strip()
+            with open_port(path) as port:
+                for data in (METADATA, encode_request(aml_cfg), _cfg_ec()):
+                    port.write(data)
+                    time.sleep(1.1)
+                msgs = read_messages(port, 30, within=10.0)
+        finally:
+            proc.terminate()
+    kinds = [m.WhichOneof("data") for m in msgs]
+    announced = [int(m.metadata.sensor) for m in msgs if m.WhichOneof("data") == "metadata"]
+    assert announced.count(AML) == 1
+    assert "oem_ec" in kinds
+    assert "aml" not in kinds
+
+
+def test_simulate_refuses_an_absent_sensor_the_profile_does_not_have() -> None:
+    proc = subprocess.run(
+        [*_SIMULATE, "--profile", "p2", "--absent", "TSYS01__SENSOR", "--duration", "0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "TSYS01__SENSOR/1 is not on a P2 board" in proc.stderr
