@@ -199,6 +199,15 @@ def test_row_bar30_time_is_taken_before_its_40_ms_read(profile: Profile) -> None
     assert all(0 <= age <= 5 for age in ec), ec
 
 
+def test_p3_tsys01_time_is_taken_before_its_10_ms_conversion() -> None:
+    """§4.3 "TSYS01: conversion 10 ms": HAL_Delay(10) between the tick and the frame."""
+    board = configured(SimConfig(), [SensorKey(TSYS01)])
+    got = arrivals(board, 3.0, 4.0)
+    ages = [at * 1000 - m.time for at, m in got if payload(m) == "tsys01"]
+    assert len(ages) >= 9
+    assert all(10 <= age <= 14 for age in ages), ages
+
+
 # --------------------------------------------------------------------------- after calibration
 
 
