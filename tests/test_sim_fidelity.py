@@ -14,6 +14,8 @@ import re
 from collections.abc import Sequence
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_sim import (
     AML_SENSOR,
     BAR30,
@@ -451,6 +453,26 @@ def test_row_request_slots_are_boot_aligned_and_drift(profile: Profile) -> None:
     assert drift == sorted(drift)
     if profile == "p2":
         assert drift[-1] >= drift[0] + 20
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(["p2", "p3"]), st.floats(0.0, 200.0))
+def test_row_idle_request_slots_follow_the_pass_grid(profile: Profile, arrival: float) -> None:
+    """§4.11 "Queue": an idle board's passes lie on a grid of ``step`` ms (11 on
+    P2, 3 on P3) and every slot opens on the first pass 1000 ms after the last,
+    so the slots are the multiples of ceil(1000 / step) * step ms; a request is
+    answered in the first slot after its idle window closed. (The board skips
+    idle passes arithmetically; this is the pass-by-pass count.)"""
+    step = 11 if profile == "p2" else 3
+    interval = -(-1000 // step) * step
+    data = frame(metadata_request())
+    # In µs as the board counts: ten bits per byte, rounded up, then the 2 ms idle gap.
+    closed_us = round(arrival * 1e6) + -(-len(data) * 10_000_000 // 115_200) + 2000
+    expected = -(-closed_us // (interval * 1000)) * interval
+    board = SimulatedBoard(SimConfig(profile=profile))
+    board.receive_data(data, arrival)
+    msgs = run(board, arrival + 3.0)
+    assert msgs[0].time == expected
 
 
 # --------------------------------------------------------------------------- C-FLUOR
