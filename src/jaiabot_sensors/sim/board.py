@@ -714,7 +714,8 @@ class SimulatedBoard:
 
     @property
     def sensor_states(self) -> Mapping[SensorKey, McuState]:
-        """Every state entry of the profile, fitted or not, in announcement order."""
+        """Every entry of the firmware's Sensors[] array, NONE first, fitted or not,
+        in announcement order (§4.2, §4.11)."""
         return MappingProxyType(dict(self._states))
 
     @property
