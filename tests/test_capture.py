@@ -357,7 +357,7 @@ def test_two_threads_may_record(tmp_path: Path) -> None:
 def test_engine_config_round_trips_every_setting() -> None:
     settings = EngineSettings(
         sensors={
-            SensorKey(6, 2): SensorSettings(enabled=True, sample_rate=5),
+            SensorKey(6, 2): SensorSettings(enabled=True, sample_rate=5, required=False),
             SensorKey(6, 1): SensorSettings(
                 fluorometer=FluorometerCoefficients(offset=0.1, coefficient=3.3, serial_number=7)
             ),
@@ -372,6 +372,7 @@ def test_engine_config_round_trips_every_setting() -> None:
         metadata_refresh_interval=0.0,
         max_queued_requests=3,
         avoid_zero_crc_lsb=False,
+        discovery_retries=1,
     )
     # Every field is set to something else than its default, so each is checked.
     default = EngineSettings()

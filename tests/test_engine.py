@@ -4,12 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 from typing import TypeVar
 
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from jaiabot_sensors.engine import BOOTLOADER_CONFIRMATION, CommandRefused, Engine
 from jaiabot_sensors.events import (
@@ -22,7 +19,6 @@ from jaiabot_sensors.events import (
     Sample,
     SensorAnnounced,
     SensorState,
-    SensorStateChanged,
     UnknownSensor,
 )
 from jaiabot_sensors.machines import ProtocolStateError
@@ -491,7 +487,6 @@ def test_garbage_is_reported_never_raised() -> None:
 
 
 def test_samples_are_plain_frozen_sample_events() -> None:
-    # receive_data builds its Samples by setting the slots directly.
     e, t = _streaming([EC, FLUOR1])
     now = t + 0.1
     tick = round(now * 1000) + 5000
@@ -506,136 +501,6 @@ def test_samples_are_plain_frozen_sample_events() -> None:
         assert s.data.time == tick + i
         with pytest.raises(dataclasses.FrozenInstanceError):
             s.now = 0.0  # type: ignore[misc]
-
-
-class _EveryPass(Engine):
-    """The reference: never skips a timer pass."""
-
-    def receive_data(self, data: bytes, now: float) -> list[Event]:
-        self._quiet_until = -math.inf
-        return super().receive_data(data, now)
-
-
-def test_skipped_timer_passes_change_nothing_on_a_scripted_timeline(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    # Every case where a skipped pass would show, against the reference,
-    # read by read: a stale deadline crossed between two reads 10 ms apart;
-    # the stale sensor back (a state change on a read); a read at an earlier
-    # time than the last pass, the last of its sensor for a while; a FAILED
-    # sensor retried while the host streams (its send_cfg comes after
-    # _evaluate_host in the same pass).
-    S = SensorState
-    quick = SensorSettings(first_sample_timeout=0.5, max_cfg_attempts=1, failed_retry_interval=3.0)
-    settings_ = EngineSettings(sensors={PH: quick})
-    engines = [Engine(settings_), _EveryPass(settings_)]
-    passes = 0
-    full = Engine._run
-
-    def counted(self: Engine, now: float) -> list[Event]:
-        nonlocal passes
-        passes += self is engines[0]
-        return full(self, now)
-
-    monkeypatch.setattr(Engine, "_run", counted)
-    outputs: list[list[object]] = [[], []]
-
-    def read(now: float, keys: list[SensorKey]) -> None:
-        data = b"".join(sample(round(now * 1000) + 5000, k) for k in keys)
-        for e, out in zip(engines, outputs, strict=True):
-            out.append(e.receive_data(data, now))
-            out.append(e.data_to_send())
-
-    for e, out in zip(engines, outputs, strict=True):
-        out.append(e.connection_made(0.0))
-        out.append(e.receive_data(b"".join(md(1000, k) for k in (EC, BAR30, PH)), 0.5))
-    reads = 0
-    stepped_back_at = None
-    for i in range(1, 3001):  # 30 s of reads, 10 ms apart
-        t = round(0.5 + 0.01 * i, 2)
-        before = passes
-        # EC at 100 Hz throughout; BAR30 stops from 8 s to 12 s; PH never answers.
-        read(t, [EC] if 8.0 <= t < 12.0 else [EC, BAR30])
-        reads += 1
-        if (
-            t > 20.0
-            and stepped_back_at is None
-            and passes > before
-            and host(engines[0]) is (HostState.STREAMING)
-        ):
-            # Right after a pass: BAR30 read at an earlier time, then silent.
-            stepped_back_at = t - 0.2
-            read(stepped_back_at, [EC, BAR30])
-            reads += 1
-            for j in range(1, 300):
-                read(round(t + 0.01 * j, 2), [EC])
-                reads += 1
-            break
-    assert outputs[0] == outputs[1]
-    events = [ev for batch in outputs[0] if isinstance(batch, list) for ev in batch]
-    bar30 = [ev for ev in events if isinstance(ev, SensorStateChanged) and ev.key == BAR30]
-    assert [ev.new for ev in bar30][-3:] == [S.STALE, S.STREAMING, S.STALE]
-    assert stepped_back_at is not None
-    # Stale one stale_timeout after the read at the earlier time, not after the pass.
-    assert bar30[-1].now == pytest.approx(stepped_back_at + 1.0, abs=0.015)
-    ph = [ev.new for ev in events if isinstance(ev, SensorStateChanged) and ev.key == PH]
-    assert ph.count(S.FAILED) >= 4
-    # Most reads ran no pass (passes run on every read while the host is not
-    # STREAMING: BAR30 stale for 4 s, PH configuring after each retry).
-    assert passes < reads / 2
-
-
-KEYS = [EC, BAR30, PH, FLUOR1, FLUOR2]
-_STEP = st.tuples(
-    st.sampled_from(["read", "read", "read", "read", "tick", "announce", "request", "calibrate"]),
-    st.sampled_from([0.01, 0.05, 0.1, 0.1, 0.1, 0.1, 0.3, 0.9, 1.0, 2.5, -0.05, -0.5]),
-    st.lists(st.sampled_from(KEYS), max_size=6),
-)
-
-
-@settings(deadline=None, max_examples=60)
-@given(
-    keys=st.lists(st.sampled_from(KEYS), min_size=1, max_size=5, unique=True),
-    steps=st.lists(_STEP, max_size=60),
-)
-def test_skipped_timer_passes_are_never_observable(
-    keys: list[SensorKey], steps: list[tuple[str, float, list[SensorKey]]]
-) -> None:
-    # Any reads (samples of any sensor, announced or not, time going back or
-    # jumping past deadlines), ticks, announcements and commands: the engine
-    # emits exactly the events and bytes of one that runs every timer pass.
-    settings_ = EngineSettings(sensors={FLUOR2: SensorSettings()}, metadata_refresh_interval=5.0)
-    engines = [Engine(settings_), _EveryPass(settings_)]
-    outputs: list[list[object]] = [[], []]
-    for e, out in zip(engines, outputs, strict=True):
-        out.append(e.connection_made(0.0))
-        out.append(e.receive_data(b"".join(md(1000, k) for k in keys), 0.5))
-        out.append(run(e, keys, 0.5, 12.0))
-    now = 12.0
-    for kind, dt, which in steps:
-        now = round(now + dt, 3)
-        for e, out in zip(engines, outputs, strict=True):
-            if kind == "read":
-                frames = b"".join(
-                    sample(round(now * 1000) + 5000 + i, k) for i, k in enumerate(which)
-                )
-                out.append(e.receive_data(frames, now))
-            elif kind == "tick":
-                out.append(e.tick(now))
-            elif kind == "announce":
-                out.append(
-                    e.receive_data(md(round(now * 1000) + 5000, which[0] if which else EC), now)
-                )
-            elif kind == "request":
-                e.request_metadata()
-            else:
-                which_cal = "STOP_CALIBRATION" if which else "START_EC_CALIBRATION"
-                e.calibrate(CalibrationType.Value(which_cal))
-            out.append(e.data_to_send())
-    assert outputs[0] == outputs[1]
-    assert dataclasses.astuple(engines[0].health(now)) == dataclasses.astuple(
-        engines[1].health(now)
-    )
 
 
 def test_refresh_still_runs_when_discovery_ends_in_a_calibration() -> None:

@@ -19,6 +19,7 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
     metadata_refresh_interval = 60.0  # s between metadata requests once streaming; 0 off
     max_queued_requests = 30        # bound on the outgoing command queue
     avoid_zero_crc_lsb = true       # nudge `time` for old boards' decoder (§6.2 #1)
+    discovery_retries = 2           # metadata asked again when a sensor is missed; 0..10
 
     [sensor_defaults]               # SensorSettings of every sensor not listed below
     enabled = true
@@ -28,6 +29,7 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
     failed_retry_interval = 60.0    # s between retries of a failed sensor
     stale_periods = 5.0             # missed periods before a sensor is stale
     min_stale_timeout = 1.0         # s, floor of the stale timeout
+    required = true                 # never streaming is a failure (AML: false, §4.12)
 
     [sensors."TURNER__C_FLUOR/2"]   # one table per sensor: Sensor enum name[/instance]
     enabled = true                  # any [sensor_defaults] key, plus for C-FLUOR:
@@ -55,7 +57,9 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
 The second fluorometer is off unless its own ``[sensors."TURNER__C_FLUOR/2"]``
 table says ``enabled = true``: the board always announces both channels, and
 an unconnected one reads a valid 0 V (§6.2 #20). ``[sensor_defaults]`` does not
-switch it on.
+switch it on. Likewise the AML is optional (``required = false``: a bot without
+a probe passes its dry run, §4.12) unless its own ``[sensors.AML__SENSOR]``
+table says ``required = true``.
 """
 
 from __future__ import annotations

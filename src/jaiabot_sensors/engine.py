@@ -9,8 +9,7 @@ Bytes and time go in, events and bytes come out (STYLE.md §1)::
     port.write(engine.data_to_send())             # at most one frame per ~1.1 s
 
 The engine never reads a clock, never sleeps, never touches a port. Every
-input method runs the timers due at ``now`` and the send scheduler (a read of
-routine samples skips the pass when it provably has nothing to do), so the
+input method runs the timers due at ``now`` and the send scheduler, so the
 caller only has to call :meth:`tick` when nothing else happens before
 :meth:`next_deadline`.
 
@@ -21,11 +20,14 @@ decides when their triggers fire. Recovery rules and timing constants are in
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections import OrderedDict, deque
 from dataclasses import dataclass
-from typing import Final, cast
+from typing import Final
+
+from google.protobuf.unknown_fields import UnknownFieldSet
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.events import (
@@ -111,37 +113,6 @@ _C_FLUOR_KEYS: Final[dict[int, SensorKey]] = {
 }
 
 
-class _SampleSlots:
-    """Sample's slots, without the frozen dataclass's __setattr__ (see _sample)."""
-
-    __slots__ = ("data", "info", "key", "mcu_time_ms", "now")  # Sample's (laid out by name)
-    now: float
-    key: SensorKey
-    mcu_time_ms: int
-    data: SensorData
-    info: SensorInfo | None
-
-
-def _sample(
-    now: float, key: SensorKey, tick: int, data: SensorData, info: SensorInfo | None
-) -> Sample:
-    # One Sample per frame: a frozen dataclass's __init__ sets each field
-    # through object.__setattr__, and even each slot's own descriptor costs a
-    # call. So the fields are assigned on a twin of the same layout (plain
-    # slot stores, which the interpreter specialises), and the object then
-    # takes its real class: __class__ assignment between two classes of the
-    # same base and the same slots, which CPython allows. The result is a
-    # genuine, frozen Sample(now, key, tick, data, info); 0.34 -> 0.23 us.
-    sample = object.__new__(_SampleSlots)
-    sample.now = now
-    sample.key = key
-    sample.mcu_time_ms = tick
-    sample.data = data
-    sample.info = info
-    sample.__class__ = Sample  # type: ignore[assignment]
-    return cast(Sample, sample)
-
-
 #: What :meth:`Engine.enter_bootloader` must be given: the command erases the
 #: board's application (§4.9), so it is never sent by accident.
 BOOTLOADER_CONFIRMATION: Final = "erase-application"
@@ -149,8 +120,6 @@ BOOTLOADER_CONFIRMATION: Final = "erase-application"
 #: Firmware versions that use CalibrationType numbering C and know CompensationType.
 _MIN_COMMAND_VERSION = 4
 
-#: Seconds by which a skipped timer pass stays clear of a deadline (see _quiet_after).
-_TIMER_SLACK = 1e-3
 _WRAP_S = 2**32 / 1000.0  # the board's 32-bit ms tick wraps after this many seconds
 _CALIBRATION_PERIOD_MS = 1000  # START_x puts the target at 1 Hz (§4.8)
 _BOARD_DEFAULT_PERIOD_MS = 100  # STOP_CALIBRATION puts every sensor at 10 Hz (§4.8)
@@ -166,12 +135,18 @@ _STOP = _CT.Value("STOP_CALIBRATION")
 H = HostState
 S = SensorState
 
-# The states the per-frame path compares with, as module globals: on Python
-# 3.11 reading a member off its Enum class costs about 70 ns (a descriptor
-# lookup), and _on_sample made six such reads per frame.
-_H_IDLE, _H_BOOTLOADER, _H_STREAMING = H.IDLE, H.BOOTLOADER, H.STREAMING
-_S_STREAMING, _S_DISABLED = S.STREAMING, S.DISABLED
-_S_ANSWERING = (S.CONFIGURING, S.STALE, S.FAILED)  # a first sample moves these on
+_S_ANSWERING = (S.CONFIGURING, S.STALE, S.FAILED, S.SILENT)  # a first sample moves these on
+#: States that need nothing more from the host for it to be STREAMING.
+_S_SETTLED = (S.DISABLED, S.FAILED, S.LOST, S.SILENT)
+
+#: Sensor NONE (1): announced by the firmware in every burst after a
+#: calibration command and never streamed (§4.11, §4.12); counted, nothing more.
+_NONE = Sensor.Value("NONE")
+
+#: Tick deltas kept per sensor to estimate the period the board really runs.
+_RATE_WINDOW = 7
+#: A tick delta above this many typical periods is a gap with samples lost.
+_GAP_FACTOR = 1.5
 
 
 class CommandRefused(RuntimeError):
@@ -205,6 +180,17 @@ class _Sensor(SensorModel):
         self.samples = 0
         self.samples_lost = 0
         self.ewma_period_ms: float | None = None
+        # The board's own tick deltas: the period it really delivers (§4.11:
+        # a P2 board delivers less than asked) decides what counts as a loss.
+        self.deltas: deque[int] = deque(maxlen=_RATE_WINDOW)
+        # Longest tick delta (ms) since the sensor last became STREAMING.
+        self.longest_gap_ms: int | None = None
+
+    def restart_rate(self) -> None:
+        """The board's period changes (a cfg, a calibration, a reset): measure afresh."""
+        self.last_tick = None
+        self.deltas.clear()
+        self.ewma_period_ms = None
 
     def response_timeout(self) -> float:
         # Exponential backoff on unanswered cfgs: 3, 6, 12, ... s by default.
@@ -219,7 +205,10 @@ class SensorHealth:
     state: SensorState
     enabled: bool
     configured_rate: float
+    #: The rate the board was last told to run (the configured one, 1 Hz for
+    #: a calibration's target, 10 Hz after STOP_CALIBRATION until our cfg).
     expected_rate: float
+    #: From the board's ticks, at the rate it really delivers (None unless STREAMING).
     achieved_rate: float | None
     last_sample_age: float | None
     samples: int
@@ -228,6 +217,10 @@ class SensorHealth:
     init_failed: bool
     firmware_version: int | None
     calibration_confirmation: int | None
+    required: bool = True
+    #: Longest interval between two samples by the board's ticks (s), since
+    #: the sensor last became STREAMING; None before two samples.
+    longest_gap: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,6 +247,15 @@ class EngineHealth:
     disabled_samples: int
     unknown_sensors: int
     sensors: tuple[SensorHealth, ...]
+    #: Announcements of sensor NONE (1), ignored (§4.11).
+    none_announcements: int = 0
+    #: Fields of a valid SensorData this schema does not know, by tag: ``"19"``
+    #: for a top-level one (a payload under a tag the host lacks, §4.12),
+    #: ``"oem_ec.9"`` for one inside a known payload.
+    unknown_fields: dict[str, int] = dataclasses.field(default_factory=dict)
+    #: STOP_CALIBRATIONs the engine sent itself to end a calibration an
+    #: earlier session left running (§4.2, §6.2 #19).
+    calibrations_ended: int = 0
 
     @property
     def frame_errors_total(self) -> int:
@@ -293,29 +295,43 @@ class Engine:
         self._sensors: dict[SensorKey, _Sensor] = {}
         self._events: list[Event] = []
         self._out = bytearray()
-        self._state_since = 0.0
+        # None until the first state change: the age of the initial IDLE is
+        # unknown (the engine is never told the time before its first input).
+        self._state_since: float | None = None
         # scheduler
         self._want_metadata = False
         # A metadata request that may wait for the cfgs (periodic refresh, after
         # a reset): data resumes first, the new sensor set is learnt after.
         self._want_refresh = False
-        # A STOP_CALIBRATION to send before anything else (see _board_reset).
+        # A STOP_CALIBRATION to send before anything else (see _board_reset
+        # and _board_left_calibrating), and why.
         self._want_stop = False
+        self._stop_reason = ""
         self._start_sent_at: float | None = None
         self._cfg_queue: OrderedDict[SensorKey, None] = OrderedDict()
         self._commands: deque[_Command] = deque()
         self._last_send: float = -math.inf
-        # From the last timer pass's ``now`` until when a pass would find
-        # nothing due (see _quiet_after).
-        self._quiet_from = math.inf
-        self._quiet_until = -math.inf
-        self._state_changes = 0  # counted for _run
         # discovery
         self._discovery_interval = self.settings.discovery_backoff[0]
         self._next_discovery_at: float | None = None
         self._last_announce_at: float | None = None
         self._next_refresh_at: float | None = None
         self._solicited_until = -math.inf
+        # Keys announced since the current discovery began, frame errors seen
+        # then, and the metadata requests it may still repeat (§9.4 of issue 9).
+        self._heard: set[SensorKey] = set()
+        self._heard_before: set[SensorKey] = set()
+        self._discovery_errors = 0
+        self._discovery_retries_left = 0
+        # A repeated request waits to be sent, then its answer for solicit_window.
+        self._recheck_pending = False
+        self._recheck_at: float | None = None
+        # board session (since the port opened or the board reset): did a
+        # calibration command leave (ours), did the board announce NONE
+        # (someone's, §4.11), and did we end a calibration left running.
+        self._host_calibrated = False
+        self._board_calibrated = False
+        self._ended_calibration = False
         # board
         self._board_version: int | None = None
         self._boot_est: float | None = None
@@ -332,6 +348,9 @@ class Engine:
         self._unannounced = 0
         self._disabled_samples = 0
         self._unknown_sensors = 0
+        self._none_announcements = 0
+        self._unknown_fields: dict[str, int] = {}
+        self._calibrations_ended = 0
 
     # ------------------------------------------------------------------ views
 
@@ -367,6 +386,8 @@ class Engine:
                 candidates.append(self._next_discovery_at)
         if self._next_refresh_at is not None:
             candidates.append(self._next_refresh_at)
+        if self._recheck_at is not None and self._host.state is not H.DISCOVERY:
+            candidates.append(self._recheck_at)
         expecting = False
         for s in self._sensors.values():
             t = self._sensor_deadline(s)
@@ -407,12 +428,16 @@ class Engine:
                     init_failed=s.fail_reason is _FailReason.INIT_FAILED,
                     firmware_version=info.payload_board_version if info else None,
                     calibration_confirmation=info.calibration_confirmation if info else None,
+                    required=s.settings.required,
+                    longest_gap=(
+                        s.longest_gap_ms / 1000.0 if s.longest_gap_ms is not None else None
+                    ),
                 )
             )
         return EngineHealth(
             now=now,
             host_state=self._host.state,
-            state_age=now - self._state_since,
+            state_age=now - self._state_since if self._state_since is not None else 0.0,
             connected=self._host.state is not H.IDLE,
             board_version=self._board_version,
             frames_ok=stats.frames,
@@ -430,6 +455,9 @@ class Engine:
             disabled_samples=self._disabled_samples,
             unknown_sensors=self._unknown_sensors,
             sensors=tuple(sensors),
+            none_announcements=self._none_announcements,
+            unknown_fields=dict(self._unknown_fields),
+            calibrations_ended=self._calibrations_ended,
         )
 
     # ------------------------------------------------------------------ inputs
@@ -443,6 +471,7 @@ class Engine:
         self._max_tick = None
         self._wraps = 0
         self._last_frame_at = None
+        self._new_board_session()
         self._host_fire("connect", now, "port open")
         if self._host.state is H.DISCOVERY:
             self._start_discovery(now)
@@ -451,7 +480,6 @@ class Engine:
     def connection_lost(self, now: float) -> list[Event]:
         """The port closed or vanished. Everything becomes unknown."""
         self._host_fire("disconnect", now, "port lost")
-        self._quiet_until = -math.inf
         self._lose_all(now, "port lost")
         self._clear_schedule()
         self._decoder.reset()
@@ -461,10 +489,9 @@ class Engine:
 
     def receive_data(self, data: bytes, now: float) -> list[Event]:
         """Bytes read from the port (any chunking), at ``now``."""
-        if self._host.state is _H_IDLE:
+        if self._host.state is H.IDLE:
             raise ProtocolStateError("host", self._host.state, "receive_data")
-        bootloader = self._host.state is _H_BOOTLOADER
-        routine = True
+        bootloader = self._host.state is H.BOOTLOADER
         for item in self._decoder.feed(data):
             if bootloader:
                 continue  # the ROM bootloader does not speak this protocol; count only
@@ -472,23 +499,11 @@ class Engine:
                 msg = decode_sensor_data(item.payload)
                 if isinstance(msg, MessageError):
                     self._message_error(msg, now)
-                    routine = False
-                elif not self._on_data(msg, now):
-                    routine = False
+                else:
+                    self._on_data(msg, now)
             else:
+                self._discovery_errors += 1
                 self._events.append(FrameRejected(now, item))
-                routine = False
-        if (
-            routine
-            and self._quiet_from <= now < self._quiet_until
-            and self._host.state is _H_STREAMING
-            and not self._has_work()
-        ):
-            # Only samples of streaming (or disabled) sensors came in, no
-            # earlier than the last pass: they move deadlines later, never
-            # earlier, and change no state, so the timer pass would find
-            # nothing due (see _quiet_after).
-            return self._drain()
         return self._run(now)
 
     def tick(self, now: float) -> list[Event]:
@@ -571,44 +586,55 @@ class Engine:
 
     def _message_error(self, err: MessageError, now: float) -> None:
         self._message_errors[err.kind.value] += 1
+        self._discovery_errors += 1
         if err.kind is MessageErrorKind.UNKNOWN_SENSOR:
             self._unknown_sensors += 1
             self._events.append(UnknownSensor(now, err.value, err.detail))
         else:
             self._events.append(FrameRejected(now, err))
 
-    def _on_data(self, msg: SensorData, now: float) -> bool:
-        """Take one message; True if it was routine (see :meth:`_on_sample`)."""
-        routine = True
+    def _on_data(self, msg: SensorData, now: float) -> None:
+        """Take one valid message: the tick, unknown fields, then its payload."""
         tick = msg.time & 0xFFFF_FFFF
         self._last_frame_at = now
-        # _check_tick's usual case inline (this runs once per frame): the
-        # boot-time estimate moved later by no more than the tolerance, so
-        # neither a reset nor a wrap; the same arithmetic, the same result.
-        boot = self._boot_est
-        est = now - (tick + self._wraps * 2**32) / 1000.0
-        if boot is not None and est - boot <= self.settings.reset_tolerance:
-            if est < boot:
-                self._boot_est = est
-            self._max_tick = tick
-        else:
-            self._check_tick(tick, now)
-            routine = False  # the first frame, a wrap or a reset
+        self._check_tick(tick, now)
         field = msg.WhichOneof("data")
-        key = _FIELD_KEYS.get(field) if field is not None else None
-        if key is None:
-            if field == "c_fluor":
-                instance = msg.c_fluor.instance
-                key = _C_FLUOR_KEYS.get(instance) or SensorKey(C_FLUOR, instance)
-            elif field == "metadata":
-                self._on_metadata(msg.metadata, tick, now)
-                return False
-            else:
-                # Only `time`: a newer board's payload under a tag this schema lacks.
-                self._unknown_sensors += 1
-                self._events.append(UnknownSensor(now, None, "SensorData with no known payload"))
-                return False
-        return self._on_sample(key, msg, tick, now) and routine
+        self._check_unknown_fields(msg, field)
+        if field is None:
+            # Only `time`: a payload under a tag this schema lacks (counted by tag above).
+            self._unknown_sensors += 1
+            self._events.append(UnknownSensor(now, None, "SensorData with no known payload"))
+            return
+        if field == "metadata":
+            self._on_metadata(msg.metadata, tick, now)
+            return
+        key = _FIELD_KEYS.get(field)
+        if key is None:  # c_fluor: the key depends on its instance
+            instance = msg.c_fluor.instance
+            key = _C_FLUOR_KEYS.get(instance) or SensorKey(C_FLUOR, instance)
+        self._on_sample(key, msg, tick, now)
+
+    def _check_unknown_fields(self, msg: SensorData, field: str | None) -> None:
+        # A field this schema does not know is kept by protobuf as an unknown
+        # field of a valid message (§4.12: e.g. a TSYS01 payload under another
+        # tag). Count it by tag and warn once per tag, never drop it silently.
+        top = UnknownFieldSet(msg)
+        for i in range(len(top)):
+            self._unknown_field(str(top[i].field_number))
+        if field is not None:
+            inner = UnknownFieldSet(getattr(msg, field))
+            for i in range(len(inner)):
+                self._unknown_field(f"{field}.{inner[i].field_number}")
+
+    def _unknown_field(self, tag: str) -> None:
+        count = self._unknown_fields.get(tag, 0)
+        if count == 0:
+            _log.warning(
+                "unknown_field",
+                field=tag,
+                detail="SensorData carries a field this host does not know; counted, not used",
+            )
+        self._unknown_fields[tag] = count + 1
 
     def _check_tick(self, tick: int, now: float) -> None:
         # The board's tick is ms since it booted (§6.2 #10). Each frame gives an
@@ -638,6 +664,15 @@ class Engine:
         self._max_tick = tick
 
     def _on_metadata(self, md: Metadata, tick: int, now: float) -> None:
+        if self._host.state is H.DISCOVERY:
+            self._last_announce_at = now
+        if md.sensor == _NONE:
+            # Announced in every burst once the board has run a calibration
+            # command since it booted (§4.11, §4.12); never configured, never
+            # waited for. It is the board's word that a calibration ran.
+            self._none_announcements += 1
+            self._board_calibrated = True
+            return
         key = SensorKey(md.sensor, md.instance)  # absent instance reads as INSTANCE_1
         info = SensorInfo(
             key=key,
@@ -651,8 +686,7 @@ class Engine:
         )
         if info.payload_board_version is not None:
             self._board_version = info.payload_board_version
-        if self._host.state is H.DISCOVERY:
-            self._last_announce_at = now
+        self._heard.add(key)
         sensor = self._sensors.get(key)
         solicited = now <= self._solicited_until
         if (
@@ -664,15 +698,19 @@ class Engine:
             self._board_reset(now, ResetCause.UNSOLICITED_METADATA, self._max_tick, tick)
         repeated = sensor is not None and sensor.state is not S.LOST
         if sensor is None:
-            sensor = _Sensor(key, self.settings.for_sensor(key))
+            settings = self.settings.for_sensor(key)
+            if self._host_calibrated and settings.required:
+                # First heard of after a calibration command: the firmware then
+                # announces every entry, fitted or not (§4.11). Not a failure
+                # if it never streams.
+                settings = dataclasses.replace(settings, required=False)
+            sensor = _Sensor(key, settings)
             self._sensor_machine.add_model(sensor)
             self._sensors[key] = sensor
             self._sensor_changed(sensor, None, now, "announced")
         sensor.info = info
         self._events.append(SensorAnnounced(now, info, repeated, tick))
         if not sensor.settings.enabled:
-            if sensor.state is S.LOST:
-                self._sensor_fire(sensor, "announce", now, "announced")
             if sensor.state is S.ANNOUNCED:
                 self._sensor_fire(sensor, "disable", now, "disabled in settings")
             return
@@ -698,14 +736,15 @@ class Engine:
         if sensor.state is S.ANNOUNCED and self._host.state is not H.CALIBRATING:
             self._queue_cfg(sensor)
 
-    def _on_sample(self, key: SensorKey, msg: SensorData, tick: int, now: float) -> bool:
-        """Take one sample; True if routine: a STREAMING or DISABLED sensor's.
-
-        A routine sample changes no state and nothing the scheduler reads; it
-        only moves the sensor's stale deadline (and the silence deadline) later.
-        """
+    def _on_sample(self, key: SensorKey, msg: SensorData, tick: int, now: float) -> None:
         sensor = self._sensors.get(key)
         if sensor is None:
+            if not self.settings.for_sensor(key).enabled:
+                # Disabled and not announced (yet): the board streams every
+                # entry after STOP_CALIBRATION, and keeps doing so into the
+                # next session (§4.11). Counted, never published.
+                self._disabled_samples += 1
+                return
             # The board streams a sensor we were not told about (it kept our
             # cfg across a host restart, or STOP_CALIBRATION woke an absent
             # one, §4.8): the data is valid, so pass it on, and ask.
@@ -713,22 +752,15 @@ class Engine:
             if self._host.state is not H.DISCOVERY and now > self._solicited_until:
                 self._want_metadata = True
                 self._solicited_until = now + self.settings.solicit_window
-            self._events.append(_sample(now, key, tick, msg, None))
-            return False
+            self._events.append(Sample(now, key, tick, msg, None))
+            return
         state = sensor.state
-        if state is _S_DISABLED:
+        if state is S.DISABLED:
+            sensor.samples += 1
             self._disabled_samples += 1
-            return True
-        if state is _S_STREAMING and sensor.last_tick is not None:
-            delta = (tick - sensor.last_tick) & 0xFFFF_FFFF
-            if 0 < delta < 2**31:
-                missed = round(delta / sensor.period_ms) - 1
-                if missed > 0:
-                    sensor.samples_lost += missed
-                # Samples lost do not count towards the achieved rate's period.
-                period = delta / (missed + 1) if missed > 0 else float(delta)
-                ewma = sensor.ewma_period_ms
-                sensor.ewma_period_ms = period if ewma is None else ewma + 0.2 * (period - ewma)
+            return
+        if state is S.STREAMING:
+            self._measure(sensor, tick)
         sensor.last_tick = tick
         sensor.last_sample_at = now
         sensor.samples += 1
@@ -745,12 +777,49 @@ class Engine:
             sensor.retry_at = None
             sensor.fail_reason = None
             sensor.ewma_period_ms = None
+            sensor.deltas.clear()
+            sensor.longest_gap_ms = None
             self._cancel_cfg(sensor)
             self._sensor_fire(sensor, "sample", now, "first sample")
-        self._events.append(_sample(now, key, tick, msg, sensor.info))
-        return state is _S_STREAMING
+        self._events.append(Sample(now, key, tick, msg, sensor.info))
+
+    @staticmethod
+    def _measure(sensor: _Sensor, tick: int) -> None:
+        """Rate and loss from the board's ticks, at the period it really delivers.
+
+        The asked period is only an upper bound on the rate (a P2 board with
+        five sensors at 10 Hz delivers about 7.3 Hz, §4.11): a gap is a tick
+        delta well above the median of the recent deltas, and only a gap
+        counts samples lost.
+        """
+        last = sensor.last_tick
+        if last is None:
+            return
+        delta = (tick - last) & 0xFFFF_FFFF
+        if not 0 < delta < 2**31:
+            return  # a repeat, or a tick from before the last one (a delayed frame)
+        deltas = sensor.deltas
+        missed = 0
+        if deltas:
+            typical = sorted(deltas)[len(deltas) // 2]
+            if delta > _GAP_FACTOR * typical:
+                missed = round(delta / typical) - 1
+        deltas.append(delta)
+        sensor.samples_lost += missed
+        if sensor.longest_gap_ms is None or delta > sensor.longest_gap_ms:
+            sensor.longest_gap_ms = delta
+        # Samples lost do not count towards the period the board delivers.
+        period = delta / (missed + 1)
+        ewma = sensor.ewma_period_ms
+        sensor.ewma_period_ms = period if ewma is None else ewma + 0.2 * (period - ewma)
 
     # ------------------------------------------------------------------ internals: recovery
+
+    def _new_board_session(self) -> None:
+        """A board we know nothing about yet (port opened, or it rebooted)."""
+        self._host_calibrated = False
+        self._board_calibrated = False
+        self._ended_calibration = False
 
     def _board_reset(
         self, now: float, cause: ResetCause, last_tick: int | None, new_tick: int
@@ -760,6 +829,7 @@ class Engine:
         self._events.append(BoardReset(now, cause, last_tick, new_tick))
         _log.warning("board_reset", cause=cause.value, last_tick=last_tick, new_tick=new_tick)
         self._commands.clear()  # calibration steps are meaningless after a reset
+        self._new_board_session()
         if (
             self._start_sent_at is not None
             and now - self._start_sent_at <= self.settings.solicit_window
@@ -768,12 +838,42 @@ class Engine:
             # processed it and stopped every other sensor, ignoring our cfgs
             # until a STOP. Send one first, so that the board's state is known.
             self._want_stop = True
+            self._stop_reason = "after a reset"
         self._start_sent_at = None
         self._reconfigure_all(now, f"board reset ({cause.value})", None)
         self._host_fire("board_reset", now, f"board reset ({cause.value})")
         # Ask what the rebooted board has (sensors may have failed or
         # recovered), once the cfgs that restart the data have left.
         self._want_refresh = True
+
+    def _board_left_calibrating(self, sensor: _Sensor, now: float) -> bool:
+        """A cfg went unanswered on a board that may still be calibrating: end it.
+
+        A board left in calibration by an earlier session (a killed
+        ``calibrate``) keeps every sensor but the target STOPPED and ignores
+        their cfgs until STOP_CALIBRATION (§4.2, §4.8); it announces NONE,
+        as after any calibration command (§4.11). Neither side says more.
+        So: NONE heard, no calibration command of ours in this board session,
+        and a cfg unanswered: send STOP_CALIBRATION (once per board session);
+        the board then runs every sensor at 10 Hz and every cfg is re-sent.
+        """
+        if (
+            not self._board_calibrated
+            or self._host_calibrated
+            or self._ended_calibration
+            or self._host.state is H.CALIBRATING
+        ):
+            return False
+        self._ended_calibration = True
+        self._calibrations_ended += 1
+        self._want_stop = True
+        self._stop_reason = "ending a calibration left running"
+        _log.warning(
+            "board_left_calibrating",
+            sensor=str(sensor.key),
+            detail="NONE announced and a cfg unanswered: sending STOP_CALIBRATION",
+        )
+        return True
 
     def _reconfigure_all(self, now: float, reason: str, period_ms: int | None) -> None:
         """The board forgot or overrode every cfg: send each one again.
@@ -782,7 +882,7 @@ class Engine:
         arrives (10 Hz after STOP_CALIBRATION), or None for "nothing" (reset).
         """
         for sensor in self._sensors.values():
-            sensor.last_tick = None
+            sensor.restart_rate()
             sensor.period_ms = period_ms or sensor.settings.period_ms
             if sensor.state in (S.DISABLED, S.LOST):
                 continue
@@ -800,7 +900,7 @@ class Engine:
             self._cancel_cfg(sensor)
             sensor.cfg_attempts = 0
             sensor.retry_at = None
-            sensor.last_tick = None
+            sensor.restart_rate()
             sensor.period_ms = sensor.settings.period_ms
             self._sensor_fire(sensor, "lose", now, reason)
 
@@ -810,14 +910,18 @@ class Engine:
         self._last_announce_at = None
         self._next_refresh_at = None
         self._want_metadata = True
+        self._heard = set()
+        self._heard_before = set()
+        self._discovery_errors = 0
+        self._discovery_retries_left = self.settings.discovery_retries
+        self._recheck_pending = False
+        self._recheck_at = None
 
     # ------------------------------------------------------------------ internals: timers
 
     def _run(self, now: float) -> list[Event]:
-        changes = self._state_changes
         state = self._host.state
         if state in (H.IDLE, H.BOOTLOADER):
-            self._quiet_until = -math.inf
             return self._drain()
         if state is H.DISCOVERY:
             self._discovery_timers(now)
@@ -829,67 +933,62 @@ class Engine:
         elif now >= self._next_refresh_at:
             self._want_refresh = True
             self._schedule_refresh(now)
+        if state is not H.DISCOVERY and self._recheck_at is not None and now >= self._recheck_at:
+            self._check_discovery(now)
         self._sensor_timers(now)
         self._silence_timer(now)
         self._evaluate_host(now)
         self._schedule(now)
-        # A state changed in this pass (the scheduler's send_cfg comes after
-        # _evaluate_host): the next pass must run to see it.
-        self._quiet_from = now
-        self._quiet_until = self._quiet_after() if changes == self._state_changes else -math.inf
         return self._drain()
-
-    def _quiet_after(self) -> float:
-        """A time before which this pass, repeated, provably does nothing; -inf if none.
-
-        receive_data skips the pass while ``now`` is before it (and not before
-        this pass's ``now``) and only routine samples came in: the hot path,
-        where for reads of a frame or two, as a serial port returns them, the
-        pass cost as much as the frames (~5 µs a read). Only in STREAMING with
-        nothing to send: then the pass can only act on a timer, each of which
-        fires at or after the deadline computed here (those of
-        next_deadline), and a routine sample at a ``now`` no earlier than this
-        pass only moves deadlines later, so a deadline from an earlier pass is
-        early, never late. Anything else (any state change, metadata, errors,
-        a command, time going backwards) runs the pass and computes this anew.
-        The slack absorbs rounding between ``now - t >= d`` and ``now < t + d``;
-        an early pass finds nothing and changes nothing. Deterministic: it
-        depends only on the inputs, as the pass does.
-        """
-        if self._host.state is not H.STREAMING or self._has_work():
-            return -math.inf
-        due = math.inf if self._next_refresh_at is None else self._next_refresh_at
-        watching = False
-        for s in self._sensors.values():
-            t = self._sensor_deadline(s)
-            if t is not None:
-                if math.isnan(t):  # a NaN ``now`` came in: never skip on it
-                    return -math.inf
-                due = min(due, t)
-            watching = watching or s.state in (S.STREAMING, S.STALE)
-        if watching:
-            base = self._last_frame_at if self._last_frame_at is not None else self._connected_at
-            if base is not None:
-                t = base + self.settings.silence_timeout
-                if math.isnan(t):
-                    return -math.inf
-                due = min(due, t)
-        return due - _TIMER_SLACK
 
     def _discovery_timers(self, now: float) -> None:
         if self._last_announce_at is not None:
             if now - self._last_announce_at >= self.settings.discovery_quiet:
-                self._host_fire("discovered", now, f"{len(self._sensors)} sensor(s) announced")
+                self._host_fire("discovered", now, f"{len(self._heard)} sensor(s) announced")
                 self._last_announce_at = None
                 self._next_discovery_at = None
                 self._schedule_refresh(now)
+                self._check_discovery(now)
             return
         if self._next_discovery_at is not None and now >= self._next_discovery_at:
             self._want_metadata = True
+            self._heard = set()
+            self._discovery_errors = 0
             self._next_discovery_at = now + self._discovery_interval
             self._discovery_interval = min(
                 self._discovery_interval * 2, self.settings.discovery_backoff[1]
             )
+
+    def _check_discovery(self, now: float) -> None:
+        """Discovery is over: ask again at once if a sensor was probably missed.
+
+        Missed: one known before (announced, then the port or the board went
+        away: LOST now), or listed in the settings and enabled, was not heard;
+        or a frame was lost to corruption during the burst (it may have been an
+        announcement). Bounded by ``discovery_retries``; paced as always. A
+        second burst that brings a sensor missing from the first is a loss too,
+        so the check runs again after each repeat.
+        """
+        repeat = self._recheck_at is not None
+        self._recheck_at = None
+        expected = {k for k, s in self._sensors.items() if s.state is S.LOST}
+        expected |= {k for k, v in self.settings.sensors.items() if v.enabled}
+        missing = expected - self._heard
+        late = self._heard - self._heard_before if repeat else set()  # in a repeat's burst only
+        errors = self._discovery_errors
+        self._discovery_errors = 0
+        if not (missing or errors or late) or self._discovery_retries_left <= 0:
+            return
+        self._discovery_retries_left -= 1
+        self._want_metadata = True
+        self._recheck_pending = True
+        self._heard_before = set(self._heard)
+        _log.info(
+            "discovery_repeated",
+            missing=sorted(str(k) for k in missing),
+            late=sorted(str(k) for k in late),
+            frame_errors=errors,
+        )
 
     def _schedule_refresh(self, now: float) -> None:
         interval = self.settings.metadata_refresh_interval
@@ -900,7 +999,9 @@ class Engine:
             return None  # the scheduler's deadline covers it
         if self._host.state is H.CALIBRATING and s.state is not S.STREAMING:
             return None  # no cfg goes out while calibrating
-        if s.state in (S.CONFIGURING, S.STALE) and s.cfg_sent_at is not None:
+        if s.state in (S.CONFIGURING, S.STALE, S.SILENT) and s.cfg_sent_at is not None:
+            if s.state is S.SILENT and s.cfg_attempts >= s.settings.max_cfg_attempts:
+                return None  # announced, no data: no more cfgs
             return s.cfg_sent_at + s.response_timeout()
         if s.state is S.STREAMING and s.last_sample_at is not None:
             return s.last_sample_at + s.settings.stale_timeout(s.period_ms)
@@ -925,18 +1026,24 @@ class Engine:
                     s.cfg_attempts = 0
                     if not calibrating:
                         self._queue_cfg(s)
-            elif state in (S.CONFIGURING, S.STALE):
+            elif state in (S.CONFIGURING, S.STALE, S.SILENT):
                 if calibrating or s.cfg_sent_at is None:
                     continue
-                if now - s.cfg_sent_at >= s.response_timeout():
-                    if s.cfg_attempts >= s.settings.max_cfg_attempts:
+                if now - s.cfg_sent_at < s.response_timeout():
+                    continue
+                if state is S.CONFIGURING and self._board_left_calibrating(s, now):
+                    continue  # the STOP goes first; every cfg follows it
+                if s.cfg_attempts >= s.settings.max_cfg_attempts:
+                    if state is not S.SILENT:
                         s.fail_reason = _FailReason.NO_ANSWER
                         s.retry_at = now + s.settings.failed_retry_interval
                         self._sensor_fire(
                             s, "give_up", now, f"no sample after {s.cfg_attempts} cfg(s)"
                         )
-                    else:
-                        self._queue_cfg(s)
+                    continue
+                if state is S.CONFIGURING and not s.settings.required:
+                    self._sensor_fire(s, "no_data", now, "optional; no sample after its cfg")
+                self._queue_cfg(s)
             elif (
                 state is S.FAILED
                 and s.fail_reason is _FailReason.NO_ANSWER
@@ -969,9 +1076,8 @@ class Engine:
         state = self._host.state
         if state not in (H.CONFIGURING, H.STREAMING):
             return
-        active = [
-            s for s in self._sensors.values() if s.state not in (S.DISABLED, S.FAILED, S.LOST)
-        ]
+        # SILENT (announced, no data: optional) holds nothing up, as FAILED does not.
+        active = [s for s in self._sensors.values() if s.state not in _S_SETTLED]
         all_streaming = bool(active) and all(s.state is S.STREAMING for s in active)
         if state is H.CONFIGURING and all_streaming:
             self._host_fire("all_streaming", now, f"{len(active)} sensor(s) streaming")
@@ -1025,7 +1131,7 @@ class Engine:
             if self._want_stop:
                 self._want_stop = False
                 req = SensorRequest(time=0, calibration_type="STOP_CALIBRATION")
-                if self._send(req, "calibration STOP_CALIBRATION (after a reset)", now):
+                if self._send(req, f"calibration STOP_CALIBRATION ({self._stop_reason})", now):
                     self._after_command(req, now)
                     return
             elif self._want_metadata or (self._want_refresh and not self._cfg_queue):
@@ -1033,6 +1139,9 @@ class Engine:
                 req = SensorRequest(time=0, request_metadata=True)
                 if self._send(req, "request_metadata", now):
                     self._solicited_until = now + self.settings.solicit_window
+                    if self._recheck_pending and self._host.state is not H.DISCOVERY:
+                        self._recheck_pending = False
+                        self._recheck_at = now + self.settings.solicit_window
                     return
             elif self._cfg_queue:
                 key, _ = self._cfg_queue.popitem(last=False)
@@ -1097,6 +1206,8 @@ class Engine:
         if not req.HasField("calibration_type"):
             return
         ctype = req.calibration_type
+        # From now on the board announces NONE and every entry (§4.11).
+        self._host_calibrated = True
         # Every calibration command is answered by a full metadata burst.
         self._solicited_until = now + self.settings.solicit_window
         target = _START_TARGETS.get(ctype)
@@ -1106,7 +1217,7 @@ class Engine:
             for s in self._sensors.values():
                 if s.key.sensor == target:
                     s.period_ms = _CALIBRATION_PERIOD_MS
-                    s.last_tick = None
+                    s.restart_rate()
                     if s.state is S.STOPPED:
                         # Stopped by an earlier START for another chip: the
                         # board streams it again now, at 1 Hz; no cfg of ours
@@ -1130,7 +1241,6 @@ class Engine:
     def _host_fire(self, trigger: str, now: float, reason: str) -> None:
         old = self._host.state
         if fire(self._host_machine, "host", self._host, trigger):
-            self._state_changes += 1
             self._state_since = now
             self._events.append(HostStateChanged(now, old, self._host.state, reason))
             _log.info("host_state", old=old.value, new=self._host.state.value, reason=reason)
@@ -1143,7 +1253,6 @@ class Engine:
     def _sensor_changed(
         self, sensor: _Sensor, old: SensorState | None, now: float, reason: str
     ) -> None:
-        self._state_changes += 1
         self._events.append(SensorStateChanged(now, sensor.key, old, sensor.state, reason))
         _log.info(
             "sensor_state",

@@ -60,6 +60,9 @@ class SensorState(enum.Enum):
     STALE = "stale"
     #: The board reported ``init_failed``, or cfgs went unanswered; retried slowly.
     FAILED = "failed"
+    #: Optional (the AML, or first announced after a calibration) and its
+    #: first cfg brought no sample: "announced, no data"; nothing waits for it.
+    SILENT = "silent"
     #: Stopped by the board for another sensor's calibration.
     STOPPED = "stopped"
     #: Announced, but disabled in the settings (e.g. the second fluorometer).

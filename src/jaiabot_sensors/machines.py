@@ -31,12 +31,25 @@ The **sensor machine** is one (sensor, instance)::
                                |  ^                    ^                  |
                                |  +----reconfigure-----+-----sample-------+
                                +--give_up--> FAILED --send_cfg--> CONFIGURING (slow retry)
+                               +--no_data--> SILENT --sample--> STREAMING
 
 ``announce_failed`` (the board said ``init_failed``) makes any sensor FAILED
 and no cfg is sent to it; a later ``announce`` without the flag clears it.
+``no_data`` is an *optional* sensor's first cfg going unanswered: the AML the
+board always announces, fitted or not (§4.12), or a sensor first announced
+after a calibration command (absent hardware the firmware then announces,
+§4.11). It is "announced, no data": nothing waits for it, its cfg is re-sent
+at most ``max_cfg_attempts`` times, and its first sample makes it STREAMING.
 ``stop`` is another sensor's calibration starting (the board ignores this
 sensor's cfgs until STOP_CALIBRATION, §4.2), ``lose`` is the link going down or
 the board going silent: nothing is known any more until it is announced again.
+A DISABLED sensor stays DISABLED through everything: the settings said so, and
+its samples (the board streams every entry after STOP_CALIBRATION, §4.11) are
+counted, never published.
+
+Sensor NONE (1) has no machine: the firmware announces it in every burst after
+a calibration command (§4.11, §4.12) and it never streams, so the engine only
+counts it.
 
 Rules for these tables: no convention callbacks (``on_enter_<state>`` names
 fail silently when misspelled), no Timeout states, no threads: time is an
@@ -124,7 +137,7 @@ HOST_TRANSITIONS: Final[list[dict[str, Any]]] = [
 ]
 
 _ALL_SENSOR = list(SensorState)
-_KNOWN = [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.STOPPED, S.DISABLED]
+_KNOWN = [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.SILENT, S.STOPPED, S.DISABLED]
 
 SENSOR_TRANSITIONS: Final[list[dict[str, Any]]] = [
     # Announced again after being lost, or announced without init_failed after
@@ -136,7 +149,15 @@ SENSOR_TRANSITIONS: Final[list[dict[str, Any]]] = [
     # The board reports init_failed (§4.2): no cfg is sent to it.
     {
         "trigger": "announce_failed",
-        "source": [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.STOPPED, S.LOST],
+        "source": [
+            S.ANNOUNCED,
+            S.CONFIGURING,
+            S.STREAMING,
+            S.STALE,
+            S.SILENT,
+            S.STOPPED,
+            S.LOST,
+        ],
         "dest": S.FAILED,
     },
     {"trigger": "announce_failed", "source": [S.FAILED, S.DISABLED], "dest": None},
@@ -144,10 +165,16 @@ SENSOR_TRANSITIONS: Final[list[dict[str, Any]]] = [
     {"trigger": "disable", "source": S.ANNOUNCED, "dest": S.DISABLED},
     # A cfg left for the board; from FAILED this is the slow retry.
     {"trigger": "send_cfg", "source": [S.ANNOUNCED, S.FAILED], "dest": S.CONFIGURING},
-    # A re-sent cfg (no first sample yet, or stale): the state says why already.
-    {"trigger": "send_cfg", "source": [S.CONFIGURING, S.STALE], "dest": None},
-    # First sample after a cfg: streaming. From FAILED: the retry worked.
-    {"trigger": "sample", "source": [S.CONFIGURING, S.STALE, S.FAILED], "dest": S.STREAMING},
+    # A re-sent cfg (no first sample yet, or stale, or an optional sensor's
+    # bounded retries): the state says why already.
+    {"trigger": "send_cfg", "source": [S.CONFIGURING, S.STALE, S.SILENT], "dest": None},
+    # First sample after a cfg: streaming. From FAILED: the retry worked. From
+    # SILENT: an optional sensor (an AML probe plugged in) sent after all.
+    {
+        "trigger": "sample",
+        "source": [S.CONFIGURING, S.STALE, S.FAILED, S.SILENT],
+        "dest": S.STREAMING,
+    },
     # Samples while streaming, before our cfg left (the board still has an old
     # one), while stopped, disabled or not (re)announced: data, no state change.
     {
@@ -157,25 +184,34 @@ SENSOR_TRANSITIONS: Final[list[dict[str, Any]]] = [
     },
     # Several periods without a sample.
     {"trigger": "stale", "source": S.STREAMING, "dest": S.STALE},
-    # cfgs went unanswered max_cfg_attempts times.
+    # A required sensor's cfgs went unanswered max_cfg_attempts times.
     {"trigger": "give_up", "source": [S.CONFIGURING, S.STALE], "dest": S.FAILED},
+    # An optional sensor's first cfg went unanswered: announced, no data
+    # (the AML with no probe, §4.12; absent hardware announced after a
+    # calibration, §4.11). Nothing waits for it.
+    {"trigger": "no_data", "source": S.CONFIGURING, "dest": S.SILENT},
     # Another sensor's calibration started; the board ignores our cfgs now.
     {
         "trigger": "stop",
-        "source": [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.FAILED],
+        "source": [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.SILENT, S.FAILED],
         "dest": S.STOPPED,
     },
     {"trigger": "stop", "source": [S.STOPPED, S.DISABLED, S.LOST], "dest": None},
     # The board forgot or overrode our cfg (reset, STOP_CALIBRATION): send it again.
     {
         "trigger": "reconfigure",
-        "source": [S.STREAMING, S.STALE, S.STOPPED, S.FAILED],
+        "source": [S.STREAMING, S.STALE, S.SILENT, S.STOPPED, S.FAILED],
         "dest": S.CONFIGURING,
     },
     {"trigger": "reconfigure", "source": [S.ANNOUNCED, S.CONFIGURING, S.DISABLED], "dest": None},
-    # Link down or board silent: unknown until announced again.
-    {"trigger": "lose", "source": [s for s in _ALL_SENSOR if s is not S.LOST], "dest": S.LOST},
-    {"trigger": "lose", "source": S.LOST, "dest": None},
+    # Link down or board silent: unknown until announced again. A DISABLED
+    # sensor stays disabled: its samples must never be published (§4.11).
+    {
+        "trigger": "lose",
+        "source": [s for s in _ALL_SENSOR if s not in (S.LOST, S.DISABLED)],
+        "dest": S.LOST,
+    },
+    {"trigger": "lose", "source": [S.LOST, S.DISABLED], "dest": None},
 ]
 
 

@@ -127,6 +127,16 @@ class SensorSettings:
         stale_periods: missed sample periods after which a streaming sensor
             is reported stale (and its cfg re-sent).
         fluorometer: C-FLUOR only: the coefficients sent with its cfg.
+        required: a sensor that never streams is a failure (FAILED after
+            ``max_cfg_attempts`` cfgs; the dry run fails). An optional one that
+            sends nothing after its first cfg is "announced, no data"
+            (``SILENT``): nothing waits for it and its cfg is re-sent at most
+            ``max_cfg_attempts`` times. The AML is optional unless its own
+            settings say otherwise: the board announces it whether a probe is
+            fitted or not (§4.12), and the original host judged it only after
+            its first reading (§3.3). A sensor first announced after a
+            calibration command is optional too (the firmware then announces
+            absent hardware, §4.11).
     """
 
     enabled: bool = True
@@ -137,8 +147,11 @@ class SensorSettings:
     stale_periods: float = 5.0
     min_stale_timeout: float = 1.0
     fluorometer: FluorometerCoefficients | None = None
+    required: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.required, bool):
+            raise TypeError(f"required must be true or false, got {self.required!r}")
         if isinstance(self.sample_rate, bool) or not isinstance(self.sample_rate, int):
             raise TypeError(f"sample_rate must be an integer (Hz), got {self.sample_rate!r}")
         if not 1 <= self.sample_rate <= 100:
@@ -169,6 +182,10 @@ class SensorSettings:
 #: a second fluorometer channel, which reads a valid 0 when nothing is fitted.
 SECOND_FLUOROMETER = SensorKey(C_FLUOR, 2)
 
+#: Optional unless listed in ``EngineSettings.sensors``: the board announces
+#: the AML whether a probe is fitted or not, and then never sends (§4.12).
+AML = SensorKey(Sensor.Value("AML__SENSOR"))
+
 
 @dataclass(frozen=True, slots=True)
 class EngineSettings:
@@ -197,6 +214,10 @@ class EngineSettings:
         max_queued_requests: bound on the outgoing command queue.
         avoid_zero_crc_lsb: nudge ``time`` so that old boards lose no request
             (see :func:`jaiabot_sensors.wire.encode_request`).
+        discovery_retries: metadata requests sent again, at once (paced),
+            when discovery ends without a sensor it should have heard (one
+            known before an unplug or silence, or listed in ``sensors``), or
+            with a frame lost to corruption during the burst; 0 off.
     """
 
     sensors: Mapping[SensorKey, SensorSettings] = field(default_factory=dict)
@@ -210,8 +231,15 @@ class EngineSettings:
     metadata_refresh_interval: float = 60.0
     max_queued_requests: int = 30
     avoid_zero_crc_lsb: bool = True
+    discovery_retries: int = 2
 
     def __post_init__(self) -> None:
+        if (
+            isinstance(self.discovery_retries, bool)
+            or not isinstance(self.discovery_retries, int)
+            or not 0 <= self.discovery_retries <= 10
+        ):
+            raise ValueError(f"discovery_retries must be 0..10, got {self.discovery_retries!r}")
         if self.min_send_interval < 1.0:
             raise ValueError("min_send_interval below 1 s overruns the board's request queue")
         first, cap = self.discovery_backoff
@@ -224,11 +252,14 @@ class EngineSettings:
         """The settings of one (sensor, instance).
 
         A key not in ``sensors`` gets ``default_sensor``, except the second
-        fluorometer, which is then disabled (§6.2 #20).
+        fluorometer, which is then disabled (§6.2 #20), and the AML, which is
+        then optional (§4.12).
         """
         settings = self.sensors.get(key)
         if settings is not None:
             return settings
         if key == SECOND_FLUOROMETER:
             return replace(self.default_sensor, enabled=False)
+        if key == AML:
+            return replace(self.default_sensor, required=False)
         return self.default_sensor
