@@ -19,6 +19,7 @@ from jaiabot_sensors.events import (
     Sample,
     SensorAnnounced,
     SensorState,
+    SensorStateChanged,
     UnknownSensor,
 )
 from jaiabot_sensors.machines import ProtocolStateError
@@ -522,3 +523,392 @@ def test_refresh_still_runs_when_discovery_ends_in_a_calibration() -> None:
     assert host(e) is not HostState.CALIBRATING
     sent = run(e, [], 12.0, 25.0)
     assert any(r.request_metadata for r in sent), "no metadata refresh after the calibration"
+
+
+# ----------------------------------------------------------------- the real firmware (§4.11, §4.12)
+
+NONE = SensorKey(Sensor.Value("NONE"))
+AML = SensorKey(Sensor.Value("AML__SENSOR"))
+TSYS01 = SensorKey(Sensor.Value("TSYS01__SENSOR"))
+
+
+def _aml_or_other(tick: int, key: SensorKey) -> bytes:
+    if key == AML:
+        d = SensorData(time=tick)
+        d.aml.conductivity = 41.0
+        return encode_sensor_data(d)
+    if key == TSYS01:
+        d = SensorData(time=tick)
+        d.tsys01.temperature = 12.0
+        return encode_sensor_data(d)
+    return sample(tick, key)
+
+
+def _cfgs(sent: list[SensorRequest]) -> list[int]:
+    return [r.cfg.sensor for r in sent if r.HasField("cfg")]
+
+
+def test_none_in_metadata_is_counted_never_configured_nor_waited_for() -> None:
+    # After any calibration command every burst starts with NONE (§4.11).
+    e = discovered([NONE, EC, PH])
+    assert NONE not in e.sensor_keys
+    sent = run(e, [EC, PH], 1.0, 5.0)
+    assert NONE.sensor not in _cfgs(sent)
+    assert sorted(_cfgs(sent)) == sorted([EC.sensor, PH.sensor])
+    assert host(e) is HostState.STREAMING
+    h = e.health(5.0)
+    assert h.none_announcements == 1
+    assert [s.key for s in h.sensors] == [EC, PH]
+
+
+def test_aml_announced_but_silent_is_announced_no_data_and_holds_nothing_up() -> None:
+    # P3 always announces the AML; with no probe nothing is ever sent (§4.12).
+    e = discovered([EC, AML])
+    sent = run(e, [EC], 1.0, 8.0)
+    assert e.sensor_state(AML) is SensorState.SILENT
+    assert host(e) is HostState.STREAMING
+    (aml,) = [s for s in e.health(8.0).sensors if s.key == AML]
+    assert not aml.required
+    # Its cfg is re-sent, but only max_cfg_attempts times, ever.
+    sent += run(e, [EC], 8.0, 300.0, dt=0.5)
+    assert _cfgs(sent).count(AML.sensor) == SensorSettings().max_cfg_attempts
+    assert e.sensor_state(AML) is SensorState.SILENT
+    assert host(e) is HostState.STREAMING
+    # A probe plugged in later: its first sample makes it STREAMING.
+    e.receive_data(_aml_or_other(400_000, AML), 300.1)
+    assert e.sensor_state(AML) is SensorState.STREAMING
+
+
+def test_a_required_aml_that_never_streams_fails() -> None:
+    e = discovered([EC, AML], EngineSettings(sensors={AML: SensorSettings(required=True)}))
+    t = 1.0
+    run(e, [EC], t, 8.0)
+    assert e.sensor_state(AML) is SensorState.CONFIGURING
+    assert host(e) is HostState.CONFIGURING  # a required sensor is waited for
+    run(e, [EC], 8.0, 60.0, dt=0.5)
+    assert e.sensor_state(AML) is SensorState.FAILED
+    assert host(e) is HostState.STREAMING
+
+
+def test_sensor_first_announced_after_our_calibration_is_optional() -> None:
+    # START_x/STOP make the firmware announce absent entries too (§4.11).
+    e, t = _streaming([EC])
+    e.calibrate(CalibrationType.Value("START_EC_CALIBRATION"))
+    run(e, [EC], t, t + 1.2)
+    t += 1.2
+    tick = round(t * 1000) + 5000
+    e.receive_data(md(tick, NONE) + md(tick, EC) + md(tick, TSYS01), t + 0.3)
+    (ts,) = [s for s in e.health(t).sensors if s.key == TSYS01]
+    assert not ts.required
+    e.calibrate(CalibrationType.Value("STOP_CALIBRATION"))
+    run(e, [EC], t + 0.3, t + 15.0)
+    assert e.sensor_state(TSYS01) is SensorState.SILENT
+    assert host(e) is HostState.STREAMING
+
+
+def test_disabled_fluorometer_streaming_before_its_announcement_is_not_published() -> None:
+    # After a calibration the board streams every entry, C-FLUOR/2 included,
+    # into the next session (§4.11): before the metadata answer, those samples
+    # were published as unannounced readings.
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    events = []
+    for i in range(9):
+        events += e.receive_data(sample(2000 + 100 * i, FLUOR2), 0.1 + 0.1 * i)
+    assert not of(events, Sample)
+    h = e.health(1.0)
+    assert h.disabled_samples == 9
+    assert h.unannounced_samples == 0
+    # The enabled one, unannounced, is still passed on.
+    assert of(e.receive_data(sample(3000, FLUOR1), 1.0), Sample)
+
+
+def test_disabled_sensor_stays_disabled_across_an_unplug() -> None:
+    e = discovered([FLUOR1, FLUOR2])
+    e.connection_lost(2.0)
+    assert e.sensor_state(FLUOR2) is SensorState.DISABLED
+    e.connection_made(3.0)
+    requests(e)
+    # The board streams it (after a calibration) before any announcement.
+    events = e.receive_data(sample(9000, FLUOR2), 3.2)
+    assert not of(events, Sample)
+    assert e.health(3.2).disabled_samples == 1
+
+
+def test_text_glued_to_the_front_of_a_frame_still_yields_the_frame() -> None:
+    # P2 writes seven "SENSOR: n" lines onto the data line on START_x, glued
+    # to the first metadata frame with no 0x00 between (§4.11).
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    text = b"".join(f"SENSOR: {n}\r\n".encode() for n in range(7))
+    events = e.receive_data(text + md(1000, NONE) + md(1000, EC), 0.4)
+    (ann,) = of(events, SensorAnnounced)
+    assert ann.info.key == EC
+    assert e.health(0.4).none_announcements == 1
+    assert e.health(0.4).frames_recovered == 1
+
+
+def _with_unknown(tick: int, tag: int, inner: bytes = b"\x0d\x00\x00\x80\x3f") -> bytes:
+    """A SensorData whose payload sits under ``tag`` (a LEN field), e.g. a wrong TSYS01 tag."""
+    body = SensorData(time=tick).SerializeToString()
+    key = tag << 3 | 2
+    varint = bytes([key]) if key < 0x80 else bytes([key & 0x7F | 0x80, key >> 7])
+    return encode_frame(body + varint + bytes([len(inner)]) + inner)
+
+
+def test_unknown_fields_are_counted_by_tag_and_warned_once(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    e, t = _streaming([EC])
+    caplog.set_level("WARNING", logger="jaiabot_sensors.engine")
+    tick = round(t * 1000) + 5000
+    for i in range(3):
+        e.receive_data(_with_unknown(tick + i, 19), t + 0.01 * i)
+    e.receive_data(_with_unknown(tick + 5, 30), t + 0.05)
+    # a field unknown inside a known payload: oem_ec field 9 (varint 7)
+    d = SensorData(time=tick + 6)
+    d.oem_ec.conductivity_raw = 45000.0
+    ec = d.oem_ec.SerializeToString() + b"\x48\x07"
+    nested = SensorData(time=tick + 6).SerializeToString() + b"\x62" + bytes([len(ec)]) + ec
+    events = e.receive_data(encode_frame(nested), t + 0.06)
+    assert [s.key for s in of(events, Sample)] == [EC]  # the known part is still used
+    h = e.health(t + 0.1)
+    assert h.unknown_fields == {"19": 3, "30": 1, "oem_ec.9": 1}
+    warned = [r for r in caplog.records if r.getMessage() == "unknown_field"]
+    assert [r.__dict__["field"] for r in warned] == ["19", "30", "oem_ec.9"]
+
+
+def test_rate_and_loss_follow_the_rate_the_board_delivers() -> None:
+    # 20 Hz asked, the board delivers 7.1 Hz (141 ms): that is its rate, not
+    # loss (issue 9.3; the asked period gave samples_lost=447 of 267).
+    e = discovered([EC], EngineSettings(sensors={EC: SensorSettings(sample_rate=20)}))
+    e.tick(1.2)
+    requests(e)
+    ticks = [2000 + 141 * i for i in range(267)]
+    for tick in ticks:
+        e.receive_data(sample(tick, EC), tick / 1000.0)
+    (h,) = e.health(ticks[-1] / 1000.0).sensors
+    assert h.samples_lost == 0
+    assert h.achieved_rate == pytest.approx(1000 / 141, rel=0.01)
+    assert h.longest_gap == pytest.approx(0.141)
+    # Real losses at that rate are still seen, and do not lower the rate.
+    last = ticks[-1]
+    more = [last + 141 * i for i in range(1, 40) if i not in (10, 20, 21)]
+    for tick in more:
+        e.receive_data(sample(tick, EC), tick / 1000.0)
+    (h,) = e.health(more[-1] / 1000.0).sensors
+    assert h.samples_lost == 3
+    assert h.achieved_rate == pytest.approx(1000 / 141, rel=0.01)
+    assert h.longest_gap == pytest.approx(0.423)
+
+
+def test_rate_follows_a_board_that_slows_down() -> None:
+    e = discovered([EC])
+    e.tick(1.2)
+    requests(e)
+    tick = 2000
+    for _ in range(20):
+        tick += 100
+        e.receive_data(sample(tick, EC), tick / 1000.0)
+    for _ in range(30):
+        tick += 200
+        e.receive_data(sample(tick, EC), tick / 1000.0)
+    (h,) = e.health(tick / 1000.0).sensors
+    # A few deltas count as gaps until the median moves; then none.
+    assert h.samples_lost <= 4
+    assert h.achieved_rate == pytest.approx(5.0, rel=0.05)
+
+
+def test_state_age_before_the_first_state_change_is_not_the_uptime() -> None:
+    e = Engine()
+    assert e.health(5000.0).state_age == 0.0
+    e.connection_made(5000.0)
+    assert e.health(5002.5).state_age == pytest.approx(2.5)
+
+
+def test_a_corrupted_announcement_makes_discovery_ask_again_within_seconds() -> None:
+    # With corruption on the line the AML's metadata frame was lost and AML
+    # streamed only after the 60 s refresh (issue 9.4).
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    bad = bytearray(md(1000, AML))
+    bad[3] ^= 0x55  # its CRC fails
+    e.receive_data(md(1000, EC) + md(1000, PH) + bytes(bad), 0.4)
+    assert AML not in e.sensor_keys
+    t, found_at = 0.4, None
+    while t < 10.0:
+        t = round(t + 0.1, 1)
+        for r in (sent := [*requests(e)]):
+            if r.request_metadata:
+                # the board answers every metadata request with its whole burst
+                e.receive_data(md(round(t * 1000), EC) + md(round(t * 1000), PH), t + 0.05)
+                e.receive_data(md(round(t * 1000), AML), t + 0.06)
+        del sent
+        e.tick(t)
+        if e.sensor_state(AML) is not None and found_at is None:
+            found_at = t
+    assert found_at is not None
+    assert found_at < 2.0
+    assert AML in e.sensor_keys
+
+
+def test_a_sensor_known_before_an_unplug_and_not_heard_again_is_asked_for() -> None:
+    e = discovered([EC, PH])
+    run(e, [EC, PH], 1.0, 4.0)
+    e.connection_lost(4.0)
+    e.connection_made(5.0)
+    (first,) = requests(e)
+    assert first.request_metadata
+    e.receive_data(md(10_000, EC), 5.4)  # PH's announcement lost without a trace
+    assert e.sensor_state(PH) is SensorState.LOST
+    e.tick(5.9)  # discovery over, without PH: asked again, paced
+    assert requests(e) == []
+    e.tick(6.2)
+    (again,) = requests(e)
+    assert again.request_metadata
+    e.receive_data(md(11_200, EC) + md(11_200, PH), 6.3)
+    assert e.sensor_state(PH) is SensorState.ANNOUNCED
+    sent = run(e, [], 6.3, 9.0)
+    assert sorted(_cfgs(sent)) == sorted([EC.sensor, PH.sensor])
+
+
+def test_discovery_repeats_are_bounded() -> None:
+    # A configured sensor the board does not have: asked for twice, no more.
+    e = Engine(EngineSettings(sensors={TSYS01: SensorSettings()}))
+    e.connection_made(0.0)
+    requests(e)
+    sent: list[SensorRequest] = []
+    t = 0.0
+    e.receive_data(md(1000, EC), 0.4)
+    while t < 30.0:
+        t = round(t + 0.1, 1)
+        e.tick(t)
+        for r in requests(e):
+            sent.append(r)
+            if r.request_metadata:
+                e.receive_data(md(round(t * 1000) + 1000, EC), t + 0.05)
+        e.receive_data(sample(round(t * 1000) + 1000, EC), t + 0.06)
+    assert sum(1 for r in sent if r.request_metadata) == EngineSettings().discovery_retries
+    assert host(e) is HostState.STREAMING
+
+
+# ----------------------------------------------------------------------------- calibration
+
+
+def test_board_left_calibrating_is_ended_and_every_sensor_configured() -> None:
+    # An earlier session was killed during `calibrate ec`: EC streams at 1 Hz,
+    # every other sensor is STOPPED and ignores cfgs, NONE is announced (§4.2,
+    # §4.11). The host sends STOP_CALIBRATION itself, then every cfg.
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    keys = [EC, BAR30, PH]
+    e.receive_data(md(50_000, NONE) + b"".join(md(50_000, k) for k in keys), 0.4)
+    board_stopped = True
+    sent: list[SensorRequest] = []
+    t = 0.4
+    stop_at = None
+    while t < 30.0:
+        t = round(t + 0.1, 1)
+        tick = 50_000 + round(t * 1000)
+        streaming = keys if not board_stopped else ([EC] if round(t * 10) % 10 == 0 else [])
+        for k in streaming:
+            e.receive_data(sample(tick, k), t)
+        e.tick(t)
+        for r in requests(e):
+            sent.append(r)
+            if r.calibration_type == CalibrationType.Value("STOP_CALIBRATION"):
+                board_stopped = False
+                stop_at = t
+                e.receive_data(
+                    md(tick + 5, NONE) + b"".join(md(tick + 5, k) for k in keys), t + 0.05
+                )
+    assert stop_at is not None
+    assert stop_at < 6.0
+    stops = [r for r in sent if r.calibration_type == CalibrationType.Value("STOP_CALIBRATION")]
+    assert len(stops) == 1
+    after = sent[sent.index(stops[0]) + 1 :]
+    assert sorted(set(_cfgs(after))) == sorted(k.sensor for k in keys)
+    assert host(e) is HostState.STREAMING
+    assert e.health(t).calibrations_ended == 1
+
+
+def test_no_stop_is_sent_on_a_board_we_calibrate_ourselves() -> None:
+    e, t = _streaming([EC, PH])
+    e.calibrate(CalibrationType.Value("START_EC_CALIBRATION"))
+    sent = run(e, [EC, PH], t, t + 1.2)
+    t += 1.2
+    tick = round(t * 1000) + 5000
+    e.receive_data(md(tick, NONE) + md(tick, EC) + md(tick, PH), t + 0.3)
+    sent += run(e, [], t + 0.3, t + 30.0)
+    assert not [r for r in sent if r.calibration_type == CalibrationType.Value("STOP_CALIBRATION")]
+    assert e.health(t + 30).calibrations_ended == 0
+
+
+def test_calibration_over_the_real_timing() -> None:
+    # Each step blocks the board about 1 s, then a burst (with NONE) answers
+    # it; the target streams at 1 Hz meanwhile (§4.11). No stale alarm, no
+    # silence; after STOP every configured rate, C-FLUOR's included, is re-sent
+    # and the host streams again with NONE announced.
+    settings = EngineSettings(sensors={PH: SensorSettings(sample_rate=4)})
+    keys = [EC, PH, FLUOR1]
+    e = discovered(keys, settings)
+    t = 1.0
+    run(e, keys, t, 6.0)
+    assert host(e) is HostState.STREAMING
+    t = 6.0
+    changes: list[Event] = []
+    e.calibrate(CalibrationType.Value("START_EC_CALIBRATION"))
+    for step in (
+        "CLEAR_EC_CALIBRATION",
+        "CALIBRATE_EC_DRY",
+        "CALIBRATE_EC_LOW",
+        "STOP_CALIBRATION",
+    ):
+        e.calibrate(CalibrationType.Value(step), 0.0 if "CALIBRATE" in step else None)
+    blocked_until = -1.0
+    stopped = False
+    sent: list[SensorRequest] = []
+    while t < 30.0:
+        t = round(t + 0.1, 1)
+        tick = round(t * 1000) + 5000
+        if t >= blocked_until:
+            if stopped:
+                streaming = keys
+            elif host(e) is HostState.CALIBRATING:
+                streaming = [EC] if round(t * 10) % 10 == 0 else []
+            else:
+                streaming = keys
+            for k in streaming:
+                changes += e.receive_data(sample(tick, k), t)
+        changes += e.tick(t)
+        for r in requests(e):
+            sent.append(r)
+            if r.HasField("calibration_type"):
+                # the 1-s settle delay, then the burst
+                blocked_until = t + 1.0
+                changes += e.receive_data(
+                    md(tick + 1000, NONE) + b"".join(md(tick + 1000, k) for k in keys), t + 1.0
+                )
+                stopped = r.calibration_type == CalibrationType.Value("STOP_CALIBRATION")
+    alarms = [
+        c
+        for c in changes
+        if isinstance(c, SensorStateChanged) and c.new in (SensorState.STALE, SensorState.LOST)
+    ]
+    assert alarms == []
+    assert not of(changes, BoardReset)
+    stop = next(
+        i
+        for i, r in enumerate(sent)
+        if r.calibration_type == CalibrationType.Value("STOP_CALIBRATION")
+    )
+    after = [r.cfg for r in sent[stop + 1 :] if r.HasField("cfg")]
+    assert sorted((c.sensor, c.sample_freq) for c in after) == sorted(
+        [(EC.sensor, 10.0), (PH.sensor, 4.0), (FLUOR1.sensor, 10.0)]
+    )
+    assert host(e) is HostState.STREAMING
+    assert e.health(t).none_announcements >= 5

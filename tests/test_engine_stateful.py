@@ -238,14 +238,21 @@ class EngineAgainstBoard(RuleBasedStateMachine):
         for key, board_state in board_states.items():
             if board_state is McuState.FAILED and p.engine.settings.for_sensor(key).enabled:
                 assert p.engine.sensor_state(key) is SensorState.FAILED, key
+        # Only an optional sensor (the AML, or one first announced after a
+        # calibration command) is ever "announced, no data" (SILENT).
+        for s in p.engine.health(p.now).sensors:
+            if s.state is SensorState.SILENT:
+                assert not s.required, s.key
         # The host streams unless the board announces a sensor that cannot
-        # stream: an absent one a calibration command woke (§4.8), or the AML
-        # the board always announces (§6.2 #20); those end FAILED after
-        # max_cfg_attempts, which can take longer than the settle time.
+        # stream: an absent one a calibration command woke (§4.8), or a
+        # failed AML the board always announces (§6.2 #20); a required one
+        # ends FAILED after max_cfg_attempts, which can take longer than the
+        # settle time.
         known = [
             k
             for k in p.engine.sensor_keys
-            if p.engine.sensor_state(k) not in (SensorState.DISABLED, SensorState.FAILED)
+            if p.engine.sensor_state(k)
+            not in (SensorState.DISABLED, SensorState.FAILED, SensorState.SILENT)
         ]
         if expected and all(k in expected for k in known):
             assert p.engine.host_state is HostState.STREAMING

@@ -15,7 +15,7 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
     SensorState,
 )
-from jaiabot_sensors.messages import CalibrationType, Sensor
+from jaiabot_sensors.messages import CalibrationType, Sensor, SensorData, SensorRequest
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -24,6 +24,7 @@ from jaiabot_sensors.settings import (
 )
 from jaiabot_sensors.sim import FaultConfig, McuState, SimConfig, SimulatedBoard
 from jaiabot_sensors.sim.pair import LinkPair
+from jaiabot_sensors.wire import encode_request, encode_sensor_data
 
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
 BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
@@ -240,3 +241,42 @@ def test_bootloader_then_silence_for_good() -> None:
     before = pair.bytes_to_board
     pair.run(30)
     assert pair.bytes_to_board == before
+
+
+NONE = SensorKey(Sensor.Value("NONE"))
+
+
+def _none_metadata(tick: int) -> bytes:
+    d = SensorData(time=tick)
+    d.metadata.sensor = NONE.sensor  # type: ignore[assignment]
+    d.metadata.calibration.SetInParent()
+    d.metadata.payload_board_version = 5
+    return encode_sensor_data(d)
+
+
+@pytest.mark.parametrize("profile", ["p2", "p3"])
+def test_board_left_calibrating_by_an_earlier_session_is_recovered(profile: str) -> None:
+    # An earlier session sent START_EC_CALIBRATION and was killed (issue 9.1):
+    # EC streams at 1 Hz, every other sensor is STOPPED and ignores cfgs.
+    board = SimulatedBoard(SimConfig(profile=profile))  # type: ignore[arg-type]
+    start = SensorRequest(time=1, calibration_type="START_EC_CALIBRATION")
+    board.receive_data(encode_request(start), 0.5)
+    board.data_to_send(3.0)  # the burst that answered it went to nobody
+    assert board.sensor_states[PH] is McuState.STOPPED
+    pair = LinkPair(Engine(), board, start=3.0)
+    pair.connect()
+    # From the first calibration command on the firmware announces NONE in
+    # every burst (§4.11); the idealised simulator does not, so add it.
+    announced = pair.run_until(
+        lambda p: any(isinstance(e, SensorAnnounced) for e in p.events), timeout=3
+    )
+    assert announced
+    if not pair.engine.health(pair.now).none_announcements:
+        pair.inject(_none_metadata(board.tick_ms(pair.now)))
+    assert pair.run_until(streaming, timeout=40)
+    pair.run(5)
+    assert_converged(pair)
+    h = pair.engine.health(pair.now)
+    assert h.calibrations_ended == 1
+    stops = [e for e in pair.events if isinstance(e, CommandSent) and "STOP_CALIBRATION" in e.what]
+    assert len(stops) == 1
