@@ -24,7 +24,7 @@ import structlog
 
 from jaiabot_sensors._version import __version__
 from jaiabot_sensors.config import Config, ConfigError, load_config
-from jaiabot_sensors.dryrun import DryRunReport, run_dry
+from jaiabot_sensors.dryrun import DryRunReport, format_report, run_dry
 from jaiabot_sensors.events import (
     BoardReset,
     CommandSent,
@@ -358,37 +358,8 @@ def _board(port: str | None, profile: str) -> Iterator[str]:
 
 
 def _print_report(report: DryRunReport, where: str) -> None:
-    out = sys.stdout
-    verdict = "PASS" if report.passed else "FAIL"
-    out.write(f"jaiabot-sensors dry run against {where}\n")
-    out.write(f"  board answered:    {'yes' if report.board_answered else 'no'}")
-    out.write(
-        f" (payload_board_version {report.board_version})\n" if report.board_version else "\n"
-    )
-    tts = report.time_to_streaming
-    out.write(f"  all streaming in:  {f'{tts:.1f} s' if tts is not None else 'never'}\n")
-    out.write(f"  frames good:       {report.frames_ok}\n")
-    errors = ", ".join(f"{k} {v}" for k, v in report.frame_errors.items()) or "none"
-    out.write(f"  framing errors:    {errors}\n")
-    if report.message_errors:
-        out.write(f"  message errors:    {report.message_errors}\n")
-    out.write(f"  board resets:      {report.resets}\n")
-    out.write(
-        f"  {'sensor':<28} {'inst':>4} {'state':<12} {'rate (Hz)':>15} {'samples':>8}  check\n"
-    )
-    for s in report.sensors:
-        rate = (
-            f"{s.achieved_rate:6.2f} / {s.configured_rate:<4g}"
-            if s.achieved_rate is not None
-            else f"{'-':>6} / {s.configured_rate:<4g}"
-        )
-        mark = "ok" if s.passed else "FAIL"
-        out.write(
-            f"  {s.sensor:<28} {s.instance:>4} {s.state:<12} {rate:>15} {s.samples:>8}  "
-            f"{mark} ({s.reason})\n"
-        )
-    out.write(f"{verdict}: {report.reason}\n")
-    out.flush()
+    sys.stdout.write(format_report(report, where))
+    sys.stdout.flush()
 
 
 def _run(
@@ -442,6 +413,9 @@ def _health_json(link: SensorLink) -> dict[str, Any]:
         "frame_errors": e.frame_errors,
         "message_errors": e.message_errors,
         "resets": e.resets,
+        "none_announcements": e.none_announcements,
+        "unknown_fields": e.unknown_fields,
+        "calibrations_ended": e.calibrations_ended,
         "reconnects": h.reconnects,
         "items_dropped": h.items_dropped,
         "sensors": [
@@ -454,6 +428,8 @@ def _health_json(link: SensorLink) -> dict[str, Any]:
                 "last_sample_age": s.last_sample_age,
                 "samples": s.samples,
                 "samples_lost": s.samples_lost,
+                "required": s.required,
+                "longest_gap": s.longest_gap,
             }
             for s in e.sensors
         ],

@@ -1,0 +1,311 @@
+"""The dry run's judgement: every verdict on constructed health snapshots, and end to end."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from typing import Any
+
+import pytest
+
+from jaiabot_sensors.dryrun import _judge, format_report, rate_bounds
+from jaiabot_sensors.engine import EngineHealth, SensorHealth
+from jaiabot_sensors.events import HostState, SensorState
+from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.settings import SensorKey
+
+EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
+BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
+PH = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"))
+DO = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"))
+FLUOR1 = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 1)
+FLUOR2 = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 2)
+AML = SensorKey(Sensor.Value("AML__SENSOR"))
+TSYS01 = SensorKey(Sensor.Value("TSYS01__SENSOR"))
+
+P2_KEYS = [EC, BAR30, PH, DO, FLUOR1]
+P3_KEYS = [EC, BAR30, PH, DO, FLUOR1, TSYS01]
+
+
+def sensor(key: SensorKey, **changes: Any) -> SensorHealth:
+    """A healthy P2 stream: 10 Hz asked, 7.35 Hz delivered (§4.11)."""
+    base = SensorHealth(
+        key=key,
+        state=SensorState.STREAMING,
+        enabled=True,
+        configured_rate=10.0,
+        expected_rate=10.0,
+        achieved_rate=7.35,
+        last_sample_age=0.05,
+        samples=300,
+        samples_lost=0,
+        cfgs_sent=1,
+        init_failed=False,
+        firmware_version=4,
+        calibration_confirmation=None,
+        required=True,
+        longest_gap=0.169,
+    )
+    return dataclasses.replace(base, **changes)
+
+
+def health(sensors: list[SensorHealth], **changes: Any) -> EngineHealth:
+    base = EngineHealth(
+        now=100.0,
+        host_state=HostState.STREAMING,
+        state_age=5.0,
+        connected=True,
+        board_version=4,
+        frames_ok=2000,
+        frames_recovered=0,
+        frame_errors={"crc": 0, "cobs": 0},
+        message_errors={"decode": 0},
+        bytes_in=60_000,
+        bytes_dropped=0,
+        last_frame_age=0.01,
+        resets=0,
+        connections=1,
+        requests_sent=7,
+        commands_queued=0,
+        unannounced_samples=0,
+        disabled_samples=0,
+        unknown_sensors=0,
+        sensors=tuple(sensors),
+    )
+    return dataclasses.replace(base, **changes)
+
+
+def healthy_p2(**changes: Any) -> list[SensorHealth]:
+    return [sensor(k, **changes) for k in P2_KEYS]
+
+
+def judge(h: EngineHealth) -> Any:
+    return _judge(h, 9.0, 14.0)
+
+
+def check_of(report: Any, key: SensorKey) -> Any:
+    (c,) = [c for c in report.sensors if (c.sensor, c.instance) == (key.name, key.instance)]
+    return c
+
+
+# ----------------------------------------------------------------------------- the rate model
+
+
+def test_rate_model_bounds_what_each_firmware_was_measured_to_deliver() -> None:
+    p2 = [(k.sensor, 10.0) for k in P2_KEYS]
+    b = rate_bounds(4, 10.0, p2)
+    # the firmware's own code: 7.3-7.9 Hz (125-169 ms cycles, §4.11)
+    assert b.low <= 1000 / 169 * 1.0 + 0.2
+    assert b.low < 7.3
+    assert 7.9 < b.high <= 10.0
+    assert b.firmware == "P2"
+    p3 = [(k.sensor, 10.0) for k in P3_KEYS]
+    b3 = rate_bounds(5, 10.0, p3)
+    assert b3.low < 9.8  # §4.12
+    assert b3.high == pytest.approx(10.0)
+    # more sensors, slower P2 loop; the asked rate bounds everything
+    assert rate_bounds(4, 10.0, [*p2, (AML.sensor, 10.0)]).high < b.high
+    assert rate_bounds(4, 1.0, [(k.sensor, 1.0) for k in P2_KEYS]).high == pytest.approx(1.0)
+    # an unknown firmware is judged by the slowest known loop
+    assert rate_bounds(None, 10.0, p3) == rate_bounds(4, 10.0, p3)
+    assert rate_bounds(99, 10.0, p3).firmware == "P2"
+
+
+def test_rate_model_uses_the_period_the_board_computes() -> None:
+    # 3 Hz -> 333 ms (§4.3): a single stream may reach 1000/333 Hz, not 3.
+    b = rate_bounds(5, 3.0, [(EC.sensor, 3.0)])
+    assert b.high == pytest.approx(1000 / 333)
+
+
+# ----------------------------------------------------------------------------- verdicts
+
+
+def test_pass_a_healthy_p2_board_below_the_asked_rate() -> None:
+    report = judge(health(healthy_p2()))
+    assert report.passed, report.reason
+    for c in report.sensors:
+        assert c.expected_low is not None
+        assert c.expected_low < 7.35 < c.expected_high
+        assert c.passed
+
+
+def test_pass_a_healthy_p3_board() -> None:
+    sensors = [sensor(k, achieved_rate=9.85, firmware_version=5) for k in P3_KEYS]
+    assert judge(health(sensors, board_version=5)).passed
+
+
+def test_fail_the_board_never_answered() -> None:
+    report = judge(health([], host_state=HostState.DISCOVERY, frames_ok=0))
+    assert not report.passed
+    assert not report.board_answered
+    assert "did not answer" in report.reason
+
+
+def test_fail_a_required_sensor_failed_or_not_streaming() -> None:
+    for state, failed, why in [
+        (SensorState.FAILED, True, "init_failed"),
+        (SensorState.FAILED, False, "not streaming (failed)"),
+        (SensorState.CONFIGURING, False, "not streaming (configuring)"),
+        (SensorState.STALE, False, "not streaming (stale)"),
+    ]:
+        sensors = healthy_p2()
+        sensors[1] = sensor(BAR30, state=state, init_failed=failed, achieved_rate=None)
+        report = judge(health(sensors, host_state=HostState.CONFIGURING))
+        assert not report.passed, state
+        assert "BLUE_ROBOTICS__BAR30/1" in report.reason
+        assert why in check_of(report, BAR30).reason
+
+
+def test_fail_rate_too_low() -> None:
+    # 2 Hz when 10 Hz was asked fails, on either firmware.
+    for version in (4, 5):
+        sensors = healthy_p2(firmware_version=version)
+        sensors[0] = sensor(EC, achieved_rate=2.0)
+        report = judge(health(sensors, board_version=version))
+        assert not report.passed
+        assert "rate too low" in check_of(report, EC).reason
+    # Just below the floor less the margin fails, just above passes.
+    floor = rate_bounds(4, 10.0, [(k.sensor, 10.0) for k in P2_KEYS]).low
+    for rate, ok in ((floor * 0.89, False), (floor * 0.91, True)):
+        sensors = healthy_p2()
+        sensors[0] = sensor(EC, achieved_rate=rate)
+        assert judge(health(sensors)).passed is ok, rate
+
+
+def test_fail_unsteady_stream() -> None:
+    sensors = healthy_p2()
+    sensors[2] = sensor(PH, longest_gap=1.5)  # a stall of ten P2 cycles
+    report = judge(health(sensors))
+    assert not report.passed
+    assert "unsteady" in check_of(report, PH).reason
+    sensors[2] = sensor(PH, longest_gap=0.34)  # one lost frame: two cycles
+    assert judge(health(sensors)).passed
+
+
+def test_fail_no_rate_measured() -> None:
+    sensors = healthy_p2()
+    sensors[3] = sensor(DO, achieved_rate=None, samples=1)
+    report = judge(health(sensors))
+    assert not report.passed
+    assert check_of(report, DO).reason == "no rate measured"
+
+
+def test_fail_framing_error_rate_too_high() -> None:
+    report = judge(health(healthy_p2(), frame_errors={"crc": 21, "cobs": 0}))
+    assert not report.passed
+    assert "21 framing errors" in report.reason
+    assert judge(health(healthy_p2(), frame_errors={"crc": 20, "cobs": 0})).passed
+    # empty frames (a 0x00 between frames) are no errors
+    assert judge(health(healthy_p2(), frame_errors={"empty": 500})).passed
+
+
+def test_fail_unknown_fields() -> None:
+    report = judge(health(healthy_p2(), unknown_fields={"19": 40}))
+    assert not report.passed
+    assert "19 (40)" in report.reason
+    assert report.unknown_fields == {"19": 40}
+
+
+def test_optional_sensor_that_never_sent_passes_as_announced_no_data() -> None:
+    aml = sensor(AML, state=SensorState.SILENT, required=False, samples=0, achieved_rate=None)
+    report = judge(health([*healthy_p2(), aml]))
+    assert report.passed, report.reason
+    assert check_of(report, AML).reason == "announced, no data"
+    assert "1 announced, no data" in report.reason
+    # A required one that never sent fails.
+    aml = sensor(AML, state=SensorState.FAILED, samples=0, achieved_rate=None)
+    assert not judge(health([*healthy_p2(), aml])).passed
+    # An optional one that streamed and then stopped is judged like any other.
+    aml = sensor(AML, state=SensorState.STALE, required=False, achieved_rate=None)
+    assert not judge(health([*healthy_p2(), aml])).passed
+
+
+def test_disabled_sensor_passes_and_its_stream_counts_as_board_load() -> None:
+    fl2 = sensor(FLUOR2, state=SensorState.DISABLED, enabled=False, achieved_rate=None)
+    report = judge(health([*healthy_p2(), fl2]))
+    assert report.passed
+    assert check_of(report, FLUOR2).reason == "disabled in settings"
+    # the board streams it (after STOP_CALIBRATION): the model expects less of the rest
+    without = check_of(judge(health(healthy_p2())), EC).expected_high
+    assert check_of(report, EC).expected_high < without
+
+
+# ----------------------------------------------------------------------------- the report
+
+
+def test_report_text_and_json_show_asked_expected_achieved_and_the_oddities() -> None:
+    aml = sensor(AML, state=SensorState.SILENT, required=False, samples=0, achieved_rate=None)
+    h = health(
+        [*healthy_p2(), aml],
+        none_announcements=14,
+        unknown_fields={"oem_ec.9": 3},
+        disabled_samples=9,
+        calibrations_ended=1,
+    )
+    report = judge(h)
+    text = format_report(report, "/dev/ttyUSB0")
+    assert text.startswith("jaiabot-sensors dry run against /dev/ttyUSB0\n")
+    header = next(line for line in text.splitlines() if "sensor" in line and "check" in line)
+    assert header.split()[3:6] == ["asked", "expected", "achieved"]
+    ec = next(line for line in text.splitlines() if "ATLAS_SCIENTIFIC__OEM_EC" in line)
+    assert ec.split()[3:6] == ["10", "5.8-8.3", "7.35"]
+    assert "announced, no data" in next(line for line in text.splitlines() if "AML" in line)
+    assert "unknown fields:    oem_ec.9 x3" in text
+    assert "announced 14x" in text
+    assert "left calibrating" in text
+    assert "9 (counted, not published)" in text
+    assert text.endswith(f"FAIL: {report.reason}\n")
+    doc = report.to_json()
+    json.dumps(doc)
+    assert doc["unknown_fields"] == {"oem_ec.9": 3}
+    assert doc["none_announcements"] == 14
+    (ec_json,) = [s for s in doc["sensors"] if s["sensor"] == EC.name]  # type: ignore[attr-defined]
+    assert ec_json["configured_rate"] == 10.0
+    assert ec_json["expected_rate"] == [
+        pytest.approx(5.774, abs=0.01),
+        pytest.approx(8.252, abs=0.01),
+    ]
+    assert ec_json["achieved_rate"] == 7.35
+
+
+# ----------------------------------------------------------------------------- end to end
+
+
+def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "jaiabot_sensors", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+def test_end_to_end_pass_human_report_against_the_simulated_board() -> None:
+    proc = _cli("--dry-run", "--timeout", "40")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = proc.stdout.splitlines()
+    # (the event lines before the report are not judged here)
+    first = next(i for i, line in enumerate(lines) if line.startswith("jaiabot-sensors dry run"))
+    lines = lines[first:]
+    assert lines[0].startswith("jaiabot-sensors dry run against simulated board")
+    assert lines[-1].startswith("PASS: ")
+    ec = next(line for line in lines if "ATLAS_SCIENTIFIC__OEM_EC" in line)
+    assert ec.rstrip().endswith("ok (streaming)")
+
+
+def test_end_to_end_fail_a_port_where_nothing_answers() -> None:
+    master, slave = os.openpty()
+    try:
+        proc = _cli("--port", os.ttyname(slave), "--dry-run", "--json", "--timeout", "3")
+    finally:
+        os.close(slave)
+        os.close(master)
+    assert proc.returncode != 0
+    last = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert last["event"] == "dry_run"
+    assert last["passed"] is False
+    assert last["board_answered"] is False
