@@ -262,7 +262,7 @@ def test_report_text_and_json_show_asked_expected_achieved_and_the_oddities() ->
     json.dumps(doc)
     assert doc["unknown_fields"] == {"oem_ec.9": 3}
     assert doc["none_announcements"] == 14
-    (ec_json,) = [s for s in doc["sensors"] if s["sensor"] == EC.name]  # type: ignore[attr-defined]
+    (ec_json,) = [s for s in doc["sensors"] if s["sensor"] == EC.name]
     assert ec_json["configured_rate"] == 10.0
     assert ec_json["expected_rate"] == [
         pytest.approx(5.774, abs=0.01),
