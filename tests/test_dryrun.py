@@ -5,17 +5,22 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 from typing import Any
 
 import pytest
 
-from jaiabot_sensors.dryrun import _judge, format_report, rate_bounds
+from jaiabot_sensors.dryrun import _judge, format_report, rate_bounds, run_dry
 from jaiabot_sensors.engine import EngineHealth, SensorHealth
 from jaiabot_sensors.events import HostState, SensorState
 from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.runtime import SensorLink
 from jaiabot_sensors.settings import SensorKey
+from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
 
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
 BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
@@ -309,3 +314,39 @@ def test_end_to_end_fail_a_port_where_nothing_answers() -> None:
     assert last["event"] == "dry_run"
     assert last["passed"] is False
     assert last["board_answered"] is False
+
+
+@pytest.mark.pty
+def test_dry_run_passes_after_a_calibration_killed_at_its_prompt(tmp_path: Path) -> None:
+    # `calibrate ec` killed with SIGKILL at a prompt leaves the board
+    # calibrating: every sensor but EC STOPPED (issue 9.1). The next run ends
+    # the calibration itself and streams every sensor.
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board, symlink=tmp_path / "bio-payload") as pty:
+        command = ["--port", str(pty.symlink), "calibrate", "ec"]
+        with subprocess.Popen(
+            [sys.executable, "-m", "jaiabot_sensors", *command],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        ) as proc:
+            assert proc.stdout is not None
+            seen = b""
+            deadline = time.monotonic() + 60
+            try:
+                while b"Run this step?" not in seen and time.monotonic() < deadline:
+                    chunk = proc.stdout.read1(4096)
+                    if not chunk:
+                        break
+                    seen += chunk
+            finally:
+                proc.send_signal(signal.SIGKILL)
+                proc.wait(timeout=10)
+        assert b"Run this step?" in seen, seen.decode(errors="replace")
+        with SensorLink(str(pty.symlink)) as link:
+            report = run_dry(link, timeout=60)
+    assert report.passed, format_report(report, "pty")
+    assert report.calibrations_ended == 1
+    streaming = {(s.sensor, s.instance) for s in report.sensors if s.state == "streaming"}
+    assert {(k.name, k.instance) for k in [*P3_KEYS, AML]} <= streaming

@@ -266,16 +266,23 @@ def test_fluorometer_cfg_has_all_three_keys_in_order_and_instance() -> None:
 def test_unanswered_cfg_is_resent_with_backoff_then_failed() -> None:
     e = discovered([EC])
     sent_at = []
+    stops = []
     t = 1.0
     while t < 120:
         t = round(t + 0.1, 1)
         e.tick(t)
-        if requests(e):
-            sent_at.append(t)
+        for r in requests(e):
+            if r.HasField("cfg"):
+                sent_at.append(t)
+            elif r.calibration_type == CalibrationType.Value("STOP_CALIBRATION"):
+                stops.append(t)
         if e.sensor_state(EC) is SensorState.FAILED:
             break
     assert e.sensor_state(EC) is SensorState.FAILED
-    gaps = [round(b - a) for a, b in itertools.pairwise(sent_at)]
+    # The first unanswered cfg may mean a board left calibrating: one STOP,
+    # then the cfgs again, with backoff (see the calibration tests below).
+    assert stops == [pytest.approx(sent_at[0] + 3.0, abs=0.11)]
+    gaps = [round(b - a) for a, b in itertools.pairwise(sent_at[1:])]
     assert gaps == [3, 6, 12]
     # retried slowly, and a sample then brings it back
     while t < 250 and e.sensor_state(EC) is SensorState.FAILED:

@@ -15,7 +15,7 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
     SensorState,
 )
-from jaiabot_sensors.messages import CalibrationType, Sensor, SensorData, SensorRequest
+from jaiabot_sensors.messages import CalibrationType, Sensor, SensorRequest
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -24,7 +24,7 @@ from jaiabot_sensors.settings import (
 )
 from jaiabot_sensors.sim import FaultConfig, McuState, SimConfig, SimulatedBoard
 from jaiabot_sensors.sim.pair import LinkPair
-from jaiabot_sensors.wire import encode_request, encode_sensor_data
+from jaiabot_sensors.wire import encode_request
 
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
 BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
@@ -243,17 +243,6 @@ def test_bootloader_then_silence_for_good() -> None:
     assert pair.bytes_to_board == before
 
 
-NONE = SensorKey(Sensor.Value("NONE"))
-
-
-def _none_metadata(tick: int) -> bytes:
-    d = SensorData(time=tick)
-    d.metadata.sensor = NONE.sensor  # type: ignore[assignment]
-    d.metadata.calibration.SetInParent()
-    d.metadata.payload_board_version = 5
-    return encode_sensor_data(d)
-
-
 @pytest.mark.parametrize("profile", ["p2", "p3"])
 def test_board_left_calibrating_by_an_earlier_session_is_recovered(profile: str) -> None:
     # An earlier session sent START_EC_CALIBRATION and was killed (issue 9.1):
@@ -265,14 +254,6 @@ def test_board_left_calibrating_by_an_earlier_session_is_recovered(profile: str)
     assert board.sensor_states[PH] is McuState.STOPPED
     pair = LinkPair(Engine(), board, start=3.0)
     pair.connect()
-    # From the first calibration command on the firmware announces NONE in
-    # every burst (§4.11); the idealised simulator does not, so add it.
-    announced = pair.run_until(
-        lambda p: any(isinstance(e, SensorAnnounced) for e in p.events), timeout=3
-    )
-    assert announced
-    if not pair.engine.health(pair.now).none_announcements:
-        pair.inject(_none_metadata(board.tick_ms(pair.now)))
     assert pair.run_until(streaming, timeout=40)
     pair.run(5)
     assert_converged(pair)

@@ -847,18 +847,20 @@ class Engine:
         self._want_refresh = True
 
     def _board_left_calibrating(self, sensor: _Sensor, now: float) -> bool:
-        """A cfg went unanswered on a board that may still be calibrating: end it.
+        """A required cfg went unanswered: the board may still be calibrating. End it.
 
         A board left in calibration by an earlier session (a killed
         ``calibrate``) keeps every sensor but the target STOPPED and ignores
-        their cfgs until STOP_CALIBRATION (§4.2, §4.8); it announces NONE,
-        as after any calibration command (§4.11). Neither side says more.
-        So: NONE heard, no calibration command of ours in this board session,
-        and a cfg unanswered: send STOP_CALIBRATION (once per board session);
-        the board then runs every sensor at 10 Hz and every cfg is re-sent.
+        their cfgs until STOP_CALIBRATION (§4.2, §4.8), and neither side says
+        so. A healthy board answers every cfg of an announced sensor with data,
+        even an empty sub-message when the read fails (§4.7), so a required
+        sensor's unanswered cfg, in a board session in which we sent no
+        calibration command, is the sign (NONE announced, §4.11, confirms it;
+        it is logged). The engine then sends STOP_CALIBRATION, once per board
+        session; the board runs every sensor at 10 Hz and every cfg is re-sent.
         """
         if (
-            not self._board_calibrated
+            not sensor.settings.required
             or self._host_calibrated
             or self._ended_calibration
             or self._host.state is H.CALIBRATING
@@ -867,11 +869,12 @@ class Engine:
         self._ended_calibration = True
         self._calibrations_ended += 1
         self._want_stop = True
-        self._stop_reason = "ending a calibration left running"
+        self._stop_reason = "ending a calibration the board may have been left in"
         _log.warning(
             "board_left_calibrating",
             sensor=str(sensor.key),
-            detail="NONE announced and a cfg unanswered: sending STOP_CALIBRATION",
+            none_announced=self._board_calibrated,
+            detail="a cfg went unanswered: sending STOP_CALIBRATION",
         )
         return True
 
