@@ -336,7 +336,7 @@ def test_dry_run_passes_after_a_calibration_killed_at_its_prompt(tmp_path: Path)
             deadline = time.monotonic() + 60
             try:
                 while b"Run this step?" not in seen and time.monotonic() < deadline:
-                    chunk = proc.stdout.read1(4096)
+                    chunk = os.read(proc.stdout.fileno(), 4096)
                     if not chunk:
                         break
                     seen += chunk
