@@ -15,7 +15,7 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
     SensorState,
 )
-from jaiabot_sensors.messages import CalibrationType, Sensor, SensorRequest
+from jaiabot_sensors.messages import CalibrationType, Sensor, SensorData, SensorRequest
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -24,7 +24,7 @@ from jaiabot_sensors.settings import (
 )
 from jaiabot_sensors.sim import FaultConfig, McuState, SimConfig, SimulatedBoard
 from jaiabot_sensors.sim.pair import LinkPair
-from jaiabot_sensors.wire import encode_request
+from jaiabot_sensors.wire import Frame, FrameDecoder, decode_sensor_data, encode_request
 
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
 BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
@@ -261,3 +261,77 @@ def test_board_left_calibrating_by_an_earlier_session_is_recovered(profile: str)
     assert h.calibrations_ended == 1
     stops = [e for e in pair.events if isinstance(e, CommandSent) and "STOP_CALIBRATION" in e.what]
     assert len(stops) == 1
+
+
+AML = SensorKey(Sensor.Value("AML__SENSOR"))
+
+
+class _LosesOneAnnouncement:
+    """The board, with the first metadata frame of ``key`` lost on the line.
+
+    ``corrupt``: its bytes arrive damaged (a CRC error the host can see);
+    otherwise the frame vanishes without a trace.
+    """
+
+    def __init__(self, board: SimulatedBoard, key: SensorKey, *, corrupt: bool) -> None:
+        self._board = board
+        self._key = key
+        self._corrupt = corrupt
+        self._pending = b""
+        self.lost = False
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._board, name)
+
+    def data_to_send(self, now: float) -> bytes:
+        data = self._pending + self._board.data_to_send(now)
+        if self.lost:
+            return data
+        *frames, self._pending = data.split(b"\x00")
+        out = []
+        for frame in frames:
+            decoded = [i for i in FrameDecoder().feed(frame + b"\x00") if isinstance(i, Frame)]
+            msg = decode_sensor_data(decoded[0].payload) if decoded else None
+            if (
+                not self.lost
+                and isinstance(msg, SensorData)
+                and msg.WhichOneof("data") == "metadata"
+                and SensorKey(msg.metadata.sensor, msg.metadata.instance) == self._key
+            ):
+                self.lost = True
+                if not self._corrupt:
+                    continue
+                damaged = frame[:3] + bytes([frame[3] ^ 0x55 or 1]) + frame[4:]
+                out.append(damaged + b"\x00")
+                continue
+            out.append(frame + b"\x00")
+        return b"".join(out)
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "settings"),
+    [
+        (True, EngineSettings()),  # a CRC error during the burst
+        (False, EngineSettings(sensors={AML: SensorSettings()})),  # configured, not heard
+    ],
+    ids=["corrupted", "configured"],
+)
+def test_a_lost_announcement_is_recovered_within_seconds(
+    corrupt: bool, settings: EngineSettings
+) -> None:
+    # With 5 % corrupted frames the AML's metadata frame was lost and AML
+    # streamed only after the 60 s metadata refresh (issue 9.4).
+    # The host opens the port 0.6 s after the board's request slot, so the
+    # burst ends discovery before a second request of the discovery backoff
+    # would leave: only noticing the loss brings the AML back.
+    sim = SimulatedBoard(SimConfig(profile="p3"), now=0.0)
+    board = _LosesOneAnnouncement(sim, AML, corrupt=corrupt)
+    pair = LinkPair(Engine(settings), board, start=0.6)  # type: ignore[arg-type]
+    pair.connect()
+    assert pair.run_until(lambda p: p.engine.sensor_state(AML) is not None, timeout=10.0)
+    assert board.lost
+    assert pair.now < 0.6 + 10.0
+    # then configured like any other, paced: the pacing bound of eight sensors
+    assert pair.run_until(streaming, timeout=20)
+    assert pair.engine.sensor_state(AML) is SensorState.STREAMING
+    assert pair.now < 0.6 + 1.1 * 10

@@ -985,7 +985,6 @@ class Engine:
         self._discovery_retries_left -= 1
         self._want_metadata = True
         self._recheck_pending = True
-        self._heard_before = set(self._heard)
         _log.info(
             "discovery_repeated",
             missing=sorted(str(k) for k in missing),
@@ -1143,8 +1142,11 @@ class Engine:
                 if self._send(req, "request_metadata", now):
                     self._solicited_until = now + self.settings.solicit_window
                     if self._recheck_pending and self._host.state is not H.DISCOVERY:
+                        # What answers this request and was not heard before it left
+                        # was missing from the earlier burst(s).
                         self._recheck_pending = False
                         self._recheck_at = now + self.settings.solicit_window
+                        self._heard_before = set(self._heard)
                     return
             elif self._cfg_queue:
                 key, _ = self._cfg_queue.popitem(last=False)
