@@ -6,6 +6,7 @@ import itertools
 
 import pytest
 
+from jaiabot_sensors.dryrun import rate_bounds
 from jaiabot_sensors.engine import BOOTLOADER_CONFIRMATION, Engine
 from jaiabot_sensors.events import (
     BoardReset,
@@ -88,11 +89,17 @@ def test_every_sensor_streams_at_its_rate(profile: str) -> None:
     assert_converged(pair)
     assert pacing_ok(pair)
     # A P2 board sends with a blocking write plus 10 ms per frame: six streams
-    # at 10 Hz saturate its main loop and it falls behind (§4.3).
-    tolerance = 0.15 if profile == "p2" else 0.05
-    for s in pair.engine.health(pair.now).sensors:
+    # at 10 Hz saturate its main loop and it falls behind (§4.3, §4.11). The
+    # rate is what the firmware's loop can deliver, never more than asked, and
+    # a slower board is not a lossy one (issue 9.3).
+    h = pair.engine.health(pair.now)
+    streams = [(s.key.sensor, s.expected_rate) for s in h.sensors if s.enabled]
+    for s in h.sensors:
         if s.enabled:
-            assert s.achieved_rate == pytest.approx(10.0, rel=tolerance)
+            bounds = rate_bounds(h.board_version, 10.0, streams)
+            assert s.achieved_rate is not None
+            assert bounds.low * 0.9 <= s.achieved_rate <= 10.0 * 1.02, s.key
+            assert s.samples_lost <= 1, s.key
     sizes = [e.size for e in pair.events if isinstance(e, CommandSent)]
     assert max(sizes) < 128
 
