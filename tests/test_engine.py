@@ -581,6 +581,10 @@ def test_aml_announced_but_silent_is_announced_no_data_and_holds_nothing_up() ->
     assert _cfgs(sent).count(AML.sensor) == SensorSettings().max_cfg_attempts
     assert e.sensor_state(AML) is SensorState.SILENT
     assert host(e) is HostState.STREAMING
+    # and it sets no deadline any more (a past one would make the caller spin)
+    deadline = e.next_deadline()
+    assert deadline is not None
+    assert deadline > 300.0
     # A probe plugged in later: its first sample makes it STREAMING.
     e.receive_data(_aml_or_other(400_000, AML), 300.1)
     assert e.sensor_state(AML) is SensorState.STREAMING
@@ -919,3 +923,21 @@ def test_calibration_over_the_real_timing() -> None:
     )
     assert host(e) is HostState.STREAMING
     assert e.health(t).none_announcements >= 5
+
+
+def test_a_delayed_frame_with_an_older_tick_counts_no_loss() -> None:
+    # A frame delayed on the line arrives after a newer one: its tick is a
+    # little older (not a reset, §6.2 #10), and must not read as a 2**32 ms gap.
+    e = discovered([EC])
+    e.tick(1.2)
+    requests(e)
+    ticks = [2000 + 100 * i for i in range(30)]
+    ticks[10], ticks[11] = ticks[11], ticks[10]  # one late frame
+    ticks.insert(20, ticks[20])  # one duplicate
+    for i, tick in enumerate(ticks):
+        e.receive_data(sample(tick, EC), 2.0 + 0.1 * i)
+    (h,) = e.health(5.0).sensors
+    # The late one looks lost when the next arrives, and nothing more.
+    assert h.samples_lost == 1
+    assert h.achieved_rate == pytest.approx(10.0, rel=0.05)
+    assert not e.health(5.0).resets

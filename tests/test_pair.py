@@ -342,3 +342,8 @@ def test_a_lost_announcement_is_recovered_within_seconds(
     assert pair.run_until(streaming, timeout=20)
     assert pair.engine.sensor_state(AML) is SensorState.STREAMING
     assert pair.now < 0.6 + 1.1 * 10
+    # The repeat's burst brought a sensor the first lacked: one more repeat
+    # (more may have been lost), and no more than discovery_retries.
+    pair.run(10.0)
+    asked = [e for e in pair.events if isinstance(e, CommandSent) and e.what == "request_metadata"]
+    assert len(asked) == 1 + pair.engine.settings.discovery_retries

@@ -145,8 +145,6 @@ _NONE = Sensor.Value("NONE")
 
 #: Tick deltas kept per sensor to estimate the period the board really runs.
 _RATE_WINDOW = 7
-#: A tick delta above this many typical periods is a gap with samples lost.
-_GAP_FACTOR = 1.5
 
 
 class CommandRefused(RuntimeError):
@@ -761,7 +759,8 @@ class Engine:
             return
         if state is S.STREAMING:
             self._measure(sensor, tick)
-        sensor.last_tick = tick
+        else:
+            sensor.last_tick = tick
         sensor.last_sample_at = now
         sensor.samples += 1
         # A sample proves a cfg worked, unless ours has not left yet (the board
@@ -789,21 +788,20 @@ class Engine:
 
         The asked period is only an upper bound on the rate (a P2 board with
         five sensors at 10 Hz delivers about 7.3 Hz, §4.11): a gap is a tick
-        delta well above the median of the recent deltas, and only a gap
-        counts samples lost.
+        delta of 1.5 or more times the median of the recent deltas, and only a
+        gap counts samples lost.
         """
         last = sensor.last_tick
         if last is None:
+            sensor.last_tick = tick
             return
         delta = (tick - last) & 0xFFFF_FFFF
         if not 0 < delta < 2**31:
             return  # a repeat, or a tick from before the last one (a delayed frame)
+        sensor.last_tick = tick
         deltas = sensor.deltas
-        missed = 0
-        if deltas:
-            typical = sorted(deltas)[len(deltas) // 2]
-            if delta > _GAP_FACTOR * typical:
-                missed = round(delta / typical) - 1
+        # A delta of 1.5 typical periods or more (round() >= 2) is a gap.
+        missed = max(0, round(delta / sorted(deltas)[len(deltas) // 2]) - 1) if deltas else 0
         deltas.append(delta)
         sensor.samples_lost += missed
         if sensor.longest_gap_ms is None or delta > sensor.longest_gap_ms:
