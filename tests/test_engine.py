@@ -941,3 +941,32 @@ def test_a_delayed_frame_with_an_older_tick_counts_no_loss() -> None:
     assert h.samples_lost == 1
     assert h.achieved_rate == pytest.approx(10.0, rel=0.05)
     assert not e.health(5.0).resets
+
+
+# ----------------------------------------------------------------------------- the settings it adds
+
+
+def test_required_and_discovery_retries_settings_and_their_toml_keys() -> None:
+    from jaiabot_sensors.config import ConfigError, parse_config
+
+    # The AML is optional unless its own table says otherwise; every other sensor required.
+    default = EngineSettings()
+    assert not default.for_sensor(AML).required
+    assert default.for_sensor(EC).required
+    config = parse_config("[sensor_defaults]\nrequired = true\n")
+    assert not config.engine.for_sensor(AML).required
+    config = parse_config(
+        "[sensors.AML__SENSOR]\nrequired = true\n[sensors.TSYS01__SENSOR]\nrequired = false\n"
+    )
+    assert config.engine.for_sensor(AML).required
+    assert not config.engine.for_sensor(TSYS01).required
+    assert parse_config("[link]\ndiscovery_retries = 0\n").engine.discovery_retries == 0
+    for bad in ("-1", "11", "true"):
+        with pytest.raises(ConfigError, match=r"link\.discovery_retries"):
+            parse_config(f"[link]\ndiscovery_retries = {bad}\n")
+    with pytest.raises(ConfigError, match="required"):
+        parse_config('[sensors.AML__SENSOR]\nrequired = "no"\n')
+    with pytest.raises(TypeError, match="required"):
+        SensorSettings(required=1)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="discovery_retries"):
+        EngineSettings(discovery_retries=-1)
