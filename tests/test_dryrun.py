@@ -350,3 +350,19 @@ def test_dry_run_passes_after_a_calibration_killed_at_its_prompt(tmp_path: Path)
     assert report.calibrations_ended == 1
     streaming = {(s.sensor, s.instance) for s in report.sensors if s.state == "streaming"}
     assert {(k.name, k.instance) for k in [*P3_KEYS, AML]} <= streaming
+
+
+@pytest.mark.pty
+def test_dry_run_passes_for_a_p3_board_without_an_aml(tmp_path: Path) -> None:
+    # P3 always announces the AML; with no probe nothing is sent (§4.12).
+    config = SimConfig(profile="p3", disconnected=frozenset({AML}))
+    with (
+        PtyBoard(SimulatedBoard(config, now=time.monotonic()), symlink=tmp_path / "bp") as pty,
+        SensorLink(str(pty.symlink)) as link,
+    ):
+        report = run_dry(link, timeout=40)
+    assert report.passed, format_report(report, "pty")
+    aml = check_of(report, AML)
+    assert aml.reason == "announced, no data"
+    assert aml.samples == 0
+    assert aml.state == "silent"

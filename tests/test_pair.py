@@ -347,3 +347,14 @@ def test_a_lost_announcement_is_recovered_within_seconds(
     pair.run(10.0)
     asked = [e for e in pair.events if isinstance(e, CommandSent) and e.what == "request_metadata"]
     assert len(asked) == 1 + pair.engine.settings.discovery_retries
+
+
+def test_p3_board_without_an_aml_streams_and_stops_asking() -> None:
+    # The board announces the AML whether a probe is fitted or not (§4.12).
+    pair = make(SimConfig(profile="p3", disconnected=frozenset({AML})))
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(120)
+    assert streaming(pair)
+    assert pair.engine.sensor_state(AML) is SensorState.SILENT
+    cfgs = [e for e in pair.events if isinstance(e, CommandSent) and e.what.startswith("cfg AML")]
+    assert len(cfgs) == pair.engine.settings.for_sensor(AML).max_cfg_attempts
