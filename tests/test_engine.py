@@ -617,6 +617,20 @@ def test_sensor_first_announced_after_our_calibration_is_optional() -> None:
     assert host(e) is HostState.STREAMING
 
 
+def test_sensor_first_announced_after_none_on_a_board_calibrated_earlier_is_optional() -> None:
+    # A board calibrated in an earlier session announces NONE, then every
+    # entry, absent ones too (§4.11): one that never streams is no failure.
+    e = discovered([NONE, EC, TSYS01])
+    run(e, [EC], 1.0, 30.0)
+    assert e.sensor_state(TSYS01) is SensorState.SILENT
+    assert host(e) is HostState.STREAMING
+    # Without NONE it is required: waited for, then FAILED.
+    e = discovered([EC, TSYS01])
+    run(e, [EC], 1.0, 30.0)
+    assert e.sensor_state(TSYS01) is SensorState.CONFIGURING
+    assert host(e) is HostState.CONFIGURING
+
+
 def test_disabled_fluorometer_streaming_before_its_announcement_is_not_published() -> None:
     # After a calibration the board streams every entry, C-FLUOR/2 included,
     # into the next session (§4.11): before the metadata answer, those samples

@@ -697,10 +697,12 @@ class Engine:
         repeated = sensor is not None and sensor.state is not S.LOST
         if sensor is None:
             settings = self.settings.for_sensor(key)
-            if self._host_calibrated and settings.required:
-                # First heard of after a calibration command: the firmware then
-                # announces every entry, fitted or not (§4.11). Not a failure
-                # if it never streams.
+            if (self._host_calibrated or self._board_calibrated) and settings.required:
+                # First heard of after a calibration command (ours, or one the
+                # board's NONE tells of; NONE comes first in a burst): the
+                # firmware then announces every entry, fitted or not (§4.11).
+                # Not a failure if it never streams; a fitted sensor always
+                # does, even an empty sub-message when its read fails (§4.7).
                 settings = dataclasses.replace(settings, required=False)
             sensor = _Sensor(key, settings)
             self._sensor_machine.add_model(sensor)
@@ -858,7 +860,7 @@ class Engine:
         session; the board runs every sensor at 10 Hz and every cfg is re-sent.
         """
         if (
-            not sensor.settings.required
+            not self.settings.for_sensor(sensor.key).required  # as configured
             or self._host_calibrated
             or self._ended_calibration
             or self._host.state is H.CALIBRATING

@@ -37,8 +37,8 @@ The **sensor machine** is one (sensor, instance)::
 and no cfg is sent to it; a later ``announce`` without the flag clears it.
 ``no_data`` is an *optional* sensor's first cfg going unanswered: the AML the
 board always announces, fitted or not (§4.12), or a sensor first announced
-after a calibration command (absent hardware the firmware then announces,
-§4.11). It is "announced, no data": nothing waits for it, its cfg is re-sent
+after a calibration command or after NONE (absent hardware the firmware then
+announces, §4.11). It is "announced, no data": nothing waits for it, its cfg is re-sent
 at most ``max_cfg_attempts`` times, and its first sample makes it STREAMING.
 ``stop`` is another sensor's calibration starting (the board ignores this
 sensor's cfgs until STOP_CALIBRATION, §4.2), ``lose`` is the link going down or

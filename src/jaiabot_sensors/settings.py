@@ -135,8 +135,9 @@ class SensorSettings:
             settings say otherwise: the board announces it whether a probe is
             fitted or not (§4.12), and the original host judged it only after
             its first reading (§3.3). A sensor first announced after a
-            calibration command is optional too (the firmware then announces
-            absent hardware, §4.11).
+            calibration command (ours, or one the board's NONE announcement
+            tells of) is optional too: the firmware then announces absent
+            hardware (§4.11).
     """
 
     enabled: bool = True
