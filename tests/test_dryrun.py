@@ -259,6 +259,7 @@ def test_report_text_and_json_show_asked_expected_achieved_and_the_oddities() ->
     assert ec.split()[3:6] == ["10", "5.8-8.3", "7.35"]
     assert "announced, no data" in next(line for line in text.splitlines() if "AML" in line)
     assert "unknown fields:    oem_ec.9 x3" in text
+    assert "expected rates:    P2 main loop" in text
     assert "announced 14x" in text
     assert "left calibrating" in text
     assert "9 (counted, not published)" in text

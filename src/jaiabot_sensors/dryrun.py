@@ -437,6 +437,10 @@ def format_report(report: DryRunReport, where: str) -> str:
         tags = ", ".join(f"{k} x{v}" for k, v in sorted(report.unknown_fields.items()))
         lines.append(f"  unknown fields:    {tags}")
     lines.append(f"  board resets:      {report.resets}")
+    if report.board_answered:
+        fw = FIRMWARE_TIMING.get(report.board_version or -1)
+        model = f"{fw.name} main loop" if fw else f"{_FALLBACK.name} main loop (version unknown)"
+        lines.append(f"  expected rates:    {model} (see jaiabot_sensors.dryrun)")
     if report.none_announcements:
         lines.append(
             f"  sensor NONE:       announced {report.none_announcements}x "
