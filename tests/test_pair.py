@@ -6,6 +6,7 @@ import itertools
 
 import pytest
 
+from jaiabot_sensors.dryrun import rate_bounds
 from jaiabot_sensors.engine import BOOTLOADER_CONFIRMATION, Engine
 from jaiabot_sensors.events import (
     BoardReset,
@@ -15,7 +16,7 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
     SensorState,
 )
-from jaiabot_sensors.messages import CalibrationType, Sensor
+from jaiabot_sensors.messages import CalibrationType, Sensor, SensorData, SensorRequest
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -24,6 +25,7 @@ from jaiabot_sensors.settings import (
 )
 from jaiabot_sensors.sim import FaultConfig, McuState, SimConfig, SimulatedBoard
 from jaiabot_sensors.sim.pair import LinkPair
+from jaiabot_sensors.wire import Frame, FrameDecoder, decode_sensor_data, encode_request
 
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
 BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
@@ -92,11 +94,17 @@ def test_every_sensor_streams_at_its_rate(profile: str) -> None:
     assert_converged(pair)
     assert pacing_ok(pair)
     # A P2 board sends with a blocking write plus 10 ms per frame: six streams
-    # at 10 Hz saturate its main loop and it falls behind (§4.3).
-    tolerance = 0.15 if profile == "p2" else 0.05
-    for s in pair.engine.health(pair.now).sensors:
+    # at 10 Hz saturate its main loop and it falls behind (§4.3, §4.11). The
+    # rate is what the firmware's loop can deliver, never more than asked, and
+    # a slower board is not a lossy one (issue 9.3).
+    h = pair.engine.health(pair.now)
+    streams = [(s.key.sensor, s.expected_rate) for s in h.sensors if s.enabled]
+    for s in h.sensors:
         if s.enabled:
-            assert s.achieved_rate == pytest.approx(10.0, rel=tolerance)
+            bounds = rate_bounds(h.board_version, 10.0, streams)
+            assert s.achieved_rate is not None
+            assert bounds.low * 0.9 <= s.achieved_rate <= 10.0 * 1.02, s.key
+            assert s.samples_lost <= 1, s.key
     sizes = [e.size for e in pair.events if isinstance(e, CommandSent)]
     assert max(sizes) < 128
 
@@ -247,3 +255,113 @@ def test_bootloader_then_silence_for_good() -> None:
     before = pair.bytes_to_board
     pair.run(30)
     assert pair.bytes_to_board == before
+
+
+@pytest.mark.parametrize("profile", ["p2", "p3"])
+def test_board_left_calibrating_by_an_earlier_session_is_recovered(profile: str) -> None:
+    # An earlier session sent START_EC_CALIBRATION and was killed (issue 9.1):
+    # EC streams at 1 Hz, every other sensor is STOPPED and ignores cfgs.
+    board = SimulatedBoard(SimConfig(profile=profile))  # type: ignore[arg-type]
+    start = SensorRequest(time=1, calibration_type="START_EC_CALIBRATION")
+    board.receive_data(encode_request(start), 0.5)
+    board.data_to_send(3.0)  # the burst that answered it went to nobody
+    assert board.sensor_states[PH] is McuState.STOPPED
+    pair = LinkPair(Engine(), board, start=3.0)
+    pair.connect()
+    assert pair.run_until(streaming, timeout=40)
+    pair.run(5)
+    assert_converged(pair)
+    h = pair.engine.health(pair.now)
+    assert h.calibrations_ended == 1
+    stops = [e for e in pair.events if isinstance(e, CommandSent) and "STOP_CALIBRATION" in e.what]
+    assert len(stops) == 1
+
+
+AML = SensorKey(Sensor.Value("AML__SENSOR"))
+
+
+class _LosesOneAnnouncement:
+    """The board, with the first metadata frame of ``key`` lost on the line.
+
+    ``corrupt``: its bytes arrive damaged (a CRC error the host can see);
+    otherwise the frame vanishes without a trace.
+    """
+
+    def __init__(self, board: SimulatedBoard, key: SensorKey, *, corrupt: bool) -> None:
+        self._board = board
+        self._key = key
+        self._corrupt = corrupt
+        self._pending = b""
+        self.lost = False
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._board, name)
+
+    def data_to_send(self, now: float) -> bytes:
+        data = self._pending + self._board.data_to_send(now)
+        if self.lost:
+            return data
+        *frames, self._pending = data.split(b"\x00")
+        out = []
+        for frame in frames:
+            decoded = [i for i in FrameDecoder().feed(frame + b"\x00") if isinstance(i, Frame)]
+            msg = decode_sensor_data(decoded[0].payload) if decoded else None
+            if (
+                not self.lost
+                and isinstance(msg, SensorData)
+                and msg.WhichOneof("data") == "metadata"
+                and SensorKey(msg.metadata.sensor, msg.metadata.instance) == self._key
+            ):
+                self.lost = True
+                if not self._corrupt:
+                    continue
+                damaged = frame[:3] + bytes([frame[3] ^ 0x55 or 1]) + frame[4:]
+                out.append(damaged + b"\x00")
+                continue
+            out.append(frame + b"\x00")
+        return b"".join(out)
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "settings"),
+    [
+        (True, EngineSettings()),  # a CRC error during the burst
+        (False, EngineSettings(sensors={AML: SensorSettings()})),  # configured, not heard
+    ],
+    ids=["corrupted", "configured"],
+)
+def test_a_lost_announcement_is_recovered_within_seconds(
+    corrupt: bool, settings: EngineSettings
+) -> None:
+    # With 5 % corrupted frames the AML's metadata frame was lost and AML
+    # streamed only after the 60 s metadata refresh (issue 9.4).
+    # The host opens the port 0.6 s after the board's request slot, so the
+    # burst ends discovery before a second request of the discovery backoff
+    # would leave: only noticing the loss brings the AML back.
+    sim = SimulatedBoard(SimConfig(profile="p3"), now=0.0)
+    board = _LosesOneAnnouncement(sim, AML, corrupt=corrupt)
+    pair = LinkPair(Engine(settings), board, start=0.6)  # type: ignore[arg-type]
+    pair.connect()
+    assert pair.run_until(lambda p: p.engine.sensor_state(AML) is not None, timeout=10.0)
+    assert board.lost
+    assert pair.now < 0.6 + 10.0
+    # then configured like any other, paced: the pacing bound of eight sensors
+    assert pair.run_until(streaming, timeout=20)
+    assert pair.engine.sensor_state(AML) is SensorState.STREAMING
+    assert pair.now < 0.6 + 1.1 * 10
+    # The repeat's burst brought a sensor the first lacked: one more repeat
+    # (more may have been lost), and no more than discovery_retries.
+    pair.run(10.0)
+    asked = [e for e in pair.events if isinstance(e, CommandSent) and e.what == "request_metadata"]
+    assert len(asked) == 1 + pair.engine.settings.discovery_retries
+
+
+def test_p3_board_without_an_aml_streams_and_stops_asking() -> None:
+    # The board announces the AML whether a probe is fitted or not (§4.12).
+    pair = make(SimConfig(profile="p3", disconnected=frozenset({AML})))
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(120)
+    assert streaming(pair)
+    assert pair.engine.sensor_state(AML) is SensorState.SILENT
+    cfgs = [e for e in pair.events if isinstance(e, CommandSent) and e.what.startswith("cfg AML")]
+    assert len(cfgs) == pair.engine.settings.for_sensor(AML).max_cfg_attempts
