@@ -80,10 +80,9 @@ def pacing_ok(pair: LinkPair) -> bool:
 
 # The faithful board (§4.11) streams six sensors at ≈ 6.9 Hz on P2; the
 # expectation of 10 Hz ± 15 % is the host side's to revise (issue 8).
-_HOST_FIX_PENDING = pytest.mark.xfail(reason="host fix pending: issue 8 host side", strict=False)
 
 
-@pytest.mark.parametrize("profile", [pytest.param("p2", marks=_HOST_FIX_PENDING), "p3"])
+@pytest.mark.parametrize("profile", ["p2", "p3"])
 def test_every_sensor_streams_at_its_rate(profile: str) -> None:
     pair = make(SimConfig(profile=profile))  # type: ignore[arg-type]
     assert pair.run_until(streaming, timeout=20)
@@ -109,7 +108,6 @@ def test_every_sensor_streams_at_its_rate(profile: str) -> None:
     assert max(sizes) < 128
 
 
-@_HOST_FIX_PENDING  # 3 Hz asked, ≈ 2.84 Hz achieved on the faithful P3 board (§4.12)
 def test_configured_rate_and_fluorometer_coefficients_reach_the_board() -> None:
     settings = EngineSettings(
         sensors={
@@ -127,8 +125,15 @@ def test_configured_rate_and_fluorometer_coefficients_reach_the_board() -> None:
     assert pair.board.periods_ms[EC] == 333  # int(1000 / 3)
     fl = pair.board.fluorometer[FLUOR2]
     assert (fl.offset, fl.coefficient, fl.serial_number) == (0.25, 2.5, 7)
-    (ec,) = [s for s in pair.engine.health(pair.now).sensors if s.key == EC]
-    assert ec.achieved_rate == pytest.approx(3.0, rel=0.05)
+    h = pair.engine.health(pair.now)
+    (ec,) = [s for s in h.sensors if s.key == EC]
+    # 3 Hz asked is a 333 ms period; the board's loop (Bar30 reads block it for
+    # 40 ms, §4.3, §4.11) makes it a little slower, never faster (§4.12).
+    streams = [(s.key.sensor, s.expected_rate) for s in h.sensors if s.enabled]
+    bounds = rate_bounds(h.board_version, 3.0, streams)
+    assert ec.achieved_rate is not None
+    assert bounds.low * 0.9 <= ec.achieved_rate <= 3.0 * 1.001
+    assert ec.samples_lost == 0
 
 
 def test_init_failed_sensor_is_reported_and_not_configured() -> None:
@@ -213,7 +218,6 @@ def test_faults_on_the_line_are_survived() -> None:
     assert pacing_ok(pair)
 
 
-@_HOST_FIX_PENDING  # NONE announced after a calibration holds the host in CONFIGURING (§4.11)
 def test_calibration_stops_others_then_restores_configured_rates() -> None:
     settings = EngineSettings(sensors={PH: SensorSettings(sample_rate=4)})
     pair = make(SimConfig(profile="p3"), settings=settings)
@@ -240,9 +244,14 @@ def test_calibration_stops_others_then_restores_configured_rates() -> None:
     pair.run(3)
     assert_converged(pair)  # PH at 4 Hz again, every other sensor at its rate
     assert pair.board.periods_ms[PH] == 250
-    # the disabled second fluorometer streams after STOP (the board wakes
-    # everything, §6.2 #18); its samples are dropped and counted
-    assert pair.engine.health(pair.now).disabled_samples > 0
+    # P3's STOP keeps each C-FLUOR instance's own rate (§4.12): the disabled
+    # second fluorometer was never configured, so it stays silent, while every
+    # other entry (NONE included) is set to 10 Hz; NONE is never configured.
+    assert pair.board.periods_ms[FLUOR2] is None
+    h = pair.engine.health(pair.now)
+    assert h.disabled_samples == 0
+    assert h.none_announcements > 0
+    assert pair.engine.sensor_state(SensorKey(Sensor.Value("NONE"))) is None
 
 
 def test_bootloader_then_silence_for_good() -> None:

@@ -26,9 +26,9 @@ pytestmark = pytest.mark.pty
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
 BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
 SMALL = SimConfig(profile="p3", sensors=(EC, BAR30))
-# SMALL has no AML probe: the faithful board announces AML anyway and never
-# sends for it (§4.12), which holds today's host in CONFIGURING (issue 8).
-_HOST_FIX_PENDING = pytest.mark.xfail(reason="host fix pending: issue 8 host side", strict=False)
+# SMALL has no AML probe and no fluorometer: the faithful board announces both
+# anyway (it cannot detect them, §4.5, §4.12); the unfitted C-FLUOR streams
+# 0 V, the AML never sends and is reported "announced, no data" (optional).
 
 
 @pytest.fixture
@@ -57,20 +57,21 @@ def drain(link: SensorLink) -> list[Any]:
         return items
 
 
-@_HOST_FIX_PENDING
 def test_dry_run_against_the_simulated_board_passes(board: PtyBoard) -> None:
     with SensorLink(str(board.symlink)) as link:
         report = run_dry(link, timeout=15, settle=1.5)
     assert report.passed, report.reason
-    assert {(s.sensor, s.instance) for s in report.sensors if s.enabled} == {
-        ("ATLAS_SCIENTIFIC__OEM_EC", 1),
-        ("BLUE_ROBOTICS__BAR30", 1),
+    states = {(s.sensor, s.instance): s.state for s in report.sensors if s.enabled}
+    assert states == {
+        ("ATLAS_SCIENTIFIC__OEM_EC", 1): "streaming",
+        ("BLUE_ROBOTICS__BAR30", 1): "streaming",
+        ("TURNER__C_FLUOR", 1): "streaming",
+        ("AML__SENSOR", 1): "silent",
     }
     assert report.board_version == 5
     assert report.frame_errors == {}
 
 
-@_HOST_FIX_PENDING
 def test_unplug_and_replug_resume_streaming(board: PtyBoard) -> None:
     with SensorLink(str(board.symlink), reconnect_backoff=(0.1, 0.5)) as link:
         assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
@@ -80,10 +81,12 @@ def test_unplug_and_replug_resume_streaming(board: PtyBoard) -> None:
         h = link.health()
     assert h.reconnects == 1
     assert h.engine.connections == 2
-    assert all(s.state.value == "streaming" for s in h.engine.sensors if s.enabled)
+    assert all(
+        s.state.value == "streaming" for s in h.engine.sensors if s.enabled and s.required
+    ), [(str(s.key), s.state) for s in h.engine.sensors]
+    assert {s.state.value for s in h.engine.sensors if s.enabled and not s.required} == {"silent"}
 
 
-@_HOST_FIX_PENDING
 def test_reset_is_detected_and_recovered(board: PtyBoard) -> None:
     with SensorLink(str(board.symlink)) as link:
         assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
@@ -103,7 +106,6 @@ def test_reset_is_detected_and_recovered(board: PtyBoard) -> None:
     assert link.health().engine.resets == 1
 
 
-@_HOST_FIX_PENDING
 def test_faults_on_the_line_do_not_stop_the_link(tmp_path: Path) -> None:
     faults = FaultConfig(corrupt=0.05, garbage_text=0.05, duplicate=0.02)
     with (
@@ -117,7 +119,6 @@ def test_faults_on_the_line_do_not_stop_the_link(tmp_path: Path) -> None:
     assert h.reconnects == 0  # a bad frame never closes the port
 
 
-@_HOST_FIX_PENDING
 def test_a_slow_consumer_is_counted_never_blocks(board: PtyBoard) -> None:
     with SensorLink(str(board.symlink), queue_size=5) as link:
         assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
