@@ -1,5 +1,13 @@
 """Hypothesis profiles for the whole suite (libraries.md §6).
 
+No profile has a deadline: how long an example takes depends on the machine
+and its load (two cores shared by several jobs here), so a deadline makes a
+test pass on one machine and fail on another, and a failing example saved in
+``.hypothesis/`` then fails every run. The ``default`` profile, active when
+neither ``CI`` nor ``HYPOTHESIS_PROFILE`` is set (the README's command on a
+fresh clone), is re-registered without one; re-registering the active profile
+takes effect at once. Speed is measured in ``bench/``, not asserted here.
+
 With ``CI`` set, Hypothesis loads its own ``ci`` profile (derandomized, no
 database, no deadline) before this file runs; re-registering ``ci`` below
 keeps that profile in force and only raises its example count. A profile is
@@ -16,6 +24,7 @@ import os
 
 from hypothesis import settings
 
+settings.register_profile("default", settings.get_profile("default"), deadline=None)
 settings.register_profile("ci", settings.get_profile("ci"), max_examples=200)
 settings.register_profile("dev", settings.get_profile("default"), max_examples=30)
 # From "default", not from whatever is loaded: under CI=true that is "ci"

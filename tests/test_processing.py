@@ -416,7 +416,8 @@ def test_processor_feeds_dependencies() -> None:
 
 def test_processor_flags_an_outlier_without_touching_the_value() -> None:
     p = Processor(SETTINGS)
-    series = [10.0, 10.1, 9.9, 10.05, 9.95, 10.02, 9.98]
+    # A full default window of small noise (the warm-up flags nothing).
+    series = [10.0 + 0.05 * ((3 * i) % 5 - 2) for i in range(SETTINGS.hampel_window)]
     for v in series:
         assert not any(
             f.startswith("outlier") for f in p.process(sample(TSYS, temperature=v), 1.0).flags
@@ -432,8 +433,8 @@ def test_processor_flags_an_outlier_without_touching_the_value() -> None:
 
 def test_processor_hampel_is_per_instance() -> None:
     p = Processor(SETTINGS)
-    for v in (1.0, 1.1, 0.9, 1.0, 1.05, 0.95, 1.02):
-        p.process(sample(CF1, concentration=v, instance=1), 1.0)
+    for i in range(SETTINGS.hampel_window):
+        p.process(sample(CF1, concentration=1.0 + 0.05 * ((3 * i) % 5 - 2), instance=1), 1.0)
     r = p.process(sample(CF2, concentration=50.0, instance=2), 1.0)
     assert not any(f.startswith("outlier") for f in r.flags)
     r = p.process(sample(CF1, concentration=50.0, instance=1), 1.0)

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from jaiabot_sensors.events import Sample, SensorInfo
 from jaiabot_sensors.messages import Sensor, SensorData
 from jaiabot_sensors.processing import DRIVERS, ProcessingSettings, Processor, Reading, seawater
-from jaiabot_sensors.processing.driver import Driver, begin, builder, finish, meta
+from jaiabot_sensors.processing.driver import Driver, build, meta
 from jaiabot_sensors.settings import SensorKey
 
 #: Every double the wire can carry, NaN and infinities included, plus the
@@ -188,15 +188,18 @@ _value = st.one_of(st.none(), any_double, st.text(max_size=3))
         st.one_of(st.none(), st.tuples(st.floats(-10, 0), st.floats(0, 10))),
     ),
 )
-def test_builder_equals_begin_the_class_and_finish(
+def test_build_gives_the_reading_with_its_flags_in_order(
     driver: Driver[Reading],
     data: st.DataObject,
     flags: list[str],
     ranges: dict[str, tuple[float, float] | None],
 ) -> None:
-    # The drivers build readings with driver.builder (begin's flags, a twin
-    # class, a __class__ assignment, finish's flags); it must give what
-    # begin(), the class and finish() give.
+    # The drivers build every reading with driver.build: the metadata from
+    # the sample, then flags in a fixed order: the announcement's, a payload
+    # mismatch, the driver's own, then one per checked quantity outside its
+    # range (an override in the settings, else the class's RANGES; non-finite
+    # values are "nonfinite", the rest "out_of_range"). Written out here from
+    # that definition, not from build's code.
     reading_type = driver.reading_type
     key = SensorKey(driver.sensor)
     settings_ = ProcessingSettings(ranges={(key.sensor, n): r for n, r in ranges.items()})
@@ -204,8 +207,9 @@ def test_builder_equals_begin_the_class_and_finish(
         name: data.draw(_value if name not in reading_type.CHECKED else st.none() | any_double)
         for name in reading_type.value_names()
     }
+    payload = data.draw(st.sampled_from([driver.payload, "bar30", "tsys01"]))
     msg = SensorData(time=7)
-    getattr(msg, data.draw(st.sampled_from([driver.payload, "bar30", "tsys01"]))).SetInParent()
+    getattr(msg, payload).SetInParent()
     info = data.draw(
         st.one_of(
             st.none(),
@@ -219,10 +223,27 @@ def test_builder_equals_begin_the_class_and_finish(
         )
     )
     sample = Sample(0.0, key, 7, msg, info)
-    built = builder(reading_type, driver.payload)(sample, 1.5, list(flags), settings_, **values)
-    head, version, confirmation = begin(sample, driver.payload)
-    expected = finish(reading_type(**meta(sample, 1.5), **values), [*head, *flags], settings_)
-    assert (expected.firmware_version, expected.calibration_confirmation) == (version, confirmation)
+    built = build(
+        reading_type, driver.payload, sample, 1.5, flags=list(flags), settings=settings_, **values
+    )
+    expected_flags = []
+    if info is None:
+        expected_flags.append("unannounced")
+    elif info.init_failed:
+        expected_flags.append("init_failed")
+    if payload != driver.payload:
+        expected_flags.append("payload_mismatch")
+    expected_flags += flags
+    for name in reading_type.CHECKED:
+        v = values[name]
+        limits = ranges.get(name, reading_type.RANGES.get(name))
+        if v is None:
+            continue
+        if not math.isfinite(v):
+            expected_flags.append(f"nonfinite:{name}")
+        elif limits is not None and not limits[0] <= v <= limits[1]:
+            expected_flags.append(f"out_of_range:{name}")
+    expected = reading_type(**meta(sample, 1.5), **values, flags=tuple(expected_flags))
     assert type(built) is reading_type
     assert repr(built) == repr(expected)  # NaN != NaN, so compare the text
     assert built.flags == expected.flags

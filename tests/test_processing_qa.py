@@ -1,14 +1,22 @@
-"""The causal Hampel flagger (§3.6) and the range check."""
+"""The causal Hampel flagger (§3.6), its false-alarm rate, and the range check."""
 
 from __future__ import annotations
 
 import math
+import random
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaiabot_sensors.processing.qa import MAD_SCALE, Hampel, HampelBank, check_range
+from jaiabot_sensors.processing.qa import (
+    DEFAULT_THRESHOLD,
+    DEFAULT_WINDOW,
+    MAD_SCALE,
+    Hampel,
+    check_range,
+    median,
+)
 
 
 def naive_is_outlier(window: list[float], x: float, threshold: float) -> bool:
@@ -35,7 +43,7 @@ def test_flags_nothing_until_the_window_is_full() -> None:
 
 
 def test_flags_a_spike_once_full() -> None:
-    h = Hampel()
+    h = Hampel(window=7, threshold=3.0)
     for v in (1.0, 1.1, 0.9, 1.0, 1.05, 0.95, 1.02):
         assert not h.update(v)
     assert h.update(5.0)
@@ -43,7 +51,7 @@ def test_flags_a_spike_once_full() -> None:
 
 
 def test_accepts_everything_when_mad_is_zero() -> None:
-    h = Hampel()
+    h = Hampel(window=7, threshold=3.0)
     for _ in range(7):
         h.update(2.0)
     # Four equal values of seven: the MAD is 0 whatever the other three are.
@@ -59,7 +67,7 @@ def test_every_sample_enters_the_window_flagged_or_not() -> None:
 
 
 def test_reset_empties_the_window() -> None:
-    h = Hampel()
+    h = Hampel(window=7, threshold=3.0)
     for v in (1.0, 1.1, 0.9, 1.0, 1.05, 0.95, 1.02):
         h.update(v)
     h.reset()
@@ -68,7 +76,7 @@ def test_reset_empties_the_window() -> None:
 
 
 def test_non_finite_samples_are_refused() -> None:
-    h = Hampel()
+    h = Hampel(window=7, threshold=3.0)
     for v in (1.0, 1.1, 0.9, 1.0, 1.05, 0.95):
         h.update(v)
     assert not h.update(math.nan)
@@ -78,12 +86,72 @@ def test_non_finite_samples_are_refused() -> None:
     assert h.warmed_up
 
 
-def test_bank_reports_indices_and_skips_none() -> None:
-    bank = HampelBank(2)
-    for i in range(7):
-        assert bank.update((1.0 + 0.01 * (i % 3), None)) is None
-    assert bank.filled(1) == 0
-    assert bank.update((9.0, 3.0)) == [0]
+def test_none_is_no_sample() -> None:
+    h = Hampel(window=3)
+    for v in (0.0, 1.0, None, 2.0):
+        assert not h.update(v)
+    assert h.warmed_up  # three samples, the None not among them
+    assert h.update(100.0)
+
+
+def test_an_even_window_takes_the_mean_of_the_middle_two() -> None:
+    # window [0, 1, 2, 9]: median 1.5, deviations 1.5, 0.5, 0.5, 7.5, MAD 1.0:
+    # |9 - 1.5| = 7.5 flags just above the threshold 7.5 / 1.4826, not just below.
+    h = Hampel(window=4, threshold=7.5 / MAD_SCALE - 1e-9)
+    for v in (0.0, 1.0, 2.0):
+        h.update(v)
+    assert h.update(9.0)
+    h = Hampel(window=4, threshold=7.5 / MAD_SCALE + 1e-9)
+    for v in (0.0, 1.0, 2.0):
+        h.update(v)
+    assert not h.update(9.0)
+
+
+def test_median() -> None:
+    assert median([3.0, 1.0, 2.0]) == 2.0
+    assert median([4.0, 1.0, 3.0, 2.0]) == 2.5
+    assert median([5.0]) == 5.0
+
+
+def test_the_threshold_is_strict() -> None:
+    # window [0, 1, 2]: median 1, MAD 1; |2 - 1| = 1 = threshold * 1.4826 * 1
+    # is not an outlier, a hair more is.
+    h = Hampel(window=3, threshold=1.0 / MAD_SCALE)
+    for v in (0.0, 1.0):
+        h.update(v)
+    assert not h.update(2.0)
+    h = Hampel(window=3, threshold=0.999 / MAD_SCALE)
+    for v in (0.0, 1.0):
+        h.update(v)
+    assert h.update(2.0)
+
+
+def false_alarm_rate(window: int, threshold: float, n: int = 20_000) -> float:
+    """The fraction of flagged samples of seeded Gaussian white noise (after warm-up)."""
+    rng = random.Random(20261216)
+    h = Hampel(window, threshold)
+    flagged = sum(h.update(rng.gauss(5.0, 0.1)) for _ in range(n))
+    return flagged / (n - window + 1)
+
+
+def test_the_defaults_rarely_flag_white_noise() -> None:
+    # Seeded, so the numbers are fixed; the bounds leave room for nothing but
+    # a change of the flagger. bench/hampel.py measures the table over 10^6
+    # samples: 0.32 % for the defaults, 4.8 % for window 7 and 3 MADs.
+    assert (DEFAULT_WINDOW, DEFAULT_THRESHOLD) == (21, 4.0)
+    rate = false_alarm_rate(DEFAULT_WINDOW, DEFAULT_THRESHOLD)
+    assert 0.0015 < rate < 0.006
+    # The original host's window 7 and 3 MADs (§3.6): about one in twenty.
+    assert 0.04 < false_alarm_rate(7, 3.0) < 0.06
+
+
+def test_the_defaults_flag_a_spike() -> None:
+    rng = random.Random(7)
+    h = Hampel()
+    for _ in range(DEFAULT_WINDOW):
+        h.update(rng.gauss(5.0, 0.1))
+    assert h.update(5.0 + 1.0)  # a 10-sigma spike
+    assert not h.update(5.0)
 
 
 def test_bad_parameters_raise() -> None:
@@ -103,7 +171,7 @@ finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
     threshold=st.floats(0.5, 5.0),
 )
 def test_matches_the_definition(values: list[float], window: int, threshold: float) -> None:
-    # The fast path (a lower bound of the MAD) must never change a verdict.
+    # Any window, any threshold: the verdict of the definition written out above.
     h = Hampel(window, threshold)
     for i, x in enumerate(values):
         expected = i + 1 >= window and naive_is_outlier(
@@ -117,41 +185,3 @@ def test_check_range() -> None:
     assert not check_range(1.5, (0.0, 1.0))
     assert not check_range(math.nan, (0.0, 1.0))
     assert check_range(1e300, None)
-
-
-@settings(deadline=None)
-@given(
-    rows=st.lists(
-        st.tuples(
-            st.one_of(st.none(), finite, st.sampled_from([0.0, -0.0, 1.0, math.nan, math.inf])),
-            st.one_of(st.none(), st.integers(-2, 2).map(float)),
-        ),
-        max_size=60,
-    ),
-    window=st.integers(1, 9),
-    threshold=st.floats(0.5, 5.0),
-    reset_at=st.integers(0, 60),
-)
-def test_bank_matches_the_definition_per_quantity(
-    rows: list[tuple[float | None, float | None]], window: int, threshold: float, reset_at: int
-) -> None:
-    # The bank keeps each window sorted incrementally (bisect out, insort
-    # in); each quantity must still get the verdict of the plain computation
-    # over its own last `window` finite values, with absent and non-finite
-    # samples skipped, and a reset forgetting everything.
-    bank = HampelBank(2, window, threshold)
-    seen: list[list[float]] = [[], []]
-    for n, row in enumerate(rows):
-        if n == reset_at:
-            bank.reset()
-            seen = [[], []]
-        expected = []
-        for i, x in enumerate(row):
-            if x is None or not math.isfinite(x):
-                continue
-            seen[i].append(x)
-            last = seen[i][-window:]
-            if len(last) == window and naive_is_outlier(last, x, threshold):
-                expected.append(i)
-        assert bank.update(row) == (expected or None)
-        assert [bank.filled(i) for i in (0, 1)] == [min(len(v), window) for v in seen]

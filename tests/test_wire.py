@@ -370,7 +370,9 @@ def test_garbage_flood_stays_within_the_bound(
     data: st.DataObject, n: int, bound: int, pattern: bytes
 ) -> None:
     flood = (pattern * (n // len(pattern) + 1))[:n]
-    size = data.draw(st.integers(1, 4096))
+    # At most ~2000 reads: byte-at-a-time feeding of a small flood, bigger
+    # reads of a big one (60,000 one-byte feeds took ~0.5 s an example).
+    size = data.draw(st.integers(max(1, n // 2000), 4096))
     decoder = FrameDecoder(max_frame_size=bound)
     for i in range(0, n, size):
         decoder.feed(flood[i : i + size])

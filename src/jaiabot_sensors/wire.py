@@ -21,7 +21,7 @@ import struct
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol, TypeVar
+from typing import Protocol, TypeVar
 
 from cobs import cobs
 from google.protobuf.descriptor import FieldDescriptor
@@ -261,47 +261,22 @@ class FrameDecoder:
         self._bytes_in += len(data)
         parts = data.split(DELIMITER)
         tail = parts.pop()
-        if parts:
-            start = 0
+        for part in parts:
             if self._discarded >= 0:
-                self._tail += parts[0]
-                self._end_oversize(self._discarded + len(parts[0]), out)
+                self._tail += part
+                self._end_oversize(self._discarded + len(part), out)
                 self._discarded = -1
-                start = 1
-            elif self._buf:
-                self._buf += parts[0]
-                parts[0] = bytes(self._buf)
+                continue
+            body = part
+            if self._buf:
+                self._buf += part
+                body = bytes(self._buf)
                 self._buf.clear()
-            max_size = self._max
-            append = out.append
-            decode, crc, be32, shortest = _cobs_decode, _crc32, _be32, _MIN_FRAME
-            new, set_payload, set_recovered = _frame_new, _set_payload, _set_recovered
-            good = 0
-            # The common case inline (a valid frame): this loop is the hot path
-            # of the whole host (bench/wire.py); anything else goes to _frame.
-            for i in range(start, len(parts)):
-                part = parts[i]
-                if shortest <= len(part) <= max_size:
-                    try:
-                        decoded = decode(part)
-                    except cobs.DecodeError:
-                        pass
-                    else:
-                        end = len(decoded) - CRC_SIZE
-                        payload = decoded[:end]
-                        if end > 0 and crc(payload) == be32(decoded, end)[0]:
-                            good += 1
-                            frame: Frame = new(Frame)  # Frame(payload), see _frame_new
-                            set_payload(frame, payload)
-                            set_recovered(frame, False)
-                            append(frame)
-                            continue
-                if len(part) > max_size:
-                    self._tail[:] = part[-self._resync :] if self._resync else b""
-                    self._end_oversize(len(part), out)
-                else:
-                    self._frame(part, out)
-            self._frames += good
+            if len(body) > self._max:
+                self._tail[:] = body[-self._resync :] if self._resync else b""
+                self._end_oversize(len(body), out)
+            else:
+                self._frame(body, out)
         if tail:
             if self._discarded >= 0:
                 self._discarded += len(tail)
@@ -391,20 +366,8 @@ _crc32 = zlib.crc32
 _be32 = struct.Struct(">I").unpack_from
 
 
-# A frozen dataclass's __init__ goes through object.__setattr__ twice; on the
-# hot path that was a third of FrameDecoder.feed's time per frame, so feed
-# builds valid frames by setting the two slots directly: the same object as
-# Frame(payload) (test_wire checks equality everywhere).
-_frame_new = object.__new__
-_set_payload = vars(Frame)["payload"].__set__
-_set_recovered = vars(Frame)["recovered"].__set__
-
-
 def _check(body: bytes) -> bytes | FrameErrorKind:
-    """COBS-decode and CRC-check one frame body: the payload, or why not.
-
-    FrameDecoder.feed inlines the valid-frame path of this: change both.
-    """
+    """COBS-decode and CRC-check one frame body: the payload, or why not."""
     try:
         decoded: bytes = _cobs_decode(body)
     except cobs.DecodeError:
@@ -463,23 +426,15 @@ def _decode_detail(exc: Exception) -> str:
 
 
 def _parse(cls: type[_M], payload: bytes) -> _M | MessageError:
+    # Two checks the parser does not do for us: required fields (proto2
+    # parsers accept a message without them, §6.2 #3) and UTF-8 in string
+    # fields (upb hands non-UTF-8 back as ``bytes`` where the stubs promise
+    # ``str``; neither end's nanopb checks either).
     msg = cls()
     try:
         msg.ParseFromString(payload)
     except (_PbDecodeError, UnicodeDecodeError) as exc:
         return MessageError(MessageErrorKind.DECODE, _decode_detail(exc), payload)
-    # The common case settled by the class's plan (see _Plan): for an oem_ec
-    # SensorData one HasField and one WhichOneof; anything else is looked at
-    # in full below.
-    plan = _PLANS.get(cls) or _plan(cls)
-    for name in plan.required:
-        if not msg.HasField(name):
-            break
-    else:
-        if not plan.look_always and (
-            plan.oneof is None or msg.WhichOneof(plan.oneof) not in plan.look_members
-        ):
-            return msg
     if not msg.IsInitialized():
         return MessageError(
             MessageErrorKind.MISSING_REQUIRED,
@@ -501,16 +456,7 @@ class _FieldDescriptor(Protocol):
     @property
     def is_repeated(self) -> bool: ...
     @property
-    def is_required(self) -> bool: ...
-    @property
     def message_type(self) -> _MessageDescriptor | None: ...
-    @property
-    def containing_oneof(self) -> _OneofDescriptor | None: ...
-
-
-class _OneofDescriptor(Protocol):
-    @property
-    def name(self) -> str: ...
 
 
 class _MessageDescriptor(Protocol):
@@ -518,68 +464,6 @@ class _MessageDescriptor(Protocol):
     def full_name(self) -> str: ...
     @property
     def fields(self) -> Sequence[_FieldDescriptor]: ...
-
-
-# Two checks the parser does not do for us, on every frame: required fields
-# (proto2 parsers accept a message without them, §6.2 #3) and UTF-8 in string
-# fields (upb hands non-UTF-8 back as ``bytes`` where the stubs promise
-# ``str``; neither end's nanopb checks either). IsInitialized plus a walk of
-# every string would cost more than the protobuf parse itself, so each message
-# class gets a plan, made once from its descriptor, that settles the common
-# case with a few calls (in _parse) and sends the rest to the full checks.
-
-_NEEDS_LOOK: dict[str, bool] = {}
-
-
-def _needs_look(desc: _MessageDescriptor) -> bool:
-    """Whether a message of this type can hold a required field or a string."""
-    found = _NEEDS_LOOK.get(desc.full_name)
-    if found is None:
-        _NEEDS_LOOK[desc.full_name] = False  # a recursive type ends here
-        found = any(
-            f.is_required
-            or f.type == FieldDescriptor.TYPE_STRING
-            or (f.message_type is not None and _needs_look(f.message_type))
-            for f in desc.fields
-        )
-        _NEEDS_LOOK[desc.full_name] = found
-    return found
-
-
-class _Plan(NamedTuple):
-    #: required fields of this message itself: one HasField each.
-    required: tuple[str, ...]
-    #: a oneof all of whose members that need a look belong to, or None.
-    oneof: str | None
-    #: the members of ``oneof`` that need a look (the full checks).
-    look_members: frozenset[str]
-    #: anything else needs a look: strings here, or sub-messages outside ``oneof``.
-    look_always: bool
-
-
-_PLANS: dict[type[Message], _Plan] = {}
-
-
-def _plan(cls: type[Message]) -> _Plan:
-    plan = _PLANS.get(cls)
-    if plan is None:
-        fields = cls.DESCRIPTOR.fields
-        look = [
-            f
-            for f in fields
-            if f.type == FieldDescriptor.TYPE_STRING
-            or (f.message_type is not None and _needs_look(f.message_type))
-        ]
-        oneofs = {f.containing_oneof.name if f.containing_oneof else None for f in look}
-        oneof = oneofs.pop() if len(oneofs) == 1 else None
-        plan = _Plan(
-            required=tuple(f.name for f in fields if f.is_required),
-            oneof=oneof,
-            look_members=frozenset(f.name for f in look) if oneof else frozenset(),
-            look_always=bool(look) and oneof is None,
-        )
-        _PLANS[cls] = plan
-    return plan
 
 
 _TEXT_FIELDS: dict[str, tuple[_FieldDescriptor, ...]] = {}
@@ -620,47 +504,6 @@ def _non_utf8_field(msg: Message) -> str | None:
     return None
 
 
-_SENSOR_DATA_PLAN = _plan(SensorData)
-if (_SENSOR_DATA_PLAN.required, _SENSOR_DATA_PLAN.oneof, _SENSOR_DATA_PLAN.look_always) != (
-    ("time",),
-    "data",
-    False,
-):  # pragma: no cover - only a schema change gets here
-    raise RuntimeError(f"update decode_sensor_data's fast path for {_SENSOR_DATA_PLAN}")
-
-
-def _plain_strings(desc: _MessageDescriptor) -> tuple[str, ...] | None:
-    """The string fields of a message type whose only possible problem is their text.
-
-    None if the type has a required field, a repeated string, or a
-    sub-message that needs a look: then only the full checks will do.
-    """
-    names: list[str] = []
-    for f in desc.fields:
-        if f.is_required or (f.message_type is not None and _needs_look(f.message_type)):
-            return None
-        if f.type == FieldDescriptor.TYPE_STRING:
-            if f.is_repeated:
-                return None
-            names.append(f.name)
-    return tuple(names)
-
-
-# For a oneof member of SensorData that needs a look only for its strings
-# (C-FLUOR and its analyte_name, which the board never sets, §1.5): the
-# string fields to test. With none of them set the full checks cannot fail
-# (``time`` is checked, the member has nothing required, no other field needs
-# a look), so the frame is not parsed a second time; two frames in eight of a
-# P3 board's stream are C-FLUOR.
-_PLAIN_STRINGS: dict[str, tuple[str, ...]] = {
-    f.name: names
-    for f in SensorData.DESCRIPTOR.fields
-    if f.name in _SENSOR_DATA_PLAN.look_members
-    and f.message_type is not None
-    and (names := _plain_strings(f.message_type)) is not None
-}
-
-
 def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
     """Parse a frame's payload as the board's ``SensorData``. Never raises.
 
@@ -669,26 +512,7 @@ def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
     announcement of a sensor type this schema does not know is reported as
     ``UNKNOWN_SENSOR`` with the value, so the caller can say what it ignored.
     """
-    # The common case first, without _parse's generality: this runs once per
-    # frame. _SENSOR_DATA_PLAN says what needs a closer look.
-    msg = SensorData()
-    try:
-        msg.ParseFromString(payload)
-    except (_PbDecodeError, UnicodeDecodeError) as exc:
-        return MessageError(MessageErrorKind.DECODE, _decode_detail(exc), payload)
-    if msg.HasField("time"):
-        field = msg.WhichOneof("data")
-        if field not in _SENSOR_DATA_PLAN.look_members:
-            return msg
-        strings = _PLAIN_STRINGS.get(field)
-        if strings is not None:
-            sub = getattr(msg, field)
-            for name in strings:
-                if sub.HasField(name):
-                    break
-            else:
-                return msg
-    result = _parse(SensorData, payload)  # parses again: only announcements and errors
+    result = _parse(SensorData, payload)
     if isinstance(result, MessageError) and result.kind is MessageErrorKind.MISSING_REQUIRED:
         unknown = _unknown_metadata_sensor(payload)
         if unknown is not None:

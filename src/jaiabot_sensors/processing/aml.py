@@ -14,14 +14,13 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import AML, Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
-from jaiabot_sensors.processing.reading import Reading, fast_init
+from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "AMLReading"]
 
 
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AMLReading(Reading):
     aml_sensor: str | None = None
@@ -32,8 +31,6 @@ class AMLReading(Reading):
     CHECKED: ClassVar = ("conductivity", "temperature")
     RANGES: ClassVar = {"conductivity": (0.0, 200.0), "temperature": (-5.0, 45.0)}
 
-
-_build = builder(AMLReading, "aml")
 
 # AML.Sensor.Name() is a Python-level lookup (0.2 us a sample); the enum is
 # closed, so a set field holds one of these values.
@@ -46,11 +43,13 @@ def process(
     flags: list[str] = []
     msg = sample.data.aml
     kind = _SENSOR_NAMES[msg.sensor] if msg.HasField("sensor") else None
-    return _build(
+    return build(
+        AMLReading,
+        "aml",
         sample,
         host_time,
-        flags,
-        settings,
+        flags=flags,
+        settings=settings,
         aml_sensor=kind,
         conductivity=raw(msg, "conductivity", flags),
         temperature=raw(msg, "temperature", flags),

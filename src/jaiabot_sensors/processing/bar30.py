@@ -18,9 +18,9 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
-from jaiabot_sensors.processing.reading import Reading, fast_init
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "Bar30Reading"]
@@ -28,7 +28,6 @@ __all__ = ["DRIVER", "Bar30Reading"]
 MBAR_PER_DBAR = 100.0
 
 
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Bar30Reading(Reading):
     pressure_raw: float | None = None
@@ -54,9 +53,6 @@ class Bar30Reading(Reading):
     }
 
 
-_build = builder(Bar30Reading, "bar30")
-
-
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> Bar30Reading:
@@ -70,11 +66,13 @@ def process(
         depth = seawater.depth(p, settings.latitude)
         if depth is None:
             flags.append(f"{OUT_OF_DOMAIN}:depth")
-    return _build(
+    return build(
+        Bar30Reading,
+        "bar30",
         sample,
         host_time,
-        flags,
-        settings,
+        flags=flags,
+        settings=settings,
         pressure_raw=p_raw,
         temperature=t,
         pressure=p,

@@ -18,14 +18,13 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
-from jaiabot_sensors.processing.reading import Reading, fast_init
+from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "CFluorReading"]
 
 
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class CFluorReading(Reading):
     concentration: float | None = None
@@ -39,19 +38,18 @@ class CFluorReading(Reading):
     RANGES: ClassVar = {"concentration_voltage": (0.0, 5.0)}
 
 
-_build = builder(CFluorReading, "c_fluor")
-
-
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> CFluorReading:
     flags: list[str] = []
     msg = sample.data.c_fluor
-    return _build(
+    return build(
+        CFluorReading,
+        "c_fluor",
         sample,
         host_time,
-        flags,
-        settings,
+        flags=flags,
+        settings=settings,
         concentration=raw(msg, "concentration", flags),
         concentration_voltage=raw(msg, "concentration_voltage", flags),
         analyte_name=settings.analyte_names.get(sample.key.instance),

@@ -28,9 +28,9 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, builder, lookup, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, build, lookup, raw
 from jaiabot_sensors.processing.flags import ASSUMED_INPUT, OUT_OF_DOMAIN
-from jaiabot_sensors.processing.reading import Reading, fast_init
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import STANDARD_ATMOSPHERE_HPA, ProcessingSettings
 from jaiabot_sensors.settings import SensorKey
 
@@ -41,7 +41,6 @@ DO_T_DOMAIN = (-5.0, 50.0)
 DO_S_DOMAIN = (0.0, 42.0)
 
 
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DOReading(Reading):
     do_raw: float | None = None
@@ -81,9 +80,6 @@ class DOReading(Reading):
     }
 
 
-_build = builder(DOReading, "oem_do")
-
-
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> DOReading:
@@ -112,11 +108,13 @@ def process(
         else:
             flags.append(f"{OUT_OF_DOMAIN}:do_solubility")
 
-    return _build(
+    return build(
+        DOReading,
+        "oem_do",
         sample,
         host_time,
-        flags,
-        settings,
+        flags=flags,
+        settings=settings,
         do_raw=do_raw,
         do_solubility=solubility,
         do_saturation_percent=saturation,

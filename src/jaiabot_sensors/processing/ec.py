@@ -27,9 +27,9 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas, seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, builder, lookup, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, build, lookup, raw
 from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
-from jaiabot_sensors.processing.reading import Reading, fast_init
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.settings import SensorKey
 
@@ -40,7 +40,6 @@ __all__ = ["DRIVER", "ECReading"]
 CONDUCTANCE_T_DOMAIN = (-10.0, 60.0)
 
 
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ECReading(Reading):
     conductivity_raw: float | None = None
@@ -83,8 +82,6 @@ class ECReading(Reading):
         "sound_speed": (1375.0, 1700.0),
     }
 
-
-_build = builder(ECReading, "oem_ec")
 
 _SOURCE_NAMES: dict[SensorKey, str] = {}
 
@@ -154,11 +151,13 @@ def process(
                 if speed is None:
                     flags.append(f"{OUT_OF_DOMAIN}:sound_speed")
 
-    return _build(
+    return build(
+        ECReading,
+        "oem_ec",
         sample,
         host_time,
-        flags,
-        settings,
+        flags=flags,
+        settings=settings,
         conductivity_raw=c_raw,
         total_dissolved_solids=tds,
         salinity_raw=s_raw,

@@ -13,9 +13,9 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
+from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
-from jaiabot_sensors.processing.reading import Reading, fast_init
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "PHReading"]
@@ -24,7 +24,6 @@ __all__ = ["DRIVER", "PHReading"]
 PH_T_DOMAIN = (-10.0, 100.0)
 
 
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PHReading(Reading):
     ph_raw: float | None = None
@@ -48,9 +47,6 @@ class PHReading(Reading):
     }
 
 
-_build = builder(PHReading, "oem_ph")
-
-
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> PHReading:
@@ -66,11 +62,13 @@ def process(
             ph = formulas.ph_at_25(ph_raw, t)
         else:
             flags.append(f"{OUT_OF_DOMAIN}:ph")
-    return _build(
+    return build(
+        PHReading,
+        "oem_ph",
         sample,
         host_time,
-        flags,
-        settings,
+        flags=flags,
+        settings=settings,
         ph_raw=ph_raw,
         ph=ph,
         temperature=t,

@@ -8,16 +8,16 @@ the host time is an argument.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from operator import attrgetter
 from typing import Any, ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.processing.driver import Driver, meta
 from jaiabot_sensors.processing.flags import NO_DRIVER, OUTLIER, UNANNOUNCED
-from jaiabot_sensors.processing.qa import HampelBank
-from jaiabot_sensors.processing.reading import Reading, fast_init
+from jaiabot_sensors.processing.qa import Hampel
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.registry import DRIVERS
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.settings import SensorKey
@@ -25,7 +25,6 @@ from jaiabot_sensors.settings import SensorKey
 __all__ = ["Processor", "UnknownReading"]
 
 
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class UnknownReading(Reading):
     """A sample of a sensor type no driver handles: metadata only, ``no_driver``."""
@@ -55,10 +54,8 @@ class Processor:
         self._settings = settings if settings is not None else ProcessingSettings()
         self._drivers = dict(drivers)
         self._latest: dict[SensorKey, Reading] = {}
-        # Per key, made at its first sample: its driver's function, the bank
-        # of Hampel flaggers over the reading type's CHECKED quantities, a
-        # getter returning those quantities as a tuple in one call, and their
-        # names. One dict lookup per sample.
+        # Per key, made at its first sample: its driver's function (None: no
+        # driver) and one Hampel flagger per CHECKED quantity, by name.
         self._keys: dict[SensorKey, _KeyState] = {}
 
     @property
@@ -89,46 +86,38 @@ class Processor:
         state = self._keys.get(key)
         if state is None:
             state = self._keys[key] = self._key_state(key)
-        process, bank, get, names = state
+        process, flaggers = state
         if process is None:
             info = sample.info
             flags = (NO_DRIVER,) if info is not None else (UNANNOUNCED, NO_DRIVER)
             reading: Reading = UnknownReading(**meta(sample, host_time), flags=flags)
         else:
             reading = process(sample, host_time, self._latest, self._settings)
-            hits = bank.update(get(reading))
-            if hits is not None:
-                # Noisy data makes this common (a few % of samples per
-                # quantity with a 7-sample window); the reading is the
-                # driver's new object, seen by no one yet, so its flags are
-                # completed in place as the driver's own finish() does,
-                # rather than copied by dataclasses.replace (6 µs).
-                extra = tuple(f"{OUTLIER}:{names[i]}" for i in hits)
-                object.__setattr__(reading, "flags", reading.flags + extra)
+            outliers = tuple(
+                f"{OUTLIER}:{name}"
+                for name, hampel in flaggers
+                if hampel.update(getattr(reading, name))
+            )
+            if outliers:
+                # Readings are frozen: an outlier (rare, see qa.py) gets a
+                # new reading with its flags added.
+                reading = dataclasses.replace(reading, flags=reading.flags + outliers)
         self._latest[key] = reading
         return reading
 
     def _key_state(self, key: SensorKey) -> _KeyState:
         driver = self._drivers.get(key.sensor)
         if driver is None:
-            return (None, HampelBank(0), _none, ())
-        names: tuple[str, ...] = driver.reading_type.CHECKED
+            return (None, ())
         s = self._settings
-        bank = HampelBank(len(names), s.hampel_window, s.hampel_threshold)
-        if len(names) == 1:
-            one = attrgetter(names[0])
-            return (driver.process, bank, lambda r: (one(r),), names)
-        # attrgetter of several names returns them as a tuple, in one C call.
-        return (driver.process, bank, attrgetter(*names) if names else _none, names)
-
-
-def _none(reading: Reading) -> tuple[()]:
-    return ()
+        names: tuple[str, ...] = driver.reading_type.CHECKED
+        return (
+            driver.process,
+            tuple((name, Hampel(s.hampel_window, s.hampel_threshold)) for name in names),
+        )
 
 
 _KeyState = tuple[
     Callable[[Sample, float, Any, ProcessingSettings], Reading] | None,
-    HampelBank,
-    Callable[[Reading], Any],
-    tuple[str, ...],
+    tuple[tuple[str, Hampel], ...],
 ]

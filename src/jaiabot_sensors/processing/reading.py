@@ -18,13 +18,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import MISSING, dataclass
-from typing import Any, ClassVar, TypeVar
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 from jaiabot_sensors.processing.flags import NONFINITE
 from jaiabot_sensors.settings import SensorKey
 
-__all__ = ["META_COLUMNS", "Reading", "Value", "csv_column", "fast_init"]
+__all__ = ["META_COLUMNS", "Reading", "Value", "csv_column"]
 
 #: What a value field may hold.
 Value = float | str | None
@@ -54,45 +54,6 @@ def csv_column(name: str, unit: str | None) -> str:
     return f"{name} [{unit}]" if unit else name
 
 
-_T = TypeVar("_T")
-
-
-def fast_init(cls: type[_T]) -> type[_T]:
-    """Give a frozen slots dataclass an ``__init__`` that fills the slots directly.
-
-    CPython's frozen dataclasses initialise every field through
-    ``object.__setattr__`` (about 150 ns a field on 3.11), which made building
-    a reading the largest single cost of the pipeline. This generates the
-    same keyword-only ``__init__`` (same parameters, same defaults) calling
-    each slot's member descriptor instead, three times faster. The class is
-    unchanged otherwise: still frozen (assignment raises
-    ``FrozenInstanceError``), ``dataclasses.replace`` and ``fields`` work.
-    Only for classes with no ``__post_init__`` and no default factories.
-    """
-    if not dataclasses.is_dataclass(cls) or hasattr(cls, "__post_init__"):
-        raise TypeError(f"{cls.__name__}: fast_init needs a dataclass without __post_init__")
-    ns: dict[str, Any] = {}
-    params: list[str] = []
-    body: list[str] = []
-    for f in dataclasses.fields(cls):
-        if f.default_factory is not MISSING:
-            raise TypeError(f"{cls.__name__}.{f.name}: fast_init takes no default factory")
-        if f.default is MISSING:
-            params.append(f.name)
-        else:
-            ns[f"_d_{f.name}"] = f.default
-            params.append(f"{f.name}=_d_{f.name}")
-        ns[f"_s_{f.name}"] = getattr(cls, f.name).__set__
-        body.append(f"    _s_{f.name}(self, {f.name})")
-    src = f"def __init__(self, *, {', '.join(params)}) -> None:\n" + "\n".join(body) + "\n"
-    exec(src, ns)  # the way dataclasses itself generates __init__
-    init = ns["__init__"]
-    init.__qualname__ = f"{cls.__qualname__}.__init__"
-    cls.__init__ = init  # type: ignore[method-assign]
-    return cls
-
-
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Reading:
     """One processed sample of one sensor.

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing.qa import DEFAULT_THRESHOLD, DEFAULT_WINDOW
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = [
@@ -69,7 +70,10 @@ class ProcessingSettings:
             salinity exists; None (the default) computes no solubility then.
             Readings that use it carry ``assumed_input:salinity``.
         hampel_window: samples in the outlier flagger's window (§3.6).
-        hampel_threshold: outlier threshold, in scaled MADs (§3.6).
+        hampel_threshold: outlier threshold, in scaled MADs (§3.6). The
+            defaults (21, 4.0) flag about 0.3 % of Gaussian white noise;
+            the original host's 7 and 3.0 flag about 4.8 % (see
+            :mod:`jaiabot_sensors.processing.qa`).
         ranges: overrides of the physical range checks, by
             ``(Sensor value, field)``: ``(low, high)``, or None for no check.
     """
@@ -83,8 +87,8 @@ class ProcessingSettings:
     analyte_names: Mapping[int, str] = field(default_factory=dict)
     barometric_pressure: float = STANDARD_ATMOSPHERE_HPA
     assumed_salinity: float | None = None
-    hampel_window: int = 7
-    hampel_threshold: float = 3.0
+    hampel_window: int = DEFAULT_WINDOW
+    hampel_threshold: float = DEFAULT_THRESHOLD
     ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(default_factory=dict)
     # Memo of checks(); derived from the fields above, never compared or shown.
     _checks: dict[tuple[type, int], tuple[tuple[str, float, float], ...]] = field(

@@ -11,14 +11,13 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, builder, raw
-from jaiabot_sensors.processing.reading import Reading, fast_init
+from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "TSYS01Reading"]
 
 
-@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class TSYS01Reading(Reading):
     temperature: float | None = None
@@ -28,19 +27,18 @@ class TSYS01Reading(Reading):
     RANGES: ClassVar = {"temperature": (-5.0, 45.0)}
 
 
-_build = builder(TSYS01Reading, "tsys01")
-
-
 def process(
     sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
 ) -> TSYS01Reading:
     flags: list[str] = []
     msg = sample.data.tsys01
-    return _build(
+    return build(
+        TSYS01Reading,
+        "tsys01",
         sample,
         host_time,
-        flags,
-        settings,
+        flags=flags,
+        settings=settings,
         temperature=raw(msg, "temperature", flags),
     )
 
