@@ -27,8 +27,10 @@ running host is: the port opens, the board announces every sensor (metadata
 bursts, firmware version 5), the engine's cfgs go out one per 1.1 s while
 the first cycles stream, until every sensor and the host are STREAMING.
 
-The process is pinned to one CPU where the OS allows it. Target: >= 100 000
-frames/s on one core; the 115200-baud line carries at most about 400 frames/s.
+The process is pinned to one CPU where the OS allows it. The bar is a plain
+pipeline well above the line: 115200 baud carries at most about 400 frames/s
+(issue 10); the last line prints the headroom. A benchmark, not a test:
+nothing asserts on time.
 """
 
 from __future__ import annotations
@@ -54,6 +56,9 @@ from jaiabot_sensors.events import HostState, Sample, SensorState
 from jaiabot_sensors.messages import AML, Metadata, Sensor, SensorData, SensorInstance
 from jaiabot_sensors.processing import ProcessingSettings, Processor
 from jaiabot_sensors.settings import EngineSettings, SensorKey, SensorSettings
+
+#: The most frames a 115200-baud line carries (~11.5 kB/s of ~30-byte frames).
+LINE_FRAMES_PER_S = 400
 
 C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
 #: The eight instances, in the board's announcement order (§2.5).
@@ -315,8 +320,10 @@ def main() -> None:
         f"split   : of the pipeline's time, wire {wire_s / pipe_s:.0%}, engine on top "
         f"{(eng_s - wire_s) / pipe_s:.0%}, Processor.process {(pipe_s - eng_s) / pipe_s:.0%}"
     )
-    verdict = "meets" if pipe_n / pipe_s >= 100_000 else "MISSES"
-    print(f"target  : >= 100,000 frames/s on one core (wall): {verdict}")
+    print(
+        f"line    : 115200 baud carries at most ~{LINE_FRAMES_PER_S} frames/s: the pipeline "
+        f"has {pipe_n / pipe_s / LINE_FRAMES_PER_S:,.0f}x that (wall; a Pi 4 is 3-6x slower)"
+    )
 
 
 if __name__ == "__main__":

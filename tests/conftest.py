@@ -16,6 +16,7 @@ unconditionally would silently replace ``ci`` in CI.
 
     HYPOTHESIS_PROFILE=dev  pytest   # quick local loop
     HYPOTHESIS_PROFILE=fuzz pytest   # long run, keeps .hypothesis/ to find new cases
+    HYPOTHESIS_PROFILE=mutation      # set by scripts/mutate.py
 """
 
 from __future__ import annotations
@@ -35,6 +36,16 @@ settings.register_profile(
     max_examples=20_000,
     deadline=None,
     stateful_step_count=200,
+)
+
+# For mutation runs (scripts/mutate.py): the same examples every run, so that
+# a mutant's verdict does not depend on luck, and fewer of them.
+settings.register_profile(
+    "mutation",
+    settings.get_profile("default"),
+    derandomize=True,
+    database=None,
+    max_examples=50,
 )
 
 if profile := os.getenv("HYPOTHESIS_PROFILE"):

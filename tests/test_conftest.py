@@ -6,7 +6,7 @@ import pytest
 from hypothesis import settings
 
 
-@pytest.mark.parametrize("name", ["default", "ci", "dev", "fuzz"])
+@pytest.mark.parametrize("name", ["default", "ci", "dev", "fuzz", "mutation"])
 def test_no_profile_has_a_deadline(name: str) -> None:
     # A deadline depends on the machine and its load (issue 10): the README's
     # command must pass on a fresh clone, with CI=true and without.

@@ -356,12 +356,12 @@ def test_non_utf8_string_is_decode(payload: bytes) -> None:
     st.binary(max_size=12),
     st.booleans(),
 )
-def test_c_fluor_fast_path_agrees_with_the_full_checks(
+def test_any_c_fluor_payload_is_judged_by_the_checks(
     concentration: float, instance: int | None, name: bytes | None, extra: bytes, time: bool
 ) -> None:
-    # decode_sensor_data settles a C-FLUOR frame without an analyte_name
-    # without parsing twice; any C-FLUOR payload (a name of any bytes, trailing
-    # junk inside the sub-message, no time) must come out as the full checks say.
+    # Any C-FLUOR payload (a name of any bytes, trailing junk inside the
+    # sub-message, no time): a message exactly when it parses, has its
+    # required fields and only text in its strings (the reference checks below).
     sub = messages.TurnerCFluor(concentration=concentration)
     if instance is not None:
         sub.instance = instance  # type: ignore[assignment]
@@ -370,7 +370,20 @@ def test_c_fluor_fast_path_agrees_with_the_full_checks(
         body += b"\x22" + _varint(len(name)) + name
     body += extra
     payload = (b"\x08\x05" if time else b"") + b"\x82\x01" + _varint(len(body)) + body
-    assert wire.decode_sensor_data(payload) == wire._parse(SensorData, payload)
+    result = wire.decode_sensor_data(payload)
+    reference = SensorData()
+    try:
+        reference.ParseFromString(payload)
+    except DecodeError:
+        assert isinstance(result, MessageError)
+        return
+    if reference.IsInitialized() and _all_text(reference):
+        assert result == reference
+    else:
+        assert isinstance(result, MessageError)
+        assert result.kind is (
+            MessageErrorKind.DECODE if time else MessageErrorKind.MISSING_REQUIRED
+        )
 
 
 @given(st.binary(max_size=300))
@@ -491,7 +504,7 @@ def test_decode_request_checks_required_fields() -> None:
     assert result.kind is MessageErrorKind.MISSING_REQUIRED
 
 
-# --------------------------------------------------------------------------- fast path
+# ------------------------------------------------------------- the checks beyond the parser
 
 
 def _all_text(msg: Message) -> bool:
@@ -531,8 +544,8 @@ _pieces = st.one_of(
 
 @given(st.lists(_pieces, max_size=4))
 def test_decode_sensor_data_agrees_with_the_full_checks(pieces: list[bytes]) -> None:
-    # decode_sensor_data settles the common case with a per-class plan instead
-    # of IsInitialized and a walk of every string: it must agree with them.
+    # decode_sensor_data must agree with a reference written independently:
+    # IsInitialized and a walk of every string.
     payload = b"".join(pieces)
     reference = SensorData()
     try:
@@ -563,3 +576,53 @@ def test_decode_request_agrees_with_the_full_checks(pieces: list[bytes]) -> None
     valid = reference.IsInitialized() and _all_text(reference)
     result = wire.decode_request(payload)
     assert (result == reference) if valid else isinstance(result, MessageError)
+
+
+# --------------------------------------------------------------------------- what errors say
+
+
+def test_every_missing_field_is_named() -> None:
+    msg = SensorData()
+    msg.metadata.payload_board_version = 5
+    result = wire.decode_sensor_data(msg.SerializePartialToString())
+    assert isinstance(result, MessageError)
+    assert result.detail == "time, metadata.sensor"
+
+
+def test_a_decode_error_says_what_the_parser_said() -> None:
+    result = wire.decode_sensor_data(b"\x08")
+    assert isinstance(result, MessageError)
+    assert result.detail == (
+        "Error parsing message with type 'jaiabot.sensor.protobuf.SensorData': "
+        "Wire format was corrupt"
+    )
+
+
+def test_an_unknown_sensor_is_named_with_its_value() -> None:
+    result = wire.decode_sensor_data(bytes.fromhex("08 05 5a 06 08 63 1a 00 30 05"))
+    assert isinstance(result, MessageError)
+    assert result.detail == "metadata.sensor = 99 is not a known Sensor"
+
+
+def test_a_known_sensor_after_an_unknown_one_is_not_unknown() -> None:
+    # metadata {sensor: 99, sensor: 2 (known, the last wins)} and no time: the
+    # sensor is known; what is wrong is the missing time.
+    sub = bytes.fromhex("08 63 08 02 1a 00 30 05")
+    result = wire.decode_sensor_data(b"\x5a" + bytes([len(sub)]) + sub)
+    assert isinstance(result, MessageError)
+    assert (result.kind, result.detail) == (MessageErrorKind.MISSING_REQUIRED, "time")
+
+
+def test_another_unknown_field_is_not_the_sensor() -> None:
+    # metadata without sensor but with an unknown varint field 15 = 7.
+    sub = bytes.fromhex("78 07 1a 00 30 05")
+    result = wire.decode_sensor_data(b"\x08\x05\x5a" + bytes([len(sub)]) + sub)
+    assert isinstance(result, MessageError)
+    assert (result.kind, result.value) == (MessageErrorKind.MISSING_REQUIRED, None)
+
+
+def test_encode_errors_name_the_missing_field() -> None:
+    with pytest.raises(EncodeError, match="missing required fields: time"):
+        wire.encode_sensor_data(SensorData())
+    with pytest.raises(EncodeError, match="missing required fields: time"):
+        wire.encode_request(SensorRequest(request_metadata=True))

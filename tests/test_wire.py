@@ -501,3 +501,115 @@ def test_a_frame_glued_to_the_end_of_a_flood_is_recovered() -> None:
         assert [e.kind for e in errors] == [FrameErrorKind.OVERSIZE]
         assert errors[0].dropped == 100_000  # the flood exactly, not the frame
         assert decoder.stats().bytes_dropped == 100_000
+
+
+# ------------------------------------------------------------- edges (mutation testing)
+
+
+def _bad_crc(payload: bytes) -> bytes:
+    """The frame of ``payload`` with its CRC's last byte flipped, without delimiter."""
+    body = payload + ((crc32(payload) ^ 0x01).to_bytes(4, "big"))
+    encoded: bytes = cobs.encode(body)
+    return encoded
+
+
+def test_recovered_frames_are_counted() -> None:
+    decoder = FrameDecoder(max_frame_size=64)
+    out = decoder.feed(b"junk" + encode_frame(b"one"))  # behind garbage, in its window
+    assert out == [FrameError(FrameErrorKind.GARBAGE_PREFIX, 4, b"junk"), Frame(b"one", True)]
+    assert decoder.stats().recovered == 1
+    out = decoder.feed(b"\x41" * 100 + encode_frame(b"two"))  # at the end of an oversize run
+    assert out[-1] == Frame(b"two", recovered=True)
+    assert decoder.feed(encode_frame(b"three")) == [Frame(b"three")]  # not recovered
+    stats = decoder.stats()
+    assert (stats.frames, stats.recovered) == (3, 2)
+
+
+def test_a_bad_frame_of_exactly_max_frame_size_is_not_oversize() -> None:
+    payload = bytes(range(1, 58))  # zero-free: COBS adds one byte, 57 + 4 + 1 = 62
+    bad = _bad_crc(payload)
+    assert len(bad) == 62
+    decoder = FrameDecoder(max_frame_size=62, resync_window=0)
+    assert decoder.feed(bad + b"\x00") == [
+        FrameError(FrameErrorKind.CRC_MISMATCH, 63, bad[:32]),
+    ]
+    assert decoder.feed(encode_frame(payload)) == [Frame(payload)]  # a good one is taken
+    # One byte more is oversize, whether it comes in one read or byte by byte.
+    decoder = FrameDecoder(max_frame_size=61, resync_window=0)
+    assert decoder.feed(bad + b"\x00") == [FrameError(FrameErrorKind.OVERSIZE, 63)]
+    decoder = FrameDecoder(max_frame_size=61, resync_window=0)
+    out = [item for byte in bad + b"\x00" for item in decoder.feed(bytes([byte]))]
+    assert out == [FrameError(FrameErrorKind.OVERSIZE, 63)]
+
+
+def test_a_partial_frame_of_exactly_max_frame_size_stays_buffered() -> None:
+    frame = encode_frame(bytes(range(1, 58)))
+    decoder = FrameDecoder(max_frame_size=62)
+    decoder.feed(frame[:30])
+    decoder.feed(frame[30:-1])
+    assert (decoder.stats().buffered, decoder.stats().discarding) == (62, False)
+    assert decoder.feed(b"\x00") == [Frame(bytes(range(1, 58)))]
+
+
+def test_the_shortest_frame_at_the_end_of_an_oversize_run_is_recovered() -> None:
+    frame = encode_frame(b"\x07")  # 6 bytes and the delimiter: the shortest valid frame
+    assert len(frame) == 7
+    for chunk in (1, 1000):
+        decoder = FrameDecoder(max_frame_size=32)
+        stream = b"\x41" * 50 + frame
+        out = [i for n in range(0, len(stream), chunk) for i in decoder.feed(stream[n : n + chunk])]
+        assert out == [FrameError(FrameErrorKind.OVERSIZE, 50), Frame(b"\x07", recovered=True)]
+
+
+def test_one_garbage_byte_before_a_frame() -> None:
+    decoder = FrameDecoder()
+    assert decoder.feed(b"\x41" + encode_frame(b"ab")) == [
+        FrameError(FrameErrorKind.GARBAGE_PREFIX, 1, b"\x41"),
+        Frame(b"ab", recovered=True),
+    ]
+
+
+def test_recovery_looks_only_inside_the_resync_window() -> None:
+    frame = encode_frame(b"0123456789")
+    assert len(frame) == 16  # 15 bytes and the delimiter
+    stream = b"junk" + frame
+    assert FrameDecoder(resync_window=15).feed(stream)[-1] == Frame(b"0123456789", True)
+    (err,) = FrameDecoder(resync_window=14).feed(stream)
+    assert isinstance(err, FrameError)
+    assert err.kind is not FrameErrorKind.GARBAGE_PREFIX
+    assert err.dropped == len(stream)
+    # At the end of an oversize run too.
+    flood = b"\x41" * 100 + frame
+    assert FrameDecoder(max_frame_size=50, resync_window=15).feed(flood)[-1] == Frame(
+        b"0123456789", True
+    )
+    assert FrameDecoder(max_frame_size=50, resync_window=14).feed(flood) == [
+        FrameError(FrameErrorKind.OVERSIZE, len(flood))
+    ]
+
+
+def test_resync_window_is_capped_at_max_frame_size() -> None:
+    # A window larger than the largest frame cannot look further back than it.
+    flood = b"\x41" * 100 + encode_frame(b"0123456789")
+    out = FrameDecoder(max_frame_size=14, resync_window=500).feed(flood)
+    assert out == [FrameError(FrameErrorKind.OVERSIZE, len(flood))]
+
+
+def test_smallest_max_frame_size_takes_the_shortest_frame() -> None:
+    decoder = FrameDecoder(max_frame_size=6)
+    assert decoder.max_frame_size == 6
+    assert decoder.feed(encode_frame(b"\x07")) == [Frame(b"\x07")]
+    with pytest.raises(ValueError, match=">= 6"):
+        FrameDecoder(max_frame_size=5)
+    with pytest.raises(ValueError, match="resync_window"):
+        FrameDecoder(resync_window=-1)
+    (err,) = FrameDecoder(resync_window=0).feed(b"x" + encode_frame(b"ab"))  # recovery off
+    assert isinstance(err, FrameError)
+
+
+def test_reset_while_not_discarding_counts_only_the_buffer() -> None:
+    decoder = FrameDecoder()
+    decoder.feed(b"abc")
+    decoder.reset()
+    decoder.reset()  # nothing buffered, not discarding: nothing more dropped
+    assert decoder.stats().bytes_dropped == 3

@@ -19,9 +19,8 @@ from __future__ import annotations
 import enum
 import struct
 import zlib
-from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, TypeVar
+from typing import TypeVar
 
 from cobs import cobs
 from google.protobuf.descriptor import FieldDescriptor
@@ -244,9 +243,7 @@ class FrameDecoder:
 
     def reset(self) -> None:
         """Forget a partial frame (e.g. after the port was reopened). Counters stay."""
-        if self._discarded > 0:
-            self._bytes_dropped += self._discarded
-        self._bytes_dropped += len(self._buf)
+        self._bytes_dropped += max(self._discarded, 0) + len(self._buf)
         self._buf.clear()
         self._tail.clear()
         self._discarded = -1
@@ -263,7 +260,7 @@ class FrameDecoder:
         tail = parts.pop()
         for part in parts:
             if self._discarded >= 0:
-                self._tail += part
+                self._keep_tail(part)
                 self._end_oversize(self._discarded + len(part), out)
                 self._discarded = -1
                 continue
@@ -273,7 +270,7 @@ class FrameDecoder:
                 body = bytes(self._buf)
                 self._buf.clear()
             if len(body) > self._max:
-                self._tail[:] = body[-self._resync :] if self._resync else b""
+                self._keep_tail(body)
                 self._end_oversize(len(body), out)
             else:
                 self._frame(body, out)
@@ -296,12 +293,10 @@ class FrameDecoder:
         return out
 
     def _keep_tail(self, data: bytes) -> None:
-        if not self._resync:
-            return
-        self._tail += data[-self._resync :]
-        excess = len(self._tail) - self._resync
-        if excess > 0:
-            del self._tail[:excess]
+        # The last resync_window bytes of the run, nothing with recovery off.
+        if self._resync:
+            self._tail += data[-self._resync :]
+            del self._tail[: -self._resync]
 
     def _end_oversize(self, total: int, out: list[Frame | FrameError]) -> None:
         """An oversize frame of ``total`` bytes ended; ``_tail`` holds its last bytes.
@@ -309,10 +304,10 @@ class FrameDecoder:
         The longest valid frame ending the run is delivered (recovered), the
         rest reported as one OVERSIZE error.
         """
-        tail = bytes(self._tail[-self._resync :]) if self._resync else b""
+        tail = bytes(self._tail)
         self._tail.clear()
         n = len(tail)
-        for start in range(n - _MIN_FRAME + 1):
+        for start in range(n):
             payload = _check(tail[start:])
             if isinstance(payload, bytes):
                 self._oversize(total - (n - start), out)
@@ -340,7 +335,7 @@ class FrameDecoder:
         # Shortest suffixes last: prefer the longest valid frame, so that a
         # valid frame is never cut down to a valid-looking tail of itself.
         n = len(body)
-        for start in range(max(1, n - self._resync), n - _MIN_FRAME + 1):
+        for start in range(max(1, n - self._resync), n):
             payload = _check(body[start:])
             if isinstance(payload, bytes):
                 self._error(FrameErrorKind.GARBAGE_PREFIX, start, body[: min(start, _SAMPLE)], out)
@@ -447,60 +442,18 @@ def _parse(cls: type[_M], payload: bytes) -> _M | MessageError:
     return msg
 
 
-class _FieldDescriptor(Protocol):
-    # The part of a field descriptor read here, common to the pure-Python and upb ones.
-    @property
-    def name(self) -> str: ...
-    @property
-    def type(self) -> int: ...
-    @property
-    def is_repeated(self) -> bool: ...
-    @property
-    def message_type(self) -> _MessageDescriptor | None: ...
-
-
-class _MessageDescriptor(Protocol):
-    @property
-    def full_name(self) -> str: ...
-    @property
-    def fields(self) -> Sequence[_FieldDescriptor]: ...
-
-
-_TEXT_FIELDS: dict[str, tuple[_FieldDescriptor, ...]] = {}
-
-
-def _text_fields(desc: _MessageDescriptor) -> tuple[_FieldDescriptor, ...]:
-    """The fields of a message type that are strings or can hold one."""
-    found = _TEXT_FIELDS.get(desc.full_name)
-    if found is None:
-        _TEXT_FIELDS[desc.full_name] = ()  # a recursive type ends here
-        found = tuple(
-            f
-            for f in desc.fields
-            if f.type == FieldDescriptor.TYPE_STRING
-            or (f.message_type is not None and _text_fields(f.message_type))
-        )
-        _TEXT_FIELDS[desc.full_name] = found
-    return found
-
-
 def _non_utf8_field(msg: Message) -> str | None:
-    """The name of the first string field (at any depth) not holding text, or None."""
-    for field in _text_fields(msg.DESCRIPTOR):
-        if field.is_repeated:
-            values = list(getattr(msg, field.name))
-        elif field.message_type is not None and not msg.HasField(field.name):
-            continue
-        else:
-            values = [getattr(msg, field.name)]
-        for value in values:
-            if field.message_type is None:
-                if not isinstance(value, str):
-                    return field.name
-                continue
-            inner = _non_utf8_field(value)
-            if inner is not None:
-                return f"{field.name}.{inner}"
+    """The name of the first set string field (at any depth) not holding text, or None."""
+    for field, value in msg.ListFields():
+        values = value if field.is_repeated else (value,)
+        if field.type == FieldDescriptor.TYPE_STRING:
+            if not all(isinstance(v, str) for v in values):
+                return str(field.name)
+        elif field.message_type is not None:
+            for sub in values:
+                inner = _non_utf8_field(sub)
+                if inner is not None:
+                    return f"{field.name}.{inner}"
     return None
 
 
