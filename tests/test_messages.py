@@ -336,17 +336,17 @@ def test_unknown_oneof_member_is_passed_on_with_no_data() -> None:
 
 
 @pytest.mark.parametrize(
-    "payload",
+    ("payload", "field"),
     [
-        bytes.fromhex("08 05 82 01 03 22 01 ff"),  # c_fluor.analyte_name
-        bytes.fromhex("08 05 5a 0a 08 03 2a 06 0a 01 41 12 01 c3"),  # metadata value
+        (bytes.fromhex("08 05 82 01 03 22 01 ff"), "c_fluor.analyte_name"),
+        (bytes.fromhex("08 05 5a 0a 08 03 2a 06 0a 01 41 12 01 c3"), "metadata.metadata.value"),
     ],
 )
-def test_non_utf8_string_is_decode(payload: bytes) -> None:
+def test_non_utf8_string_is_decode(payload: bytes, field: str) -> None:
     result = wire.decode_sensor_data(payload)
     assert isinstance(result, MessageError)
     assert result.kind is MessageErrorKind.DECODE
-    assert "UTF-8" in result.detail
+    assert result.detail == f"{field} is not valid UTF-8"
 
 
 @given(

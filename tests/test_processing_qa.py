@@ -155,10 +155,30 @@ def test_the_defaults_flag_a_spike() -> None:
 
 
 def test_bad_parameters_raise() -> None:
-    with pytest.raises(ValueError, match="window"):
+    with pytest.raises(ValueError, match=r"^window must be >= 1, got 0$"):
         Hampel(window=0)
-    with pytest.raises(ValueError, match="threshold"):
+    with pytest.raises(ValueError, match=r"^window must be >= 1, got True$"):
+        Hampel(window=True)
+    with pytest.raises(ValueError, match=r"^threshold must be > 0, got 0.0$"):
         Hampel(threshold=0.0)
+    with pytest.raises(ValueError, match="threshold"):
+        Hampel(threshold=math.nan)
+
+
+def test_the_smallest_parameters_are_taken() -> None:
+    h = Hampel(window=1, threshold=1e-9)
+    assert (h.window, h.threshold) == (1, 1e-9)
+    assert not h.update(5.0)  # one sample: the MAD is 0, nothing is flagged
+    assert h.warmed_up
+    h = Hampel(window=2, threshold=0.5)
+    h.update(0.0)
+    assert h.update(10.0)  # [0, 10]: median 5, MAD 5; 5 > 0.5 * 1.4826 * 5
+
+
+def test_parameters_are_kept() -> None:
+    h = Hampel(window=9, threshold=2.5)
+    assert (h.window, h.threshold) == (9, 2.5)
+    assert (Hampel().window, Hampel().threshold) == (DEFAULT_WINDOW, DEFAULT_THRESHOLD)
 
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)

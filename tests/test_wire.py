@@ -613,3 +613,19 @@ def test_reset_while_not_discarding_counts_only_the_buffer() -> None:
     decoder.reset()
     decoder.reset()  # nothing buffered, not discarding: nothing more dropped
     assert decoder.stats().bytes_dropped == 3
+
+
+def test_an_empty_frame_is_one_byte_with_no_sample() -> None:
+    decoder = FrameDecoder()
+    assert decoder.feed(b"\x00\x00") == [FrameError(FrameErrorKind.EMPTY, 1, b"")] * 2
+    assert decoder.stats().bytes_dropped == 2
+
+
+def test_every_recovery_is_counted() -> None:
+    decoder = FrameDecoder()
+    stream = b"".join(b"??" + encode_frame(bytes([65 + i])) for i in range(3))
+    out = decoder.feed(stream + encode_frame(b"plain"))
+    assert frames_of(out) == [b"A", b"B", b"C", b"plain"]
+    stats = decoder.stats()
+    assert (stats.frames, stats.recovered) == (4, 3)
+    assert stats.errors[FrameErrorKind.GARBAGE_PREFIX] == 3

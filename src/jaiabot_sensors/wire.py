@@ -217,8 +217,8 @@ class FrameDecoder:
         self._buf = bytearray()
         #: the last resync_window bytes of an oversize frame being dropped
         self._tail = bytearray()
-        #: bytes of the current (oversize) frame dropped so far; -1 when not discarding
-        self._discarded = -1
+        #: bytes of the current (oversize) frame dropped so far; None when not discarding
+        self._discarded: int | None = None
         self._bytes_in = 0
         self._frames = 0
         self._recovered = 0
@@ -236,17 +236,17 @@ class FrameDecoder:
             frames=self._frames,
             recovered=self._recovered,
             errors=dict(self._errors),
-            bytes_dropped=self._bytes_dropped + max(self._discarded, 0),
+            bytes_dropped=self._bytes_dropped + (self._discarded or 0),
             buffered=len(self._buf),
-            discarding=self._discarded >= 0,
+            discarding=self._discarded is not None,
         )
 
     def reset(self) -> None:
         """Forget a partial frame (e.g. after the port was reopened). Counters stay."""
-        self._bytes_dropped += max(self._discarded, 0) + len(self._buf)
+        self._bytes_dropped += (self._discarded or 0) + len(self._buf)
         self._buf.clear()
         self._tail.clear()
-        self._discarded = -1
+        self._discarded = None
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame | FrameError]:
         """Take the next bytes of the stream; return what they complete, in order."""
@@ -259,10 +259,10 @@ class FrameDecoder:
         parts = data.split(DELIMITER)
         tail = parts.pop()
         for part in parts:
-            if self._discarded >= 0:
+            if self._discarded is not None:
                 self._keep_tail(part)
                 self._end_oversize(self._discarded + len(part), out)
-                self._discarded = -1
+                self._discarded = None
                 continue
             body = part
             if self._buf:
@@ -275,7 +275,7 @@ class FrameDecoder:
             else:
                 self._frame(body, out)
         if tail:
-            if self._discarded >= 0:
+            if self._discarded is not None:
                 self._discarded += len(tail)
                 self._keep_tail(tail)
             elif len(self._buf) + len(tail) > self._max:

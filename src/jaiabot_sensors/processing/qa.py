@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 
 __all__ = ["DEFAULT_THRESHOLD", "DEFAULT_WINDOW", "MAD_SCALE", "Hampel", "check_range", "median"]
 
@@ -42,8 +43,8 @@ DEFAULT_WINDOW = 21
 DEFAULT_THRESHOLD = 4.0
 
 
-def median(values: list[float]) -> float:
-    """The median of a non-empty list (the mean of the middle two for an even length)."""
+def median(values: Iterable[float]) -> float:
+    """The median of non-empty values (the mean of the middle two for an even count)."""
     s = sorted(values)
     mid = len(s) // 2
     return s[mid] if len(s) % 2 else 0.5 * (s[mid - 1] + s[mid])
@@ -87,9 +88,8 @@ class Hampel:
         window.append(x)
         if len(window) < self.window:
             return False
-        values = list(window)
-        med = median(values)
-        mad = median([abs(v - med) for v in values])
+        med = median(window)
+        mad = median([abs(v - med) for v in window])
         # hampel_filter.h: |x - median| > num_mads * (1.4826 * MAD).
         return mad > 0.0 and abs(x - med) > self.threshold * (MAD_SCALE * mad)
 
