@@ -202,6 +202,9 @@ def test_matches_the_definition(values: list[float], window: int, threshold: flo
 
 def test_check_range() -> None:
     assert check_range(1.0, (0.0, 1.0))
+    assert check_range(0.0, (0.0, 1.0))  # inclusive at both ends
+    assert check_range(0.5, (0.0, 1.0))
+    assert not check_range(-0.5, (0.0, 1.0))
     assert not check_range(1.5, (0.0, 1.0))
     assert not check_range(math.nan, (0.0, 1.0))
     assert check_range(1e300, None)
