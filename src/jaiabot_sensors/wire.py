@@ -19,9 +19,8 @@ from __future__ import annotations
 import enum
 import struct
 import zlib
-from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol, TypeVar
+from typing import TypeVar
 
 from cobs import cobs
 from google.protobuf.descriptor import FieldDescriptor
@@ -218,8 +217,8 @@ class FrameDecoder:
         self._buf = bytearray()
         #: the last resync_window bytes of an oversize frame being dropped
         self._tail = bytearray()
-        #: bytes of the current (oversize) frame dropped so far; -1 when not discarding
-        self._discarded = -1
+        #: bytes of the current (oversize) frame dropped so far; None when not discarding
+        self._discarded: int | None = None
         self._bytes_in = 0
         self._frames = 0
         self._recovered = 0
@@ -237,19 +236,17 @@ class FrameDecoder:
             frames=self._frames,
             recovered=self._recovered,
             errors=dict(self._errors),
-            bytes_dropped=self._bytes_dropped + max(self._discarded, 0),
+            bytes_dropped=self._bytes_dropped + (self._discarded or 0),
             buffered=len(self._buf),
-            discarding=self._discarded >= 0,
+            discarding=self._discarded is not None,
         )
 
     def reset(self) -> None:
         """Forget a partial frame (e.g. after the port was reopened). Counters stay."""
-        if self._discarded > 0:
-            self._bytes_dropped += self._discarded
-        self._bytes_dropped += len(self._buf)
+        self._bytes_dropped += (self._discarded or 0) + len(self._buf)
         self._buf.clear()
         self._tail.clear()
-        self._discarded = -1
+        self._discarded = None
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame | FrameError]:
         """Take the next bytes of the stream; return what they complete, in order."""
@@ -261,49 +258,24 @@ class FrameDecoder:
         self._bytes_in += len(data)
         parts = data.split(DELIMITER)
         tail = parts.pop()
-        if parts:
-            start = 0
-            if self._discarded >= 0:
-                self._tail += parts[0]
-                self._end_oversize(self._discarded + len(parts[0]), out)
-                self._discarded = -1
-                start = 1
-            elif self._buf:
-                self._buf += parts[0]
-                parts[0] = bytes(self._buf)
+        for part in parts:
+            if self._discarded is not None:
+                self._keep_tail(part)
+                self._end_oversize(self._discarded + len(part), out)
+                self._discarded = None
+                continue
+            body = part
+            if self._buf:
+                self._buf += part
+                body = bytes(self._buf)
                 self._buf.clear()
-            max_size = self._max
-            append = out.append
-            decode, crc, be32, shortest = _cobs_decode, _crc32, _be32, _MIN_FRAME
-            new, set_payload, set_recovered = _frame_new, _set_payload, _set_recovered
-            good = 0
-            # The common case inline (a valid frame): this loop is the hot path
-            # of the whole host (bench/wire.py); anything else goes to _frame.
-            for i in range(start, len(parts)):
-                part = parts[i]
-                if shortest <= len(part) <= max_size:
-                    try:
-                        decoded = decode(part)
-                    except cobs.DecodeError:
-                        pass
-                    else:
-                        end = len(decoded) - CRC_SIZE
-                        payload = decoded[:end]
-                        if end > 0 and crc(payload) == be32(decoded, end)[0]:
-                            good += 1
-                            frame: Frame = new(Frame)  # Frame(payload), see _frame_new
-                            set_payload(frame, payload)
-                            set_recovered(frame, False)
-                            append(frame)
-                            continue
-                if len(part) > max_size:
-                    self._tail[:] = part[-self._resync :] if self._resync else b""
-                    self._end_oversize(len(part), out)
-                else:
-                    self._frame(part, out)
-            self._frames += good
+            if len(body) > self._max:
+                self._keep_tail(body)
+                self._end_oversize(len(body), out)
+            else:
+                self._frame(body, out)
         if tail:
-            if self._discarded >= 0:
+            if self._discarded is not None:
                 self._discarded += len(tail)
                 self._keep_tail(tail)
             elif len(self._buf) + len(tail) > self._max:
@@ -321,12 +293,10 @@ class FrameDecoder:
         return out
 
     def _keep_tail(self, data: bytes) -> None:
-        if not self._resync:
-            return
-        self._tail += data[-self._resync :]
-        excess = len(self._tail) - self._resync
-        if excess > 0:
-            del self._tail[:excess]
+        # The last resync_window bytes of the run, nothing with recovery off.
+        if self._resync:
+            self._tail += data[-self._resync :]
+            del self._tail[: -self._resync]
 
     def _end_oversize(self, total: int, out: list[Frame | FrameError]) -> None:
         """An oversize frame of ``total`` bytes ended; ``_tail`` holds its last bytes.
@@ -334,10 +304,10 @@ class FrameDecoder:
         The longest valid frame ending the run is delivered (recovered), the
         rest reported as one OVERSIZE error.
         """
-        tail = bytes(self._tail[-self._resync :]) if self._resync else b""
+        tail = bytes(self._tail)
         self._tail.clear()
         n = len(tail)
-        for start in range(n - _MIN_FRAME + 1):
+        for start in range(n):
             payload = _check(tail[start:])
             if isinstance(payload, bytes):
                 self._oversize(total - (n - start), out)
@@ -365,7 +335,7 @@ class FrameDecoder:
         # Shortest suffixes last: prefer the longest valid frame, so that a
         # valid frame is never cut down to a valid-looking tail of itself.
         n = len(body)
-        for start in range(max(1, n - self._resync), n - _MIN_FRAME + 1):
+        for start in range(max(1, n - self._resync), n):
             payload = _check(body[start:])
             if isinstance(payload, bytes):
                 self._error(FrameErrorKind.GARBAGE_PREFIX, start, body[: min(start, _SAMPLE)], out)
@@ -391,20 +361,8 @@ _crc32 = zlib.crc32
 _be32 = struct.Struct(">I").unpack_from
 
 
-# A frozen dataclass's __init__ goes through object.__setattr__ twice; on the
-# hot path that was a third of FrameDecoder.feed's time per frame, so feed
-# builds valid frames by setting the two slots directly: the same object as
-# Frame(payload) (test_wire checks equality everywhere).
-_frame_new = object.__new__
-_set_payload = vars(Frame)["payload"].__set__
-_set_recovered = vars(Frame)["recovered"].__set__
-
-
 def _check(body: bytes) -> bytes | FrameErrorKind:
-    """COBS-decode and CRC-check one frame body: the payload, or why not.
-
-    FrameDecoder.feed inlines the valid-frame path of this: change both.
-    """
+    """COBS-decode and CRC-check one frame body: the payload, or why not."""
     try:
         decoded: bytes = _cobs_decode(body)
     except cobs.DecodeError:
@@ -463,23 +421,15 @@ def _decode_detail(exc: Exception) -> str:
 
 
 def _parse(cls: type[_M], payload: bytes) -> _M | MessageError:
+    # Two checks the parser does not do for us: required fields (proto2
+    # parsers accept a message without them, §6.2 #3) and UTF-8 in string
+    # fields (upb hands non-UTF-8 back as ``bytes`` where the stubs promise
+    # ``str``; neither end's nanopb checks either).
     msg = cls()
     try:
         msg.ParseFromString(payload)
     except (_PbDecodeError, UnicodeDecodeError) as exc:
         return MessageError(MessageErrorKind.DECODE, _decode_detail(exc), payload)
-    # The common case settled by the class's plan (see _Plan): for an oem_ec
-    # SensorData one HasField and one WhichOneof; anything else is looked at
-    # in full below.
-    plan = _PLANS.get(cls) or _plan(cls)
-    for name in plan.required:
-        if not msg.HasField(name):
-            break
-    else:
-        if not plan.look_always and (
-            plan.oneof is None or msg.WhichOneof(plan.oneof) not in plan.look_members
-        ):
-            return msg
     if not msg.IsInitialized():
         return MessageError(
             MessageErrorKind.MISSING_REQUIRED,
@@ -492,173 +442,19 @@ def _parse(cls: type[_M], payload: bytes) -> _M | MessageError:
     return msg
 
 
-class _FieldDescriptor(Protocol):
-    # The part of a field descriptor read here, common to the pure-Python and upb ones.
-    @property
-    def name(self) -> str: ...
-    @property
-    def type(self) -> int: ...
-    @property
-    def is_repeated(self) -> bool: ...
-    @property
-    def is_required(self) -> bool: ...
-    @property
-    def message_type(self) -> _MessageDescriptor | None: ...
-    @property
-    def containing_oneof(self) -> _OneofDescriptor | None: ...
-
-
-class _OneofDescriptor(Protocol):
-    @property
-    def name(self) -> str: ...
-
-
-class _MessageDescriptor(Protocol):
-    @property
-    def full_name(self) -> str: ...
-    @property
-    def fields(self) -> Sequence[_FieldDescriptor]: ...
-
-
-# Two checks the parser does not do for us, on every frame: required fields
-# (proto2 parsers accept a message without them, §6.2 #3) and UTF-8 in string
-# fields (upb hands non-UTF-8 back as ``bytes`` where the stubs promise
-# ``str``; neither end's nanopb checks either). IsInitialized plus a walk of
-# every string would cost more than the protobuf parse itself, so each message
-# class gets a plan, made once from its descriptor, that settles the common
-# case with a few calls (in _parse) and sends the rest to the full checks.
-
-_NEEDS_LOOK: dict[str, bool] = {}
-
-
-def _needs_look(desc: _MessageDescriptor) -> bool:
-    """Whether a message of this type can hold a required field or a string."""
-    found = _NEEDS_LOOK.get(desc.full_name)
-    if found is None:
-        _NEEDS_LOOK[desc.full_name] = False  # a recursive type ends here
-        found = any(
-            f.is_required
-            or f.type == FieldDescriptor.TYPE_STRING
-            or (f.message_type is not None and _needs_look(f.message_type))
-            for f in desc.fields
-        )
-        _NEEDS_LOOK[desc.full_name] = found
-    return found
-
-
-class _Plan(NamedTuple):
-    #: required fields of this message itself: one HasField each.
-    required: tuple[str, ...]
-    #: a oneof all of whose members that need a look belong to, or None.
-    oneof: str | None
-    #: the members of ``oneof`` that need a look (the full checks).
-    look_members: frozenset[str]
-    #: anything else needs a look: strings here, or sub-messages outside ``oneof``.
-    look_always: bool
-
-
-_PLANS: dict[type[Message], _Plan] = {}
-
-
-def _plan(cls: type[Message]) -> _Plan:
-    plan = _PLANS.get(cls)
-    if plan is None:
-        fields = cls.DESCRIPTOR.fields
-        look = [
-            f
-            for f in fields
-            if f.type == FieldDescriptor.TYPE_STRING
-            or (f.message_type is not None and _needs_look(f.message_type))
-        ]
-        oneofs = {f.containing_oneof.name if f.containing_oneof else None for f in look}
-        oneof = oneofs.pop() if len(oneofs) == 1 else None
-        plan = _Plan(
-            required=tuple(f.name for f in fields if f.is_required),
-            oneof=oneof,
-            look_members=frozenset(f.name for f in look) if oneof else frozenset(),
-            look_always=bool(look) and oneof is None,
-        )
-        _PLANS[cls] = plan
-    return plan
-
-
-_TEXT_FIELDS: dict[str, tuple[_FieldDescriptor, ...]] = {}
-
-
-def _text_fields(desc: _MessageDescriptor) -> tuple[_FieldDescriptor, ...]:
-    """The fields of a message type that are strings or can hold one."""
-    found = _TEXT_FIELDS.get(desc.full_name)
-    if found is None:
-        _TEXT_FIELDS[desc.full_name] = ()  # a recursive type ends here
-        found = tuple(
-            f
-            for f in desc.fields
-            if f.type == FieldDescriptor.TYPE_STRING
-            or (f.message_type is not None and _text_fields(f.message_type))
-        )
-        _TEXT_FIELDS[desc.full_name] = found
-    return found
-
-
 def _non_utf8_field(msg: Message) -> str | None:
-    """The name of the first string field (at any depth) not holding text, or None."""
-    for field in _text_fields(msg.DESCRIPTOR):
-        if field.is_repeated:
-            values = list(getattr(msg, field.name))
-        elif field.message_type is not None and not msg.HasField(field.name):
-            continue
-        else:
-            values = [getattr(msg, field.name)]
-        for value in values:
-            if field.message_type is None:
-                if not isinstance(value, str):
-                    return field.name
-                continue
-            inner = _non_utf8_field(value)
-            if inner is not None:
-                return f"{field.name}.{inner}"
+    """The name of the first set string field (at any depth) not holding text, or None."""
+    for field, value in msg.ListFields():
+        values = value if field.is_repeated else (value,)
+        if field.type == FieldDescriptor.TYPE_STRING:
+            if not all(isinstance(v, str) for v in values):
+                return str(field.name)
+        elif field.message_type is not None:
+            for sub in values:
+                inner = _non_utf8_field(sub)
+                if inner is not None:
+                    return f"{field.name}.{inner}"
     return None
-
-
-_SENSOR_DATA_PLAN = _plan(SensorData)
-if (_SENSOR_DATA_PLAN.required, _SENSOR_DATA_PLAN.oneof, _SENSOR_DATA_PLAN.look_always) != (
-    ("time",),
-    "data",
-    False,
-):  # pragma: no cover - only a schema change gets here
-    raise RuntimeError(f"update decode_sensor_data's fast path for {_SENSOR_DATA_PLAN}")
-
-
-def _plain_strings(desc: _MessageDescriptor) -> tuple[str, ...] | None:
-    """The string fields of a message type whose only possible problem is their text.
-
-    None if the type has a required field, a repeated string, or a
-    sub-message that needs a look: then only the full checks will do.
-    """
-    names: list[str] = []
-    for f in desc.fields:
-        if f.is_required or (f.message_type is not None and _needs_look(f.message_type)):
-            return None
-        if f.type == FieldDescriptor.TYPE_STRING:
-            if f.is_repeated:
-                return None
-            names.append(f.name)
-    return tuple(names)
-
-
-# For a oneof member of SensorData that needs a look only for its strings
-# (C-FLUOR and its analyte_name, which the board never sets, §1.5): the
-# string fields to test. With none of them set the full checks cannot fail
-# (``time`` is checked, the member has nothing required, no other field needs
-# a look), so the frame is not parsed a second time; two frames in eight of a
-# P3 board's stream are C-FLUOR.
-_PLAIN_STRINGS: dict[str, tuple[str, ...]] = {
-    f.name: names
-    for f in SensorData.DESCRIPTOR.fields
-    if f.name in _SENSOR_DATA_PLAN.look_members
-    and f.message_type is not None
-    and (names := _plain_strings(f.message_type)) is not None
-}
 
 
 def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
@@ -669,26 +465,7 @@ def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
     announcement of a sensor type this schema does not know is reported as
     ``UNKNOWN_SENSOR`` with the value, so the caller can say what it ignored.
     """
-    # The common case first, without _parse's generality: this runs once per
-    # frame. _SENSOR_DATA_PLAN says what needs a closer look.
-    msg = SensorData()
-    try:
-        msg.ParseFromString(payload)
-    except (_PbDecodeError, UnicodeDecodeError) as exc:
-        return MessageError(MessageErrorKind.DECODE, _decode_detail(exc), payload)
-    if msg.HasField("time"):
-        field = msg.WhichOneof("data")
-        if field not in _SENSOR_DATA_PLAN.look_members:
-            return msg
-        strings = _PLAIN_STRINGS.get(field)
-        if strings is not None:
-            sub = getattr(msg, field)
-            for name in strings:
-                if sub.HasField(name):
-                    break
-            else:
-                return msg
-    result = _parse(SensorData, payload)  # parses again: only announcements and errors
+    result = _parse(SensorData, payload)
     if isinstance(result, MessageError) and result.kind is MessageErrorKind.MISSING_REQUIRED:
         unknown = _unknown_metadata_sensor(payload)
         if unknown is not None:
