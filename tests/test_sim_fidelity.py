@@ -590,6 +590,22 @@ def test_row_aml_is_always_announced_and_silent_without_a_probe(config: SimConfi
     assert samples_of(run(fitted, 3.0), "aml")  # with a probe it streams
 
 
+@pytest.mark.parametrize("profile", ["p2", "p3"])
+def test_aml_sends_only_the_lines_its_probe_prints(profile: Profile) -> None:
+    """§4.7 "AML": a sample goes out only when a new line came in, so an AML
+    whose probe prints 2 lines/s streams at 2 Hz whatever rate it was asked
+    for: a sensor that really under-delivers (the dry run must fail it)."""
+    aml = SensorKey(AML_SENSOR)
+    slow = configured(SimConfig(profile=profile, aml_line_rate=2.0), [SensorKey(EC), aml])
+    got = rates(slow, 10.0, 40.0)
+    assert got[aml] == pytest.approx(2.0, abs=0.05)
+    assert got[SensorKey(EC)] > 7.0  # the others are not held back
+    gaps = tick_deltas(samples_of(run(slow, 45.0), "aml"))
+    assert all(470 <= d <= 540 for d in gaps), gaps  # a line, then the next pass
+    fast = configured(SimConfig(profile=profile, aml_line_rate=25.0), [SensorKey(EC), aml])
+    assert rates(fast, 10.0, 40.0)[aml] > 7.0  # lines faster than asked: the asked rate rules
+
+
 # --------------------------------------------------------------------------- P3 transmit
 
 

@@ -244,6 +244,10 @@ class SimConfig:
         idle_gap: seconds without a byte that close an RX idle window.
         loop_delay_ms: the main loop's ``HAL_Delay``; None = profile default
             (P2 10, P3 2, §4.3).
+        aml_line_rate: lines per second the AML probe prints (its own output
+            setting). The board sends an AML sample only when a new line came
+            in since the last one (§4.7), so an AML asked for more than its
+            probe prints under-delivers; None = a line for every sample.
     """
 
     profile: Profile = "p3"
@@ -256,6 +260,7 @@ class SimConfig:
     old_decoder: bool | None = None
     idle_gap: float = 0.002
     loop_delay_ms: int | None = None
+    aml_line_rate: float | None = None
 
     def __post_init__(self) -> None:
         if self.profile not in _PROFILES:
@@ -278,6 +283,10 @@ class SimConfig:
             raise ValueError("idle_gap must be positive")
         if self.loop_delay_ms is not None and self.loop_delay_ms < 0:
             raise ValueError("loop_delay_ms must be >= 0")
+        if self.aml_line_rate is not None and not (
+            math.isfinite(self.aml_line_rate) and self.aml_line_rate > 0
+        ):
+            raise ValueError("aml_line_rate must be a positive number of lines per second")
 
     @property
     def fitted(self) -> tuple[SensorKey, ...]:
@@ -791,6 +800,16 @@ class SimulatedBoard:
             and (self._sends(key))
         )
 
+    def _due_ms(self, key: SensorKey) -> int:
+        """The ms since boot from which a streaming ``key`` sends its next sample."""
+        due = self._last_ms[key] + self._periods[key]
+        rate = self._cfg.aml_line_rate
+        if key.sensor == _AML and rate is not None:
+            # Only a line that came in after the last sample gives a new one (§4.7).
+            next_line = math.floor(self._last_ms[key] * rate / _MS) + 1
+            due = max(due, math.ceil(next_line * _MS / rate))
+        return due
+
     def _next_work_us(self) -> int:
         """The first main-loop pass that has something to do."""
         due = _INF
@@ -798,7 +817,7 @@ class SimulatedBoard:
             due = self._boot_us + (self._last_request_ms + _REQUEST_INTERVAL_MS) * _MS
         for key in self._keys:
             if self._streams(key):
-                due = min(due, self._boot_us + (self._last_ms[key] + self._periods[key]) * _MS)
+                due = min(due, self._boot_us + self._due_ms(key) * _MS)
         if due >= _INF:
             return _INF
         if due <= self._pass_us:
@@ -947,7 +966,7 @@ class SimulatedBoard:
                 if self._bootloader:
                     return
         for key in self._keys:
-            if self._streams(key) and start_ms - self._last_ms[key] >= self._periods[key]:
+            if self._streams(key) and start_ms >= self._due_ms(key):
                 self._last_ms[key] = start_ms
                 t = self._sample(key, t)
         self._pass_us = self._hal_delay(t, self._loop_delay_ms)
