@@ -172,6 +172,21 @@ def _human(item: Any) -> str | None:
 
 
 class _Printer:
+    """Writes items as JSON lines or text; flushes once per batch (:meth:`flush`)."""
+
+    # NaN and infinities are not JSON: they print as null. Almost no object
+    # has one, so the walk through every value (_json_safe) runs only when
+    # the strict encoder refuses. One encoder for every line.
+    _strict = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+    _lenient = json.JSONEncoder(separators=(",", ":"))
+
+    @classmethod
+    def _dumps(cls, data: dict[str, Any]) -> str:
+        try:
+            return cls._strict.encode(data)
+        except ValueError:
+            return cls._lenient.encode(_json_safe(data))
+
     def __init__(
         self,
         as_json: bool,
@@ -186,31 +201,41 @@ class _Printer:
         self.writer = writer
 
     def emit(self, item: Any) -> None:
+        """Write one item; it reaches ``out`` at the next :meth:`flush`."""
         if self.writer is not None and hasattr(item, "csv_row"):
             self.writer.write(item)
         if self.as_json:
             data = _event_json(item)
             if data is None or (not self.readings and data.get("event") == "reading"):
                 return
-            self.out.write(json.dumps(_json_safe(data), separators=(",", ":")) + "\n")
+            self.out.write(self._dumps(data) + "\n")
         else:
             if not self.readings and (isinstance(item, dict) or hasattr(item, "to_json")):
                 return
             line = _human(item)
             if line is not None:
                 self.out.write(line + "\n")
+
+    def flush(self) -> None:
         self.out.flush()
 
     def emit_obj(self, data: dict[str, Any]) -> None:
-        self.out.write(json.dumps(_json_safe(data), separators=(",", ":")) + "\n")
+        self.out.write(self._dumps(data) + "\n")
         self.out.flush()
 
 
 def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
-    with contextlib.suppress(queue.Empty):
-        printer.emit(link.get(timeout=timeout))
-        while True:
-            printer.emit(link.get(timeout=0))
+    """Print what the link has queued (waiting up to ``timeout`` for the first
+    item), one batch per read of the port, one flush per call."""
+    try:
+        with contextlib.suppress(queue.Empty):
+            for item in link.get_batch(timeout=timeout):
+                printer.emit(item)
+            while True:
+                for item in link.get_batch(timeout=0):
+                    printer.emit(item)
+    finally:
+        printer.flush()
 
 
 # --------------------------------------------------------------------------- commands

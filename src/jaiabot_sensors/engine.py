@@ -448,11 +448,15 @@ class Engine:
             self._start_discovery(now)
         return self._run(now)
 
-    def connection_lost(self, now: float) -> list[Event]:
-        """The port closed or vanished. Everything becomes unknown."""
-        self._host_fire("disconnect", now, "port lost")
+    def connection_lost(self, now: float, *, reason: str = "port lost") -> list[Event]:
+        """The port closed or vanished. Everything becomes unknown.
+
+        ``reason`` goes into the state events: ``"port lost"`` for an unplug,
+        e.g. ``"closed by host"`` when the host closed the port itself.
+        """
+        self._host_fire("disconnect", now, reason)
         self._quiet_until = -math.inf
-        self._lose_all(now, "port lost")
+        self._lose_all(now, reason)
         self._clear_schedule()
         self._decoder.reset()
         self._out.clear()

@@ -6,7 +6,29 @@ reads and the monotonic time to the :class:`~jaiabot_sensors.engine.Engine`,
 writes what the engine paces out, and hands events and readings to the
 supervisor through a bounded queue and/or a callback. The supervisor's calls
 (commands, health) take a lock shared with the reader; a command wakes the
-reader with ``cancel_read`` so it goes out without waiting for a timeout.
+reader (``cancel_read``, or the end of its pause) so it goes out at once.
+
+The cost of a link is its wake-ups, not its parsing (bench/cpu_table.py): a
+frame costs a few µs to decode, a wake-up with its reads and hand-offs ten
+times that. So the reader works per read, not per frame: after a read that
+brought data it pauses ``batch_window`` seconds (woken early by a command or
+:meth:`SensorLink.stop`), then takes everything that arrived meanwhile in one
+read, one engine call and one hand-off to the queue, however many frames it
+holds. The price is latency: a reading waits up to ``batch_window`` longer.
+
+The queue is bounded in items. When it is full, readings (samples, processed
+readings) and per-frame noise (rejected frames, requests sent) make room,
+oldest first by default (``queue_policy``); state changes, announcements and
+board resets are kept, so a slow consumer still sees an unplug and the
+reconnect. Only a queue holding nothing but those loses its oldest ones
+(counted in ``LinkHealth.events_dropped``).
+
+Opening the port can fail for good (a typo in the path, a directory, a file
+that is not a tty, no permission, a port held by another program) or for a
+while (the device is being re-plugged, busy, an I/O error): each failure is
+classified as a :class:`PortError`, logged once per cause, kept in
+:class:`LinkHealth`, and retried with backoff, at the longest delay for a
+permanent one (it may still be fixed by hand: a udev rule, a chmod).
 
 On an unplug pyserial raises ``SerialException`` or a bare ``OSError``
 (``in_waiting``, libraries.md §3); both end the connection, the engine is told,
@@ -21,28 +43,44 @@ the run, is kept, and is raised again from :meth:`SensorLink.stop` and
 from __future__ import annotations
 
 import contextlib
+import enum
+import errno
 import queue
+import termios
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import serial
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.engine import Engine, EngineHealth
-from jaiabot_sensors.events import BoardReset, Event, HostState, Sample
+from jaiabot_sensors.events import (
+    BoardReset,
+    Event,
+    HostState,
+    HostStateChanged,
+    Sample,
+    SensorAnnounced,
+    SensorStateChanged,
+    UnknownSensor,
+)
 from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
 
 __all__ = [
     "LinkFailure",
     "LinkHealth",
+    "PortError",
+    "PortErrorKind",
     "Recorder",
     "SampleProcessor",
     "SensorLink",
+    "classify_open_error",
 ]
 
 _log = get_logger("jaiabot_sensors.runtime")
@@ -53,10 +91,139 @@ READ_TIMEOUT = 0.1
 #: The read timeouts the reader picks from (see _read_timeout): a few fixed
 #: values, so that pyserial reconfigures the port (a termios call) rarely.
 _TIMEOUT_STEPS = (READ_TIMEOUT, 0.25, 0.5, 1.0)
+#: Default pause after a read that brought data (see the module docstring):
+#: the resolution the engine's timers have anyway. At the board's ~70
+#: frames/s the reader wakes about 10 times a second instead of 70.
+BATCH_WINDOW = READ_TIMEOUT
+
+#: The reasons the engine's events give for a closed port.
+CLOSED_BY_HOST = "closed by host"
+PORT_LOST = "port lost"
+READER_FAILED = "reader failed"
+
+QueuePolicy = Literal["drop_oldest", "drop_newest"]
 
 
 class LinkFailure(RuntimeError):
     """The reader thread ended on an unexpected exception (its ``__cause__``)."""
+
+
+class PortErrorKind(enum.Enum):
+    """Why the port could not be opened."""
+
+    #: The path does not exist and never did for this link (a typo?).
+    NOT_FOUND = "not_found"
+    #: The path is a directory.
+    IS_DIRECTORY = "is_directory"
+    #: The path is not a terminal (a regular file, /dev/null...).
+    NOT_A_TTY = "not_a_tty"
+    #: No permission to open it (the user is not in the ``dialout`` group?).
+    PERMISSION = "permission"
+    #: Another program holds the port's exclusive lock.
+    LOCKED = "locked"
+    #: The device was there and went away (unplugged): it should come back.
+    VANISHED = "vanished"
+    #: The device is busy (EBUSY) or timed out: try again.
+    BUSY = "busy"
+    #: An I/O error from the driver (EIO): try again.
+    IO = "io"
+    #: A setting pyserial refused (e.g. the baud rate).
+    SETTINGS = "settings"
+    #: Anything else.
+    OTHER = "other"
+
+
+_PERMANENT = frozenset(
+    {
+        PortErrorKind.NOT_FOUND,
+        PortErrorKind.IS_DIRECTORY,
+        PortErrorKind.NOT_A_TTY,
+        PortErrorKind.PERMISSION,
+        PortErrorKind.LOCKED,
+        PortErrorKind.SETTINGS,
+    }
+)
+
+_CAUSES = {
+    PortErrorKind.NOT_FOUND: "the port does not exist (check the path)",
+    PortErrorKind.IS_DIRECTORY: "the port is a directory, not a serial device",
+    PortErrorKind.NOT_A_TTY: "the port is not a serial device (not a tty)",
+    PortErrorKind.PERMISSION: "no permission to open the port (the dialout group?)",
+    PortErrorKind.LOCKED: "the port is held by another program (exclusive lock)",
+    PortErrorKind.VANISHED: "the device went away (unplugged?); waiting for it",
+    PortErrorKind.BUSY: "the device is busy; retrying",
+    PortErrorKind.IO: "I/O error from the device; retrying",
+    PortErrorKind.SETTINGS: "pyserial refused the port settings",
+    PortErrorKind.OTHER: "the port could not be opened",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class PortError:
+    """One failure to open the port, classified.
+
+    Attributes:
+        kind: the cause.
+        errno: the OS error number, when there is one.
+        message: what happened, naming the cause and the port.
+        permanent: True when retrying cannot help until someone fixes
+            something (the link still retries, at its longest backoff).
+    """
+
+    kind: PortErrorKind
+    errno: int | None
+    message: str
+    permanent: bool
+
+
+def _os_errno(exc: BaseException) -> int | None:
+    """The errno of ``exc`` or of the error it was raised from (pyserial
+    wraps termios errors, which carry it in ``args[0]``)."""
+    seen: BaseException | None = exc
+    for _ in range(4):
+        if seen is None:
+            break
+        number = getattr(seen, "errno", None)
+        if isinstance(number, int):
+            return number
+        if isinstance(seen, termios.error) and seen.args and isinstance(seen.args[0], int):
+            return int(seen.args[0])
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+def classify_open_error(exc: BaseException, port: str, *, connected_before: bool) -> PortError:
+    """Classify an exception from opening ``port`` (see :class:`PortErrorKind`).
+
+    ``connected_before``: the link had this port open once; a missing path is
+    then a device that went away (transient), not a typo (permanent).
+    """
+    number = _os_errno(exc)
+    text = str(exc)
+    if isinstance(exc, ValueError):
+        kind = PortErrorKind.SETTINGS
+    elif number in (errno.ENOENT, errno.ENODEV, errno.ENXIO):
+        kind = PortErrorKind.VANISHED if connected_before else PortErrorKind.NOT_FOUND
+    elif number == errno.EISDIR:
+        kind = PortErrorKind.IS_DIRECTORY
+    elif number == errno.ENOTTY or (number is None and "Could not configure port" in text):
+        kind = PortErrorKind.NOT_A_TTY
+    elif number in (errno.EACCES, errno.EPERM):
+        kind = PortErrorKind.PERMISSION
+    elif number in (errno.EAGAIN, errno.EWOULDBLOCK) and "lock" in text.lower():
+        kind = PortErrorKind.LOCKED
+    elif number in (errno.EBUSY, errno.EAGAIN, errno.ETIMEDOUT, errno.EINTR):
+        kind = PortErrorKind.BUSY
+    elif number == errno.EIO:
+        kind = PortErrorKind.IO
+    else:
+        kind = PortErrorKind.OTHER
+    return PortError(
+        kind=kind,
+        errno=number,
+        message=f"{port}: {_CAUSES[kind]} ({text})",
+        permanent=kind in _PERMANENT,
+    )
 
 
 class SampleProcessor(Protocol):
@@ -86,7 +253,12 @@ class LinkHealth:
     reconnects: int
     open_failures: int
     last_open_error: str | None
+    #: The last open failure, classified; None once the port is open.
+    port_error: PortError | None
+    #: Readings and per-frame events the full queue dropped (queue_policy).
     items_dropped: int
+    #: State events dropped: only when the queue held nothing else.
+    events_dropped: int
     callback_errors: int
     processing_errors: int
     queue_size: int
@@ -96,12 +268,98 @@ class LinkHealth:
 
 Item = Any  # an engine Event, or a processed reading
 
+#: Events a full queue keeps: what a supervisor needs to follow the link's
+#: state (an unplug, the reconnect, a reset). Everything else (samples,
+#: readings, rejected frames, requests sent) can be dropped.
+_KEPT = (HostStateChanged, SensorStateChanged, SensorAnnounced, BoardReset, UnknownSensor)
+
+
+class _ItemQueue:
+    """A bounded FIFO of items, filled one batch (one read) at a time.
+
+    Bounded in items. Over the bound, droppable items go first (the oldest
+    with ``drop_oldest``; with ``drop_newest`` the batch coming in loses its
+    own), then, if only kept events remain, the oldest of those. Kept events
+    found while dropping move to ``_head``: they are older than anything left
+    in ``_items``, so the order the consumer sees stays the order of events,
+    and no item is scanned twice.
+    """
+
+    def __init__(self, maxsize: int, policy: QueuePolicy) -> None:
+        self._maxsize = maxsize
+        self._policy = policy
+        self._cond = threading.Condition(threading.Lock())
+        self._head: deque[Item] = deque()
+        self._items: deque[Item] = deque()
+        self.dropped = 0
+        self.events_dropped = 0
+
+    def put_batch(self, batch: list[Item]) -> None:
+        with self._cond:
+            size = len(self._head) + len(self._items)
+            if self._policy == "drop_newest" and size + len(batch) > self._maxsize:
+                room = self._maxsize - size
+                kept: list[Item] = []
+                for item in batch:
+                    if room > 0:
+                        kept.append(item)
+                        room -= 1
+                    elif isinstance(item, _KEPT):
+                        kept.append(item)
+                    else:
+                        self.dropped += 1
+                batch = kept
+            self._items.extend(batch)
+            excess = len(self._head) + len(self._items) - self._maxsize
+            if excess > 0:
+                self._make_room(excess)
+            self._cond.notify()
+
+    def _make_room(self, excess: int) -> None:
+        items, head = self._items, self._head
+        while excess > 0 and items:
+            item = items.popleft()
+            if isinstance(item, _KEPT):
+                head.append(item)
+            else:
+                self.dropped += 1
+                excess -= 1
+        while excess > 0 and head:
+            head.popleft()
+            self.events_dropped += 1
+            excess -= 1
+
+    def _wait(self, timeout: float | None) -> None:
+        if not self._cond.wait_for(lambda: self._head or self._items, timeout):
+            raise queue.Empty
+
+    def get(self, timeout: float | None) -> Item:
+        with self._cond:
+            self._wait(timeout)
+            return self._head.popleft() if self._head else self._items.popleft()
+
+    def get_batch(self, timeout: float | None) -> list[Item]:
+        with self._cond:
+            self._wait(timeout)
+            batch = [*self._head, *self._items]
+            self._head.clear()
+            self._items.clear()
+            return batch
+
+    def qsize(self) -> int:
+        with self._cond:
+            return len(self._head) + len(self._items)
+
 
 class SensorLink:
     """The board link for a supervisor: start, stop, read events, send commands.
 
+    A link runs once: :meth:`start`, then :meth:`stop`. A stopped link cannot
+    be restarted (its engine, recorder and queue belong to that run); create
+    a new one.
+
     Args:
-        port: serial device path (e.g. ``/dev/bio-payload``) or pyserial URL.
+        port: serial device path (e.g. ``/dev/bio-payload``).
         baudrate: 115200 on the real board (§2.1).
         settings: engine settings.
         processor: turns each :class:`Sample` into a reading delivered beside
@@ -109,10 +367,21 @@ class SensorLink:
         on_item: called in the reader thread with every event and reading;
             keep it quick. An exception in it is logged and counted, it does
             not stop the link.
-        queue_size: bound of the queue read by :meth:`get`/:meth:`items`; when
-            full, new items are dropped and counted (the reader never blocks).
-            0 disables the queue (callback only).
-        reconnect_backoff: first and maximum delay between open attempts.
+        queue_size: bound, in items, of the queue read by :meth:`get`,
+            :meth:`get_batch` and :meth:`items` (the reader never blocks on
+            it). 0 disables the queue (callback only).
+        queue_policy: which items a full queue drops to make room:
+            ``"drop_oldest"`` (the oldest readings, so the consumer catches
+            up with the present) or ``"drop_newest"`` (the readings coming
+            in). Either way, state changes, announcements and board resets
+            are kept; all drops are counted in :meth:`health`.
+        batch_window: seconds the reader pauses after a read that brought
+            data, to take what arrives meanwhile in one batch (one wake-up,
+            one engine call, one hand-off). Each reading waits up to this
+            long more, and its ``now``/``host_time`` is that of the read;
+            0 reads each frame as it comes (lowest latency, most CPU).
+        reconnect_backoff: first and maximum delay between open attempts
+            (a permanent :class:`PortError` waits the maximum).
         recorder: receives every byte read and written (capture/replay).
         clock, wall_clock: time sources (monotonic for the engine, wall time
             for readings' ``host_time``).
@@ -128,12 +397,22 @@ class SensorLink:
         processor: SampleProcessor | None = None,
         on_item: Callable[[Item], None] | None = None,
         queue_size: int = 10_000,
+        queue_policy: QueuePolicy = "drop_oldest",
+        batch_window: float = BATCH_WINDOW,
         reconnect_backoff: tuple[float, float] = (0.5, 5.0),
         recorder: Recorder | None = None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         max_frame_size: int = DEFAULT_MAX_FRAME_SIZE,
     ) -> None:
+        if queue_policy not in ("drop_oldest", "drop_newest"):
+            raise ValueError(
+                f"queue_policy must be 'drop_oldest' or 'drop_newest': {queue_policy!r}"
+            )
+        if not 0 <= batch_window <= 1.0:
+            raise ValueError(f"batch_window must be between 0 and 1 s: {batch_window!r}")
+        if queue_size < 0:
+            raise ValueError(f"queue_size must be >= 0: {queue_size!r}")
         self.port = port
         self.baudrate = baudrate
         self._clock = clock
@@ -145,20 +424,21 @@ class SensorLink:
         )
         self._processor = processor
         self._on_item = on_item
-        self._queue: queue.Queue[Item] | None = (
-            queue.Queue(maxsize=queue_size) if queue_size > 0 else None
-        )
+        self._queue = _ItemQueue(queue_size, queue_policy) if queue_size > 0 else None
+        self._batch_window = batch_window
         self._backoff = reconnect_backoff
         self._recorder = recorder
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        #: Ends the reader's pause early: set by a command and by stop().
+        self._wakeup = threading.Event()
         self._thread: threading.Thread | None = None
         self._serial: serial.Serial | None = None
         self._error: BaseException | None = None
         self._reconnects = 0
         self._open_failures = 0
         self._last_open_error: str | None = None
-        self._dropped = 0
+        self._port_error: PortError | None = None
         self._callback_errors = 0
         self._processing_errors = 0
         self._connected_once = False
@@ -166,7 +446,14 @@ class SensorLink:
     # ------------------------------------------------------------------ lifecycle
 
     def start(self) -> SensorLink:
-        """Start the reader thread (it opens the port, retrying until it exists)."""
+        """Start the reader thread (it opens the port, retrying until it exists).
+
+        Raises:
+            RuntimeError: the link is running, or was stopped (a stopped
+                link cannot be restarted; create a new one).
+        """
+        if self._stop.is_set():
+            raise RuntimeError("a stopped SensorLink cannot be restarted; create a new one")
         if self._thread is not None:
             raise RuntimeError("SensorLink already started")
         if self._recorder is not None:
@@ -190,6 +477,10 @@ class SensorLink:
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the reader, close the port and the recorder.
+
+        The engine is told the host closed the port: its state events give
+        the reason ``"closed by host"``, not ``"port lost"``. Calling it again
+        is harmless.
 
         Raises:
             LinkFailure: if the reader thread had died on an exception.
@@ -224,25 +515,39 @@ class SensorLink:
 
     def get(self, timeout: float | None = None) -> Item:
         """The next event or reading; raises ``queue.Empty`` after ``timeout``."""
-        if self._queue is None:
-            raise RuntimeError("queue disabled (queue_size=0)")
-        return self._queue.get(timeout=timeout)
+        return self._items_queue().get(timeout)
+
+    def get_batch(self, timeout: float | None = None) -> list[Item]:
+        """Every queued event and reading, oldest first (at least one).
+
+        One call per read of the port rather than one per item: the cheap
+        way to keep up. Raises ``queue.Empty`` after ``timeout``.
+        """
+        return self._items_queue().get_batch(timeout)
 
     def items(self, timeout: float = 0.1) -> Iterator[Item]:
         """Events and readings as they come, until the link stops."""
         while True:
             try:
-                yield self.get(timeout)
+                batch = self.get_batch(timeout)
             except queue.Empty:
                 self.check()
                 if not self.alive and self._thread is not None:
                     return
+                continue
+            yield from batch
+
+    def _items_queue(self) -> _ItemQueue:
+        if self._queue is None:
+            raise RuntimeError("queue disabled (queue_size=0)")
+        return self._queue
 
     def health(self) -> LinkHealth:
         """A snapshot of the link, the port and every sensor."""
         now = self._clock()
         with self._lock:
             engine = self._engine.health(now)
+        q = self._queue
         return LinkHealth(
             engine=engine,
             port=self.port,
@@ -250,10 +555,12 @@ class SensorLink:
             reconnects=self._reconnects,
             open_failures=self._open_failures,
             last_open_error=self._last_open_error,
-            items_dropped=self._dropped,
+            port_error=self._port_error,
+            items_dropped=q.dropped if q is not None else 0,
+            events_dropped=q.events_dropped if q is not None else 0,
             callback_errors=self._callback_errors,
             processing_errors=self._processing_errors,
-            queue_size=self._queue.qsize() if self._queue is not None else 0,
+            queue_size=q.qsize() if q is not None else 0,
             reader_alive=self.alive,
             error=repr(self._error) if self._error is not None else None,
         )
@@ -297,6 +604,7 @@ class SensorLink:
     # ------------------------------------------------------------------ reader thread
 
     def _wake(self) -> None:
+        self._wakeup.set()
         port = self._serial
         if port is not None:
             with contextlib.suppress(Exception):
@@ -309,7 +617,7 @@ class SensorLink:
             self._error = exc
             _log.exception("reader_failed")
         finally:
-            self._close(notify=True)
+            self._close(READER_FAILED if self._error is not None else CLOSED_BY_HOST)
             if self._recorder is not None:
                 with contextlib.suppress(Exception):
                     self._recorder.close()
@@ -322,25 +630,20 @@ class SensorLink:
                     # The board erased its application: nothing to reconnect to.
                     self._stop.wait(READ_TIMEOUT)
                     continue
-                if not self._open():
-                    self._stop.wait(delay)
+                error = self._open()
+                if error is not None:
+                    # A permanent cause waits the longest: someone has to fix it.
+                    self._stop.wait(self._backoff[1] if error.permanent else delay)
                     delay = min(delay * 2, self._backoff[1])
                     continue
                 delay = self._backoff[0]
             port = self._serial
             assert port is not None
             try:
-                timeout = self._read_timeout()
-                if port.timeout != timeout:
-                    port.timeout = timeout
-                data = port.read(1)
-                if data:
-                    waiting = port.in_waiting
-                    if waiting:
-                        data += port.read(waiting)
+                data = self._read(port)
             except (serial.SerialException, OSError) as exc:  # unplug; OSError: pyserial #401
                 _log.warning("port_lost", port=self.port, error=str(exc))
-                self._close(notify=True)
+                self._close(PORT_LOST)
                 continue
             now = self._clock()
             wall = self._wall()
@@ -360,7 +663,27 @@ class SensorLink:
             written = self._write(port, out)
             self._dispatch(events, wall)  # before the close: what was read is delivered
             if not written:
-                self._close(notify=True)
+                self._close(PORT_LOST)
+            elif data and self._batch_window > 0:
+                # Let the rest of the burst arrive: the next read takes it all.
+                self._wakeup.wait(self._batch_window)
+                self._wakeup.clear()
+
+    def _read(self, port: serial.Serial) -> bytes:
+        """What the port has; if nothing, block until a byte, a deadline or a wake."""
+        waiting = port.in_waiting
+        if waiting:
+            data: bytes = port.read(waiting)
+            return data
+        timeout = self._read_timeout()
+        if port.timeout != timeout:
+            port.timeout = timeout
+        data = port.read(1)
+        if data:
+            waiting = port.in_waiting
+            if waiting:
+                data += port.read(waiting)
+        return data
 
     def _write(self, port: serial.Serial, out: bytes) -> bool:
         """Write ``out`` (if any); False if the port is gone (the caller closes it)."""
@@ -391,7 +714,8 @@ class SensorLink:
                 return step
         return _TIMEOUT_STEPS[-1]
 
-    def _open(self) -> bool:
+    def _open(self) -> PortError | None:
+        """Open the port and tell the engine; the classified error if it failed."""
         try:
             port = serial.Serial(
                 self.port,
@@ -401,17 +725,27 @@ class SensorLink:
                 exclusive=True,  # a second reader would corrupt the framing
             )
         except (serial.SerialException, OSError, ValueError) as exc:
+            error = classify_open_error(exc, self.port, connected_before=self._connected_once)
             self._open_failures += 1
-            message = str(exc)
-            if message != self._last_open_error:
-                _log.warning("port_open_failed", port=self.port, error=message)
-            self._last_open_error = message
-            return False
+            previous = self._port_error
+            if previous is None or (previous.kind, previous.errno) != (error.kind, error.errno):
+                # Once per cause, not once per retry.
+                _log.warning(
+                    "port_open_failed",
+                    port=self.port,
+                    cause=error.kind.value,
+                    permanent=error.permanent,
+                    error=error.message,
+                )
+            self._last_open_error = str(exc)
+            self._port_error = error
+            return error
         now = self._clock()
         if self._connected_once:
             self._reconnects += 1
         self._connected_once = True
         self._last_open_error = None
+        self._port_error = None
         _log.info("port_open", port=self.port)
         wall = self._wall()
         with self._lock:
@@ -424,10 +758,10 @@ class SensorLink:
         written = self._write(port, out)
         self._dispatch(events, wall)
         if not written:
-            self._close(notify=True)
-        return True
+            self._close(PORT_LOST)
+        return None
 
-    def _close(self, *, notify: bool) -> None:
+    def _close(self, reason: str) -> None:
         port = self._serial
         if port is None:
             return
@@ -437,37 +771,36 @@ class SensorLink:
         wall = self._wall()
         with self._lock:
             self._serial = None
-            events: list[Event] = []
-            if notify:
-                self._record("close", now, wall)
-                events = self._engine.connection_lost(now)
+            self._record("close", now, wall)
+            events = self._engine.connection_lost(now, reason=reason)
         self._dispatch(events, wall)
 
     def _dispatch(self, events: list[Event], wall: float) -> None:
+        """Hand one read's events (and their readings) over: one batch."""
+        if not events:
+            return
+        processor = self._processor
+        batch: list[Item] = []
         for event in events:
-            self._deliver(event)
-            if self._processor is not None and isinstance(event, BoardReset):
-                self._processor.reset()
-            if self._processor is not None and isinstance(event, Sample):
+            batch.append(event)
+            if processor is None:
+                continue
+            if isinstance(event, Sample):
                 try:
-                    reading = self._processor.process(event, wall)
+                    batch.append(processor.process(event, wall))
                 except Exception:
                     # One bad sample must not take the link down; it is counted
                     # and logged with its traceback.
                     self._processing_errors += 1
                     _log.exception("processing_failed", sensor=str(event.key))
-                    continue
-                self._deliver(reading)
-
-    def _deliver(self, item: Item) -> None:
+            elif isinstance(event, BoardReset):
+                processor.reset()
         if self._on_item is not None:
-            try:
-                self._on_item(item)
-            except Exception:
-                self._callback_errors += 1
-                _log.exception("callback_failed")
+            for item in batch:
+                try:
+                    self._on_item(item)
+                except Exception:
+                    self._callback_errors += 1
+                    _log.exception("callback_failed")
         if self._queue is not None:
-            try:
-                self._queue.put_nowait(item)
-            except queue.Full:
-                self._dropped += 1
+            self._queue.put_batch(batch)
