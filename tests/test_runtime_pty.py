@@ -15,9 +15,16 @@ import pytest
 
 from jaiabot_sensors.dryrun import run_dry
 from jaiabot_sensors.engine import CommandRefused
-from jaiabot_sensors.events import BoardReset, HostState, Sample
+from jaiabot_sensors.events import (
+    BoardReset,
+    HostState,
+    HostStateChanged,
+    Sample,
+    SensorState,
+    SensorStateChanged,
+)
 from jaiabot_sensors.messages import CalibrationType, Sensor
-from jaiabot_sensors.runtime import LinkFailure, SensorLink
+from jaiabot_sensors.runtime import LinkFailure, LinkHealth, QueuePolicy, SensorLink
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import FaultConfig, PtyBoard, SimConfig, SimulatedBoard
 
@@ -179,3 +186,86 @@ def test_cli_usage_error_exits_two() -> None:
         check=False,
     )
     assert proc.returncode == 2
+
+
+def _host_changes(items: list[Any]) -> list[HostStateChanged]:
+    return [i for i in items if isinstance(i, HostStateChanged)]
+
+
+def test_stop_is_a_close_by_the_host_not_a_lost_port(board: PtyBoard) -> None:
+    link = SensorLink(str(board.symlink))
+    with link:
+        assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
+    items = drain(link)
+    last = _host_changes(items)[-1]
+    assert (last.new, last.reason) == (HostState.IDLE, "closed by host")
+    lost = [i for i in items if isinstance(i, SensorStateChanged) and i.new is SensorState.LOST]
+    assert len(lost) == 2
+    assert {i.reason for i in lost} == {"closed by host"}
+    assert not [i for i in items if getattr(i, "reason", None) == "port lost"]
+
+
+def test_a_stopped_link_cannot_be_restarted(tmp_path: Path) -> None:
+    link = SensorLink(str(tmp_path / "missing"), reconnect_backoff=(0.05, 0.05))
+    link.start()
+    with pytest.raises(RuntimeError, match="already started"):
+        link.start()
+    link.stop()
+    with pytest.raises(RuntimeError, match="cannot be restarted; create a new one"):
+        link.start()
+    assert not link.alive
+    link.stop()  # a second stop is harmless
+
+
+def samples(link: SensorLink) -> int:
+    return sum(s.samples for s in link.health().engine.sensors)
+
+
+def _unplug_with_a_consumer_that_does_not_read(
+    board: PtyBoard, policy: QueuePolicy
+) -> tuple[list[Any], LinkHealth]:
+    # The queue holds far fewer items than the run produces; the consumer
+    # reads nothing until the end: the slowest consumer there is.
+    link = SensorLink(
+        str(board.symlink), queue_size=60, queue_policy=policy, reconnect_backoff=(0.1, 0.5)
+    )
+    with link:
+        assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
+        assert wait_for(lambda: link.health().items_dropped > 0, 15)
+        board.unplug(1.0)
+        assert wait_for(lambda: link.host_state is not HostState.STREAMING, 5)
+        assert wait_for(lambda: link.host_state is HostState.STREAMING, 20)
+        # Enough samples after the reconnect to fill the queue on their own.
+        streamed = samples(link)
+        assert wait_for(lambda: samples(link) > streamed + 60, 20)
+    return drain(link), link.health()
+
+
+def test_a_full_queue_keeps_the_unplug_and_drops_the_oldest_readings(board: PtyBoard) -> None:
+    items, h = _unplug_with_a_consumer_that_does_not_read(board, "drop_oldest")
+    assert h.items_dropped > 0
+    assert h.events_dropped == 0
+    assert len(items) <= 60
+    changes = [(c.new, c.reason) for c in _host_changes(items)]
+    lost = changes.index((HostState.IDLE, "port lost"))
+    back = [i for i, (new, _) in enumerate(changes) if new is HostState.STREAMING and i > lost]
+    assert back, f"the reconnect is missing: {changes}"
+    assert changes[-1] == (HostState.IDLE, "closed by host")
+    # The readings kept are the newest: all after the unplug.
+    unplug = _host_changes(items)[lost]
+    samples = [i for i in items if isinstance(i, Sample)]
+    assert samples
+    assert all(s.now > unplug.now for s in samples)
+
+
+def test_drop_newest_keeps_the_first_readings_and_still_the_unplug(board: PtyBoard) -> None:
+    items, h = _unplug_with_a_consumer_that_does_not_read(board, "drop_newest")
+    assert h.items_dropped > 0
+    assert h.events_dropped == 0
+    changes = [(c.new, c.reason) for c in _host_changes(items)]
+    assert (HostState.IDLE, "port lost") in changes
+    assert changes[-1] == (HostState.IDLE, "closed by host")
+    unplug = next(c for c in _host_changes(items) if c.reason == "port lost")
+    samples = [i for i in items if isinstance(i, Sample)]
+    assert samples
+    assert all(s.now < unplug.now for s in samples)
