@@ -1,6 +1,6 @@
 """Latency from the last byte of a frame written on a pty to the reading's callback.
 
-    python bench/latency.py [--frames 3000] [--interval 0.005] [--warmup 100]
+    python bench/latency.py [--frames 3000] [--interval 0.005] [--warmup 100] [--batch-window S]
 
 This process owns both ends: it opens a pty (raw, as the simulated board
 does), runs a :class:`SensorLink` on the slave, and writes ``bar30`` frames
@@ -23,6 +23,11 @@ on the raw slave, split at 0x00). The difference is what the link adds
 (pyserial, the engine's decode, dispatch); the floor's tail is the kernel's
 and the machine's (a pty's bytes reach the slave through a kernel work queue).
 
+``--batch-window`` is the link's (default: the library's, 0.2 s): the
+reader pauses that long after a read with data, so a frame waits up to that
+long (half on average) to be read with the ones after it; ``0`` reads each
+frame as it arrives (the latency before batching, at more CPU).
+
 A benchmark, not a test: nothing asserts on time.
 """
 
@@ -41,7 +46,7 @@ from _machine import machine, wait
 
 from jaiabot_sensors.events import HostState, Sample
 from jaiabot_sensors.messages import SensorData
-from jaiabot_sensors.runtime import SensorLink
+from jaiabot_sensors.runtime import BATCH_WINDOW, SensorLink
 from jaiabot_sensors.wire import encode_sensor_data
 
 
@@ -122,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=3000)
     parser.add_argument("--interval", type=float, default=0.005, help="seconds between frames")
     parser.add_argument("--warmup", type=int, default=100, help="first frames not counted")
+    parser.add_argument(
+        "--batch-window", type=float, default=BATCH_WINDOW, help="SensorLink(batch_window=...)"
+    )
     args = parser.parse_args(argv)
 
     master, slave = os.openpty()
@@ -138,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     drainer = threading.Thread(target=_drain, args=(master, stop), daemon=True)
     drainer.start()
     sent: dict[int, int] = {}
-    link = SensorLink(path, queue_size=0, on_item=on_item)
+    link = SensorLink(path, queue_size=0, on_item=on_item, batch_window=args.batch_window)
     try:
         with link:
             wait(lambda: link.host_state is HostState.DISCOVERY, 10, "the port to open")
@@ -159,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     size = len(_frame(1000))
     print(
         f"frames: {len(ticks)} counted (+{args.warmup} warm-up) of {size} B, one every "
-        f"{args.interval * 1000:g} ms ({1 / args.interval:.0f} frames/s); {lost} not delivered"
+        f"{args.interval * 1000:g} ms ({1 / args.interval:.0f} frames/s); {lost} not delivered; "
+        f"batch_window {args.batch_window:g} s"
     )
     for name, values in (
         ("link  (write -> on_item(Sample))", lat),

@@ -23,6 +23,7 @@ BENCHMARKS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("wire.py", ("--frames", "5000", "--repeat", "3")),
     ("pipeline.py", ("--repeat", "2")),
     ("link_cpu.py", ("--window", "3")),
+    ("cpu_table.py", ("--window", "5", "--rounds", "1")),
     ("latency.py", ("--frames", "800")),
     ("flood.py", ("--megabytes", "2", "--noise-megabytes", "0.2")),
     ("recovery.py", ()),

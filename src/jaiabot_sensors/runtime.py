@@ -91,10 +91,12 @@ READ_TIMEOUT = 0.1
 #: The read timeouts the reader picks from (see _read_timeout): a few fixed
 #: values, so that pyserial reconfigures the port (a termios call) rarely.
 _TIMEOUT_STEPS = (READ_TIMEOUT, 0.25, 0.5, 1.0)
-#: Default pause after a read that brought data (see the module docstring):
-#: the resolution the engine's timers have anyway. At the board's ~70
-#: frames/s the reader wakes about 10 times a second instead of 70.
-BATCH_WINDOW = READ_TIMEOUT
+#: Default pause after a read that brought data (see the module docstring).
+#: The board's frames come one by one, ~15 ms apart (each sensor on its own
+#: phase), so only a pause of that order gathers several: at 0.2 s the CLI
+#: uses about two thirds of a minimal host's CPU, at 0.1 s as much as it
+#: (bench/cpu_table.py; README). The engine's timers are in seconds.
+BATCH_WINDOW = 0.2
 
 #: The reasons the engine's events give for a closed port.
 CLOSED_BY_HOST = "closed by host"
@@ -293,6 +295,8 @@ class _ItemQueue:
         self._items: deque[Item] = deque()
         self.dropped = 0
         self.events_dropped = 0
+        #: Set when the reader has ended: nothing more will come.
+        self.closed = False
 
     def put_batch(self, batch: list[Item]) -> None:
         with self._cond:
@@ -329,8 +333,16 @@ class _ItemQueue:
             self.events_dropped += 1
             excess -= 1
 
+    def close(self) -> None:
+        """No more items will come: wake every waiting consumer."""
+        with self._cond:
+            self.closed = True
+            self._cond.notify_all()
+
     def _wait(self, timeout: float | None) -> None:
-        if not self._cond.wait_for(lambda: self._head or self._items, timeout):
+        # Once closed, an empty queue stays empty: no point in waiting.
+        self._cond.wait_for(lambda: self._head or self._items or self.closed, timeout)
+        if not (self._head or self._items):
             raise queue.Empty
 
     def get(self, timeout: float | None) -> Item:
@@ -525,14 +537,22 @@ class SensorLink:
         """
         return self._items_queue().get_batch(timeout)
 
-    def items(self, timeout: float = 0.1) -> Iterator[Item]:
-        """Events and readings as they come, until the link stops."""
+    def items(self, timeout: float | None = None) -> Iterator[Item]:
+        """Events and readings as they come, until the link stops.
+
+        Waits without polling: the reader wakes it with each batch and when
+        it ends. ``timeout`` (seconds) only bounds each wait.
+
+        Raises:
+            LinkFailure: the reader thread died (after what it delivered).
+        """
+        q = self._items_queue()
         while True:
             try:
-                batch = self.get_batch(timeout)
+                batch = q.get_batch(timeout)
             except queue.Empty:
-                self.check()
-                if not self.alive and self._thread is not None:
+                if q.closed:
+                    self.check()
                     return
                 continue
             yield from batch
@@ -617,10 +637,17 @@ class SensorLink:
             self._error = exc
             _log.exception("reader_failed")
         finally:
-            self._close(READER_FAILED if self._error is not None else CLOSED_BY_HOST)
+            try:
+                self._close(READER_FAILED if self._error is not None else CLOSED_BY_HOST)
+            except BaseException as exc:  # the engine failed on the close: still reported
+                if self._error is None:
+                    self._error = exc
+                _log.exception("reader_failed")
             if self._recorder is not None:
                 with contextlib.suppress(Exception):
                     self._recorder.close()
+            if self._queue is not None:
+                self._queue.close()  # ends items() once it has drained the queue
 
     def _run(self) -> None:
         delay = self._backoff[0]
