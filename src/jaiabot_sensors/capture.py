@@ -108,7 +108,9 @@ class RecordKind(enum.StrEnum):
 
     #: The port opened; the engine's ``connection_made(now)``.
     OPEN = "open"
-    #: The port closed or vanished; ``connection_lost(now)``.
+    #: The port closed or vanished; ``connection_lost(now)``. Data: the
+    #: reason (UTF-8) when the host closed it itself, e.g. ``closed by host``;
+    #: none for a lost port.
     CLOSE = "close"
     #: Bytes read; ``receive_data(data, now)``.
     RX = "rx"
@@ -138,7 +140,9 @@ _CODE: Final[Mapping[RecordKind, int]] = {
     RecordKind.RESUME: 8,
 }
 _KIND: Final[Mapping[int, RecordKind]] = {code: kind for kind, code in _CODE.items()}
-_WITH_DATA: Final = frozenset({RecordKind.RX, RecordKind.TX, RecordKind.CALL, RecordKind.ENGINE})
+_WITH_DATA: Final = frozenset(
+    {RecordKind.RX, RecordKind.TX, RecordKind.CALL, RecordKind.ENGINE, RecordKind.CLOSE}
+)
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,7 +8,7 @@ inputs; :class:`Replayer` feeds them back::
     open   -> engine.connection_made(now)
     rx     -> engine.receive_data(data, now)
     tick   -> engine.tick(now)
-    close  -> engine.connection_lost(now)
+    close  -> engine.connection_lost(now[, reason=data]) (data: a close by the host)
     call   -> engine.<command>(*args)     (request_metadata, calibrate, ...)
     engine -> the settings, epoch offset and frame bound to build the engine with
 
@@ -189,6 +189,8 @@ class Replayer:
                 events = engine.receive_data(record.data, now)
             elif kind is RecordKind.TICK:
                 events = engine.tick(now)
+            elif record.data:  # the host closed the port: its reason
+                events = engine.connection_lost(now, reason=record.data.decode("utf-8", "replace"))
             else:
                 events = engine.connection_lost(now)
         except ProtocolStateError as exc:

@@ -798,7 +798,9 @@ class SensorLink:
         wall = self._wall()
         with self._lock:
             self._serial = None
-            self._record("close", now, wall)
+            # A lost port records no data (the engine's default reason); any
+            # other reason is recorded so that replay says the same.
+            self._record("close", now, wall, b"" if reason == PORT_LOST else reason.encode())
             events = self._engine.connection_lost(now, reason=reason)
         self._dispatch(events, wall)
 
