@@ -5,7 +5,7 @@ from __future__ import annotations
 import queue
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaiabot_sensors.events import HostState, HostStateChanged
@@ -58,6 +58,7 @@ def test_get_takes_one_item_in_order_and_get_batch_all() -> None:
     assert q.qsize() == 0
 
 
+@settings(deadline=None)  # no machine-dependent deadline (HELPERS.md)
 @given(
     policy=st.sampled_from(["drop_oldest", "drop_newest"]),
     bound=st.integers(1, 8),
