@@ -6,6 +6,7 @@ import json
 import queue
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -269,3 +270,23 @@ def test_drop_newest_keeps_the_first_readings_and_still_the_unplug(board: PtyBoa
     samples = [i for i in items if isinstance(i, Sample)]
     assert samples
     assert all(s.now < unplug.now for s in samples)
+
+
+def test_items_ends_after_stop_with_everything_delivered(board: PtyBoard) -> None:
+    link = SensorLink(str(board.symlink))
+    got: list[Any] = []
+
+    def consume() -> None:
+        for item in link.items():  # no timeout: woken by each batch and by the end
+            got.append(item)
+            if isinstance(item, Sample) and link.alive:
+                link.stop()  # from the consumer itself
+
+    link.start()
+    consumer = threading.Thread(target=consume, daemon=True)
+    consumer.start()
+    consumer.join(30)
+    assert not consumer.is_alive(), "items() did not end when the link stopped"
+    last = _host_changes(got)[-1]
+    assert (last.new, last.reason) == (HostState.IDLE, "closed by host")
+    assert any(isinstance(i, Sample) for i in got)
