@@ -144,3 +144,33 @@ def test_negative_compensation_is_a_usage_error() -> None:
     proc = cli("--port", "/dev/null", "compensate", "ec_temperature", "--", "-1")
     assert proc.returncode == 2
     assert "negative" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        (["--port", "/dev/null", "--duration", "nan"], "--duration"),
+        (["--port", "/dev/null", "--duration", "inf"], "--duration"),
+        (["--port", "/dev/null", "--duration", "-1"], "--duration"),
+        (["--dry-run", "--timeout", "-5"], "--timeout"),
+        (["--dry-run", "--timeout", "nan"], "--timeout"),
+        (["--port", "/dev/null", "calibrate", "ec", "--timeout", "0"], "--timeout"),
+        (
+            ["--port", "/dev/null", "compensate", "ec_temperature", "20", "--timeout", "inf"],
+            "--timeout",
+        ),
+    ],
+)
+def test_absurd_times_are_usage_errors(args: list[str], option: str) -> None:
+    proc = cli(*args)
+    assert proc.returncode == 2, proc.stderr
+    assert option in proc.stderr
+
+
+def test_an_out_of_range_link_setting_is_a_usage_error_naming_the_key(tmp_path: Path) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[link]\nsilence_timeout = 0\n")
+    proc = cli("--config", str(cfg), "--dry-run")
+    assert proc.returncode == 2
+    assert "link.silence_timeout" in proc.stderr
+    assert ">= 1.5 s" in proc.stderr

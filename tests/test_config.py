@@ -304,3 +304,105 @@ def test_any_document_gives_a_config_or_a_config_error(doc: dict[str, Any]) -> N
         return  # any other exception fails the test
     assert isinstance(c.engine, EngineSettings)
     assert isinstance(c.processing, ProcessingSettings)
+
+
+# Every numeric setting has a range, checked by the settings themselves (so a
+# library user gets it too) and named by its TOML key here (issue 9.5).
+INVALID_SETTINGS: list[tuple[str, str, str]] = [
+    ("link", "min_send_interval = 0.9", "overruns"),
+    ("link", "min_send_interval = nan", "a finite number"),
+    ("link", "discovery_backoff = [0.0, 30.0]", "0 < first <= max"),
+    ("link", "discovery_backoff = [5.0, 1.0]", "0 < first <= max"),
+    ("link", "discovery_backoff = [1.0, inf]", "a finite number"),
+    ("link", "discovery_quiet = -0.5", "> 0"),
+    ("link", "discovery_quiet = 0", "> 0"),
+    ("link", "silence_timeout = 0", ">= 1.5 s"),
+    ("link", "silence_timeout = 1.2", ">= 1.5 s"),
+    ("link", "silence_timeout = -inf", "a finite number"),
+    ("link", "solicit_window = -1", ">= 1 s"),
+    ("link", "solicit_window = 0.5", ">= 1 s"),
+    ("link", "reset_tolerance = -1", "> 0"),
+    ("link", "reset_tolerance = 0", "> 0"),
+    ("link", "metadata_refresh_interval = -1", "0 (off) or >= solicit_window"),
+    ("link", "metadata_refresh_interval = 2", "0 (off) or >= solicit_window"),
+    ("link", "metadata_refresh_interval = nan", "a finite number"),
+    ("link", "max_queued_requests = 0", ">= 1"),
+    ("sensor_defaults", "first_sample_timeout = 0", "> 0"),
+    ("sensor_defaults", "first_sample_timeout = inf", "a finite number"),
+    ("sensor_defaults", "max_cfg_attempts = 0", ">= 1"),
+    ("sensor_defaults", "failed_retry_interval = -60", "> 0"),
+    ("sensor_defaults", "stale_periods = 0.5", ">= 1"),
+    ("sensor_defaults", "min_stale_timeout = -1", "> 0"),
+    ("sensor_defaults", "min_stale_timeout = 0", "> 0"),
+    ("sensor_defaults", "sample_rate = 101", "1..100"),
+    ("sensors.TSYS01__SENSOR", "min_stale_timeout = -0.1", "> 0"),
+    ("sensors.TSYS01__SENSOR", "stale_periods = nan", "a finite number"),
+    ("processing", "stale_age = 0", "> 0"),
+    ("processing", "latitude = -91", "-90..90"),
+    ("processing", "longitude = 400", "-360..360"),
+    ("processing", "barometric_pressure = 200", "500..1100"),
+    ("processing", "assumed_salinity = -1", "0..42"),
+    ("processing", "hampel_window = 100000", "<= 1000"),
+    ("processing", "hampel_threshold = 0", "> 0"),
+    ("processing", "hampel_threshold = nan", "a finite number"),
+]
+
+
+@pytest.mark.parametrize(("table", "line", "expected"), INVALID_SETTINGS)
+def test_every_invalid_setting_is_refused_naming_its_key(
+    table: str, line: str, expected: str
+) -> None:
+    name = line.partition(" = ")[0]
+    err = _error(f"[{table}]\n{line}\n")
+    assert err.key.partition("[")[0] == f"{table}.{name}"
+    assert expected in str(err)
+
+
+def test_every_numeric_setting_has_an_invalid_case() -> None:
+    covered = {(t.split(".")[0], line.partition(" = ")[0]) for t, line, _ in INVALID_SETTINGS}
+    numeric = (int, float, tuple[float, float], float | None)
+    tables = {
+        "link": config_module._engine_fields(),
+        "sensor_defaults": config_module._sensor_fields(),
+        "processing": {
+            k: v for k, v in config_module._hints(ProcessingSettings).items() if k != "_checks"
+        },
+    }
+    for table, fields in tables.items():
+        for name, hint in fields.items():
+            if hint in numeric:
+                assert (table, name) in covered, f"{table}.{name} has no invalid case"
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("silence_timeout", 0.0),
+        ("silence_timeout", float("nan")),
+        ("reset_tolerance", -1.0),
+        ("discovery_quiet", -0.5),
+        ("solicit_window", -4.0),
+        ("metadata_refresh_interval", float("inf")),
+        ("min_send_interval", float("nan")),
+        ("max_queued_requests", True),
+    ],
+)
+def test_library_users_get_the_same_checks(field: str, value: object) -> None:
+    with pytest.raises((ValueError, TypeError), match=field):
+        EngineSettings(**{field: value})  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("min_stale_timeout", -1.0),
+        ("first_sample_timeout", float("nan")),
+        ("failed_retry_interval", float("inf")),
+        ("stale_periods", float("nan")),
+        ("max_cfg_attempts", 1.5),
+        ("enabled", 1),
+    ],
+)
+def test_sensor_settings_checks_name_the_field(field: str, value: object) -> None:
+    with pytest.raises((ValueError, TypeError), match=field):
+        SensorSettings(**{field: value})  # type: ignore[arg-type]

@@ -46,6 +46,24 @@ EXIT_USAGE = 2
 _SIM_PROFILES = ("p2", "p3")
 
 
+class _Seconds(click.FloatRange):
+    """A finite number of seconds: click's FloatRange lets NaN and inf through
+    (no comparison refuses NaN), and ``--duration nan`` would never end."""
+
+    name = "seconds"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        result = super().convert(value, param, ctx)
+        if not math.isfinite(result):
+            self.fail(f"{value!r} is not a finite number of seconds", param, ctx)
+        return result
+
+
+#: Seconds >= 0 (a duration), and > 0 (a timeout to wait for something).
+_DURATION = _Seconds(min=0)
+_TIMEOUT = _Seconds(min=0, min_open=True)
+
+
 # --------------------------------------------------------------------------- logging
 
 
@@ -219,7 +237,7 @@ def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
 @click.group(invoke_without_command=True, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--port", metavar="PATH", help="Serial device of the board (e.g. /dev/bio-payload).")
 @click.option("--baud", default=115200, show_default=True, type=click.IntRange(min=1))
-@click.option("--duration", type=click.FloatRange(min=0), help="Stop after S seconds.")
+@click.option("--duration", type=_DURATION, help="Stop after S seconds.")
 @click.option("--dry-run", is_flag=True, help="Check the protocol end to end and exit 0/1.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
 @click.option(
@@ -230,7 +248,11 @@ def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
     help="Firmware profile of the built-in simulated board (dry run without --port).",
 )
 @click.option(
-    "--timeout", default=40.0, show_default=True, help="Dry run: seconds to reach streaming."
+    "--timeout",
+    default=40.0,
+    show_default=True,
+    type=_TIMEOUT,
+    help="Dry run: seconds to reach streaming.",
 )
 @click.option(
     "--config",
@@ -612,7 +634,13 @@ def _await_answer(
     help="The value of a step (e.g. low=12880), instead of asking.",
 )
 @click.option("--yes", is_flag=True, help="Run the optional steps too, without asking.")
-@click.option("--timeout", default=20.0, show_default=True, help="Seconds to wait for the board.")
+@click.option(
+    "--timeout",
+    default=20.0,
+    show_default=True,
+    type=_TIMEOUT,
+    help="Seconds to wait for the board.",
+)
 @click.pass_context
 def calibrate(
     ctx: click.Context, procedure: str, values: tuple[str, ...], yes: bool, timeout: float
@@ -725,7 +753,13 @@ def calibrate(
     ),
 )
 @click.argument("value", type=float)
-@click.option("--timeout", default=20.0, show_default=True, help="Seconds to wait for the board.")
+@click.option(
+    "--timeout",
+    default=20.0,
+    show_default=True,
+    type=_TIMEOUT,
+    help="Seconds to wait for the board.",
+)
 @click.pass_context
 def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> None:
     """Set a compensation register of the EC, DO or pH chip (no reply from the board)."""

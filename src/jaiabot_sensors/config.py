@@ -11,23 +11,25 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
 
     [link]                          # the link; EngineSettings
     min_send_interval = 1.1         # s between frames to the board (>= 1, §4.4)
-    discovery_backoff = [1.0, 30.0] # s: first and longest metadata retry interval
-    discovery_quiet = 0.5           # s after the last announcement: discovery over
+    discovery_backoff = [1.0, 30.0] # s: first and longest metadata retry (0 < first <= max)
+    discovery_quiet = 0.5           # s (> 0) after the last announcement: discovery over
     silence_timeout = 5.0           # s without a valid frame: back to discovery
-    solicit_window = 4.0            # s after a request in which announcements answer it
-    reset_tolerance = 2.0           # s the board's estimated boot time may move
-    metadata_refresh_interval = 60.0  # s between metadata requests once streaming; 0 off
-    max_queued_requests = 30        # bound on the outgoing command queue
+                                    #   (>= 1.5 and >= min_send_interval + 0.4)
+    solicit_window = 4.0            # s (>= 1) after a request: announcements answer it
+    reset_tolerance = 2.0           # s (> 0) the board's estimated boot time may move
+    metadata_refresh_interval = 60.0  # s between metadata requests once streaming;
+                                    #   0 off, else >= solicit_window
+    max_queued_requests = 30        # bound on the outgoing command queue (>= 1)
     avoid_zero_crc_lsb = true       # nudge `time` for old boards' decoder (§6.2 #1)
 
     [sensor_defaults]               # SensorSettings of every sensor not listed below
     enabled = true
     sample_rate = 10                # integer Hz, 1..100 (§4.3, §6.2 #9)
-    first_sample_timeout = 3.0      # s after a cfg before it is re-sent
-    max_cfg_attempts = 4            # unanswered cfgs before the sensor is failed
-    failed_retry_interval = 60.0    # s between retries of a failed sensor
-    stale_periods = 5.0             # missed periods before a sensor is stale
-    min_stale_timeout = 1.0         # s, floor of the stale timeout
+    first_sample_timeout = 3.0      # s (> 0) after a cfg before it is re-sent
+    max_cfg_attempts = 4            # unanswered cfgs (>= 1) before the sensor is failed
+    failed_retry_interval = 60.0    # s (> 0) between retries of a failed sensor
+    stale_periods = 5.0             # missed periods (>= 1) before a sensor is stale
+    min_stale_timeout = 1.0         # s (> 0), floor of the stale timeout
 
     [sensors."TURNER__C_FLUOR/2"]   # one table per sensor: Sensor enum name[/instance]
     enabled = true                  # any [sensor_defaults] key, plus for C-FLUOR:
@@ -44,11 +46,11 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
     salinity_source = "ATLAS_SCIENTIFIC__OEM_EC"
     latitude = 45.0                 # °N, for depth and absolute salinity
     longitude = -30.0               # °E
-    stale_age = 5.0                 # s: an older input reading is not used
-    barometric_pressure = 1013.25   # hPa, for DO solubility
+    stale_age = 5.0                 # s (> 0): an older input reading is not used
+    barometric_pressure = 1013.25   # hPa (500..1100), for DO solubility
     # assumed_salinity = 0.0        # PSU for DO when no EC salinity; unset: none
-    hampel_window = 7
-    hampel_threshold = 3.0
+    hampel_window = 7               # samples, 1..1000
+    hampel_threshold = 3.0          # scaled MADs, > 0
     [processing.ranges.TSYS01__SENSOR]   # range check overrides, per sensor type
     temperature = [-2.0, 35.0]      # [low, high], or false for no range check
 
@@ -56,6 +58,10 @@ The second fluorometer is off unless its own ``[sensors."TURNER__C_FLUOR/2"]``
 table says ``enabled = true``: the board always announces both channels, and
 an unconnected one reads a valid 0 V (§6.2 #20). ``[sensor_defaults]`` does not
 switch it on.
+
+Every number must be finite (TOML's ``nan`` and ``inf`` are refused) and within
+the range noted above; the ranges are checked by the settings classes
+themselves, so a library user building them in code gets the same errors.
 """
 
 from __future__ import annotations

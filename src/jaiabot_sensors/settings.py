@@ -110,6 +110,33 @@ class FluorometerCoefficients:
         )
 
 
+#: Seconds; the floor of ``EngineSettings.silence_timeout`` (see its check).
+_MIN_SILENCE = 1.5
+#: Seconds; the floor of ``EngineSettings.solicit_window``.
+_MIN_SOLICIT_WINDOW = 1.0
+
+
+def _finite(name: str, value: object) -> None:
+    """Raise unless ``value`` is a finite real number (NaN and inf pass no ``<``)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value}")
+
+
+def _positive(name: str, value: float) -> None:
+    _finite(name, value)
+    if not value > 0:
+        raise ValueError(f"{name} must be > 0 s, got {value}")
+
+
+def _integer(name: str, value: object, least: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    if value < least:
+        raise ValueError(f"{name} must be >= {least}, got {value}")
+
+
 @dataclass(frozen=True, slots=True)
 class SensorSettings:
     """How one (sensor, instance) is configured and watched.
@@ -139,16 +166,19 @@ class SensorSettings:
     fluorometer: FluorometerCoefficients | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise TypeError(f"enabled must be true or false, got {self.enabled!r}")
         if isinstance(self.sample_rate, bool) or not isinstance(self.sample_rate, int):
             raise TypeError(f"sample_rate must be an integer (Hz), got {self.sample_rate!r}")
         if not 1 <= self.sample_rate <= 100:
             raise ValueError(f"sample_rate must be 1..100 Hz, got {self.sample_rate}")
-        if self.first_sample_timeout <= 0 or self.failed_retry_interval <= 0:
-            raise ValueError("timeouts must be positive")
-        if self.max_cfg_attempts < 1:
-            raise ValueError("max_cfg_attempts must be >= 1")
+        _positive("first_sample_timeout", self.first_sample_timeout)
+        _positive("failed_retry_interval", self.failed_retry_interval)
+        _positive("min_stale_timeout", self.min_stale_timeout)
+        _integer("max_cfg_attempts", self.max_cfg_attempts, 1)
+        _finite("stale_periods", self.stale_periods)
         if self.stale_periods < 1:
-            raise ValueError("stale_periods must be >= 1")
+            raise ValueError(f"stale_periods must be >= 1, got {self.stale_periods}")
 
     @property
     def period_ms(self) -> int:
@@ -212,13 +242,50 @@ class EngineSettings:
     avoid_zero_crc_lsb: bool = True
 
     def __post_init__(self) -> None:
+        _finite("min_send_interval", self.min_send_interval)
         if self.min_send_interval < 1.0:
-            raise ValueError("min_send_interval below 1 s overruns the board's request queue")
+            raise ValueError(
+                "min_send_interval below 1 s overruns the board's request queue, "
+                f"got {self.min_send_interval}"
+            )
         first, cap = self.discovery_backoff
+        _finite("discovery_backoff", first)
+        _finite("discovery_backoff", cap)
         if not 0 < first <= cap:
             raise ValueError("discovery_backoff must be (first, max) with 0 < first <= max")
-        if self.max_queued_requests < 1:
-            raise ValueError("max_queued_requests must be >= 1")
+        _positive("discovery_quiet", self.discovery_quiet)
+        _positive("reset_tolerance", self.reset_tolerance)
+        _finite("silence_timeout", self.silence_timeout)
+        # The slowest stream the board sends is 1 Hz (sample_rate 1, or a
+        # calibration's target, §4.8), and a request is answered within a
+        # paced send plus the board's 1 s request cycle (§4.4): silence
+        # shorter than that is a false alarm that sends a healthy link back
+        # to discovery every few seconds.
+        least = max(_MIN_SILENCE, self.min_send_interval + 0.4)
+        if self.silence_timeout < least:
+            raise ValueError(
+                f"silence_timeout must be >= {least:g} s (1.5 periods of a 1 Hz stream, "
+                f"above min_send_interval), got {self.silence_timeout}"
+            )
+        _finite("solicit_window", self.solicit_window)
+        if self.solicit_window < _MIN_SOLICIT_WINDOW:
+            raise ValueError(
+                "solicit_window must be >= 1 s (the board answers a request within its "
+                f"1 s request cycle, §4.4), got {self.solicit_window}"
+            )
+        refresh = self.metadata_refresh_interval
+        _finite("metadata_refresh_interval", refresh)
+        if refresh != 0 and refresh < self.solicit_window:
+            raise ValueError(
+                "metadata_refresh_interval must be 0 (off) or >= solicit_window "
+                f"({self.solicit_window:g} s: one refresh's answers before the next), "
+                f"got {refresh}"
+            )
+        _integer("max_queued_requests", self.max_queued_requests, 1)
+        if not isinstance(self.avoid_zero_crc_lsb, bool):
+            raise TypeError(
+                f"avoid_zero_crc_lsb must be true or false, got {self.avoid_zero_crc_lsb!r}"
+            )
 
     def for_sensor(self, key: SensorKey) -> SensorSettings:
         """The settings of one (sensor, instance).

@@ -38,6 +38,10 @@ TEMPERATURE_SENSORS: frozenset[int] = frozenset(k.sensor for k in (TSYS01, PH, D
 #: the pressure housing, so it lags the water most.
 DEFAULT_TEMPERATURE_SOURCES: tuple[SensorKey, ...] = (TSYS01, PH, DO, BAR30)
 
+#: Samples; a bound on each outlier window's buffer (STYLE.md §5), far above
+#: any window that still flags what it should (the default is 7).
+MAX_HAMPEL_WINDOW = 1000
+
 #: hPa (= mbar); the pressure Weiss (1970) solubilities refer to.
 STANDARD_ATMOSPHERE_HPA = 1013.25
 
@@ -107,14 +111,17 @@ class ProcessingSettings:
         s = self.assumed_salinity
         if s is not None and not (math.isfinite(s) and 0.0 <= s <= 42.0):
             raise ValueError(f"assumed_salinity must be within 0..42 PSU, got {s}")
-        if isinstance(self.hampel_window, bool) or self.hampel_window < 1:
-            raise ValueError(f"hampel_window must be >= 1, got {self.hampel_window}")
+        window = self.hampel_window
+        if isinstance(window, bool) or not isinstance(window, int):
+            raise TypeError(f"hampel_window must be an integer, got {window!r}")
+        if not 1 <= window <= MAX_HAMPEL_WINDOW:
+            raise ValueError(f"hampel_window must be >= 1 and <= {MAX_HAMPEL_WINDOW}, got {window}")
         if not (math.isfinite(self.hampel_threshold) and self.hampel_threshold > 0):
             raise ValueError(f"hampel_threshold must be > 0, got {self.hampel_threshold}")
         for (sensor, name), limits in self.ranges.items():
             if limits is not None:
                 lo, hi = limits
-                if not (lo <= hi):
+                if math.isnan(lo) or math.isnan(hi) or not (lo <= hi):
                     raise ValueError(f"range of {SensorKey(sensor).name}.{name}: low > high")
 
     def range_for(
