@@ -174,3 +174,40 @@ def test_an_out_of_range_link_setting_is_a_usage_error_naming_the_key(tmp_path: 
     assert proc.returncode == 2
     assert "link.silence_timeout" in proc.stderr
     assert ">= 1.5 s" in proc.stderr
+
+
+def test_a_full_disk_on_output_is_reported_once_and_the_run_goes_on(
+    constant_board: PtyBoard, tmp_path: Path
+) -> None:
+    full = tmp_path / "readings.csv"
+    full.symlink_to("/dev/full")  # every write fails with ENOSPC
+    proc = cli("--port", constant_board.path, "--json", "--duration", "12", "--output", str(full))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    readings = [r for r in lines if r["event"] == "reading"]
+    # 50 rows a write: the JSON stream went on through several failed writes
+    assert len(readings) > 150
+    health = [r for r in lines if r["event"] == "health"]
+    assert health[-1]["output_errors"] >= 3
+    assert health[-1]["output_rows"] == 0
+    assert health[-1]["output_error"].startswith("ENOSPC")
+    assert proc.stderr.count("output_failed") == 1
+    assert "reading(s) not written" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("where", ["missing directory", "a directory", "read-only directory"])
+def test_an_unwritable_output_is_a_usage_error(tmp_path: Path, where: str) -> None:
+    if where == "missing directory":
+        path = tmp_path / "nope" / "r.csv"
+    elif where == "a directory":
+        path = tmp_path / "r.csv"
+        path.mkdir()
+    else:
+        from test_output import read_only_directory
+
+        path = read_only_directory(tmp_path) / "r.csv"
+    proc = cli("--port", "/dev/null", "--duration", "1", "--output", str(path))
+    assert proc.returncode == 2, proc.stderr
+    assert "--output" in proc.stderr
+    assert "Traceback" not in proc.stderr

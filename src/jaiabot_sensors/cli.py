@@ -423,7 +423,7 @@ def _run(
     recorder: Any = None,
 ) -> int:
     stop = threading.Event()
-    writer = ReadingWriter(output) if output is not None else None
+    writer = _reading_writer(output)
     printer = _Printer(as_json, sys.stdout, writer=writer)
     with _signals(stop), contextlib.ExitStack() as stack:
         if writer is not None:
@@ -443,16 +443,52 @@ def _run(
                 link.check()
                 if as_json and time.monotonic() - last_health >= 10.0:
                     last_health = time.monotonic()
-                    printer.emit_obj(_health_json(link))
+                    printer.emit_obj(_health_json(link, writer))
             if as_json:
-                printer.emit_obj(_health_json(link))
+                printer.emit_obj(_health_json(link, writer))
         _drain(link, printer)  # what the link said on its way down (port closed)
+    if writer is not None:
+        _report_output(writer)
     return EXIT_PASS
 
 
-def _health_json(link: SensorLink) -> dict[str, Any]:
+def _reading_writer(output: Path | None) -> ReadingWriter | None:
+    """The --output file, opened at start: a path that cannot be written is a
+    usage error now (exit 2), like --record; later errors never end the run."""
+    if output is None:
+        return None
+    try:
+        return ReadingWriter(output)
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise click.BadParameter(
+            f"cannot write {output}: {reason}", param_hint="--output"
+        ) from None
+
+
+def _report_output(writer: ReadingWriter) -> None:
+    """One line on stderr at the end if the file missed readings (the log said when)."""
+    stats = writer.stats()
+    if stats.errors:
+        click.echo(
+            f"--output {stats.path}: {stats.rows_dropped} reading(s) not written "
+            f"({stats.errors} failed write(s); last: {stats.last_error})",
+            err=True,
+        )
+
+
+def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[str, Any]:
     h = link.health()
     e = h.engine
+    out: dict[str, Any] = {}
+    if writer is not None:
+        o = writer.stats()
+        out = {
+            "output_rows": o.rows,
+            "output_errors": o.errors,
+            "output_rows_dropped": o.rows_dropped,
+            "output_error": o.error,
+        }
     return {
         "event": "health",
         "host_state": e.host_state.value,
@@ -479,6 +515,7 @@ def _health_json(link: SensorLink) -> dict[str, Any]:
             }
             for s in e.sensors
         ],
+        **out,
     }
 
 

@@ -1,20 +1,40 @@
 """Writing processed readings to a file: CSV or JSON Lines, chosen by the suffix.
 
-One row (CSV) or one line (JSONL) per reading; the file is flushed every
-``flush_every`` readings and on close, so a crash loses at most that many.
+One row (CSV) or one line (JSONL) per reading. Rows are buffered here and
+written to the file ``flush_every`` at a time (and on :meth:`ReadingWriter.close`),
+so a crash loses at most that many.
+
+The file is never the reason a run dies (issue 9.2). A write that fails (a
+full disk, a card pulled out) is logged once, counted, and the rows of that
+batch are dropped (:meth:`ReadingWriter.stats`); the next batch tries again,
+so writing resumes by itself when space comes back. A file that was deleted
+under the writer (its directory removed) is noticed and created again when
+its directory is back. And the file never ends mid-row: rows are written
+with plain ``os.write`` calls whose byte counts are known, and a batch that
+got only part of the way out is cut back to the last whole row
+(``ftruncate``, which needs no free space); where that is impossible, the
+next batch starts on a fresh line, so every row after it is whole.
 """
 
 from __future__ import annotations
 
 import csv
+import errno
+import io
 import json
+import os
+import stat
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, Protocol
+from typing import Any, Protocol
 
+from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.processing import csv_header
 
-__all__ = ["ReadingWriter"]
+__all__ = ["OutputStats", "ReadingWriter"]
+
+_log = get_logger("jaiabot_sensors.output")
 
 
 class _Reading(Protocol):
@@ -23,12 +43,45 @@ class _Reading(Protocol):
     def csv_row(self) -> dict[str, str]: ...
 
 
+@dataclass(frozen=True, slots=True)
+class OutputStats:
+    """A snapshot of a :class:`ReadingWriter`'s counters.
+
+    Attributes:
+        path: the file.
+        rows: rows that reached the file.
+        rows_dropped: rows lost to write errors.
+        errors: failed writes (each failed batch counts once).
+        error: the error of the outage going on now; None while writing works.
+        last_error: the last error seen, even if writing has resumed since.
+    """
+
+    path: Path
+    rows: int
+    rows_dropped: int
+    errors: int
+    error: str | None
+    last_error: str | None
+
+
+def _describe(exc: OSError) -> str:
+    name = errno.errorcode.get(exc.errno or 0, type(exc).__name__)
+    return f"{name}: {exc.strerror or exc}"
+
+
 class ReadingWriter:
     """Append readings to ``path`` (``.csv`` or ``.jsonl``).
 
+    Args:
+        path: the file; created if missing, appended to if not (a CSV header
+            is written only to an empty file).
+        flush_every: rows per write to the file.
+
     Raises:
         ValueError: for another suffix.
-        OSError: if the file cannot be opened.
+        OSError: if the file cannot be opened for writing (a missing or
+            read-only directory, a directory at ``path``): the caller's usage
+            error, told at start. Later write errors never raise.
     """
 
     def __init__(self, path: Path, *, flush_every: int = 50) -> None:
@@ -38,31 +91,98 @@ class ReadingWriter:
         self.path = path
         self._csv = suffix == ".csv"
         self._flush_every = max(1, flush_every)
-        self._pending = 0
+        self._pending: list[str] = []
+        self._line = io.StringIO()
+        self._rows_csv = csv.DictWriter(
+            self._line, fieldnames=csv_header(), extrasaction="ignore", lineterminator="\r\n"
+        )
         self.rows = 0
-        new = not path.exists() or path.stat().st_size == 0
-        self._file: IO[str] = path.open("a", newline="", encoding="utf-8")
-        self._writer: csv.DictWriter[str] | None = None
-        if self._csv:
-            self._writer = csv.DictWriter(
-                self._file, fieldnames=csv_header(), extrasaction="ignore"
-            )
-            if new:
-                self._writer.writeheader()
+        self._dropped = 0
+        self._errors = 0
+        self._error: str | None = None
+        self._last_error: str | None = None
+        #: The file may end inside a row that could not be cut back: start
+        #: the next write with a line break.
+        self._torn = False
+        self._rows_csv.writeheader()
+        self._header = self._line.getvalue().encode("utf-8")
+        self._need_header = False
+        self._closed = False
+        self._fd: int | None = self._open()  # raises: a usage error at start
+
+    # ------------------------------------------------------------------ API
 
     def write(self, reading: _Reading) -> None:
-        if self._writer is not None:
-            self._writer.writerow(reading.csv_row())
+        """Queue one reading's row; writes the batch when it is full. Never raises OSError."""
+        if self._csv:
+            line = self._line
+            line.seek(0)
+            line.truncate()
+            self._rows_csv.writerow(reading.csv_row())
+            self._pending.append(line.getvalue())
         else:
-            self._file.write(json.dumps(reading.to_json(), separators=(",", ":")) + "\n")
-        self.rows += 1
-        self._pending += 1
-        if self._pending >= self._flush_every:
-            self._file.flush()
-            self._pending = 0
+            self._pending.append(json.dumps(reading.to_json(), separators=(",", ":")) + "\n")
+        if len(self._pending) >= self._flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the queued rows now. Never raises OSError."""
+        if not self._pending or self._closed:
+            return
+        rows = self._pending
+        self._pending = []
+        fd = self._usable_fd()
+        if fd is None:
+            self._dropped += len(rows)
+            return
+        head = (b"\n" if self._torn else b"") + (self._header if self._need_header else b"")
+        data = [r.encode("utf-8") for r in rows]
+        blob = head + b"".join(data)
+        try:
+            start: int | None = os.lseek(fd, 0, os.SEEK_END)
+        except OSError:
+            start = None  # not seekable: nothing to cut back
+        written = 0
+        try:
+            while written < len(blob):
+                written += os.write(fd, blob[written:])
+        except OSError as exc:
+            self._partial(fd, start, written, head, data)
+            self._errors += 1
+            if self._error is None:
+                self._report(exc)
+            return
+        self._torn = self._need_header = False
+        self.rows += len(rows)
+        if self._error is not None:
+            _log.warning("output_resumed", path=str(self.path), rows_dropped=self._dropped)
+            self._error = None
+
+    def stats(self) -> OutputStats:
+        """The counters as they stand now."""
+        return OutputStats(
+            path=self.path,
+            rows=self.rows,
+            rows_dropped=self._dropped,
+            errors=self._errors,
+            error=self._error,
+            last_error=self._last_error,
+        )
 
     def close(self) -> None:
-        self._file.close()
+        """Write what is queued and close the file. Never raises OSError; idempotent."""
+        if self._closed:
+            return
+        self.flush()
+        self._closed = True
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            try:
+                os.close(fd)
+            except OSError as exc:  # NFS and friends report a late write error here
+                self._errors += 1
+                if self._error is None:
+                    self._report(exc)
 
     def __enter__(self) -> ReadingWriter:
         return self
@@ -74,3 +194,93 @@ class ReadingWriter:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+    # ------------------------------------------------------------------ internals
+
+    def _open(self) -> int:
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:
+            info = os.fstat(fd)
+            size = info.st_size if stat.S_ISREG(info.st_mode) else 0
+            if size and self._ends_mid_line(size):
+                self._torn = True  # an earlier run was cut short: keep its rows apart
+            self._need_header = self._csv and size == 0
+        except BaseException:
+            os.close(fd)
+            raise
+        return fd
+
+    def _ends_mid_line(self, size: int) -> bool:
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(size - 1)
+                return f.read(1) != b"\n"
+        except OSError:
+            return False
+
+    def _usable_fd(self) -> int | None:
+        """The file to write to, reopened if it was deleted under us; None if it cannot be."""
+        fd = self._fd
+        if fd is not None:
+            try:
+                gone = os.fstat(fd).st_nlink == 0
+            except OSError:
+                gone = True
+            if not gone:
+                return fd
+            # Deleted (its directory removed?): writing on would fill an
+            # invisible file. Make a new one at the path when it can be.
+            self._fd = None
+            self._torn = False
+            os.close(fd)
+            if self._error is None:
+                self._report(FileNotFoundError(errno.ENOENT, "the output file was removed"))
+        try:
+            self._fd = self._open()
+        except OSError as exc:
+            if self._error is None:
+                self._report(exc)
+            self._errors += 1
+            return None
+        return self._fd
+
+    def _report(self, exc: OSError) -> None:
+        # Once per outage: a full disk must not also flood the log.
+        self._error = self._last_error = _describe(exc)
+        _log.error("output_failed", path=str(self.path), error=self._error)
+
+    def _partial(
+        self, fd: int, start: int | None, written: int, head: bytes, rows: list[bytes]
+    ) -> None:
+        """Count what a failed write got out, and leave the file on a row boundary."""
+        # Offsets in the batch where the file would end on a line boundary:
+        # after the line break that closes a torn row, after the header,
+        # after each row (and at 0 unless the file was torn already).
+        header_end = len(head)
+        keep = 0 if not self._torn else -1
+        if self._torn and written >= 1:
+            keep = 1
+        kept = 0
+        if written >= header_end:
+            keep = header_end
+            for row in rows:
+                if keep + len(row) > written:
+                    break
+                keep += len(row)
+                kept += 1
+        self.rows += kept
+        self._dropped += len(rows) - kept
+        if keep >= header_end:
+            self._need_header = False
+        if keep >= 0:
+            self._torn = False
+        if keep == written:
+            return
+        if start is not None and keep >= 0:
+            try:
+                # ftruncate frees space, so this works on a full disk too.
+                os.ftruncate(fd, start + keep)
+                return
+            except OSError:
+                pass
+        self._torn = True  # could not cut it off: the next write starts a fresh line
