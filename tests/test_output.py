@@ -14,7 +14,6 @@ from typing import Any
 
 import pytest
 
-from jaiabot_sensors import output as output_module
 from jaiabot_sensors.output import ReadingWriter
 from jaiabot_sensors.processing import csv_header
 
@@ -85,7 +84,7 @@ def test_a_partial_write_is_cut_back_to_the_last_whole_row(
     for n in range(10):
         writer.write(FakeReading(n))  # header and 10 rows reach the file
     size = path.stat().st_size
-    monkeypatch.setattr(output_module.os, "write", failing_write(2500))  # ~4.5 rows
+    monkeypatch.setattr(os, "write", failing_write(2500))  # ~4.5 rows
     for n in range(10, 20):
         writer.write(FakeReading(n))
     monkeypatch.undo()
@@ -121,11 +120,11 @@ def test_when_the_torn_row_cannot_be_cut_the_next_row_starts_on_a_fresh_line(
     def no_truncate(fd: int, length: int) -> None:
         raise OSError(errno.EINVAL, "Invalid argument")
 
-    monkeypatch.setattr(output_module.os, "ftruncate", no_truncate)
-    monkeypatch.setattr(output_module.os, "write", failing_write(600))  # 2 lines and a bit
+    monkeypatch.setattr(os, "ftruncate", no_truncate)
+    monkeypatch.setattr(os, "write", failing_write(600))  # 2 lines and a bit
     for n in range(5):
         writer.write(FakeReading(n))
-    monkeypatch.setattr(output_module.os, "write", REAL_WRITE)
+    monkeypatch.setattr(os, "write", REAL_WRITE)
     for n in range(5, 10):
         writer.write(FakeReading(n))
     writer.close()
