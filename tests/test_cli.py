@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
+import logging
 import os
+import select
+import signal
 import subprocess
 import sys
+import termios
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import gsw
 import pytest
+from click.testing import CliRunner
 from test_processing_formulas import reference_do_solubility, reference_specific_conductance
 
 from jaiabot_sensors.sim import CONSTANT_VALUES, PtyBoard, SimConfig, SimulatedBoard
@@ -211,3 +217,153 @@ def test_an_unwritable_output_is_a_usage_error(tmp_path: Path, where: str) -> No
     assert proc.returncode == 2, proc.stderr
     assert "--output" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+# --------------------------------------------------------------------------- calibration exits
+
+
+class Terminal:
+    """The CLI as a user runs it: on a terminal of its own (a pty it has as its
+    controlling tty, so that closing it is a real hangup)."""
+
+    def __init__(self, *args: str) -> None:
+        self.master, slave = os.openpty()
+
+        def controlling_tty() -> None:
+            fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "jaiabot_sensors", *args],
+            stdin=slave,
+            stdout=slave,
+            stderr=slave,
+            start_new_session=True,
+            preexec_fn=controlling_tty,  # noqa: PLW1509 - no threads yet in the child
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        os.close(slave)
+        self.text = ""
+
+    def read_until(self, needle: str, timeout: float = 90.0) -> str:
+        end = time.monotonic() + timeout
+        while needle not in self.text:
+            if time.monotonic() > end:
+                raise AssertionError(f"no {needle!r} in {self.text[-2000:]!r}")
+            if not self._read(0.2) and self.proc.poll() is not None:
+                raise AssertionError(f"exited before {needle!r}: {self.text[-2000:]!r}")
+        return self.text
+
+    def _read(self, timeout: float) -> bool:
+        if self.master < 0:
+            return False
+        ready, _, _ = select.select([self.master], [], [], timeout)
+        if not ready:
+            return False
+        try:
+            data = os.read(self.master, 4096)
+        except OSError:  # EIO: the CLI closed its side
+            return False
+        self.text += data.decode(errors="replace")
+        return bool(data)
+
+    def hang_up(self) -> None:
+        os.close(self.master)
+        self.master = -1
+
+    def wait(self, timeout: float = 90.0) -> int:
+        end = time.monotonic() + timeout
+        while self.proc.poll() is None:
+            if time.monotonic() > end:
+                self.proc.kill()
+                raise AssertionError(f"did not exit: {self.text[-2000:]!r}")
+            self._read(0.2)
+        while self._read(0.05):
+            pass
+        if self.master >= 0:
+            os.close(self.master)
+            self.master = -1
+        return self.proc.returncode
+
+
+def stopped(board: SimulatedBoard) -> list[str]:
+    return [str(k) for k, state in board.sensor_states.items() if state.name == "STOPPED"]
+
+
+@pytest.mark.parametrize(
+    ("how", "code"),
+    [
+        ("SIGINT", 130),
+        ("SIGINT twice", 130),
+        ("SIGTERM", 143),
+        ("terminal closed", 129),
+        ("end of input", 1),
+    ],
+)
+def test_every_way_out_of_calibrate_sends_stop_calibration(how: str, code: int) -> None:
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        term = Terminal("--port", pty.path, "calibrate", "ec")
+        term.read_until("Run this step?")  # after START: the board is calibrating
+        assert stopped(pty.board)  # every sensor but EC (a read from this thread: a copy)
+        if how == "SIGINT":
+            term.proc.send_signal(signal.SIGINT)
+        elif how == "SIGINT twice":
+            term.proc.send_signal(signal.SIGINT)
+            term.read_until("ending the calibration", 30)
+            term.proc.send_signal(signal.SIGINT)  # while STOP_CALIBRATION goes out
+        elif how == "SIGTERM":
+            term.proc.send_signal(signal.SIGTERM)
+        elif how == "terminal closed":
+            term.hang_up()  # the kernel sends SIGHUP; the CLI's output now fails (EIO)
+        else:
+            os.write(term.master, b"\x04")  # Ctrl-D: EOF at the prompt
+        assert term.wait() == code, term.text[-2000:]
+        calibrations = pty.stats().requests_processed
+    assert stopped(pty.board) == []
+    assert calibrations >= 2  # START and STOP at least
+    if how != "terminal closed":
+        assert "STOP_CALIBRATION sent" in term.text
+        if how == "SIGINT twice":
+            assert "ending the calibration first" in term.text
+        assert "Traceback" not in term.text
+        assert "Aborted!" not in term.text
+
+
+@pytest.fixture
+def in_process(monkeypatch: pytest.MonkeyPatch) -> Iterator[CliRunner]:
+    """The CLI in this process (to inject a fault); its logging setup undone after."""
+    logger = logging.getLogger("jaiabot_sensors")
+    saved = (logger.handlers[:], logger.level, logger.propagate)
+    yield CliRunner()
+    logger.handlers[:], logger.level, logger.propagate = saved
+
+
+def test_an_error_during_calibrate_still_sends_stop_and_is_recorded(
+    in_process: CliRunner, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    from jaiabot_sensors import calibration
+    from jaiabot_sensors.capture import decode_call, read_capture
+    from jaiabot_sensors.cli import main
+    from jaiabot_sensors.messages import CalibrationType
+
+    def broken(*args: object) -> None:
+        raise RuntimeError("decoder broke")
+
+    monkeypatch.setattr(calibration, "decode_confirmation", broken)
+    capture = tmp_path / "cal.capture"
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        result = in_process.invoke(
+            main,
+            ["--port", pty.path, "calibrate", "ec", "--yes", "--record", str(capture)],
+        )
+    assert result.exit_code == 1, result.output
+    assert "calibration failed: decoder broke" in result.output
+    assert "STOP_CALIBRATION sent" in result.output
+    assert stopped(pty.board) == []
+    # --record after the command is honoured: the capture holds both commands
+    calls = [decode_call(r.data) for r in read_capture(capture) if r.kind.value == "call"]
+    assert calls == [
+        ("calibrate", (CalibrationType.Value("START_EC_CALIBRATION"), None)),
+        ("calibrate", (CalibrationType.Value("STOP_CALIBRATION"), None)),
+    ]

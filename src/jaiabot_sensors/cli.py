@@ -10,12 +10,14 @@ import contextlib
 import json
 import logging
 import math
+import os
 import queue
 import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -308,7 +310,14 @@ def main(
     _configure_logging(log_format, verbose)
     config = _load(config_path)
     ctx.ensure_object(dict)
-    ctx.obj.update(as_json=as_json, config=config, port=port, baud=baud)
+    ctx.obj.update(
+        as_json=as_json,
+        config=config,
+        port=port,
+        baud=baud,
+        record=record,
+        record_max_mb=record_max_mb,
+    )
     if ctx.invoked_subcommand is not None:
         return
     if output is not None and output.suffix.lower() not in (".csv", ".jsonl"):
@@ -620,12 +629,48 @@ def simulate(
 # --------------------------------------------------------------------------- calibration
 
 
+def _config_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``--config`` after the command too (``replay CAP --config F``); it wins over one before."""
+    return click.option(
+        "--config",
+        "config_path",
+        type=click.Path(dir_okay=False, path_type=Path),
+        help="TOML configuration (as before the command).",
+    )(fn)
+
+
+def _port_options(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``--port``, ``--record`` and ``--record-max-mb`` after a board command too."""
+    fn = click.option(
+        "--record-max-mb",
+        type=click.IntRange(min=1),
+        help="Rotate the capture at this size (as before the command).",
+    )(fn)
+    fn = click.option(
+        "--record",
+        type=click.Path(dir_okay=False, path_type=Path),
+        help="Record the session to FILE for `replay` (as before the command).",
+    )(fn)
+    return click.option("--port", metavar="PATH", help="Serial device (as before the command).")(fn)
+
+
+def _apply_overrides(ctx: click.Context, overrides: dict[str, Any]) -> None:
+    """Options given after the command replace the same ones given before it."""
+    path = overrides.get("config_path")
+    if path is not None:
+        ctx.obj["config"] = _load(path)
+    for name in ("port", "record", "record_max_mb"):
+        if overrides.get(name) is not None:
+            ctx.obj[name] = overrides[name]
+
+
 def _link_for_command(ctx: click.Context) -> SensorLink:
     port = ctx.obj.get("port")
     if port is None:
-        raise click.UsageError("give --port PATH before the command")
+        raise click.UsageError("give --port PATH")
     config: Config = ctx.obj["config"]
-    return SensorLink(port, baudrate=ctx.obj["baud"], settings=config.engine)
+    recorder = _recorder(ctx.obj.get("record"), ctx.obj.get("record_max_mb") or 64)
+    return SensorLink(port, baudrate=ctx.obj["baud"], settings=config.engine, recorder=recorder)
 
 
 def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
@@ -640,12 +685,17 @@ def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
 
 
 def _await_answer(
-    link: SensorLink, what: str, sensor: int | None, timeout: float
+    link: SensorLink,
+    what: str,
+    sensor: int | None,
+    timeout: float,
+    *,
+    already_sent: bool = False,
 ) -> tuple[bool, SensorAnnounced | None]:
     """Wait until the request ``what`` left, then (unless ``sensor`` is None) for
     that sensor's announcement in the metadata burst that answers it."""
     end = time.monotonic() + timeout
-    sent = False
+    sent = already_sent
     while time.monotonic() < end:
         link.check()
         try:
@@ -659,6 +709,105 @@ def _await_answer(
         elif sent and isinstance(item, SensorAnnounced) and item.info.key.sensor == sensor:
             return True, item
     return sent, None
+
+
+class _Interrupted(Exception):
+    """A signal ended the calibration: SIGINT, SIGTERM or SIGHUP (terminal closed)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+        super().__init__(self.name)
+
+
+class _CalibrationSignals:
+    """While a calibration runs, SIGINT, SIGTERM and SIGHUP raise :class:`_Interrupted`
+    in the main thread (at a prompt or in a wait) instead of killing the process or
+    becoming click's "Aborted!" before the board was told to stop calibrating.
+
+    While :meth:`deferred` is active (STOP_CALIBRATION going out), a signal is only
+    noted: a second Ctrl-C must not leave every other sensor STOPPED (issue 9.1).
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self) -> None:
+        self.caught: list[int] = []
+        self._deferring = False
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _CalibrationSignals:
+        self._old = {s: signal.signal(s, self._handler) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        self._deferring = True
+        try:
+            yield
+        finally:
+            self._deferring = False
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.caught.append(signum)
+        if not self._deferring:
+            raise _Interrupted(signum)
+        if len(self.caught) == 2 or signum != signal.SIGINT:
+            _say("(ending the calibration first: sending STOP_CALIBRATION)", err=True)
+
+
+def _say(text: str, *, err: bool = False) -> None:
+    """click.echo that survives a terminal that is gone (SIGHUP, EIO, a closed pipe)."""
+    try:
+        click.echo(text, err=err)
+    except OSError:
+        # Nobody reads this stream any more; don't fail (or fail again at exit) on it.
+        with contextlib.suppress(OSError):
+            devnull = open(os.devnull, "w")  # noqa: SIM115 - replaces the stream for good
+            if err:
+                sys.stderr = devnull
+            else:
+                sys.stdout = devnull
+
+
+@dataclass
+class _CalibrationRun:
+    started: bool = False
+    stopped: bool = False
+    failures: int = 0
+
+
+def _value_options(proc: Any, values: tuple[str, ...]) -> dict[str, float]:
+    names = [s.name for s in proc.steps if s.value is not None]
+    given: dict[str, float] = {}
+    for item in values:
+        name, sep, text = item.partition("=")
+        try:
+            step = proc.step(name)
+        except KeyError:
+            raise click.BadParameter(
+                f"{item!r}: {proc.name} has no step {name!r}; steps taking a value: "
+                f"{', '.join(names)}",
+                param_hint="--value",
+            ) from None
+        if step.value is None:
+            raise click.BadParameter(
+                f"{item!r}: step {name!r} takes no value; steps taking a value: {', '.join(names)}",
+                param_hint="--value",
+            )
+        try:
+            if not sep:
+                raise ValueError
+            given[name] = float(text)
+        except ValueError:
+            raise click.BadParameter(
+                f"{item!r}: expected STEP=NUMBER, e.g. {names[0]}=12880", param_hint="--value"
+            ) from None
+    return given
 
 
 @main.command()
@@ -678,108 +827,161 @@ def _await_answer(
     type=_TIMEOUT,
     help="Seconds to wait for the board.",
 )
+@_config_option
+@_port_options
 @click.pass_context
 def calibrate(
-    ctx: click.Context, procedure: str, values: tuple[str, ...], yes: bool, timeout: float
+    ctx: click.Context,
+    /,
+    procedure: str,
+    values: tuple[str, ...],
+    yes: bool,
+    timeout: float,
+    **overrides: Any,
 ) -> None:
     """Guide a calibration of the EC, DO or pH chip, step by step.
 
     Needs --port. Refuses to run unless the board announced a firmware version
     whose calibration numbering is known (4 or 5): other versions run a
     different calibration for the same request (§6.2 #11). Always ends with
-    STOP_CALIBRATION, after which every sensor's rate is restored.
+    STOP_CALIBRATION, after which every sensor's rate is restored, whatever
+    ends it: the last step, Ctrl-C (once or more), SIGTERM, SIGHUP (the
+    terminal closed), the end of input, or an error. Exit 0 when every step
+    was confirmed; 1 on a problem; 128 + the signal's number when a signal
+    ended it.
     """
+    from jaiabot_sensors.calibration import PROCEDURES, CalibrationError, check_firmware
+
+    _apply_overrides(ctx, overrides)
+    proc = PROCEDURES[procedure]
+    given = _value_options(proc, values)
+    run = _CalibrationRun()
+    with _CalibrationSignals() as signals:
+        link = _link_for_command(ctx)
+        outcome: tuple[str, int] | None = None
+        with link:
+            try:
+                version = _wait_for_version(link, timeout)
+                try:
+                    check_firmware(version)
+                except CalibrationError as exc:
+                    _say(f"refused: {exc}", err=True)
+                    ctx.exit(EXIT_FAIL)
+                _say(f"board firmware version {version}: {procedure.upper()} calibration")
+                _calibration_steps(ctx, link, proc, given, yes, timeout, run)
+            except _Interrupted as exc:
+                outcome = (f"interrupted by {exc.name}", 128 + exc.signum)
+            except click.exceptions.Exit:
+                raise
+            except click.Abort:
+                outcome = ("input ended (no terminal to ask at)", EXIT_FAIL)
+            except Exception as exc:
+                outcome = (f"failed: {exc}", EXIT_FAIL)
+            finally:
+                if run.started and not run.stopped:
+                    if outcome is not None:
+                        _say(f"{outcome[0]}: ending the calibration (STOP_CALIBRATION)", err=True)
+                    with signals.deferred():
+                        # Never leave the board calibrating: every other sensor
+                        # is STOPPED until STOP_CALIBRATION (§4.8).
+                        run.stopped = _send_stop(link, proc, timeout)
+                        if not run.stopped:
+                            _say(
+                                "STOP_CALIBRATION could not be sent: the board may still be "
+                                "calibrating (the next run ends it)",
+                                err=True,
+                            )
+                        elif outcome is not None:
+                            _say("STOP_CALIBRATION sent: every sensor streams again", err=True)
+    if outcome is not None:
+        _say(f"calibration {outcome[0]}", err=True)
+        ctx.exit(outcome[1])
+    _say(
+        "\ncalibration "
+        + ("done" if run.failures == 0 else f"ended with {run.failures} problem(s)")
+    )
+    ctx.exit(EXIT_PASS if run.failures == 0 and run.stopped else EXIT_FAIL)
+
+
+def _calibration_steps(
+    ctx: click.Context,
+    link: SensorLink,
+    proc: Any,
+    given: dict[str, float],
+    yes: bool,
+    timeout: float,
+    run: _CalibrationRun,
+) -> None:
     from jaiabot_sensors.calibration import (
-        PROCEDURES,
         CalibrationError,
-        check_firmware,
         decode_confirmation,
         step_confirmed,
         validate_value,
     )
 
-    proc = PROCEDURES[procedure]
-    given: dict[str, float] = {}
-    for item in values:
-        name, sep, text = item.partition("=")
-        try:
-            proc.step(name)
-            given[name] = float(text)
-        except (KeyError, ValueError):
-            raise click.BadParameter(
-                f"{item!r}: expected STEP=NUMBER", param_hint="--value"
-            ) from None
-        if not sep:
-            raise click.BadParameter(f"{item!r}: expected STEP=NUMBER", param_hint="--value")
-    link = _link_for_command(ctx)
-    failures = 0
-    started = stopped = False
-    with link:
-        version = _wait_for_version(link, timeout)
-        try:
-            check_firmware(version)
-        except CalibrationError as exc:
-            click.echo(f"refused: {exc}", err=True)
-            ctx.exit(EXIT_FAIL)
-        click.echo(f"board firmware version {version}: {procedure.upper()} calibration")
-        try:
-            for n, step in enumerate(proc.steps, 1):
-                click.echo(f"\n[{n}/{len(proc.steps)}] {step.name}: {step.prompt}")
-                if step.optional and not yes and not click.confirm("Run this step?", default=False):
-                    continue
-                value: float | None = None
-                if step.value is not None:
-                    spec = step.value
-                    while True:
-                        raw = given.get(step.name)
-                        if raw is None:
-                            default = spec.typical[0] if spec.typical else None
-                            raw = click.prompt(f"value ({spec.unit})", type=float, default=default)
-                        try:
-                            value = validate_value(step, raw)
-                            break
-                        except CalibrationError as exc:
-                            click.echo(str(exc), err=True)
-                            if step.name in given:
-                                ctx.exit(EXIT_FAIL)
-                elif step.name not in ("start", "stop") and not given and sys.stdin.isatty():
-                    click.prompt("Press Enter when ready", default="", show_default=False)
-                if step.fixed_value is not None:
-                    value = step.fixed_value
-                link.calibrate(step.calibration_type, value)
-                started = started or step.name == "start"
-                left, answer = _await_answer(
-                    link, f"calibration {step.type_name}", proc.sensor, timeout
-                )
-                if step.name == "stop":
-                    stopped = left
-                if not left:
-                    click.echo("  the request did not leave in time", err=True)
-                    failures += 1
-                    continue
-                conf = answer.info.calibration_confirmation if answer else None
-                if conf is None:
-                    click.echo("  no confirmation received")
-                    if step.confirms is not None or step.clears:
-                        failures += 1
-                    continue
-                decoded = decode_confirmation(proc, conf)
-                verdict = step_confirmed(step, conf)
-                points = ", ".join(decoded.points) or "none"
-                mark = {True: "confirmed", False: "NOT confirmed", None: "ok"}[verdict]
-                click.echo(f"  confirmation {conf} (points stored: {points}): {mark}")
-                if verdict is False:
-                    failures += 1
-        finally:
-            if started and not stopped:
-                # Never leave the board calibrating: every other sensor is stopped.
-                with contextlib.suppress(Exception):
-                    link.calibrate(proc.step("stop").calibration_type)
-                    _await_answer(link, "calibration STOP_CALIBRATION", proc.sensor, timeout)
-    click.echo(
-        "\ncalibration " + ("done" if failures == 0 else f"ended with {failures} problem(s)")
-    )
-    ctx.exit(EXIT_PASS if failures == 0 else EXIT_FAIL)
+    for n, step in enumerate(proc.steps, 1):
+        _say(f"\n[{n}/{len(proc.steps)}] {step.name}: {step.prompt}")
+        if step.optional and not yes and not click.confirm("Run this step?", default=False):
+            continue
+        value: float | None = None
+        if step.value is not None:
+            spec = step.value
+            while True:
+                raw = given.get(step.name)
+                if raw is None:
+                    default = spec.typical[0] if spec.typical else None
+                    raw = click.prompt(f"value ({spec.unit})", type=float, default=default)
+                try:
+                    value = validate_value(step, raw)
+                    break
+                except CalibrationError as exc:
+                    _say(str(exc), err=True)
+                    if step.name in given:
+                        run.failures += 1
+                        return
+        elif step.name not in ("start", "stop") and not given and sys.stdin.isatty():
+            click.prompt("Press Enter when ready", default="", show_default=False)
+        if step.fixed_value is not None:
+            value = step.fixed_value
+        if step.name == "start":
+            run.started = True  # from here on, every way out sends STOP
+        link.calibrate(step.calibration_type, value)
+        left, answer = _await_answer(link, f"calibration {step.type_name}", proc.sensor, timeout)
+        if step.name == "stop":
+            run.stopped = left
+        if not left:
+            _say("  the request did not leave in time", err=True)
+            run.failures += 1
+            continue
+        conf = answer.info.calibration_confirmation if answer else None
+        if conf is None:
+            _say("  no confirmation received")
+            if step.confirms is not None or step.clears:
+                run.failures += 1
+            continue
+        decoded = decode_confirmation(proc, conf)
+        verdict = step_confirmed(step, conf)
+        points = ", ".join(decoded.points) or "none"
+        mark = {True: "confirmed", False: "NOT confirmed", None: "ok"}[verdict]
+        _say(f"  confirmation {conf} (points stored: {points}): {mark}")
+        if verdict is False:
+            run.failures += 1
+
+
+def _send_stop(link: SensorLink, proc: Any, timeout: float) -> bool:
+    """Queue STOP_CALIBRATION and wait until it is on the wire (then briefly for
+    the board's answer). False if it could not be sent (the link is gone)."""
+    stop = proc.step("stop")
+    try:
+        link.check()
+        link.calibrate(stop.calibration_type)
+        left, _ = _await_answer(link, f"calibration {stop.type_name}", None, timeout)
+        if left:
+            _await_answer(link, "", proc.sensor, min(timeout, 3.0), already_sent=True)
+    except Exception as exc:
+        _say(f"STOP_CALIBRATION: {exc}", err=True)
+        return False
+    return left
 
 
 @main.command()
