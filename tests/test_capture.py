@@ -15,10 +15,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from jaiabot_sensors import capture
+from jaiabot_sensors._version import __version__
 from jaiabot_sensors.capture import (
     MAGIC,
     VERSION,
     BadMagic,
+    CaptureMeta,
     CaptureWriter,
     CorruptCapture,
     Record,
@@ -28,10 +30,14 @@ from jaiabot_sensors.capture import (
     capture_files,
     decode_call,
     decode_engine_config,
+    decode_processing,
     encode_call,
     encode_engine_config,
+    encode_processing,
     read_capture,
+    session_files,
 )
+from jaiabot_sensors.processing import ProcessingSettings
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -39,7 +45,10 @@ from jaiabot_sensors.settings import (
     SensorSettings,
 )
 
-HEADER = 12
+#: The fixed part of a header: magic, version, flags.
+FIXED_HEADER = 12
+#: A whole header of a first file (its meta names a 32-digit session, file 0).
+HEADER = len(capture._header(CaptureMeta("0" * 32, 0, __version__).to_json()))
 
 _KINDS_WITH_DATA = st.sampled_from(["rx", "tx", "call", "engine"])
 _KINDS_WITHOUT = st.sampled_from(["open", "close", "tick"])
@@ -91,7 +100,14 @@ def test_header_layout(tmp_path: Path) -> None:
     write(path, [("tick", 1.5, 2.5, b"")])
     raw = path.read_bytes()
     assert raw[:8] == MAGIC
-    assert raw[8:12] == b"\x00\x01\x00\x00"
+    assert raw[8:12] == b"\x00\x02\x00\x00"
+    # meta: LEB128 length, JSON, CRC32 of the JSON
+    length = raw[12]
+    assert length < 128
+    meta = raw[13 : 13 + length]
+    assert raw[13 + length : 17 + length] == struct.pack(">I", zlib.crc32(meta))
+    assert CaptureMeta.from_json(meta).file == 0
+    assert 17 + length == HEADER
     # kind, now, wall, length 0, CRC32 of all that.
     body = b"\x05" + struct.pack(">dd", 1.5, 2.5) + b"\x00"
     assert raw[HEADER:] == body + struct.pack(">I", zlib.crc32(body))
@@ -116,10 +132,10 @@ def test_not_a_capture(tmp_path: Path) -> None:
 
 def test_another_version(tmp_path: Path) -> None:
     path = tmp_path / "c.capture"
-    path.write_bytes(MAGIC + b"\x00\x02\x00\x00")
+    path.write_bytes(MAGIC + b"\x00\x03\x00\x00")
     with pytest.raises(UnsupportedVersion) as info:
         read_capture(path)
-    assert info.value.version == 2
+    assert info.value.version == 3
 
 
 RECS = [
@@ -179,19 +195,21 @@ def test_a_damaged_byte_is_never_a_wrong_record(
     path = tmp_path_factory.mktemp("flip") / "c.capture"
     write(path, RECS)
     raw = bytearray(path.read_bytes())
-    at = data.draw(st.integers(HEADER, len(raw) - 1))
+    at = data.draw(st.integers(FIXED_HEADER, len(raw) - 1))  # the meta too
     raw[at] ^= data.draw(st.integers(1, 255))
     path.write_bytes(bytes(raw))
     got: list[Record] = []
-    reader = read_capture(path)
     corrupt: CorruptCapture | None = None
+    reader = None
     try:
+        reader = read_capture(path)  # a damaged header meta is refused at once
         got.extend(reader)
     except CorruptCapture as exc:
         corrupt = exc
     if corrupt is not None:
         assert corrupt.records == len(got)
     else:
+        assert reader is not None
         # A damaged length can make the record run past the end: a truncation.
         assert reader.truncated is not None
     # Whatever was yielded is a prefix of what was written, and stops before the damage.
@@ -408,3 +426,70 @@ def test_calls_round_trip_and_only_engine_commands() -> None:
 def test_every_kind_has_a_code() -> None:
     codes = [capture._CODE[k] for k in RecordKind]
     assert sorted(codes) == list(range(1, len(RecordKind) + 1))
+
+
+def test_a_version_1_file_is_still_read(tmp_path: Path) -> None:
+    path = tmp_path / "v1.capture"
+    body = b"\x05" + struct.pack(">dd", 1.5, 2.5) + b"\x00"
+    path.write_bytes(MAGIC + b"\x00\x01\x00\x00" + body + struct.pack(">I", zlib.crc32(body)))
+    reader = read_capture(path)
+    assert [r.now for r in reader] == [1.5]
+    assert reader.version == 1
+    assert reader.meta is None
+    assert session_files(path) == ([path], [])
+
+
+def test_every_file_of_a_rotated_capture_names_its_session_and_index(tmp_path: Path) -> None:
+    path = tmp_path / "c.capture"
+    recs = [("rx", 0.01 * i, 0.0, b"\x01" * 100) for i in range(200)]
+    w = write(path, recs, max_bytes=4096, backups=3)
+    metas = []
+    for f in capture_files(path):
+        reader = read_capture(f)
+        list(reader)
+        assert reader.meta is not None
+        metas.append(reader.meta)
+    assert {m.session for m in metas} == {w.session}
+    indexes = [m.file for m in metas]
+    assert indexes == sorted(indexes)
+    assert indexes[-1] == w.stats().rotations
+    assert len(indexes) == 4
+
+
+def test_files_of_an_earlier_session_are_told_apart(tmp_path: Path) -> None:
+    path = tmp_path / "c.capture"
+    recs = [("rx", 0.01 * i, 0.0, b"\x01" * 100) for i in range(100)]
+    old = write(path, recs, max_bytes=4096, backups=4)  # c.capture.1 and c.capture
+    new = write(path, recs[:3], max_bytes=4096, backups=4)  # shifts both away
+    mine, others = session_files(path)
+    assert mine == [path]
+    assert len(others) >= 2
+    for f in others:
+        with read_capture(f) as reader:
+            assert reader.meta is not None
+            assert reader.meta.session == old.session
+    with read_capture(path) as reader:
+        assert reader.meta is not None
+        assert reader.meta.session == new.session
+
+
+def test_processing_settings_ride_in_the_header_bit_for_bit(tmp_path: Path) -> None:
+    ps = ProcessingSettings(
+        temperature_sources=(SensorKey(4), SensorKey(5)),
+        latitude=41.123456789012345,
+        longitude=-70.7,
+        analyte_names={2: "rhodamine"},
+        assumed_salinity=35.0,
+        hampel_window=9,
+        ranges={(4, "ph"): (5.5, 9.5), (1, "temperature"): None},
+    )
+    assert decode_processing(encode_processing(ps)) == ps
+    path = tmp_path / "c.capture"
+    write(path, [("tick", 1.0, 1.0, b"")], processing=ps)
+    with read_capture(path) as reader:
+        meta = reader.meta
+    assert meta is not None
+    assert meta.processing is not None
+    assert decode_processing(meta.processing) == ps
+    with pytest.raises(ValueError, match="processing"):
+        decode_processing({"latitude": 91.0})

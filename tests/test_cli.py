@@ -367,3 +367,61 @@ def test_an_error_during_calibrate_still_sends_stop_and_is_recorded(
         ("calibrate", (CalibrationType.Value("START_EC_CALIBRATION"), None)),
         ("calibrate", (CalibrationType.Value("STOP_CALIBRATION"), None)),
     ]
+
+
+# --------------------------------------------------------------------------- replay
+
+
+def readings_by_tick(lines: list[dict[str, object]]) -> dict[tuple[object, object], object]:
+    return {(r["sensor"], r["mcu_time_ms"]): r["values"] for r in lines if r["event"] == "reading"}
+
+
+def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
+    constant_board: PtyBoard, tmp_path: Path
+) -> None:
+    cfg = tmp_path / "site.toml"
+    cfg.write_text("[processing]\nlatitude = 80.0\nlongitude = 10.0\n")
+    cap = tmp_path / "run.capture"
+    port = constant_board.path
+    live = cli(
+        "--port", port, "--json", "--duration", "8", "--config", str(cfg), "--record", str(cap)
+    )
+    assert live.returncode == 0, live.stderr[-2000:]
+    live_values = readings_by_tick([json.loads(line) for line in live.stdout.splitlines()])
+    assert live_values
+
+    # Without --config: the capture's own processing settings, the same values.
+    proc = cli("replay", str(cap), "--json")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    summary = lines[-1]
+    assert summary["event"] == "replay"
+    assert summary["ok"] is True
+    assert summary["processing_settings"] == "capture"
+    replayed = readings_by_tick(lines)
+    assert replayed == live_values  # the depth depends on the latitude: 80 N, not 45 N
+
+    # --config after the command, with other processing settings: used, and flagged.
+    other = tmp_path / "other.toml"
+    other.write_text("[processing]\nlatitude = 0.0\n")
+    proc = cli("replay", str(cap), "--json", "--config", str(other))
+    summary = json.loads(proc.stdout.splitlines()[-1])
+    assert summary["processing_settings"] == "config"
+    assert any("differ" in note for note in summary["notes"])
+    assert "differ from the live run's" in proc.stderr
+
+    # A later run recording to the same path shifts this one to run.capture.1:
+    # replaying run.capture is that later run alone.
+    again = cli("--port", port, "--duration", "2", "--record", str(cap))
+    assert again.returncode == 0, again.stderr[-2000:]
+    proc = cli("replay", str(cap), "--json")
+    summary = json.loads(proc.stdout.splitlines()[-1])
+    assert summary["files"] == [str(cap)]
+    assert summary["skipped"] == [str(tmp_path / "run.capture.1")]
+    assert "another session" in proc.stderr
+
+    # The human form: the events as lines, and the verdict in the exit code.
+    text = cli("replay", str(tmp_path / "run.capture.1"))
+    assert text.returncode == 0, text.stderr[-2000:]
+    assert "host_state idle -> discovery" in text.stdout
+    assert "reading BLUE_ROBOTICS__BAR30/1 t=" in text.stdout

@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -139,7 +140,7 @@ def records_of(path: Path) -> Iterator[Record]:
 
 
 def faulty_session(
-    path: Path, *, seed: int = 3, faults: FaultConfig = ALL_FAULTS, **writer: int
+    path: Path, *, seed: int = 3, faults: FaultConfig = ALL_FAULTS, **writer: Any
 ) -> RecordedSession:
     """Discovery, streaming, a board reset, an unplug, a calibration, all with faults."""
     board = SimulatedBoard(SimConfig(profile="p3", seed=seed), faults, now=81_234.5678 - 3.21)

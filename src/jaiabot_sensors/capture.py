@@ -10,8 +10,14 @@ very same floats and gets the very same events. ``specs/capture.md`` is the
 normative description of the format; in short::
 
     file   := header record*
-    header := MAGIC (8 bytes) version (u16 BE) flags (u16 BE, 0)
+    header := MAGIC (8 bytes) version (u16 BE) flags (u16 BE, 0) meta
+    meta   := length (LEB128) JSON CRC32 (u32 BE)      (version 2; none in version 1)
     record := kind (u8) now (f64 BE) wall (f64 BE) length (LEB128) data CRC32 (u32 BE)
+
+The header's ``meta`` names the session that wrote the file (a random id
+shared by all the files one writer rotates through, and the file's index in
+it) and the processing settings of the live run, so that ``replay`` neither
+mixes in files left by an earlier run nor processes with other settings.
 
 The CRC covers the record from its kind byte to the end of its data, so a
 torn or corrupted record is told apart from a good one.
@@ -34,6 +40,7 @@ import json
 import os
 import struct
 import threading
+import uuid
 import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -43,6 +50,7 @@ from typing import IO, Any, Final, Self
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors._version import __version__
+from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -57,9 +65,11 @@ __all__ = [
     "DEFAULT_MAX_BYTES",
     "MAGIC",
     "MAX_RECORD_DATA",
+    "READABLE_VERSIONS",
     "VERSION",
     "BadMagic",
     "CaptureError",
+    "CaptureMeta",
     "CaptureReader",
     "CaptureStats",
     "CaptureWriter",
@@ -73,9 +83,12 @@ __all__ = [
     "capture_files",
     "decode_call",
     "decode_engine_config",
+    "decode_processing",
     "encode_call",
     "encode_engine_config",
+    "encode_processing",
     "read_capture",
+    "session_files",
 ]
 
 _log = get_logger("jaiabot_sensors.capture")
@@ -83,8 +96,12 @@ _log = get_logger("jaiabot_sensors.capture")
 #: First 8 bytes of every capture file. The high byte, CR LF and the SUB
 #: (0x1a) catch a file mangled by a text-mode or 7-bit transfer, as PNG's do.
 MAGIC: Final = b"\x8aJSC\r\n\x1a\n"
-#: The format version this module writes and reads.
-VERSION: Final = 1
+#: The format version this module writes.
+VERSION: Final = 2
+#: The versions it reads: 1 has no ``meta`` in its header.
+READABLE_VERSIONS: Final = frozenset({1, 2})
+#: Largest ``meta`` of a header; anything bigger is corruption.
+MAX_META = 64 * 1024
 
 #: Rotate when a file would grow past this (a record larger than it still
 #: gets a file of its own). 64 MiB holds about 4 h of a P3 board streaming
@@ -170,7 +187,8 @@ class UnsupportedVersion(CaptureError):
     """The file is a capture of a format version this module does not read."""
 
     def __init__(self, path: Path, version: int) -> None:
-        super().__init__(f"{path}: capture format version {version}; this reads {VERSION}")
+        readable = ", ".join(str(v) for v in sorted(READABLE_VERSIONS))
+        super().__init__(f"{path}: capture format version {version}; this reads {readable}")
         self.version = version
 
 
@@ -229,8 +247,102 @@ def _varint(n: int) -> bytes:
             return bytes(out)
 
 
-def _header() -> bytes:
-    return _HEADER.pack(MAGIC, VERSION, 0)
+def _header(meta: bytes) -> bytes:
+    return _HEADER.pack(MAGIC, VERSION, 0) + _varint(len(meta)) + meta + _CRC.pack(zlib.crc32(meta))
+
+
+@dataclass(frozen=True, slots=True)
+class CaptureMeta:
+    """The ``meta`` of a version-2 file header.
+
+    Attributes:
+        session: random id shared by every file of one :class:`CaptureWriter`.
+        file: the file's index in its session: 0 for the first, +1 per rotation.
+        library_version: the version of this library that wrote it.
+        processing: the live run's processing settings (JSON, see
+            :func:`decode_processing`), or None when none were given.
+    """
+
+    session: str
+    file: int
+    library_version: str
+    processing: Mapping[str, Any] | None = None
+
+    def to_json(self) -> bytes:
+        doc = {
+            "session": self.session,
+            "file": self.file,
+            "library_version": self.library_version,
+            "processing": self.processing,
+        }
+        return json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
+
+    @classmethod
+    def from_json(cls, data: bytes) -> CaptureMeta:
+        """Raises ValueError for data that is not a valid meta."""
+        try:
+            doc = json.loads(data)
+            processing = doc.get("processing")
+            if processing is not None and not isinstance(processing, dict):
+                raise ValueError("processing is not an object")
+            return cls(
+                session=str(doc["session"]),
+                file=int(doc["file"]),
+                library_version=str(doc.get("library_version", "")),
+                processing=processing,
+            )
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise ValueError(f"bad header meta: {exc}") from exc
+
+
+def _key_json(key: SensorKey) -> list[int]:
+    return [key.sensor, key.instance]
+
+
+def encode_processing(settings: ProcessingSettings) -> dict[str, Any]:
+    """Processing settings as JSON values (floats read back bit for bit)."""
+    return {
+        "temperature_sources": [_key_json(k) for k in settings.temperature_sources],
+        "pressure_source": _key_json(settings.pressure_source),
+        "salinity_source": _key_json(settings.salinity_source),
+        "latitude": settings.latitude,
+        "longitude": settings.longitude,
+        "stale_age": settings.stale_age,
+        "analyte_names": {str(k): v for k, v in sorted(settings.analyte_names.items())},
+        "barometric_pressure": settings.barometric_pressure,
+        "assumed_salinity": settings.assumed_salinity,
+        "hampel_window": settings.hampel_window,
+        "hampel_threshold": settings.hampel_threshold,
+        "ranges": [
+            [sensor, name, *(limits if limits is not None else (None, None))]
+            for (sensor, name), limits in sorted(settings.ranges.items())
+        ],
+    }
+
+
+def decode_processing(doc: Mapping[str, Any]) -> ProcessingSettings:
+    """The inverse of :func:`encode_processing`.
+
+    Raises:
+        ValueError: for a document that is not valid processing settings.
+    """
+    try:
+        ranges: dict[tuple[int, str], tuple[float, float] | None] = {}
+        for sensor, name, lo, hi in doc.get("ranges", []):
+            ranges[int(sensor), str(name)] = None if lo is None else (float(lo), float(hi))
+        kwargs: dict[str, Any] = {k: v for k, v in doc.items() if k != "ranges"}
+        for name in ("pressure_source", "salinity_source"):
+            if name in kwargs:
+                kwargs[name] = SensorKey(*kwargs[name])
+        if "temperature_sources" in kwargs:
+            kwargs["temperature_sources"] = tuple(
+                SensorKey(*k) for k in kwargs["temperature_sources"]
+            )
+        if "analyte_names" in kwargs:
+            kwargs["analyte_names"] = {int(k): v for k, v in kwargs["analyte_names"].items()}
+        return ProcessingSettings(**kwargs, ranges=ranges)
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise ValueError(f"bad processing settings: {exc}") from exc
 
 
 def _encode_record(kind: RecordKind, now: float, wall: float, data: bytes) -> bytes:
@@ -445,6 +557,9 @@ class CaptureWriter:
         backups: rotated files kept; 0 keeps only ``path`` (its old content is
             dropped when it is full).
         flush_interval: seconds (of record ``now``) between flushes.
+        processing: the live run's processing settings, kept in every file's
+            header for replay (:attr:`CaptureReader.meta`).
+        session: the id in every file's header; a random one by default.
 
     Raises:
         ValueError: for ``max_bytes`` below 4096 or a negative ``backups``.
@@ -458,6 +573,8 @@ class CaptureWriter:
         max_bytes: int = DEFAULT_MAX_BYTES,
         backups: int = DEFAULT_BACKUPS,
         flush_interval: float = 1.0,
+        processing: ProcessingSettings | None = None,
+        session: str | None = None,
     ) -> None:
         if max_bytes < _MIN_MAX_BYTES:
             raise ValueError(f"max_bytes must be >= {_MIN_MAX_BYTES}, got {max_bytes}")
@@ -467,6 +584,8 @@ class CaptureWriter:
         self._max = max_bytes
         self._backups = backups
         self._interval = flush_interval
+        self._session = session if session is not None else uuid.uuid4().hex
+        self._processing = encode_processing(processing) if processing is not None else None
         self._lock = threading.Lock()
         self._file: IO[bytes] | None = None
         self._size = 0
@@ -487,6 +606,11 @@ class CaptureWriter:
     @property
     def path(self) -> Path:
         return self._path
+
+    @property
+    def session(self) -> str:
+        """The id in the header of every file this writer writes."""
+        return self._session
 
     def stats(self) -> CaptureStats:
         """The counters as they stand now."""
@@ -573,7 +697,8 @@ class CaptureWriter:
 
     def _open(self, resume: tuple[float, float] | None) -> None:
         f = open(self._path, "xb", buffering=64 * 1024)  # noqa: SIM115 - kept open across calls
-        prologue = _header()
+        meta = CaptureMeta(self._session, self._rotations, __version__, self._processing)
+        prologue = _header(meta.to_json())
         if resume is not None:
             if self._engine_record is not None:
                 prologue += self._engine_record
@@ -654,6 +779,8 @@ class CaptureReader(Iterator[Record]):
         self.truncated: Truncation | None = None
         #: The file's format version (None if its header is cut short).
         self.version: int | None = None
+        #: The header's session and settings (None in a version-1 file).
+        self.meta: CaptureMeta | None = None
         self._offset = 0
         self._f: IO[bytes] | None = open(self.path, "rb", buffering=1024 * 1024)  # noqa: SIM115
         try:
@@ -666,10 +793,12 @@ class CaptureReader(Iterator[Record]):
             magic, version, _flags = _HEADER.unpack(head)
             if magic != MAGIC:
                 raise BadMagic(f"{self.path}: not a capture file (bad magic)")
-            if version != VERSION:
+            if version not in READABLE_VERSIONS:
                 raise UnsupportedVersion(self.path, version)
-            self.version = version
             self._offset = _HEADER.size
+            if version >= 2 and not self._read_meta(self._f):
+                return
+            self.version = version
         except BaseException:
             self.close()
             raise
@@ -754,6 +883,40 @@ class CaptureReader(Iterator[Record]):
         self.records += 1
         return Record(kind, now, wall, body[len(body) - length :])
 
+    def _read_meta(self, f: IO[bytes]) -> bool:
+        """Read the header's meta; False if the file ends inside it (a truncation)."""
+        got = bytearray()
+        length = 0
+        for shift in range(0, 7 * _MAX_VARINT, 7):
+            b = f.read(1)
+            if not b:
+                self._offset = 0  # the header itself is incomplete
+                self._truncate(_HEADER.size + len(got))
+                return False
+            got += b
+            length |= (b[0] & 0x7F) << shift
+            if not b[0] & 0x80:
+                break
+        else:
+            raise CorruptCapture(self.path, _HEADER.size, 0, "header meta length is not a varint")
+        if length > MAX_META:
+            raise CorruptCapture(self.path, _HEADER.size, 0, f"header meta of {length} bytes")
+        rest = f.read(length + _CRC.size)
+        if len(rest) < length + _CRC.size:
+            self._offset = 0
+            self._truncate(_HEADER.size + len(got) + len(rest))
+            return False
+        data = rest[:length]
+        (crc,) = _CRC.unpack_from(rest, length)
+        if zlib.crc32(data) != crc:
+            raise CorruptCapture(self.path, _HEADER.size, 0, "header meta CRC mismatch")
+        try:
+            self.meta = CaptureMeta.from_json(data)
+        except ValueError as exc:
+            raise CorruptCapture(self.path, _HEADER.size, 0, str(exc)) from None
+        self._offset = _HEADER.size + len(got) + len(rest)
+        return True
+
     def _truncate(self, size: int) -> None:
         truncation = Truncation(self._offset, size, self.records)
         if self.strict:
@@ -801,3 +964,31 @@ def capture_files(path: str | os.PathLike[str]) -> list[Path]:
     if base.exists():
         files.append(base)
     return files
+
+
+def session_files(path: str | os.PathLike[str]) -> tuple[list[Path], list[Path]]:
+    """The files of the session that wrote ``path``, oldest first, and the others.
+
+    ``capture_files(path)`` lists every rotated file left beside ``path``; those
+    whose header names another session than ``path``'s (an earlier run's, shifted
+    away when this one started) are returned second, not to be replayed with it.
+    A version-1 ``path`` names no session: every file is taken, as before.
+
+    Raises:
+        CaptureError, OSError: ``path`` cannot be read as a capture.
+    """
+    files = capture_files(path)
+    with read_capture(path) as newest:
+        meta = newest.meta
+    if meta is None:
+        return files, []
+    mine: list[Path] = []
+    others: list[Path] = []
+    for f in files:
+        try:
+            with read_capture(f) as reader:
+                same = reader.meta is not None and reader.meta.session == meta.session
+        except (CaptureError, OSError):
+            same = False
+        (mine if same else others).append(f)
+    return mine, others

@@ -322,7 +322,7 @@ def main(
         return
     if output is not None and output.suffix.lower() not in (".csv", ".jsonl"):
         raise click.BadParameter("must end in .csv or .jsonl", param_hint="--output")
-    recorder = _recorder(record, record_max_mb)
+    recorder = _recorder(record, record_max_mb, config)
     if dry_run:
         ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder))
     if port is None:
@@ -330,13 +330,17 @@ def main(
     ctx.exit(_run(port, baud, duration, as_json, config, output, recorder))
 
 
-def _recorder(path: Path | None, max_mb: int) -> Any:
+def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> Any:
     if path is None:
         return None
     from jaiabot_sensors.capture import CaptureWriter
 
     try:
-        return CaptureWriter(path, max_bytes=max_mb * 1024 * 1024)
+        return CaptureWriter(
+            path,
+            max_bytes=max_mb * 1024 * 1024,
+            processing=config.processing if config is not None else None,
+        )
     except OSError as exc:
         raise click.BadParameter(str(exc), param_hint="--record") from None
 
@@ -669,7 +673,7 @@ def _link_for_command(ctx: click.Context) -> SensorLink:
     if port is None:
         raise click.UsageError("give --port PATH")
     config: Config = ctx.obj["config"]
-    recorder = _recorder(ctx.obj.get("record"), ctx.obj.get("record_max_mb") or 64)
+    recorder = _recorder(ctx.obj.get("record"), ctx.obj.get("record_max_mb") or 64, config)
     return SensorLink(port, baudrate=ctx.obj["baud"], settings=config.engine, recorder=recorder)
 
 
@@ -999,9 +1003,16 @@ def _send_stop(link: SensorLink, proc: Any, timeout: float) -> bool:
     type=_TIMEOUT,
     help="Seconds to wait for the board.",
 )
+@_config_option
+@_port_options
 @click.pass_context
-def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> None:
-    """Set a compensation register of the EC, DO or pH chip (no reply from the board)."""
+def compensate(
+    ctx: click.Context, /, name: str, value: float, timeout: float, **overrides: Any
+) -> None:
+    """Set a compensation register of the EC, DO or pH chip (no reply from the board).
+
+    Needs --port (before or after the command); --record records the session.
+    """
     from jaiabot_sensors.calibration import (
         COMPENSATIONS,
         CalibrationError,
@@ -1009,6 +1020,7 @@ def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> N
         validate_compensation,
     )
 
+    _apply_overrides(ctx, overrides)
     comp = COMPENSATIONS[name]
     try:
         value = validate_compensation(comp, value)
@@ -1033,26 +1045,70 @@ def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> N
 @main.command()
 @click.argument("capture", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
+@_config_option
 @click.pass_context
-def replay(ctx: click.Context, capture: Path, as_json: bool) -> None:
+def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any) -> None:
     """Feed a capture (from --record) through the engine with its recorded times.
 
     Prints the events and readings the live run gave (--json: one object per
     line, as the live run printed them) and checks every frame the live run
-    sent against what the engine sends now. Rotated files (CAPTURE.1, ...) are
-    replayed oldest first. Exit 0: replayed without divergence; 1: diverged
-    or the capture is damaged.
+    sent against what the engine sends now. Rotated files of the same session
+    (CAPTURE.1, ...) are replayed oldest first; files an earlier run left
+    beside it are skipped (and named). The engine and processing settings are
+    the live run's, from the capture; a --config whose processing settings
+    differ is used, and flagged. Exit 0: replayed without divergence; 1:
+    diverged or the capture is damaged.
     """
-    from jaiabot_sensors.capture import CaptureError, capture_files, read_capture
+    from jaiabot_sensors.capture import (
+        CaptureError,
+        decode_processing,
+        read_capture,
+        session_files,
+    )
     from jaiabot_sensors.replay import Replayer
 
+    if ctx.obj.get("record") is not None:
+        raise click.UsageError("--record does not apply to replay")
+    _apply_overrides(ctx, overrides)
     config: Config = ctx.obj["config"]
     as_json = as_json or ctx.obj["as_json"]
     printer = _Printer(as_json, sys.stdout)
-    processor = Processor(config.processing)
-    replayer = Replayer(strict=False)
     problems: list[str] = []
-    for path in capture_files(capture):
+    notes: list[str] = []
+    try:
+        files, skipped = session_files(capture)
+        with read_capture(capture) as newest:
+            meta = newest.meta
+    except (CaptureError, OSError) as exc:
+        files, skipped, meta = [], [], None
+        problems.append(str(exc))
+    for path in skipped:
+        notes.append(f"skipped {path}: another session (an earlier run)")
+    recorded = None
+    if meta is not None and meta.processing is not None:
+        try:
+            recorded = decode_processing(meta.processing)
+        except ValueError as exc:
+            problems.append(f"{capture}: {exc}")
+    given = config.source is not None
+    if recorded is None:
+        processing_from = "config" if given else "defaults"
+        settings = config.processing
+        if meta is None or meta.processing is None:
+            notes.append(
+                "the capture does not hold the live run's processing settings: derived "
+                f"values use {'--config' if given else 'the defaults'}"
+            )
+    elif given and config.processing != recorded:
+        processing_from = "config"
+        settings = config.processing
+        notes.append("--config's processing settings differ from the live run's: used")
+    else:
+        processing_from = "capture"
+        settings = recorded
+    processor = Processor(settings)
+    replayer = Replayer(strict=False)  # engine settings: the capture's own
+    for path in files:
         try:
             reader = read_capture(path)
             for record in reader:
@@ -1080,9 +1136,15 @@ def replay(ctx: click.Context, capture: Path, as_json: bool) -> None:
                 "tx_checked": summary.tx_checked,
                 "tx_exact": summary.tx_exact,
                 "partial": summary.partial,
+                "files": [str(p) for p in files],
+                "skipped": [str(p) for p in skipped],
+                "processing_settings": processing_from,
+                "notes": notes,
                 "problems": problems,
             }
         )
+    for note in notes:
+        _say(f"replay: {note}", err=True)
     for problem in problems:
-        click.echo(f"replay: {problem}", err=True)
+        _say(f"replay: {problem}", err=True)
     ctx.exit(EXIT_PASS if not problems else EXIT_FAIL)
