@@ -425,3 +425,57 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
     assert text.returncode == 0, text.stderr[-2000:]
     assert "host_state idle -> discovery" in text.stdout
     assert "reading BLUE_ROBOTICS__BAR30/1 t=" in text.stdout
+
+
+# --------------------------------------------------------------------------- port errors
+
+
+@pytest.mark.parametrize("mode", ["--duration", "--dry-run"])
+@pytest.mark.parametrize("cause", ["typo", "directory", "not a tty", "in use"])
+def test_a_port_that_never_opens_is_named_and_fails_the_run(
+    tmp_path: Path, cause: str, mode: str
+) -> None:
+    held = None
+    master = slave = -1
+    if cause == "typo":
+        port, expected = str(tmp_path / "ttyUSBX"), "does not exist (a typo in --port"
+    elif cause == "directory":
+        port, expected = str(tmp_path), "is a directory, not a serial port"
+    elif cause == "not a tty":
+        (tmp_path / "file").write_text("")
+        port, expected = str(tmp_path / "file"), "is not a serial device (not a tty)"
+    else:
+        import serial
+
+        master, slave = os.openpty()
+        port, expected = os.ttyname(slave), "is in use by another program"
+        held = serial.Serial(port, exclusive=True)  # another instance holds it
+    try:
+        args = ["--duration", "3"] if mode == "--duration" else ["--dry-run", "--timeout", "20"]
+        proc = cli("--port", port, *args)
+    finally:
+        if held is not None:
+            held.close()
+            os.close(master)
+            os.close(slave)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert f"never connected: {port} {expected}" in proc.stderr
+    assert proc.stderr.count("cannot open the port") == 1  # told once, not per retry
+    if mode == "--dry-run":
+        assert "did not answer" not in proc.stdout
+
+
+def test_permission_denied_is_named() -> None:
+    from jaiabot_sensors.cli import _port_problem
+
+    # root opens any tty, so the error text is given (pyserial's words for EACCES)
+    master, slave = os.openpty()
+    try:
+        tty = os.ttyname(slave)
+        error = f"[Errno 13] could not open port {tty}: [Errno 13] Permission denied: '{tty}'"
+        problem = _port_problem(tty, error)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert f"permission denied on {tty}" in problem
+    assert "dialout" in problem

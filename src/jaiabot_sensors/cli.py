@@ -13,6 +13,7 @@ import math
 import os
 import queue
 import signal
+import stat
 import sys
 import threading
 import time
@@ -324,7 +325,7 @@ def main(
         raise click.BadParameter("must end in .csv or .jsonl", param_hint="--output")
     recorder = _recorder(record, record_max_mb, config)
     if dry_run:
-        ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder))
+        ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder, verbose))
     if port is None:
         raise click.UsageError("give --port PATH (or --dry-run to check against a simulated board)")
     ctx.exit(_run(port, baud, duration, as_json, config, output, recorder))
@@ -360,9 +361,13 @@ def _dry_run(
     timeout: float,
     config: Config,
     recorder: Any = None,
+    verbose: int = 0,
 ) -> int:
-    printer = _Printer(as_json, sys.stdout, readings=False)
-    with _board(port, profile) as path:
+    # The events (about 45 lines) before the report only with -v; --json keeps them.
+    events = contextlib.ExitStack()
+    out = sys.stdout if as_json or verbose else events.enter_context(open(os.devnull, "w"))  # noqa: SIM115
+    printer = _Printer(as_json, out, readings=False)
+    with events, _board(port, profile) as path:
         link = SensorLink(
             path,
             baudrate=baud,
@@ -370,8 +375,17 @@ def _dry_run(
             processor=Processor(config.processing),
             recorder=recorder,
         )
+        watch = _PortWatch(path)
+
+        def poll() -> None:
+            _drain(link, printer)
+            watch.give_up(link, timeout)
+
         with link:
-            report = run_dry(link, timeout=timeout, on_poll=lambda: _drain(link, printer))
+            try:
+                report = run_dry(link, timeout=timeout, on_poll=poll)
+            except _PortNeverOpened as exc:
+                return _port_failure(as_json, printer, exc.problem)
         _drain(link, printer)
     if as_json:
         printer.emit_obj(report.to_json())
@@ -448,21 +462,101 @@ def _run(
             processor=Processor(config.processing),
             recorder=recorder,
         )
+        watch = _PortWatch(port)
         with link:
             end = time.monotonic() + duration if duration is not None else math.inf
             last_health = time.monotonic()
             while not stop.is_set() and time.monotonic() < end:
                 _drain(link, printer, timeout=min(0.5, max(0.0, end - time.monotonic())))
                 link.check()
+                watch.check(link)
                 if as_json and time.monotonic() - last_health >= 10.0:
                     last_health = time.monotonic()
                     printer.emit_obj(_health_json(link, writer))
             if as_json:
                 printer.emit_obj(_health_json(link, writer))
         _drain(link, printer)  # what the link said on its way down (port closed)
+        watch.check(link)
     if writer is not None:
         _report_output(writer)
+    if not watch.connected:
+        # A run that never had a port did nothing it was asked to (issue 9.6).
+        problem = watch.problem or f"{port} never opened"
+        _say(f"jaiabot-sensors: never connected: {problem}", err=True)
+        return EXIT_FAIL
     return EXIT_PASS
+
+
+class _PortNeverOpened(Exception):
+    def __init__(self, problem: str) -> None:
+        super().__init__(problem)
+        self.problem = problem
+
+
+class _PortWatch:
+    """Tells the user, once, why the port does not open (the link keeps retrying)."""
+
+    #: Seconds of failed opens after which a dry run gives up.
+    DRY_RUN_PATIENCE = 5.0
+
+    def __init__(self, port: str) -> None:
+        self.port = port
+        self.started = time.monotonic()
+        self.connected = False
+        self.told = False
+        self.problem: str | None = None
+
+    def check(self, link: SensorLink) -> None:
+        if self.connected:
+            return
+        h = link.health()
+        if h.engine.connections > 0:
+            self.connected = True
+        elif h.last_open_error is not None:
+            self.problem = _port_problem(self.port, h.last_open_error)
+            if not self.told:
+                self.told = True
+                _say(f"jaiabot-sensors: cannot open the port: {self.problem} (retrying)", err=True)
+
+    def give_up(self, link: SensorLink, timeout: float) -> None:
+        """For a dry run: raise :class:`_PortNeverOpened` once opening has failed for a while."""
+        self.check(link)
+        waited = time.monotonic() - self.started
+        patience = min(timeout, self.DRY_RUN_PATIENCE)
+        if not self.connected and self.problem is not None and waited >= patience:
+            raise _PortNeverOpened(self.problem)
+
+
+def _port_problem(port: str, error: str | None) -> str:
+    """Why ``port`` does not open, in words: from the path itself and the open error."""
+    if "://" not in port:  # a path, not a pyserial URL
+        try:
+            info = os.stat(port)
+        except FileNotFoundError:
+            return f"{port} does not exist (a typo in --port, or the board is unplugged)"
+        except OSError as exc:
+            return f"{port}: {exc.strerror}"
+        if stat.S_ISDIR(info.st_mode):
+            return f"{port} is a directory, not a serial port"
+        if not stat.S_ISCHR(info.st_mode):
+            return f"{port} is not a serial device (not a tty)"
+    text = error or ""
+    if "Errno 13" in text or "Permission denied" in text:
+        return f"permission denied on {port} (the user needs access to it, e.g. the dialout group)"
+    if "exclusively lock" in text:
+        return f"{port} is in use by another program (another jaiabot-sensors?)"
+    if "Inappropriate ioctl" in text:
+        return f"{port} is not a serial device (not a tty)"
+    return f"{port}: {text}" if text else f"{port} could not be opened"
+
+
+def _port_failure(as_json: bool, printer: _Printer, problem: str) -> int:
+    _say(f"jaiabot-sensors: never connected: {problem}", err=True)
+    if as_json:
+        printer.emit_obj(
+            {"event": "dry_run", "passed": False, "reason": f"never connected: {problem}"}
+        )
+    return EXIT_FAIL
 
 
 def _reading_writer(output: Path | None) -> ReadingWriter | None:
