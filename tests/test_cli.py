@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import json
 import logging
 import os
+import re
 import select
 import signal
 import subprocess
@@ -479,3 +481,134 @@ def test_permission_denied_is_named() -> None:
         os.close(slave)
     assert f"permission denied on {tty}" in problem
     assert "dialout" in problem
+
+
+# --------------------------------------------------------------------------- every command
+
+
+def test_simulate_help_lists_its_faults() -> None:
+    proc = cli("simulate", "--help")
+    assert proc.returncode == 0
+    for option in ("--profile", "--link", "--corrupt", "--unplug-at", "--duration"):
+        assert option in proc.stdout
+
+
+SIM_ARGS = ("--duration", "30")
+
+
+def test_simulate_serves_a_board_on_the_pty_it_prints(tmp_path: Path) -> None:
+    import serial
+    from test_sim_pty import METADATA, read_messages
+
+    link = tmp_path / "bio-payload"
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "jaiabot_sensors", "simulate", "--link", str(link), *SIM_ARGS],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        assert sim.stdout is not None
+        assert sim.stdout.readline().strip() == str(link)
+        with serial.Serial(str(link), 115200, timeout=0.05, exclusive=True) as port:
+            port.write(METADATA)
+            msgs = read_messages(port, 8, within=10.0)
+        assert [m.metadata.sensor for m in msgs] == [2, 3, 4, 5, 6, 6, 7, 8]
+    finally:
+        sim.send_signal(signal.SIGTERM)  # stops before --duration: a clean exit
+        _, err = sim.communicate(timeout=30)
+    assert sim.returncode == 0, err
+    assert not link.exists()  # the symlink goes with the board
+
+
+def test_compensate_sends_the_register_value() -> None:
+    from jaiabot_sensors.messages import CompensationType
+
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        proc = cli("compensate", "ec_temperature", "21.5", "--port", pty.path)
+        ec = CompensationType.Value("SET_EC_TEMPERATURE_COMPENSATION")
+        end = time.monotonic() + 10  # the board takes a request a second (§4.4)
+        while ec not in pty.board.compensation and time.monotonic() < end:
+            time.sleep(0.05)
+        registers = pty.board.compensation
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "SET_EC_TEMPERATURE_COMPENSATION 21.5 " in proc.stdout
+    assert proc.stdout.rstrip().endswith("sent")
+    assert registers[ec] == 2150  # value x 100 in the chip's register (§4.8)
+
+
+def test_a_bad_value_step_lists_the_valid_ones() -> None:
+    proc = cli("--port", "/dev/null", "calibrate", "ec", "--value", "mid=7")
+    assert proc.returncode == 2
+    assert "steps taking a value: low, high" in proc.stderr
+
+
+def test_the_human_run_output(constant_board: PtyBoard) -> None:
+    proc = cli("--port", constant_board.path, "--duration", "10")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    assert "host_state idle -> discovery (port open)" in lines
+    assert any(line.startswith("host_state configuring -> streaming") for line in lines)
+    assert any(
+        line.startswith("sensor_state ATLAS_SCIENTIFIC__OEM_EC/1 configuring -> streaming")
+        for line in lines
+    )
+    assert any(line.startswith("metadata sensor=TSYS01__SENSOR instance=1 ") for line in lines)
+    tsys = [line for line in lines if line.startswith("reading TSYS01__SENSOR/1 t=")]
+    assert tsys
+    assert " temperature=" in tsys[-1]
+    assert not any(line.startswith("{") for line in lines)  # not JSON
+
+
+def test_the_human_dry_run_report() -> None:
+    proc = cli("--dry-run", "--timeout", "40")
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    # just the report: its events need -v
+    assert lines[0].startswith("jaiabot-sensors dry run against simulated board (p3) on /dev/pts/")
+    assert lines[1].startswith("  board answered:    yes (payload_board_version 5)")
+    assert re.fullmatch(r"  all streaming in:  \d+\.\d s", lines[2])
+    assert re.fullmatch(r"  frames good:       \d+", lines[3])
+    assert lines[4] == "  framing errors:    none"
+    assert lines[5] == "  board resets:      0"
+    assert lines[6].split() == ["sensor", "inst", "state", "rate", "(Hz)", "samples", "check"]
+    rows = lines[7:-1]
+    assert len(rows) == 8  # every announced sensor, the second fluorometer too
+    for row in rows:
+        assert re.match(r"  [A-Z_0-9]+ +[12] +\w+ ", row), row
+    assert sum(" ok (" in row for row in rows) == 8
+    assert lines[-1].startswith("PASS: ")
+    verbose = cli("--dry-run", "--timeout", "40", "-v")
+    assert "host_state idle -> discovery" in verbose.stdout
+
+
+COMPENSATE_PH = ("compensate", "ph_temperature", "20", "--timeout", "60")
+
+
+def test_ctrl_c_once_the_command_runs_exits_130_quietly() -> None:
+    master, slave = os.openpty()  # a port nobody answers on
+    tty = os.ttyname(slave)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "jaiabot_sensors", "--port", tty, *COMPENSATE_PH],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        fd_dir = Path(f"/proc/{proc.pid}/fd")
+        end = time.monotonic() + 60
+        while time.monotonic() < end:  # until the link has the port open: past the imports
+            with contextlib.suppress(OSError):
+                if any(os.path.realpath(fd) == tty for fd in fd_dir.iterdir()):
+                    break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "Aborted!" not in err

@@ -237,7 +237,23 @@ def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
 # --------------------------------------------------------------------------- commands
 
 
-@click.group(invoke_without_command=True, context_settings={"help_option_names": ["-h", "--help"]})
+class _Main(click.Group):
+    """The command group; a Ctrl-C before a command installs its own handling
+    (loading the configuration, opening the link) exits 130 quietly, not with
+    click's "Aborted!" and status 1."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            raise click.exceptions.Exit(128 + signal.SIGINT) from None
+
+
+@click.group(
+    cls=_Main,
+    invoke_without_command=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
 @click.option("--port", metavar="PATH", help="Serial device of the board (e.g. /dev/bio-payload).")
 @click.option("--baud", default=115200, show_default=True, type=click.IntRange(min=1))
 @click.option("--duration", type=_DURATION, help="Stop after S seconds.")
