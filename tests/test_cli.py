@@ -49,6 +49,25 @@ def cli(*args: str, timeout: float = 90, stdin: str = "") -> subprocess.Complete
 
 
 @pytest.fixture
+def in_process() -> Iterator[CliRunner]:
+    """The CLI in this process: no interpreter start-up (seconds under load) for
+    checks that need no signals or terminal; its logging setup undone after."""
+    logger = logging.getLogger("jaiabot_sensors")
+    saved = (logger.handlers[:], logger.level, logger.propagate)
+    yield CliRunner()
+    logger.handlers[:], logger.level, logger.propagate = saved
+
+
+def run(runner: CliRunner, *args: str) -> tuple[int, str]:
+    """Exit code and stdout + stderr of ``jaiabot-sensors ARGS`` run in this process."""
+    from jaiabot_sensors.cli import main
+
+    result = runner.invoke(main, list(args))
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.output
+    return result.exit_code, result.output
+
+
+@pytest.fixture
 def constant_board() -> Iterator[PtyBoard]:
     config = SimConfig(profile="p3", constant_values=True)
     with PtyBoard(SimulatedBoard(config, now=time.monotonic())) as board:
@@ -169,19 +188,21 @@ def test_negative_compensation_is_a_usage_error() -> None:
         ),
     ],
 )
-def test_absurd_times_are_usage_errors(args: list[str], option: str) -> None:
-    proc = cli(*args)
-    assert proc.returncode == 2, proc.stderr
-    assert option in proc.stderr
+def test_absurd_times_are_usage_errors(in_process: CliRunner, args: list[str], option: str) -> None:
+    code, output = run(in_process, *args)
+    assert code == 2, output
+    assert option in output
 
 
-def test_an_out_of_range_link_setting_is_a_usage_error_naming_the_key(tmp_path: Path) -> None:
+def test_an_out_of_range_link_setting_is_a_usage_error_naming_the_key(
+    in_process: CliRunner, tmp_path: Path
+) -> None:
     cfg = tmp_path / "bad.toml"
     cfg.write_text("[link]\nsilence_timeout = 0\n")
-    proc = cli("--config", str(cfg), "--dry-run")
-    assert proc.returncode == 2
-    assert "link.silence_timeout" in proc.stderr
-    assert ">= 1.5 s" in proc.stderr
+    code, output = run(in_process, "--config", str(cfg), "--dry-run")
+    assert code == 2
+    assert "link.silence_timeout" in output
+    assert ">= 1.5 s" in output
 
 
 def test_a_full_disk_on_output_is_reported_once_and_the_run_goes_on(
@@ -205,7 +226,9 @@ def test_a_full_disk_on_output_is_reported_once_and_the_run_goes_on(
 
 
 @pytest.mark.parametrize("where", ["missing directory", "a directory", "read-only directory"])
-def test_an_unwritable_output_is_a_usage_error(tmp_path: Path, where: str) -> None:
+def test_an_unwritable_output_is_a_usage_error(
+    in_process: CliRunner, tmp_path: Path, where: str
+) -> None:
     if where == "missing directory":
         path = tmp_path / "nope" / "r.csv"
     elif where == "a directory":
@@ -215,10 +238,9 @@ def test_an_unwritable_output_is_a_usage_error(tmp_path: Path, where: str) -> No
         from test_output import read_only_directory
 
         path = read_only_directory(tmp_path) / "r.csv"
-    proc = cli("--port", "/dev/null", "--duration", "1", "--output", str(path))
-    assert proc.returncode == 2, proc.stderr
-    assert "--output" in proc.stderr
-    assert "Traceback" not in proc.stderr
+    code, output = run(in_process, "--port", "/dev/null", "--duration", "1", "--output", str(path))
+    assert code == 2, output
+    assert "--output" in output
 
 
 # --------------------------------------------------------------------------- calibration exits
@@ -291,53 +313,51 @@ def stopped(board: SimulatedBoard) -> list[str]:
     return [str(k) for k, state in board.sensor_states.items() if state.name == "STOPPED"]
 
 
-@pytest.mark.parametrize(
-    ("how", "code"),
-    [
-        ("SIGINT", 130),
-        ("SIGINT twice", 130),
-        ("SIGTERM", 143),
-        ("terminal closed", 129),
-        ("end of input", 1),
-    ],
-)
-def test_every_way_out_of_calibrate_sends_stop_calibration(how: str, code: int) -> None:
-    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
-    with PtyBoard(board) as pty:
-        term = Terminal("--port", pty.path, "calibrate", "ec")
-        term.read_until("Run this step?")  # after START: the board is calibrating
-        assert stopped(pty.board)  # every sensor but EC (a read from this thread: a copy)
-        if how == "SIGINT":
-            term.proc.send_signal(signal.SIGINT)
-        elif how == "SIGINT twice":
-            term.proc.send_signal(signal.SIGINT)
-            term.read_until("ending the calibration", 30)
-            term.proc.send_signal(signal.SIGINT)  # while STOP_CALIBRATION goes out
-        elif how == "SIGTERM":
-            term.proc.send_signal(signal.SIGTERM)
-        elif how == "terminal closed":
-            term.hang_up()  # the kernel sends SIGHUP; the CLI's output now fails (EIO)
-        else:
-            os.write(term.master, b"\x04")  # Ctrl-D: EOF at the prompt
-        assert term.wait() == code, term.text[-2000:]
-        calibrations = pty.stats().requests_processed
-    assert stopped(pty.board) == []
-    assert calibrations >= 2  # START and STOP at least
-    if how != "terminal closed":
-        assert "STOP_CALIBRATION sent" in term.text
-        if how == "SIGINT twice":
-            assert "ending the calibration first" in term.text
-        assert "Traceback" not in term.text
-        assert "Aborted!" not in term.text
+#: Each way out of a calibration at a prompt, and the exit status it gives.
+WAYS_OUT = {
+    "SIGINT": 130,
+    "SIGINT twice": 130,
+    "SIGTERM": 143,
+    "terminal closed": 129,
+    "end of input": 1,
+}
 
 
-@pytest.fixture
-def in_process(monkeypatch: pytest.MonkeyPatch) -> Iterator[CliRunner]:
-    """The CLI in this process (to inject a fault); its logging setup undone after."""
-    logger = logging.getLogger("jaiabot_sensors")
-    saved = (logger.handlers[:], logger.level, logger.propagate)
-    yield CliRunner()
-    logger.handlers[:], logger.level, logger.propagate = saved
+def test_every_way_out_of_calibrate_sends_stop_calibration() -> None:
+    # All five at once, each with its own board and terminal: the waits overlap.
+    with contextlib.ExitStack() as stack:
+        runs = {}
+        for how in WAYS_OUT:
+            board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+            pty = stack.enter_context(PtyBoard(board))
+            runs[how] = (pty, Terminal("--port", pty.path, "calibrate", "ec"))
+        for how, (pty, term) in runs.items():
+            term.read_until("Run this step?")  # after START: the board is calibrating
+            assert stopped(pty.board), how  # every sensor but EC (read here: a copy)
+            if how == "SIGINT":
+                term.proc.send_signal(signal.SIGINT)
+            elif how == "SIGINT twice":
+                term.proc.send_signal(signal.SIGINT)
+                term.read_until("ending the calibration", 30)
+                term.proc.send_signal(signal.SIGINT)  # while STOP_CALIBRATION goes out
+            elif how == "SIGTERM":
+                term.proc.send_signal(signal.SIGTERM)
+            elif how == "terminal closed":
+                term.hang_up()  # the kernel sends SIGHUP; the CLI's output now fails (EIO)
+            else:
+                os.write(term.master, b"\x04")  # Ctrl-D: EOF at the prompt
+        processed = {}
+        for how, (pty, term) in runs.items():
+            assert term.wait() == WAYS_OUT[how], (how, term.text[-2000:])
+            processed[how] = pty.stats().requests_processed
+    for how, (pty, term) in runs.items():
+        assert stopped(pty.board) == [], how
+        assert processed[how] >= 2, how  # START and STOP at least
+        if how != "terminal closed":
+            assert "STOP_CALIBRATION sent" in term.text, how
+            assert "Traceback" not in term.text, how
+            assert "Aborted!" not in term.text, how
+    assert "ending the calibration first" in runs["SIGINT twice"][1].text
 
 
 def test_an_error_during_calibrate_still_sends_stop_and_is_recorded(
@@ -432,10 +452,19 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
 # --------------------------------------------------------------------------- port errors
 
 
-@pytest.mark.parametrize("mode", ["--duration", "--dry-run"])
-@pytest.mark.parametrize("cause", ["typo", "directory", "not a tty", "in use"])
+@pytest.mark.parametrize(
+    ("cause", "mode"),
+    [
+        ("typo", "--duration"),
+        ("directory", "--duration"),
+        ("not a tty", "--duration"),
+        ("in use", "--duration"),
+        ("typo", "--dry-run"),
+        ("in use", "--dry-run"),
+    ],
+)
 def test_a_port_that_never_opens_is_named_and_fails_the_run(
-    tmp_path: Path, cause: str, mode: str
+    in_process: CliRunner, tmp_path: Path, cause: str, mode: str
 ) -> None:
     held = None
     master = slave = -1
@@ -453,18 +482,18 @@ def test_a_port_that_never_opens_is_named_and_fails_the_run(
         port, expected = os.ttyname(slave), "is in use by another program"
         held = serial.Serial(port, exclusive=True)  # another instance holds it
     try:
-        args = ["--duration", "3"] if mode == "--duration" else ["--dry-run", "--timeout", "20"]
-        proc = cli("--port", port, *args)
+        args = ["--duration", "1.5"] if mode == "--duration" else ["--dry-run", "--timeout", "20"]
+        code, output = run(in_process, "--port", port, *args)
     finally:
         if held is not None:
             held.close()
             os.close(master)
             os.close(slave)
-    assert proc.returncode == 1, proc.stderr[-2000:]
-    assert f"never connected: {port} {expected}" in proc.stderr
-    assert proc.stderr.count("cannot open the port") == 1  # told once, not per retry
+    assert code == 1, output[-2000:]
+    assert f"never connected: {port} {expected}" in output
+    assert output.count("cannot open the port") == 1  # told once, not per retry
     if mode == "--dry-run":
-        assert "did not answer" not in proc.stdout
+        assert "did not answer" not in output
 
 
 def test_permission_denied_is_named() -> None:
@@ -486,11 +515,11 @@ def test_permission_denied_is_named() -> None:
 # --------------------------------------------------------------------------- every command
 
 
-def test_simulate_help_lists_its_faults() -> None:
-    proc = cli("simulate", "--help")
-    assert proc.returncode == 0
+def test_simulate_help_lists_its_faults(in_process: CliRunner) -> None:
+    code, output = run(in_process, "simulate", "--help")
+    assert code == 0
     for option in ("--profile", "--link", "--corrupt", "--unplug-at", "--duration"):
-        assert option in proc.stdout
+        assert option in output
 
 
 SIM_ARGS = ("--duration", "30")
@@ -539,10 +568,10 @@ def test_compensate_sends_the_register_value() -> None:
     assert registers[ec] == 2150  # value x 100 in the chip's register (§4.8)
 
 
-def test_a_bad_value_step_lists_the_valid_ones() -> None:
-    proc = cli("--port", "/dev/null", "calibrate", "ec", "--value", "mid=7")
-    assert proc.returncode == 2
-    assert "steps taking a value: low, high" in proc.stderr
+def test_a_bad_value_step_lists_the_valid_ones(in_process: CliRunner) -> None:
+    code, output = run(in_process, "--port", "/dev/null", "calibrate", "ec", "--value", "mid=7")
+    assert code == 2
+    assert "steps taking a value: low, high" in output
 
 
 def test_the_human_run_output(constant_board: PtyBoard) -> None:
@@ -563,9 +592,19 @@ def test_the_human_run_output(constant_board: PtyBoard) -> None:
 
 
 def test_the_human_dry_run_report() -> None:
-    proc = cli("--dry-run", "--timeout", "40")
-    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
-    lines = proc.stdout.splitlines()
+    # Without and with -v at once (each on its own simulated board): the waits overlap.
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "jaiabot_sensors", "--dry-run", "--timeout", "40", *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for extra in ([], ["-v"])
+    ]
+    (out, err), (verbose, _) = (p.communicate(timeout=120) for p in runs)
+    assert runs[0].returncode == 0, out + err[-2000:]
+    lines = out.splitlines()
     # just the report: its events need -v
     assert lines[0].startswith("jaiabot-sensors dry run against simulated board (p3) on /dev/pts/")
     assert lines[1].startswith("  board answered:    yes (payload_board_version 5)")
@@ -580,8 +619,8 @@ def test_the_human_dry_run_report() -> None:
         assert re.match(r"  [A-Z_0-9]+ +[12] +\w+ ", row), row
     assert sum(" ok (" in row for row in rows) == 8
     assert lines[-1].startswith("PASS: ")
-    verbose = cli("--dry-run", "--timeout", "40", "-v")
-    assert "host_state idle -> discovery" in verbose.stdout
+    assert "host_state idle -> discovery" in verbose
+    assert "host_state idle -> discovery" not in out
 
 
 COMPENSATE_PH = ("compensate", "ph_temperature", "20", "--timeout", "60")

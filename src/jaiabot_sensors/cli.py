@@ -624,6 +624,8 @@ def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[
         "message_errors": e.message_errors,
         "resets": e.resets,
         "reconnects": h.reconnects,
+        "open_failures": h.open_failures,
+        "last_open_error": h.last_open_error,
         "items_dropped": h.items_dropped,
         "sensors": [
             {
@@ -839,8 +841,8 @@ class _CalibrationSignals:
     in the main thread (at a prompt or in a wait) instead of killing the process or
     becoming click's "Aborted!" before the board was told to stop calibrating.
 
-    While :meth:`deferred` is active (STOP_CALIBRATION going out), a signal is only
-    noted: a second Ctrl-C must not leave every other sensor STOPPED (issue 9.1).
+    After :meth:`quiet` (STOP_CALIBRATION going out, the link closing), a signal is
+    only noted: a second Ctrl-C must not leave every other sensor STOPPED (issue 9.1).
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -858,13 +860,9 @@ class _CalibrationSignals:
         for s, h in self._old.items():
             signal.signal(s, h)
 
-    @contextlib.contextmanager
-    def deferred(self) -> Iterator[None]:
+    def quiet(self) -> None:
+        """From now on only note signals: the calibration is over, the link closing."""
         self._deferring = True
-        try:
-            yield
-        finally:
-            self._deferring = False
 
     def _handler(self, signum: int, frame: object) -> None:
         self.caught.append(signum)
@@ -992,21 +990,21 @@ def calibrate(
             except Exception as exc:
                 outcome = (f"failed: {exc}", EXIT_FAIL)
             finally:
+                signals.quiet()  # a signal from here on is only noted
                 if run.started and not run.stopped:
                     if outcome is not None:
                         _say(f"{outcome[0]}: ending the calibration (STOP_CALIBRATION)", err=True)
-                    with signals.deferred():
-                        # Never leave the board calibrating: every other sensor
-                        # is STOPPED until STOP_CALIBRATION (§4.8).
-                        run.stopped = _send_stop(link, proc, timeout)
-                        if not run.stopped:
-                            _say(
-                                "STOP_CALIBRATION could not be sent: the board may still be "
-                                "calibrating (the next run ends it)",
-                                err=True,
-                            )
-                        elif outcome is not None:
-                            _say("STOP_CALIBRATION sent: every sensor streams again", err=True)
+                    # Never leave the board calibrating: every other sensor is
+                    # STOPPED until STOP_CALIBRATION (§4.8).
+                    run.stopped = _send_stop(link, proc, timeout)
+                    if not run.stopped:
+                        _say(
+                            "STOP_CALIBRATION could not be sent: the board may still be "
+                            "calibrating (the next run ends it)",
+                            err=True,
+                        )
+                    elif outcome is not None:
+                        _say("STOP_CALIBRATION sent: every sensor streams again", err=True)
     if outcome is not None:
         _say(f"calibration {outcome[0]}", err=True)
         ctx.exit(outcome[1])
