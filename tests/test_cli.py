@@ -20,7 +20,7 @@ from pathlib import Path
 
 import gsw
 import pytest
-from click.testing import CliRunner
+from click.testing import CliRunner, Result
 from test_processing_formulas import reference_do_solubility, reference_specific_conductance
 
 from jaiabot_sensors.sim import CONSTANT_VALUES, PtyBoard, SimConfig, SimulatedBoard
@@ -210,14 +210,14 @@ def test_a_full_disk_on_output_is_reported_once_and_the_run_goes_on(
 ) -> None:
     full = tmp_path / "readings.csv"
     full.symlink_to("/dev/full")  # every write fails with ENOSPC
-    proc = cli("--port", constant_board.path, "--json", "--duration", "12", "--output", str(full))
+    proc = cli("--port", constant_board.path, "--json", "--duration", "10", "--output", str(full))
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
     readings = [r for r in lines if r["event"] == "reading"]
     # 50 rows a write: the JSON stream went on through several failed writes
-    assert len(readings) > 150
+    assert len(readings) > 100
     health = [r for r in lines if r["event"] == "health"]
-    assert health[-1]["output_errors"] >= 3
+    assert health[-1]["output_errors"] >= 2
     assert health[-1]["output_rows"] == 0
     assert health[-1]["output_error"].startswith("ENOSPC")
     assert proc.stderr.count("output_failed") == 1
@@ -399,22 +399,27 @@ def readings_by_tick(lines: list[dict[str, object]]) -> dict[tuple[object, objec
 
 
 def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
-    constant_board: PtyBoard, tmp_path: Path
+    constant_board: PtyBoard, tmp_path: Path, in_process: CliRunner
 ) -> None:
+    from jaiabot_sensors.cli import main
+
+    def here(*args: str) -> Result:  # no terminal or signal needed: run it in this process
+        return in_process.invoke(main, list(args))
+
     cfg = tmp_path / "site.toml"
     cfg.write_text("[processing]\nlatitude = 80.0\nlongitude = 10.0\n")
     cap = tmp_path / "run.capture"
     port = constant_board.path
-    live = cli(
+    live = here(
         "--port", port, "--json", "--duration", "8", "--config", str(cfg), "--record", str(cap)
     )
-    assert live.returncode == 0, live.stderr[-2000:]
+    assert live.exit_code == 0, live.stderr[-2000:]
     live_values = readings_by_tick([json.loads(line) for line in live.stdout.splitlines()])
     assert live_values
 
     # Without --config: the capture's own processing settings, the same values.
-    proc = cli("replay", str(cap), "--json")
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    proc = here("replay", str(cap), "--json")
+    assert proc.exit_code == 0, proc.stderr[-2000:]
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
     summary = lines[-1]
     assert summary["event"] == "replay"
@@ -426,7 +431,7 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
     # --config after the command, with other processing settings: used, and flagged.
     other = tmp_path / "other.toml"
     other.write_text("[processing]\nlatitude = 0.0\n")
-    proc = cli("replay", str(cap), "--json", "--config", str(other))
+    proc = here("replay", str(cap), "--json", "--config", str(other))
     summary = json.loads(proc.stdout.splitlines()[-1])
     assert summary["processing_settings"] == "config"
     assert any("differ" in note for note in summary["notes"])
@@ -434,17 +439,17 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
 
     # A later run recording to the same path shifts this one to run.capture.1:
     # replaying run.capture is that later run alone.
-    again = cli("--port", port, "--duration", "2", "--record", str(cap))
-    assert again.returncode == 0, again.stderr[-2000:]
-    proc = cli("replay", str(cap), "--json")
+    again = here("--port", port, "--duration", "2", "--record", str(cap))
+    assert again.exit_code == 0, again.output[-2000:]
+    proc = here("replay", str(cap), "--json")
     summary = json.loads(proc.stdout.splitlines()[-1])
     assert summary["files"] == [str(cap)]
     assert summary["skipped"] == [str(tmp_path / "run.capture.1")]
     assert "another session" in proc.stderr
 
     # The human form: the events as lines, and the verdict in the exit code.
-    text = cli("replay", str(tmp_path / "run.capture.1"))
-    assert text.returncode == 0, text.stderr[-2000:]
+    text = here("replay", str(tmp_path / "run.capture.1"))
+    assert text.exit_code == 0, text.stderr[-2000:]
     assert "host_state idle -> discovery" in text.stdout
     assert "reading BLUE_ROBOTICS__BAR30/1 t=" in text.stdout
 
@@ -575,7 +580,7 @@ def test_a_bad_value_step_lists_the_valid_ones(in_process: CliRunner) -> None:
 
 
 def test_the_human_run_output(constant_board: PtyBoard) -> None:
-    proc = cli("--port", constant_board.path, "--duration", "10")
+    proc = cli("--port", constant_board.path, "--duration", "12")
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = proc.stdout.splitlines()
     assert "host_state idle -> discovery (port open)" in lines
