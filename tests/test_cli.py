@@ -556,12 +556,16 @@ def test_simulate_serves_a_board_on_the_pty_it_prints(tmp_path: Path) -> None:
     assert not link.exists()  # the symlink goes with the board
 
 
-def test_compensate_sends_the_register_value() -> None:
+def test_compensate_sends_the_register_value(tmp_path: Path) -> None:
+    from jaiabot_sensors.capture import decode_call, read_capture
     from jaiabot_sensors.messages import CompensationType
 
+    capture = tmp_path / "comp.capture"
     board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
     with PtyBoard(board) as pty:
-        proc = cli("compensate", "ec_temperature", "21.5", "--port", pty.path)
+        proc = cli(
+            "compensate", "ec_temperature", "21.5", "--port", pty.path, "--record", str(capture)
+        )
         ec = CompensationType.Value("SET_EC_TEMPERATURE_COMPENSATION")
         end = time.monotonic() + 10  # the board takes a request a second (§4.4)
         while ec not in pty.board.compensation and time.monotonic() < end:
@@ -571,6 +575,8 @@ def test_compensate_sends_the_register_value() -> None:
     assert "SET_EC_TEMPERATURE_COMPENSATION 21.5 " in proc.stdout
     assert proc.stdout.rstrip().endswith("sent")
     assert registers[ec] == 2150  # value x 100 in the chip's register (§4.8)
+    calls = [decode_call(r.data) for r in read_capture(capture) if r.kind.value == "call"]
+    assert calls == [("compensate", (ec, 21.5))]  # --record is honoured
 
 
 def test_a_bad_value_step_lists_the_valid_ones(in_process: CliRunner) -> None:
