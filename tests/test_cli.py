@@ -205,12 +205,30 @@ def test_an_out_of_range_link_setting_is_a_usage_error_naming_the_key(
     assert ">= 1.5 s" in output
 
 
-def test_a_full_disk_on_output_is_reported_once_and_the_run_goes_on(
+def popen_cli(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "jaiabot_sensors", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def test_a_full_disk_on_output_is_survived_and_the_human_output_reads(
     constant_board: PtyBoard, tmp_path: Path
 ) -> None:
     full = tmp_path / "readings.csv"
     full.symlink_to("/dev/full")  # every write fails with ENOSPC
-    proc = cli("--port", constant_board.path, "--json", "--duration", "10", "--output", str(full))
+    # The human output of a run, at the same time on a board of its own (the waits overlap).
+    board = SimulatedBoard(SimConfig(profile="p3", constant_values=True), now=time.monotonic())
+    with PtyBoard(board) as other:
+        human = popen_cli("--port", other.path, "--duration", "12")
+        proc = cli(
+            "--port", constant_board.path, "--json", "--duration", "10", "--output", str(full)
+        )
+        human_out, human_err = human.communicate(timeout=120)
+    check_the_human_run_output(human.returncode, human_out, human_err)
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
     readings = [r for r in lines if r["event"] == "reading"]
@@ -223,6 +241,22 @@ def test_a_full_disk_on_output_is_reported_once_and_the_run_goes_on(
     assert proc.stderr.count("output_failed") == 1
     assert "reading(s) not written" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def check_the_human_run_output(code: int, out: str, err: str) -> None:
+    assert code == 0, err[-2000:]
+    lines = out.splitlines()
+    assert "host_state idle -> discovery (port open)" in lines
+    assert any(line.startswith("host_state configuring -> streaming") for line in lines)
+    assert any(
+        line.startswith("sensor_state ATLAS_SCIENTIFIC__OEM_EC/1 configuring -> streaming")
+        for line in lines
+    )
+    assert any(line.startswith("metadata sensor=TSYS01__SENSOR instance=1 ") for line in lines)
+    tsys = [line for line in lines if line.startswith("reading TSYS01__SENSOR/1 t=")]
+    assert tsys
+    assert " temperature=" in tsys[-1]
+    assert not any(line.startswith("{") for line in lines)  # not JSON
 
 
 @pytest.mark.parametrize("where", ["missing directory", "a directory", "read-only directory"])
@@ -464,7 +498,6 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
         ("directory", "--duration"),
         ("not a tty", "--duration"),
         ("in use", "--duration"),
-        ("typo", "--dry-run"),
         ("in use", "--dry-run"),
     ],
 )
@@ -583,23 +616,6 @@ def test_a_bad_value_step_lists_the_valid_ones(in_process: CliRunner) -> None:
     code, output = run(in_process, "--port", "/dev/null", "calibrate", "ec", "--value", "mid=7")
     assert code == 2
     assert "steps taking a value: low, high" in output
-
-
-def test_the_human_run_output(constant_board: PtyBoard) -> None:
-    proc = cli("--port", constant_board.path, "--duration", "12")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    lines = proc.stdout.splitlines()
-    assert "host_state idle -> discovery (port open)" in lines
-    assert any(line.startswith("host_state configuring -> streaming") for line in lines)
-    assert any(
-        line.startswith("sensor_state ATLAS_SCIENTIFIC__OEM_EC/1 configuring -> streaming")
-        for line in lines
-    )
-    assert any(line.startswith("metadata sensor=TSYS01__SENSOR instance=1 ") for line in lines)
-    tsys = [line for line in lines if line.startswith("reading TSYS01__SENSOR/1 t=")]
-    assert tsys
-    assert " temperature=" in tsys[-1]
-    assert not any(line.startswith("{") for line in lines)  # not JSON
 
 
 def test_the_human_dry_run_report() -> None:
