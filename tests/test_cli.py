@@ -2,17 +2,25 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import json
+import logging
 import os
+import re
+import select
+import signal
 import subprocess
 import sys
+import termios
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import gsw
 import pytest
+from click.testing import CliRunner, Result
 from test_processing_formulas import reference_do_solubility, reference_specific_conductance
 
 from jaiabot_sensors.sim import CONSTANT_VALUES, PtyBoard, SimConfig, SimulatedBoard
@@ -38,6 +46,25 @@ def cli(*args: str, timeout: float = 90, stdin: str = "") -> subprocess.Complete
         check=False,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
+
+
+@pytest.fixture
+def in_process() -> Iterator[CliRunner]:
+    """The CLI in this process: no interpreter start-up (seconds under load) for
+    checks that need no signals or terminal; its logging setup undone after."""
+    logger = logging.getLogger("jaiabot_sensors")
+    saved = (logger.handlers[:], logger.level, logger.propagate)
+    yield CliRunner()
+    logger.handlers[:], logger.level, logger.propagate = saved
+
+
+def run(runner: CliRunner, *args: str) -> tuple[int, str]:
+    """Exit code and stdout + stderr of ``jaiabot-sensors ARGS`` run in this process."""
+    from jaiabot_sensors.cli import main
+
+    result = runner.invoke(main, list(args))
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.output
+    return result.exit_code, result.output
 
 
 @pytest.fixture
@@ -144,3 +171,510 @@ def test_negative_compensation_is_a_usage_error() -> None:
     proc = cli("--port", "/dev/null", "compensate", "ec_temperature", "--", "-1")
     assert proc.returncode == 2
     assert "negative" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        (["--port", "/dev/null", "--duration", "nan"], "--duration"),
+        (["--port", "/dev/null", "--duration", "inf"], "--duration"),
+        (["--port", "/dev/null", "--duration", "-1"], "--duration"),
+        (["--dry-run", "--timeout", "-5"], "--timeout"),
+        (["--dry-run", "--timeout", "nan"], "--timeout"),
+        (["--port", "/dev/null", "calibrate", "ec", "--timeout", "0"], "--timeout"),
+        (
+            ["--port", "/dev/null", "compensate", "ec_temperature", "20", "--timeout", "inf"],
+            "--timeout",
+        ),
+    ],
+)
+def test_absurd_times_are_usage_errors(in_process: CliRunner, args: list[str], option: str) -> None:
+    code, output = run(in_process, *args)
+    assert code == 2, output
+    assert option in output
+
+
+def test_an_out_of_range_link_setting_is_a_usage_error_naming_the_key(
+    in_process: CliRunner, tmp_path: Path
+) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[link]\nsilence_timeout = 0\n")
+    code, output = run(in_process, "--config", str(cfg), "--dry-run")
+    assert code == 2
+    assert "link.silence_timeout" in output
+    assert ">= 1.5 s" in output
+
+
+def popen_cli(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "jaiabot_sensors", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def test_a_full_disk_on_output_is_survived_and_the_human_output_reads(
+    constant_board: PtyBoard, tmp_path: Path
+) -> None:
+    full = tmp_path / "readings.csv"
+    full.symlink_to("/dev/full")  # every write fails with ENOSPC
+    # The human output of a run, at the same time on a board of its own (the waits overlap).
+    board = SimulatedBoard(SimConfig(profile="p3", constant_values=True), now=time.monotonic())
+    with PtyBoard(board) as other:
+        human = popen_cli("--port", other.path, "--duration", "12")
+        proc = cli(
+            "--port", constant_board.path, "--json", "--duration", "10", "--output", str(full)
+        )
+        human_out, human_err = human.communicate(timeout=120)
+    check_the_human_run_output(human.returncode, human_out, human_err)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    readings = [r for r in lines if r["event"] == "reading"]
+    # 50 rows a write: the JSON stream went on through several failed writes
+    assert len(readings) > 100
+    health = [r for r in lines if r["event"] == "health"]
+    assert health[-1]["output_errors"] >= 2
+    assert health[-1]["output_rows"] == 0
+    assert health[-1]["output_error"].startswith("ENOSPC")
+    assert proc.stderr.count("output_failed") == 1
+    assert "reading(s) not written" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def check_the_human_run_output(code: int, out: str, err: str) -> None:
+    assert code == 0, err[-2000:]
+    lines = out.splitlines()
+    assert "host_state idle -> discovery (port open)" in lines
+    assert any(line.startswith("host_state configuring -> streaming") for line in lines)
+    assert any(
+        line.startswith("sensor_state ATLAS_SCIENTIFIC__OEM_EC/1 configuring -> streaming")
+        for line in lines
+    )
+    assert any(line.startswith("metadata sensor=TSYS01__SENSOR instance=1 ") for line in lines)
+    tsys = [line for line in lines if line.startswith("reading TSYS01__SENSOR/1 t=")]
+    assert tsys
+    assert " temperature=" in tsys[-1]
+    assert not any(line.startswith("{") for line in lines)  # not JSON
+
+
+@pytest.mark.parametrize("where", ["missing directory", "a directory", "read-only directory"])
+def test_an_unwritable_output_is_a_usage_error(
+    in_process: CliRunner, tmp_path: Path, where: str
+) -> None:
+    if where == "missing directory":
+        path = tmp_path / "nope" / "r.csv"
+    elif where == "a directory":
+        path = tmp_path / "r.csv"
+        path.mkdir()
+    else:
+        from test_output import read_only_directory
+
+        path = read_only_directory(tmp_path) / "r.csv"
+    code, output = run(in_process, "--port", "/dev/null", "--duration", "1", "--output", str(path))
+    assert code == 2, output
+    assert "--output" in output
+
+
+# --------------------------------------------------------------------------- calibration exits
+
+
+class Terminal:
+    """The CLI as a user runs it: on a terminal of its own (a pty it has as its
+    controlling tty, so that closing it is a real hangup)."""
+
+    def __init__(self, *args: str) -> None:
+        self.master, slave = os.openpty()
+
+        def controlling_tty() -> None:
+            fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "jaiabot_sensors", *args],
+            stdin=slave,
+            stdout=slave,
+            stderr=slave,
+            start_new_session=True,
+            preexec_fn=controlling_tty,  # noqa: PLW1509 - no threads yet in the child
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        os.close(slave)
+        self.text = ""
+
+    def read_until(self, needle: str, timeout: float = 90.0) -> str:
+        end = time.monotonic() + timeout
+        while needle not in self.text:
+            if time.monotonic() > end:
+                raise AssertionError(f"no {needle!r} in {self.text[-2000:]!r}")
+            if not self._read(0.2) and self.proc.poll() is not None:
+                raise AssertionError(f"exited before {needle!r}: {self.text[-2000:]!r}")
+        return self.text
+
+    def _read(self, timeout: float) -> bool:
+        if self.master < 0:
+            return False
+        ready, _, _ = select.select([self.master], [], [], timeout)
+        if not ready:
+            return False
+        try:
+            data = os.read(self.master, 4096)
+        except OSError:  # EIO: the CLI closed its side
+            return False
+        self.text += data.decode(errors="replace")
+        return bool(data)
+
+    def hang_up(self) -> None:
+        os.close(self.master)
+        self.master = -1
+
+    def wait(self, timeout: float = 90.0) -> int:
+        end = time.monotonic() + timeout
+        while self.proc.poll() is None:
+            if time.monotonic() > end:
+                self.proc.kill()
+                raise AssertionError(f"did not exit: {self.text[-2000:]!r}")
+            self._read(0.2)
+        while self._read(0.05):
+            pass
+        if self.master >= 0:
+            os.close(self.master)
+            self.master = -1
+        return self.proc.returncode
+
+
+def stopped(board: SimulatedBoard) -> list[str]:
+    return [str(k) for k, state in board.sensor_states.items() if state.name == "STOPPED"]
+
+
+#: Each way out of a calibration at a prompt, and the exit status it gives.
+WAYS_OUT = {
+    "SIGINT": 130,
+    "SIGINT twice": 130,
+    "SIGTERM": 143,
+    "terminal closed": 129,
+    "end of input": 1,
+}
+
+
+def test_every_way_out_of_calibrate_sends_stop_calibration() -> None:
+    # All five at once, each with its own board and terminal: the waits overlap.
+    with contextlib.ExitStack() as stack:
+        runs = {}
+        for how in WAYS_OUT:
+            board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+            pty = stack.enter_context(PtyBoard(board))
+            runs[how] = (pty, Terminal("--port", pty.path, "calibrate", "ec"))
+        for how, (pty, term) in runs.items():
+            term.read_until("Run this step?")  # after START: the board is calibrating
+            assert stopped(pty.board), how  # every sensor but EC (read here: a copy)
+            if how == "SIGINT":
+                term.proc.send_signal(signal.SIGINT)
+            elif how == "SIGINT twice":
+                term.proc.send_signal(signal.SIGINT)
+                term.read_until("ending the calibration", 30)
+                term.proc.send_signal(signal.SIGINT)  # while STOP_CALIBRATION goes out
+            elif how == "SIGTERM":
+                term.proc.send_signal(signal.SIGTERM)
+            elif how == "terminal closed":
+                term.hang_up()  # the kernel sends SIGHUP; the CLI's output now fails (EIO)
+            else:
+                os.write(term.master, b"\x04")  # Ctrl-D: EOF at the prompt
+        processed = {}
+        for how, (pty, term) in runs.items():
+            assert term.wait() == WAYS_OUT[how], (how, term.text[-2000:])
+            processed[how] = pty.stats().requests_processed
+    for how, (pty, term) in runs.items():
+        assert stopped(pty.board) == [], how
+        assert processed[how] >= 2, how  # START and STOP at least
+        if how != "terminal closed":
+            assert "STOP_CALIBRATION sent" in term.text, how
+            assert "Traceback" not in term.text, how
+            assert "Aborted!" not in term.text, how
+    assert "ending the calibration first" in runs["SIGINT twice"][1].text
+
+
+def test_an_error_during_calibrate_still_sends_stop_and_is_recorded(
+    in_process: CliRunner, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    from jaiabot_sensors import calibration
+    from jaiabot_sensors.capture import decode_call, read_capture
+    from jaiabot_sensors.cli import main
+    from jaiabot_sensors.messages import CalibrationType
+
+    def broken(*args: object) -> None:
+        raise RuntimeError("decoder broke")
+
+    monkeypatch.setattr(calibration, "decode_confirmation", broken)
+    capture = tmp_path / "cal.capture"
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        result = in_process.invoke(
+            main,
+            ["--port", pty.path, "calibrate", "ec", "--yes", "--record", str(capture)],
+        )
+    assert result.exit_code == 1, result.output
+    assert "calibration failed: decoder broke" in result.output
+    assert "STOP_CALIBRATION sent" in result.output
+    assert stopped(pty.board) == []
+    # --record after the command is honoured: the capture holds both commands
+    calls = [decode_call(r.data) for r in read_capture(capture) if r.kind.value == "call"]
+    assert calls == [
+        ("calibrate", (CalibrationType.Value("START_EC_CALIBRATION"), None)),
+        ("calibrate", (CalibrationType.Value("STOP_CALIBRATION"), None)),
+    ]
+
+
+# --------------------------------------------------------------------------- replay
+
+
+def readings_by_tick(lines: list[dict[str, object]]) -> dict[tuple[object, object], object]:
+    return {(r["sensor"], r["mcu_time_ms"]): r["values"] for r in lines if r["event"] == "reading"}
+
+
+def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
+    constant_board: PtyBoard, tmp_path: Path, in_process: CliRunner
+) -> None:
+    from jaiabot_sensors.cli import main
+
+    def here(*args: str) -> Result:  # no terminal or signal needed: run it in this process
+        return in_process.invoke(main, list(args))
+
+    cfg = tmp_path / "site.toml"
+    cfg.write_text("[processing]\nlatitude = 80.0\nlongitude = 10.0\n")
+    cap = tmp_path / "run.capture"
+    port = constant_board.path
+    live = here(
+        "--port", port, "--json", "--duration", "8", "--config", str(cfg), "--record", str(cap)
+    )
+    assert live.exit_code == 0, live.stderr[-2000:]
+    live_values = readings_by_tick([json.loads(line) for line in live.stdout.splitlines()])
+    assert live_values
+
+    # Without --config: the capture's own processing settings, the same values.
+    proc = here("replay", str(cap), "--json")
+    assert proc.exit_code == 0, proc.stderr[-2000:]
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    summary = lines[-1]
+    assert summary["event"] == "replay"
+    assert summary["ok"] is True
+    assert summary["processing_settings"] == "capture"
+    replayed = readings_by_tick(lines)
+    assert replayed == live_values  # the depth depends on the latitude: 80 N, not 45 N
+
+    # --config after the command, with other processing settings: used, and flagged.
+    other = tmp_path / "other.toml"
+    other.write_text("[processing]\nlatitude = 0.0\n")
+    proc = here("replay", str(cap), "--json", "--config", str(other))
+    summary = json.loads(proc.stdout.splitlines()[-1])
+    assert summary["processing_settings"] == "config"
+    assert any("differ" in note for note in summary["notes"])
+    assert "differ from the live run's" in proc.stderr
+
+    # A later run recording to the same path shifts this one to run.capture.1:
+    # replaying run.capture is that later run alone.
+    again = here("--port", port, "--duration", "2", "--record", str(cap))
+    assert again.exit_code == 0, again.output[-2000:]
+    proc = here("replay", str(cap), "--json")
+    summary = json.loads(proc.stdout.splitlines()[-1])
+    assert summary["files"] == [str(cap)]
+    assert summary["skipped"] == [str(tmp_path / "run.capture.1")]
+    assert "another session" in proc.stderr
+
+    # The human form: the events as lines, and the verdict in the exit code.
+    text = here("replay", str(tmp_path / "run.capture.1"))
+    assert text.exit_code == 0, text.stderr[-2000:]
+    assert "host_state idle -> discovery" in text.stdout
+    assert "reading BLUE_ROBOTICS__BAR30/1 t=" in text.stdout
+
+
+# --------------------------------------------------------------------------- port errors
+
+
+@pytest.mark.parametrize(
+    ("cause", "mode"),
+    [
+        ("typo", "--duration"),
+        ("directory", "--duration"),
+        ("not a tty", "--duration"),
+        ("in use", "--duration"),
+        ("in use", "--dry-run"),
+    ],
+)
+def test_a_port_that_never_opens_is_named_and_fails_the_run(
+    in_process: CliRunner, tmp_path: Path, cause: str, mode: str
+) -> None:
+    held = None
+    master = slave = -1
+    if cause == "typo":
+        port, expected = str(tmp_path / "ttyUSBX"), "does not exist (a typo in --port"
+    elif cause == "directory":
+        port, expected = str(tmp_path), "is a directory, not a serial port"
+    elif cause == "not a tty":
+        (tmp_path / "file").write_text("")
+        port, expected = str(tmp_path / "file"), "is not a serial device (not a tty)"
+    else:
+        import serial
+
+        master, slave = os.openpty()
+        port, expected = os.ttyname(slave), "is in use by another program"
+        held = serial.Serial(port, exclusive=True)  # another instance holds it
+    try:
+        args = ["--duration", "1.5"] if mode == "--duration" else ["--dry-run", "--timeout", "20"]
+        code, output = run(in_process, "--port", port, *args)
+    finally:
+        if held is not None:
+            held.close()
+            os.close(master)
+            os.close(slave)
+    assert code == 1, output[-2000:]
+    assert f"never connected: {port} {expected}" in output
+    assert output.count("cannot open the port") == 1  # told once, not per retry
+    if mode == "--dry-run":
+        assert "did not answer" not in output
+
+
+def test_permission_denied_is_named() -> None:
+    from jaiabot_sensors.cli import _port_problem
+
+    # root opens any tty, so the error text is given (pyserial's words for EACCES)
+    master, slave = os.openpty()
+    try:
+        tty = os.ttyname(slave)
+        error = f"[Errno 13] could not open port {tty}: [Errno 13] Permission denied: '{tty}'"
+        problem = _port_problem(tty, error)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert f"permission denied on {tty}" in problem
+    assert "dialout" in problem
+
+
+# --------------------------------------------------------------------------- every command
+
+
+def test_simulate_help_lists_its_faults(in_process: CliRunner) -> None:
+    code, output = run(in_process, "simulate", "--help")
+    assert code == 0
+    for option in ("--profile", "--link", "--corrupt", "--unplug-at", "--duration"):
+        assert option in output
+
+
+SIM_ARGS = ("--duration", "30")
+
+
+def test_simulate_serves_a_board_on_the_pty_it_prints(tmp_path: Path) -> None:
+    import serial
+    from test_sim_pty import METADATA, read_messages
+
+    link = tmp_path / "bio-payload"
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "jaiabot_sensors", "simulate", "--link", str(link), *SIM_ARGS],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        assert sim.stdout is not None
+        assert sim.stdout.readline().strip() == str(link)
+        with serial.Serial(str(link), 115200, timeout=0.05, exclusive=True) as port:
+            port.write(METADATA)
+            msgs = read_messages(port, 8, within=10.0)
+        assert [m.metadata.sensor for m in msgs] == [2, 3, 4, 5, 6, 6, 7, 8]
+    finally:
+        sim.send_signal(signal.SIGTERM)  # stops before --duration: a clean exit
+        _, err = sim.communicate(timeout=30)
+    assert sim.returncode == 0, err
+    assert not link.exists()  # the symlink goes with the board
+
+
+def test_compensate_sends_the_register_value(tmp_path: Path) -> None:
+    from jaiabot_sensors.capture import decode_call, read_capture
+    from jaiabot_sensors.messages import CompensationType
+
+    capture = tmp_path / "comp.capture"
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        proc = cli(
+            "compensate", "ec_temperature", "21.5", "--port", pty.path, "--record", str(capture)
+        )
+        ec = CompensationType.Value("SET_EC_TEMPERATURE_COMPENSATION")
+        end = time.monotonic() + 10  # the board takes a request a second (§4.4)
+        while ec not in pty.board.compensation and time.monotonic() < end:
+            time.sleep(0.05)
+        registers = pty.board.compensation
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "SET_EC_TEMPERATURE_COMPENSATION 21.5 " in proc.stdout
+    assert proc.stdout.rstrip().endswith("sent")
+    assert registers[ec] == 2150  # value x 100 in the chip's register (§4.8)
+    calls = [decode_call(r.data) for r in read_capture(capture) if r.kind.value == "call"]
+    assert calls == [("compensate", (ec, 21.5))]  # --record is honoured
+
+
+def test_a_bad_value_step_lists_the_valid_ones(in_process: CliRunner) -> None:
+    code, output = run(in_process, "--port", "/dev/null", "calibrate", "ec", "--value", "mid=7")
+    assert code == 2
+    assert "steps taking a value: low, high" in output
+
+
+def test_the_human_dry_run_report() -> None:
+    # Without and with -v at once (each on its own simulated board): the waits overlap.
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "jaiabot_sensors", "--dry-run", "--timeout", "40", *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for extra in ([], ["-v"])
+    ]
+    (out, err), (verbose, _) = (p.communicate(timeout=120) for p in runs)
+    assert runs[0].returncode == 0, out + err[-2000:]
+    lines = out.splitlines()
+    # just the report: its events need -v
+    assert lines[0].startswith("jaiabot-sensors dry run against simulated board (p3) on /dev/pts/")
+    assert lines[1].startswith("  board answered:    yes (payload_board_version 5)")
+    assert re.fullmatch(r"  all streaming in:  \d+\.\d s", lines[2])
+    assert re.fullmatch(r"  frames good:       \d+", lines[3])
+    assert lines[4] == "  framing errors:    none"
+    assert lines[5] == "  board resets:      0"
+    assert lines[6].split() == ["sensor", "inst", "state", "rate", "(Hz)", "samples", "check"]
+    rows = lines[7:-1]
+    assert len(rows) == 8  # every announced sensor, the second fluorometer too
+    for row in rows:
+        assert re.match(r"  [A-Z_0-9]+ +[12] +\w+ ", row), row
+    assert sum(" ok (" in row for row in rows) == 8
+    assert lines[-1].startswith("PASS: ")
+    assert "host_state idle -> discovery" in verbose
+    assert "host_state idle -> discovery" not in out
+
+
+COMPENSATE_PH = ("compensate", "ph_temperature", "20", "--timeout", "60")
+
+
+def test_ctrl_c_once_the_command_runs_exits_130_quietly() -> None:
+    master, slave = os.openpty()  # a port nobody answers on
+    tty = os.ttyname(slave)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "jaiabot_sensors", "--port", tty, *COMPENSATE_PH],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        fd_dir = Path(f"/proc/{proc.pid}/fd")
+        end = time.monotonic() + 60
+        while time.monotonic() < end:  # until the link has the port open: past the imports
+            with contextlib.suppress(OSError):
+                if any(os.path.realpath(fd) == tty for fd in fd_dir.iterdir()):
+                    break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "Aborted!" not in err

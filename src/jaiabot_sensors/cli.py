@@ -10,12 +10,15 @@ import contextlib
 import json
 import logging
 import math
+import os
 import queue
 import signal
+import stat
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -44,6 +47,24 @@ EXIT_FAIL = 1
 EXIT_USAGE = 2
 
 _SIM_PROFILES = ("p2", "p3")
+
+
+class _Seconds(click.FloatRange):
+    """A finite number of seconds: click's FloatRange lets NaN and inf through
+    (no comparison refuses NaN), and ``--duration nan`` would never end."""
+
+    name = "seconds"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        result = super().convert(value, param, ctx)
+        if not math.isfinite(result):
+            self.fail(f"{value!r} is not a finite number of seconds", param, ctx)
+        return result
+
+
+#: Seconds >= 0 (a duration), and > 0 (a timeout to wait for something).
+_DURATION = _Seconds(min=0)
+_TIMEOUT = _Seconds(min=0, min_open=True)
 
 
 # --------------------------------------------------------------------------- logging
@@ -241,10 +262,26 @@ def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
 # --------------------------------------------------------------------------- commands
 
 
-@click.group(invoke_without_command=True, context_settings={"help_option_names": ["-h", "--help"]})
+class _Main(click.Group):
+    """The command group; a Ctrl-C before a command installs its own handling
+    (loading the configuration, opening the link) exits 130 quietly, not with
+    click's "Aborted!" and status 1."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            raise click.exceptions.Exit(128 + signal.SIGINT) from None
+
+
+@click.group(
+    cls=_Main,
+    invoke_without_command=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
 @click.option("--port", metavar="PATH", help="Serial device of the board (e.g. /dev/bio-payload).")
 @click.option("--baud", default=115200, show_default=True, type=click.IntRange(min=1))
-@click.option("--duration", type=click.FloatRange(min=0), help="Stop after S seconds.")
+@click.option("--duration", type=_DURATION, help="Stop after S seconds.")
 @click.option("--dry-run", is_flag=True, help="Check the protocol end to end and exit 0/1.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
 @click.option(
@@ -255,7 +292,11 @@ def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
     help="Firmware profile of the built-in simulated board (dry run without --port).",
 )
 @click.option(
-    "--timeout", default=40.0, show_default=True, help="Dry run: seconds to reach streaming."
+    "--timeout",
+    default=40.0,
+    show_default=True,
+    type=_TIMEOUT,
+    help="Dry run: seconds to reach streaming.",
 )
 @click.option(
     "--config",
@@ -311,26 +352,37 @@ def main(
     _configure_logging(log_format, verbose)
     config = _load(config_path)
     ctx.ensure_object(dict)
-    ctx.obj.update(as_json=as_json, config=config, port=port, baud=baud)
+    ctx.obj.update(
+        as_json=as_json,
+        config=config,
+        port=port,
+        baud=baud,
+        record=record,
+        record_max_mb=record_max_mb,
+    )
     if ctx.invoked_subcommand is not None:
         return
     if output is not None and output.suffix.lower() not in (".csv", ".jsonl"):
         raise click.BadParameter("must end in .csv or .jsonl", param_hint="--output")
-    recorder = _recorder(record, record_max_mb)
+    recorder = _recorder(record, record_max_mb, config)
     if dry_run:
-        ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder))
+        ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder, verbose))
     if port is None:
         raise click.UsageError("give --port PATH (or --dry-run to check against a simulated board)")
     ctx.exit(_run(port, baud, duration, as_json, config, output, recorder))
 
 
-def _recorder(path: Path | None, max_mb: int) -> Any:
+def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> Any:
     if path is None:
         return None
     from jaiabot_sensors.capture import CaptureWriter
 
     try:
-        return CaptureWriter(path, max_bytes=max_mb * 1024 * 1024)
+        return CaptureWriter(
+            path,
+            max_bytes=max_mb * 1024 * 1024,
+            processing=config.processing if config is not None else None,
+        )
     except OSError as exc:
         raise click.BadParameter(str(exc), param_hint="--record") from None
 
@@ -350,9 +402,13 @@ def _dry_run(
     timeout: float,
     config: Config,
     recorder: Any = None,
+    verbose: int = 0,
 ) -> int:
-    printer = _Printer(as_json, sys.stdout, readings=False)
-    with _board(port, profile) as path:
+    # The events (about 45 lines) before the report only with -v; --json keeps them.
+    events = contextlib.ExitStack()
+    out = sys.stdout if as_json or verbose else events.enter_context(open(os.devnull, "w"))  # noqa: SIM115
+    printer = _Printer(as_json, out, readings=False)
+    with events, _board(port, profile) as path:
         link = SensorLink(
             path,
             baudrate=baud,
@@ -360,8 +416,17 @@ def _dry_run(
             processor=Processor(config.processing),
             recorder=recorder,
         )
+        watch = _PortWatch(path)
+
+        def poll() -> None:
+            _drain(link, printer)
+            watch.give_up(link, timeout)
+
         with link:
-            report = run_dry(link, timeout=timeout, on_poll=lambda: _drain(link, printer))
+            try:
+                report = run_dry(link, timeout=timeout, on_poll=poll)
+            except _PortNeverOpened as exc:
+                return _port_failure(as_json, printer, exc.problem)
         _drain(link, printer)
     if as_json:
         printer.emit_obj(report.to_json())
@@ -397,7 +462,7 @@ def _run(
     recorder: Any = None,
 ) -> int:
     stop = threading.Event()
-    writer = ReadingWriter(output) if output is not None else None
+    writer = _reading_writer(output)
     printer = _Printer(as_json, sys.stdout, writer=writer)
     with _signals(stop), contextlib.ExitStack() as stack:
         if writer is not None:
@@ -409,24 +474,140 @@ def _run(
             processor=Processor(config.processing),
             recorder=recorder,
         )
+        watch = _PortWatch(port)
         with link:
             end = time.monotonic() + duration if duration is not None else math.inf
             last_health = time.monotonic()
             while not stop.is_set() and time.monotonic() < end:
                 _drain(link, printer, timeout=min(0.5, max(0.0, end - time.monotonic())))
                 link.check()
+                watch.check(link)
                 if as_json and time.monotonic() - last_health >= 10.0:
                     last_health = time.monotonic()
-                    printer.emit_obj(_health_json(link))
+                    printer.emit_obj(_health_json(link, writer))
             if as_json:
-                printer.emit_obj(_health_json(link))
+                printer.emit_obj(_health_json(link, writer))
         _drain(link, printer)  # what the link said on its way down (port closed)
+        watch.check(link)
+    if writer is not None:
+        _report_output(writer)
+    if not watch.connected:
+        # A run that never had a port did nothing it was asked to (issue 9.6).
+        problem = watch.problem or f"{port} never opened"
+        _say(f"jaiabot-sensors: never connected: {problem}", err=True)
+        return EXIT_FAIL
     return EXIT_PASS
 
 
-def _health_json(link: SensorLink) -> dict[str, Any]:
+class _PortNeverOpened(Exception):
+    def __init__(self, problem: str) -> None:
+        super().__init__(problem)
+        self.problem = problem
+
+
+class _PortWatch:
+    """Tells the user, once, why the port does not open (the link keeps retrying)."""
+
+    #: Seconds of failed opens after which a dry run gives up.
+    DRY_RUN_PATIENCE = 5.0
+
+    def __init__(self, port: str) -> None:
+        self.port = port
+        self.started = time.monotonic()
+        self.connected = False
+        self.told = False
+        self.problem: str | None = None
+
+    def check(self, link: SensorLink) -> None:
+        if self.connected:
+            return
+        h = link.health()
+        if h.engine.connections > 0:
+            self.connected = True
+        elif h.last_open_error is not None:
+            self.problem = _port_problem(self.port, h.last_open_error)
+            if not self.told:
+                self.told = True
+                _say(f"jaiabot-sensors: cannot open the port: {self.problem} (retrying)", err=True)
+
+    def give_up(self, link: SensorLink, timeout: float) -> None:
+        """For a dry run: raise :class:`_PortNeverOpened` once opening has failed for a while."""
+        self.check(link)
+        waited = time.monotonic() - self.started
+        patience = min(timeout, self.DRY_RUN_PATIENCE)
+        if not self.connected and self.problem is not None and waited >= patience:
+            raise _PortNeverOpened(self.problem)
+
+
+def _port_problem(port: str, error: str | None) -> str:
+    """Why ``port`` does not open, in words: from the path itself and the open error."""
+    if "://" not in port:  # a path, not a pyserial URL
+        try:
+            info = os.stat(port)
+        except FileNotFoundError:
+            return f"{port} does not exist (a typo in --port, or the board is unplugged)"
+        except OSError as exc:
+            return f"{port}: {exc.strerror}"
+        if stat.S_ISDIR(info.st_mode):
+            return f"{port} is a directory, not a serial port"
+        if not stat.S_ISCHR(info.st_mode):
+            return f"{port} is not a serial device (not a tty)"
+    text = error or ""
+    if "Errno 13" in text or "Permission denied" in text:
+        return f"permission denied on {port} (the user needs access to it, e.g. the dialout group)"
+    if "exclusively lock" in text:
+        return f"{port} is in use by another program (another jaiabot-sensors?)"
+    if "Inappropriate ioctl" in text:
+        return f"{port} is not a serial device (not a tty)"
+    return f"{port}: {text}" if text else f"{port} could not be opened"
+
+
+def _port_failure(as_json: bool, printer: _Printer, problem: str) -> int:
+    _say(f"jaiabot-sensors: never connected: {problem}", err=True)
+    if as_json:
+        printer.emit_obj(
+            {"event": "dry_run", "passed": False, "reason": f"never connected: {problem}"}
+        )
+    return EXIT_FAIL
+
+
+def _reading_writer(output: Path | None) -> ReadingWriter | None:
+    """The --output file, opened at start: a path that cannot be written is a
+    usage error now (exit 2), like --record; later errors never end the run."""
+    if output is None:
+        return None
+    try:
+        return ReadingWriter(output)
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise click.BadParameter(
+            f"cannot write {output}: {reason}", param_hint="--output"
+        ) from None
+
+
+def _report_output(writer: ReadingWriter) -> None:
+    """One line on stderr at the end if the file missed readings (the log said when)."""
+    stats = writer.stats()
+    if stats.errors:
+        click.echo(
+            f"--output {stats.path}: {stats.rows_dropped} reading(s) not written "
+            f"({stats.errors} failed write(s); last: {stats.last_error})",
+            err=True,
+        )
+
+
+def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[str, Any]:
     h = link.health()
     e = h.engine
+    out: dict[str, Any] = {}
+    if writer is not None:
+        o = writer.stats()
+        out = {
+            "output_rows": o.rows,
+            "output_errors": o.errors,
+            "output_rows_dropped": o.rows_dropped,
+            "output_error": o.error,
+        }
     return {
         "event": "health",
         "host_state": e.host_state.value,
@@ -442,6 +623,8 @@ def _health_json(link: SensorLink) -> dict[str, Any]:
         "unknown_fields": e.unknown_fields,
         "calibrations_ended": e.calibrations_ended,
         "reconnects": h.reconnects,
+        "open_failures": h.open_failures,
+        "last_open_error": h.last_open_error,
         "items_dropped": h.items_dropped,
         "sensors": [
             {
@@ -458,6 +641,7 @@ def _health_json(link: SensorLink) -> dict[str, Any]:
             }
             for s in e.sensors
         ],
+        **out,
     }
 
 
@@ -601,12 +785,48 @@ def simulate(
 # --------------------------------------------------------------------------- calibration
 
 
+def _config_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``--config`` after the command too (``replay CAP --config F``); it wins over one before."""
+    return click.option(
+        "--config",
+        "config_path",
+        type=click.Path(dir_okay=False, path_type=Path),
+        help="TOML configuration (as before the command).",
+    )(fn)
+
+
+def _port_options(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``--port``, ``--record`` and ``--record-max-mb`` after a board command too."""
+    fn = click.option(
+        "--record-max-mb",
+        type=click.IntRange(min=1),
+        help="Rotate the capture at this size (as before the command).",
+    )(fn)
+    fn = click.option(
+        "--record",
+        type=click.Path(dir_okay=False, path_type=Path),
+        help="Record the session to FILE for `replay` (as before the command).",
+    )(fn)
+    return click.option("--port", metavar="PATH", help="Serial device (as before the command).")(fn)
+
+
+def _apply_overrides(ctx: click.Context, overrides: dict[str, Any]) -> None:
+    """Options given after the command replace the same ones given before it."""
+    path = overrides.get("config_path")
+    if path is not None:
+        ctx.obj["config"] = _load(path)
+    for name in ("port", "record", "record_max_mb"):
+        if overrides.get(name) is not None:
+            ctx.obj[name] = overrides[name]
+
+
 def _link_for_command(ctx: click.Context) -> SensorLink:
     port = ctx.obj.get("port")
     if port is None:
-        raise click.UsageError("give --port PATH before the command")
+        raise click.UsageError("give --port PATH")
     config: Config = ctx.obj["config"]
-    return SensorLink(port, baudrate=ctx.obj["baud"], settings=config.engine)
+    recorder = _recorder(ctx.obj.get("record"), ctx.obj.get("record_max_mb") or 64, config)
+    return SensorLink(port, baudrate=ctx.obj["baud"], settings=config.engine, recorder=recorder)
 
 
 def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
@@ -621,12 +841,17 @@ def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
 
 
 def _await_answer(
-    link: SensorLink, what: str, sensor: int | None, timeout: float
+    link: SensorLink,
+    what: str,
+    sensor: int | None,
+    timeout: float,
+    *,
+    already_sent: bool = False,
 ) -> tuple[bool, SensorAnnounced | None]:
     """Wait until the request ``what`` left, then (unless ``sensor`` is None) for
     that sensor's announcement in the metadata burst that answers it."""
     end = time.monotonic() + timeout
-    sent = False
+    sent = already_sent
     while time.monotonic() < end:
         link.check()
         try:
@@ -642,6 +867,101 @@ def _await_answer(
     return sent, None
 
 
+class _Interrupted(Exception):
+    """A signal ended the calibration: SIGINT, SIGTERM or SIGHUP (terminal closed)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+        super().__init__(self.name)
+
+
+class _CalibrationSignals:
+    """While a calibration runs, SIGINT, SIGTERM and SIGHUP raise :class:`_Interrupted`
+    in the main thread (at a prompt or in a wait) instead of killing the process or
+    becoming click's "Aborted!" before the board was told to stop calibrating.
+
+    After :meth:`quiet` (STOP_CALIBRATION going out, the link closing), a signal is
+    only noted: a second Ctrl-C must not leave every other sensor STOPPED (issue 9.1).
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self) -> None:
+        self.caught: list[int] = []
+        self._deferring = False
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _CalibrationSignals:
+        self._old = {s: signal.signal(s, self._handler) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def quiet(self) -> None:
+        """From now on only note signals: the calibration is over, the link closing."""
+        self._deferring = True
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.caught.append(signum)
+        if not self._deferring:
+            raise _Interrupted(signum)
+        if len(self.caught) == 2 or signum != signal.SIGINT:
+            _say("(ending the calibration first: sending STOP_CALIBRATION)", err=True)
+
+
+def _say(text: str, *, err: bool = False) -> None:
+    """click.echo that survives a terminal that is gone (SIGHUP, EIO, a closed pipe)."""
+    try:
+        click.echo(text, err=err)
+    except OSError:
+        # Nobody reads this stream any more; don't fail (or fail again at exit) on it.
+        with contextlib.suppress(OSError):
+            devnull = open(os.devnull, "w")  # noqa: SIM115 - replaces the stream for good
+            if err:
+                sys.stderr = devnull
+            else:
+                sys.stdout = devnull
+
+
+@dataclass
+class _CalibrationRun:
+    started: bool = False
+    stopped: bool = False
+    failures: int = 0
+
+
+def _value_options(proc: Any, values: tuple[str, ...]) -> dict[str, float]:
+    names = [s.name for s in proc.steps if s.value is not None]
+    given: dict[str, float] = {}
+    for item in values:
+        name, sep, text = item.partition("=")
+        try:
+            step = proc.step(name)
+        except KeyError:
+            raise click.BadParameter(
+                f"{item!r}: {proc.name} has no step {name!r}; steps taking a value: "
+                f"{', '.join(names)}",
+                param_hint="--value",
+            ) from None
+        if step.value is None:
+            raise click.BadParameter(
+                f"{item!r}: step {name!r} takes no value; steps taking a value: {', '.join(names)}",
+                param_hint="--value",
+            )
+        try:
+            if not sep:
+                raise ValueError
+            given[name] = float(text)
+        except ValueError:
+            raise click.BadParameter(
+                f"{item!r}: expected STEP=NUMBER, e.g. {names[0]}=12880", param_hint="--value"
+            ) from None
+    return given
+
+
 @main.command()
 @click.argument("procedure", type=click.Choice(["ec", "do", "ph"]))
 @click.option(
@@ -652,109 +972,168 @@ def _await_answer(
     help="The value of a step (e.g. low=12880), instead of asking.",
 )
 @click.option("--yes", is_flag=True, help="Run the optional steps too, without asking.")
-@click.option("--timeout", default=20.0, show_default=True, help="Seconds to wait for the board.")
+@click.option(
+    "--timeout",
+    default=20.0,
+    show_default=True,
+    type=_TIMEOUT,
+    help="Seconds to wait for the board.",
+)
+@_config_option
+@_port_options
 @click.pass_context
 def calibrate(
-    ctx: click.Context, procedure: str, values: tuple[str, ...], yes: bool, timeout: float
+    ctx: click.Context,
+    /,
+    procedure: str,
+    values: tuple[str, ...],
+    yes: bool,
+    timeout: float,
+    **overrides: Any,
 ) -> None:
     """Guide a calibration of the EC, DO or pH chip, step by step.
 
     Needs --port. Refuses to run unless the board announced a firmware version
     whose calibration numbering is known (4 or 5): other versions run a
     different calibration for the same request (§6.2 #11). Always ends with
-    STOP_CALIBRATION, after which every sensor's rate is restored.
+    STOP_CALIBRATION, after which every sensor's rate is restored, whatever
+    ends it: the last step, Ctrl-C (once or more), SIGTERM, SIGHUP (the
+    terminal closed), the end of input, or an error. Exit 0 when every step
+    was confirmed; 1 on a problem; 128 + the signal's number when a signal
+    ended it.
     """
+    from jaiabot_sensors.calibration import PROCEDURES, CalibrationError, check_firmware
+
+    _apply_overrides(ctx, overrides)
+    proc = PROCEDURES[procedure]
+    given = _value_options(proc, values)
+    run = _CalibrationRun()
+    with _CalibrationSignals() as signals:
+        link = _link_for_command(ctx)
+        outcome: tuple[str, int] | None = None
+        with link:
+            try:
+                version = _wait_for_version(link, timeout)
+                try:
+                    check_firmware(version)
+                except CalibrationError as exc:
+                    _say(f"refused: {exc}", err=True)
+                    ctx.exit(EXIT_FAIL)
+                _say(f"board firmware version {version}: {procedure.upper()} calibration")
+                _calibration_steps(ctx, link, proc, given, yes, timeout, run)
+            except _Interrupted as exc:
+                outcome = (f"interrupted by {exc.name}", 128 + exc.signum)
+            except click.exceptions.Exit:
+                raise
+            except click.Abort:
+                outcome = ("input ended (no terminal to ask at)", EXIT_FAIL)
+            except Exception as exc:
+                outcome = (f"failed: {exc}", EXIT_FAIL)
+            finally:
+                signals.quiet()  # a signal from here on is only noted
+                if run.started and not run.stopped:
+                    if outcome is not None:
+                        _say(f"{outcome[0]}: ending the calibration (STOP_CALIBRATION)", err=True)
+                    # Never leave the board calibrating: every other sensor is
+                    # STOPPED until STOP_CALIBRATION (§4.8).
+                    run.stopped = _send_stop(link, proc, timeout)
+                    if not run.stopped:
+                        _say(
+                            "STOP_CALIBRATION could not be sent: the board may still be "
+                            "calibrating (the next run ends it)",
+                            err=True,
+                        )
+                    elif outcome is not None:
+                        _say("STOP_CALIBRATION sent: every sensor streams again", err=True)
+    if outcome is not None:
+        _say(f"calibration {outcome[0]}", err=True)
+        ctx.exit(outcome[1])
+    _say(
+        "\ncalibration "
+        + ("done" if run.failures == 0 else f"ended with {run.failures} problem(s)")
+    )
+    ctx.exit(EXIT_PASS if run.failures == 0 and run.stopped else EXIT_FAIL)
+
+
+def _calibration_steps(
+    ctx: click.Context,
+    link: SensorLink,
+    proc: Any,
+    given: dict[str, float],
+    yes: bool,
+    timeout: float,
+    run: _CalibrationRun,
+) -> None:
     from jaiabot_sensors.calibration import (
-        PROCEDURES,
         CalibrationError,
-        check_firmware,
         decode_confirmation,
         step_confirmed,
         validate_value,
     )
 
-    proc = PROCEDURES[procedure]
-    given: dict[str, float] = {}
-    for item in values:
-        name, sep, text = item.partition("=")
-        try:
-            proc.step(name)
-            given[name] = float(text)
-        except (KeyError, ValueError):
-            raise click.BadParameter(
-                f"{item!r}: expected STEP=NUMBER", param_hint="--value"
-            ) from None
-        if not sep:
-            raise click.BadParameter(f"{item!r}: expected STEP=NUMBER", param_hint="--value")
-    link = _link_for_command(ctx)
-    failures = 0
-    started = stopped = False
-    with link:
-        version = _wait_for_version(link, timeout)
-        try:
-            check_firmware(version)
-        except CalibrationError as exc:
-            click.echo(f"refused: {exc}", err=True)
-            ctx.exit(EXIT_FAIL)
-        click.echo(f"board firmware version {version}: {procedure.upper()} calibration")
-        try:
-            for n, step in enumerate(proc.steps, 1):
-                click.echo(f"\n[{n}/{len(proc.steps)}] {step.name}: {step.prompt}")
-                if step.optional and not yes and not click.confirm("Run this step?", default=False):
-                    continue
-                value: float | None = None
-                if step.value is not None:
-                    spec = step.value
-                    while True:
-                        raw = given.get(step.name)
-                        if raw is None:
-                            default = spec.typical[0] if spec.typical else None
-                            raw = click.prompt(f"value ({spec.unit})", type=float, default=default)
-                        try:
-                            value = validate_value(step, raw)
-                            break
-                        except CalibrationError as exc:
-                            click.echo(str(exc), err=True)
-                            if step.name in given:
-                                ctx.exit(EXIT_FAIL)
-                elif step.name not in ("start", "stop") and not given and sys.stdin.isatty():
-                    click.prompt("Press Enter when ready", default="", show_default=False)
-                if step.fixed_value is not None:
-                    value = step.fixed_value
-                link.calibrate(step.calibration_type, value)
-                started = started or step.name == "start"
-                left, answer = _await_answer(
-                    link, f"calibration {step.type_name}", proc.sensor, timeout
-                )
-                if step.name == "stop":
-                    stopped = left
-                if not left:
-                    click.echo("  the request did not leave in time", err=True)
-                    failures += 1
-                    continue
-                conf = answer.info.calibration_confirmation if answer else None
-                if conf is None:
-                    click.echo("  no confirmation received")
-                    if step.confirms is not None or step.clears:
-                        failures += 1
-                    continue
-                decoded = decode_confirmation(proc, conf)
-                verdict = step_confirmed(step, conf)
-                points = ", ".join(decoded.points) or "none"
-                mark = {True: "confirmed", False: "NOT confirmed", None: "ok"}[verdict]
-                click.echo(f"  confirmation {conf} (points stored: {points}): {mark}")
-                if verdict is False:
-                    failures += 1
-        finally:
-            if started and not stopped:
-                # Never leave the board calibrating: every other sensor is stopped.
-                with contextlib.suppress(Exception):
-                    link.calibrate(proc.step("stop").calibration_type)
-                    _await_answer(link, "calibration STOP_CALIBRATION", proc.sensor, timeout)
-    click.echo(
-        "\ncalibration " + ("done" if failures == 0 else f"ended with {failures} problem(s)")
-    )
-    ctx.exit(EXIT_PASS if failures == 0 else EXIT_FAIL)
+    for n, step in enumerate(proc.steps, 1):
+        _say(f"\n[{n}/{len(proc.steps)}] {step.name}: {step.prompt}")
+        if step.optional and not yes and not click.confirm("Run this step?", default=False):
+            continue
+        value: float | None = None
+        if step.value is not None:
+            spec = step.value
+            while True:
+                raw = given.get(step.name)
+                if raw is None:
+                    default = spec.typical[0] if spec.typical else None
+                    raw = click.prompt(f"value ({spec.unit})", type=float, default=default)
+                try:
+                    value = validate_value(step, raw)
+                    break
+                except CalibrationError as exc:
+                    _say(str(exc), err=True)
+                    if step.name in given:
+                        run.failures += 1
+                        return
+        elif step.name not in ("start", "stop") and not given and sys.stdin.isatty():
+            click.prompt("Press Enter when ready", default="", show_default=False)
+        if step.fixed_value is not None:
+            value = step.fixed_value
+        if step.name == "start":
+            run.started = True  # from here on, every way out sends STOP
+        link.calibrate(step.calibration_type, value)
+        left, answer = _await_answer(link, f"calibration {step.type_name}", proc.sensor, timeout)
+        if step.name == "stop":
+            run.stopped = left
+        if not left:
+            _say("  the request did not leave in time", err=True)
+            run.failures += 1
+            continue
+        conf = answer.info.calibration_confirmation if answer else None
+        if conf is None:
+            _say("  no confirmation received")
+            if step.confirms is not None or step.clears:
+                run.failures += 1
+            continue
+        decoded = decode_confirmation(proc, conf)
+        verdict = step_confirmed(step, conf)
+        points = ", ".join(decoded.points) or "none"
+        mark = {True: "confirmed", False: "NOT confirmed", None: "ok"}[verdict]
+        _say(f"  confirmation {conf} (points stored: {points}): {mark}")
+        if verdict is False:
+            run.failures += 1
+
+
+def _send_stop(link: SensorLink, proc: Any, timeout: float) -> bool:
+    """Queue STOP_CALIBRATION and wait until it is on the wire (then briefly for
+    the board's answer). False if it could not be sent (the link is gone)."""
+    stop = proc.step("stop")
+    try:
+        link.check()
+        link.calibrate(stop.calibration_type)
+        left, _ = _await_answer(link, f"calibration {stop.type_name}", None, timeout)
+        if left:
+            _await_answer(link, "", proc.sensor, min(timeout, 3.0), already_sent=True)
+    except Exception as exc:
+        _say(f"STOP_CALIBRATION: {exc}", err=True)
+        return False
+    return left
 
 
 @main.command()
@@ -765,10 +1144,23 @@ def calibrate(
     ),
 )
 @click.argument("value", type=float)
-@click.option("--timeout", default=20.0, show_default=True, help="Seconds to wait for the board.")
+@click.option(
+    "--timeout",
+    default=20.0,
+    show_default=True,
+    type=_TIMEOUT,
+    help="Seconds to wait for the board.",
+)
+@_config_option
+@_port_options
 @click.pass_context
-def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> None:
-    """Set a compensation register of the EC, DO or pH chip (no reply from the board)."""
+def compensate(
+    ctx: click.Context, /, name: str, value: float, timeout: float, **overrides: Any
+) -> None:
+    """Set a compensation register of the EC, DO or pH chip (no reply from the board).
+
+    Needs --port (before or after the command); --record records the session.
+    """
     from jaiabot_sensors.calibration import (
         COMPENSATIONS,
         CalibrationError,
@@ -776,6 +1168,7 @@ def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> N
         validate_compensation,
     )
 
+    _apply_overrides(ctx, overrides)
     comp = COMPENSATIONS[name]
     try:
         value = validate_compensation(comp, value)
@@ -800,26 +1193,70 @@ def compensate(ctx: click.Context, name: str, value: float, timeout: float) -> N
 @main.command()
 @click.argument("capture", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
+@_config_option
 @click.pass_context
-def replay(ctx: click.Context, capture: Path, as_json: bool) -> None:
+def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any) -> None:
     """Feed a capture (from --record) through the engine with its recorded times.
 
     Prints the events and readings the live run gave (--json: one object per
     line, as the live run printed them) and checks every frame the live run
-    sent against what the engine sends now. Rotated files (CAPTURE.1, ...) are
-    replayed oldest first. Exit 0: replayed without divergence; 1: diverged
-    or the capture is damaged.
+    sent against what the engine sends now. Rotated files of the same session
+    (CAPTURE.1, ...) are replayed oldest first; files an earlier run left
+    beside it are skipped (and named). The engine and processing settings are
+    the live run's, from the capture; a --config whose processing settings
+    differ is used, and flagged. Exit 0: replayed without divergence; 1:
+    diverged or the capture is damaged.
     """
-    from jaiabot_sensors.capture import CaptureError, capture_files, read_capture
+    from jaiabot_sensors.capture import (
+        CaptureError,
+        decode_processing,
+        read_capture,
+        session_files,
+    )
     from jaiabot_sensors.replay import Replayer
 
+    if ctx.obj.get("record") is not None:
+        raise click.UsageError("--record does not apply to replay")
+    _apply_overrides(ctx, overrides)
     config: Config = ctx.obj["config"]
     as_json = as_json or ctx.obj["as_json"]
     printer = _Printer(as_json, sys.stdout)
-    processor = Processor(config.processing)
-    replayer = Replayer(strict=False)
     problems: list[str] = []
-    for path in capture_files(capture):
+    notes: list[str] = []
+    try:
+        files, skipped = session_files(capture)
+        with read_capture(capture) as newest:
+            meta = newest.meta
+    except (CaptureError, OSError) as exc:
+        files, skipped, meta = [], [], None
+        problems.append(str(exc))
+    for path in skipped:
+        notes.append(f"skipped {path}: another session (an earlier run)")
+    recorded = None
+    if meta is not None and meta.processing is not None:
+        try:
+            recorded = decode_processing(meta.processing)
+        except ValueError as exc:
+            problems.append(f"{capture}: {exc}")
+    given = config.source is not None
+    if recorded is None:
+        processing_from = "config" if given else "defaults"
+        settings = config.processing
+        if meta is None or meta.processing is None:
+            notes.append(
+                "the capture does not hold the live run's processing settings: derived "
+                f"values use {'--config' if given else 'the defaults'}"
+            )
+    elif given and config.processing != recorded:
+        processing_from = "config"
+        settings = config.processing
+        notes.append("--config's processing settings differ from the live run's: used")
+    else:
+        processing_from = "capture"
+        settings = recorded
+    processor = Processor(settings)
+    replayer = Replayer(strict=False)  # engine settings: the capture's own
+    for path in files:
         try:
             reader = read_capture(path)
             for record in reader:
@@ -847,9 +1284,15 @@ def replay(ctx: click.Context, capture: Path, as_json: bool) -> None:
                 "tx_checked": summary.tx_checked,
                 "tx_exact": summary.tx_exact,
                 "partial": summary.partial,
+                "files": [str(p) for p in files],
+                "skipped": [str(p) for p in skipped],
+                "processing_settings": processing_from,
+                "notes": notes,
                 "problems": problems,
             }
         )
+    for note in notes:
+        _say(f"replay: {note}", err=True)
     for problem in problems:
-        click.echo(f"replay: {problem}", err=True)
+        _say(f"replay: {problem}", err=True)
     ctx.exit(EXIT_PASS if not problems else EXIT_FAIL)
