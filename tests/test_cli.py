@@ -653,6 +653,36 @@ def test_the_human_dry_run_report() -> None:
 COMPENSATE_PH = ("compensate", "ph_temperature", "20", "--timeout", "60")
 
 
+def test_ctrl_c_while_the_command_loads_exits_130_quietly() -> None:
+    """A Ctrl-C in the first second, while numpy/gsw/protobuf still load (issue 9.7)."""
+    # The child signals itself 10 ms into the entry point, while the CLI's
+    # imports (numpy, gsw, protobuf: hundreds of ms) are under way.
+    code = (
+        "import os, signal, sys, threading, jaiabot_sensors._entry as e;"
+        "sys.argv = ['jaiabot-sensors', '--version'];"
+        "threading.Timer(0.01, os.kill, (os.getpid(), signal.SIGINT)).start(); e.main()"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
+    )
+    err = proc.stderr
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "interrupted while starting" in err
+
+
+def test_the_package_loads_its_public_names_lazily() -> None:
+    code = (
+        "import sys, jaiabot_sensors as j; heavy = {'numpy', 'gsw', 'jaiabot_sensors.runtime'};"
+        "print(sorted(heavy & set(sys.modules)));"
+        "print(all(getattr(j, n) is not None for n in j.__all__))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
+    assert out.splitlines() == ["[]", "True"]
+
+
 def test_ctrl_c_once_the_command_runs_exits_130_quietly() -> None:
     master, slave = os.openpty()  # a port nobody answers on
     tty = os.ttyname(slave)

@@ -1,5 +1,5 @@
 """``python -m jaiabot_sensors`` is the ``jaiabot-sensors`` command."""
 
-from jaiabot_sensors.cli import main
+from jaiabot_sensors._entry import main
 
 main()

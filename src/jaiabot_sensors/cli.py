@@ -38,6 +38,7 @@ from jaiabot_sensors.events import (
     SensorStateChanged,
     UnknownSensor,
 )
+from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
 from jaiabot_sensors.processing import Processor
 from jaiabot_sensors.runtime import SensorLink
@@ -289,7 +290,8 @@ class _Main(click.Group):
     type=click.Choice(_SIM_PROFILES),
     default="p3",
     show_default=True,
-    help="Firmware profile of the built-in simulated board (dry run without --port).",
+    help="Firmware profile of the built-in simulated board (dry run without --port): "
+    "every sensor of that firmware but the AML probe.",
 )
 @click.option(
     "--timeout",
@@ -442,8 +444,16 @@ def _board(port: str | None, profile: str) -> Iterator[str]:
         return
     from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
 
-    board = PtyBoard(SimulatedBoard(SimConfig(profile=profile), now=time.monotonic()))  # type: ignore[arg-type]
-    with board:
+    # A BIO board as most bots carry it: every sensor of the profile but the
+    # AML probe, an add-on. The board announces the AML all the same and never
+    # sends for it (§4.12), so the check shows how that is judged; a P2 board
+    # then streams five sensors at ~7.6 Hz for 10 Hz asked (§4.11).
+    fitted = SimConfig(profile=profile).fitted  # type: ignore[arg-type]
+    config = SimConfig(
+        profile=profile,  # type: ignore[arg-type]
+        sensors=tuple(k for k in fitted if k.sensor != Sensor.Value("AML__SENSOR")),
+    )
+    with PtyBoard(SimulatedBoard(config, now=time.monotonic())) as board:
         yield board.path
 
 
