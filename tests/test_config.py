@@ -61,7 +61,8 @@ def test_example_file_loads_and_shows_every_key() -> None:
     names = [f.name for cls in (EngineSettings, SensorSettings) for f in dataclasses.fields(cls)]
     names += [f.name for f in dataclasses.fields(ProcessingSettings) if f.init]
     names += [f.name for f in dataclasses.fields(FluorometerCoefficients)]
-    skip = {"sensors", "default_sensor", "fluorometer", "analyte_names", "ranges"}
+    # qc is the [qc] tables (test_science_qartod.py), not a key of [processing].
+    skip = {"sensors", "default_sensor", "fluorometer", "analyte_names", "ranges", "qc"}
     for name in names:
         if name not in skip:
             assert re.search(rf"^#? ?{name} = ", text, re.M), f"{name} missing in the example"

@@ -507,6 +507,7 @@ def test_to_json_shape() -> None:
         "values",
         "units",
         "flags",
+        "qc",
     ]
     assert (j["event"], j["sensor"], j["firmware_version"], j["calibration_confirmation"]) == (
         "reading",

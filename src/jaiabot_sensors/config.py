@@ -52,6 +52,13 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
     [processing.ranges.TSYS01__SENSOR]   # range check overrides, per sensor type
     temperature = [-2.0, 35.0]      # [low, high], or false for no range check
 
+    [qc.salinity.qartod]            # QARTOD per variable, in ioos_qc's vocabulary
+    gross_range_test = {fail_span = [0.0, 42.0], suspect_span = [2.0, 40.0]}
+    spike_test = {suspect_threshold = 0.3, fail_threshold = 1.0}
+    rate_of_change_test = {threshold = 1.0}          # per second
+    flat_line_test = {tolerance = 0.0001, suspect_threshold = 10, fail_threshold = 30}  # s
+    # (jaiabot_sensors.science.qc_config: the variables and their datasheet defaults)
+
 The second fluorometer is off unless its own ``[sensors."TURNER__C_FLUOR/2"]``
 table says ``enabled = true``: the board always announces both channels, and
 an unconnected one reads a valid 0 V (§6.2 #20). ``[sensor_defaults]`` does not
@@ -185,7 +192,7 @@ def _got(exc: ConfigError) -> object:
 
 
 def _config(data: Mapping[str, Any], source: Path | None) -> Config:
-    _only(data, "", ("link", "sensor_defaults", "sensors", "processing"))
+    _only(data, "", ("link", "sensor_defaults", "sensors", "processing", "qc"))
     base = EngineSettings()
 
     defaults = base.default_sensor
@@ -224,6 +231,7 @@ def _config(data: Mapping[str, Any], source: Path | None) -> Config:
     engine = _replace(EngineSettings, "link", engine, sensors=sensors, default_sensor=defaults)
 
     processing = _processing(_table(data, "processing"), analytes)
+    processing = dataclasses.replace(processing, qc=_qc(_table(data, "qc"), engine))
     return Config(engine=engine, processing=processing, source=source)
 
 
@@ -243,10 +251,23 @@ def _processing(table: Mapping[str, Any], analytes: dict[int, str]) -> Processin
     fields = {
         f: t
         for f, t in _hints(ProcessingSettings).items()
-        if f not in ("ranges", "analyte_names", "_checks")
+        if f not in ("ranges", "analyte_names", "_checks", "qc")
     }
     base = ProcessingSettings(analyte_names=analytes, ranges=ranges)
     return _build(ProcessingSettings, "processing", table, fields, base)
+
+
+def _qc(table: Mapping[str, Any], engine: EngineSettings) -> Any:
+    """The [qc] tables (science.qc_config), with each sensor's sampling interval."""
+    from jaiabot_sensors.science.qc_config import QcConfigError, parse_qc
+
+    intervals = {key: 1.0 / s.sample_rate for key, s in engine.sensors.items()}
+    try:
+        return parse_qc(
+            table, intervals=intervals, default_interval=1.0 / engine.default_sensor.sample_rate
+        )
+    except QcConfigError as exc:
+        raise ConfigError(exc.key, exc.message) from None
 
 
 def _ranges(

@@ -8,6 +8,7 @@ the host time is an argument.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from operator import attrgetter
@@ -20,6 +21,7 @@ from jaiabot_sensors.processing.qa import HampelBank
 from jaiabot_sensors.processing.reading import Reading, fast_init
 from jaiabot_sensors.processing.registry import DRIVERS
 from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.science.reading_qc import ReadingQc
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["Processor", "UnknownReading"]
@@ -40,7 +42,7 @@ class Processor:
     engine.
     """
 
-    __slots__ = ("_drivers", "_keys", "_latest", "_settings")
+    __slots__ = ("_drivers", "_keys", "_latest", "_qc", "_settings")
 
     def __init__(
         self,
@@ -60,6 +62,8 @@ class Processor:
         # getter returning those quantities as a tuple in one call, and their
         # names. One dict lookup per sample.
         self._keys: dict[SensorKey, _KeyState] = {}
+        qc = self._settings.qc
+        self._qc = ReadingQc(qc) if qc is not None else None
 
     @property
     def settings(self) -> ProcessingSettings:
@@ -77,6 +81,8 @@ class Processor:
         """
         self._latest.clear()
         self._keys.clear()
+        if self._qc is not None:
+            self._qc.reset()
 
     def process(self, sample: Sample, host_time: float) -> Reading:
         """Process one sample; return its reading, which also becomes ``latest``.
@@ -105,6 +111,11 @@ class Processor:
                 # rather than copied by dataclasses.replace (6 µs).
                 extra = tuple(f"{OUTLIER}:{names[i]}" for i in hits)
                 object.__setattr__(reading, "flags", reading.flags + extra)
+            if self._qc is not None:
+                # QARTOD (IOOS flags) beside the flags above; one new object.
+                qc = self._qc.annotate(key, reading.mcu_time_ms, reading)
+                if qc is not None:
+                    reading = dataclasses.replace(reading, qc=qc)
         self._latest[key] = reading
         return reading
 

@@ -24,13 +24,21 @@ from typing import Any, ClassVar, TypeVar
 from jaiabot_sensors.processing.flags import NONFINITE
 from jaiabot_sensors.settings import SensorKey
 
-__all__ = ["META_COLUMNS", "Reading", "Value", "csv_column", "fast_init"]
+__all__ = ["META_COLUMNS", "Reading", "Value", "csv_column", "fast_init", "qc_cell"]
 
 #: What a value field may hold.
 Value = float | str | None
 
 _META_FIELDS = frozenset(
-    ("key", "mcu_time_ms", "host_time", "firmware_version", "calibration_confirmation", "flags")
+    (
+        "key",
+        "mcu_time_ms",
+        "host_time",
+        "firmware_version",
+        "calibration_confirmation",
+        "flags",
+        "qc",
+    )
 )
 
 #: The first CSV columns, common to every reading; ``flags`` comes last.
@@ -107,6 +115,9 @@ class Reading:
             announcement (EC, DO, pH; :mod:`jaiabot_sensors.calibration`
             decodes it), or None.
         flags: QA/QC annotations, see :mod:`jaiabot_sensors.processing.flags`.
+        qc: QARTOD flags, field -> test name -> IOOS flag, plus
+            ``aggregate`` (:mod:`jaiabot_sensors.science.reading_qc`); None
+            when the reading has no checked field.
     """
 
     key: SensorKey
@@ -115,6 +126,7 @@ class Reading:
     firmware_version: int | None = None
     calibration_confirmation: int | None = None
     flags: tuple[str, ...] = ()
+    qc: Mapping[str, Mapping[str, int]] | None = None
 
     #: Unit of every numeric value field.
     UNITS: ClassVar[Mapping[str, str]] = {}
@@ -176,6 +188,7 @@ class Reading:
             "values": values,
             "units": dict(self.UNITS),
             "flags": flags,
+            "qc": None if self.qc is None else {k: dict(v) for k, v in self.qc.items()},
         }
 
     def csv_row(self) -> dict[str, str]:
@@ -196,10 +209,20 @@ class Reading:
         for name in self.value_names():
             row[csv_column(name, units.get(name))] = _cell(getattr(self, name))
         row["flags"] = ";".join(self.to_json()["flags"])
+        row["qc"] = qc_cell(self.qc)
         return row
 
 
 _NAMES: dict[type[Reading], tuple[str, ...]] = {}
+
+
+def qc_cell(qc: Mapping[str, Mapping[str, int]] | None) -> str:
+    """The CSV cell of a ``qc``: ``"salinity.gross_range_test=1;salinity.aggregate=1;..."``."""
+    if not qc:
+        return ""
+    return ";".join(
+        f"{name}.{test}={flag}" for name, tests in qc.items() for test, flag in tests.items()
+    )
 
 
 def _cell(v: object) -> str:

@@ -36,6 +36,7 @@ def _header() -> tuple[str, ...]:
         cls = driver.reading_type
         for name in cls.value_names():
             columns.setdefault(csv_column(name, cls.UNITS.get(name)))
+    columns["qc"] = None
     columns["flags"] = None
     return tuple(columns)
 
@@ -44,7 +45,7 @@ _HEADER = _header()
 
 
 def csv_header() -> tuple[str, ...]:
-    """The fixed CSV columns over every sensor type: metadata, values (with units), flags.
+    """The fixed CSV columns over every sensor type: metadata, values (with units), qc, flags.
 
     Use with ``csv.DictWriter(f, fieldnames=csv_header())`` and
     :meth:`Reading.csv_row`; a reading leaves the columns of other sensor

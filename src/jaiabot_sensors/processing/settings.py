@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = [
@@ -72,6 +73,8 @@ class ProcessingSettings:
         hampel_threshold: outlier threshold, in scaled MADs (§3.6).
         ranges: overrides of the physical range checks, by
             ``(Sensor value, field)``: ``(low, high)``, or None for no check.
+        qc: the QARTOD tests of each reading (the ``[qc]`` tables,
+            :mod:`jaiabot_sensors.science.qc_config`); None for none.
     """
 
     temperature_sources: tuple[SensorKey, ...] = DEFAULT_TEMPERATURE_SOURCES
@@ -86,6 +89,7 @@ class ProcessingSettings:
     hampel_window: int = 7
     hampel_threshold: float = 3.0
     ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(default_factory=dict)
+    qc: QcSettings | None = field(default_factory=QcSettings)
     # Memo of checks(); derived from the fields above, never compared or shown.
     _checks: dict[tuple[type, int], tuple[tuple[str, float, float], ...]] = field(
         default_factory=dict, init=False, repr=False, compare=False

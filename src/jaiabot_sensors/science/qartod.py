@@ -1,0 +1,275 @@
+"""QARTOD real-time QC, streaming and causal: one sample in, its flags out.
+
+The tests are ``ioos_qc.qartod``'s (the reference implementation, 3.0.0),
+rewritten for one sample at a time in plain Python: ``ioos_qc`` costs about a
+millisecond per call however short the series (numpy masked arrays,
+libraries.md), which on the bot would be half a core for seven variables at
+10 Hz. ``tests/test_science_qartod.py`` checks that the flags of a recorded
+series equal ``ioos_qc``'s on the same series with the same configuration.
+
+Flags are IOOS's (:data:`PASS` 1, :data:`NOT_EVALUATED` 2, :data:`SUSPECT` 3,
+:data:`FAIL` 4, :data:`MISSING` 9). What each test does, exactly as
+``ioos_qc`` does it:
+
+* ``gross_range_test``: missing 9; outside ``fail_span`` 4, else outside
+  ``suspect_span`` 3 (bounds inclusive), else 1.
+* ``spike_test`` ("average"): ``|x[n] - (x[n-1] + x[n+1]) / 2|`` above
+  ``fail_threshold`` 4, above ``suspect_threshold`` 3, else 1; the first
+  sample 2; a neighbour missing 2; the sample itself missing 9. **The test is
+  centred: sample n's flag needs sample n + 1, so it lags by one sample**:
+  the ``spike_test`` flag that :meth:`VariableQartod.update` returns for
+  sample n is the flag of sample n - 1 (2 for the first sample). The
+  exporter moves it back onto its sample (:func:`realign_spike`).
+* ``rate_of_change_test``: ``|x[n] - x[n-1]| / (t[n] - t[n-1])`` (per second)
+  above ``threshold`` 3 (above ``fail_threshold``, if set, 4); the first
+  sample 1; missing 9; a missing previous sample 1 (no rate). Times are
+  the record's own in seconds; ``ioos_qc`` truncates each interval to whole
+  seconds first (``timedelta64[s]``), so the two agree on series sampled at
+  whole seconds and ``ioos_qc`` divides by zero below 1 s (every change then
+  looks infinitely fast): that is not copied.
+* ``flat_line_test``: the thresholds are seconds, turned into a count of
+  samples with the series' sampling ``interval`` (``ioos_qc`` takes the
+  median interval of the whole series, which a causal test cannot know, so
+  the interval is given: the sensor's configured period). Sample n is 3
+  (or 4) when ``max - min < tolerance`` over the ``count + 1`` samples ending
+  at n (missing ones skipped), for ``count = floor(threshold / interval)``;
+  the first ``count`` samples pass; missing 9.
+* ``aggregate``: ``ioos_qc.qartod.qartod_compare``: the flag of highest
+  precedence among the tests, FAIL > SUSPECT > PASS > NOT_EVALUATED > MISSING.
+  Streamed, it covers the tests known for the sample (all but the lagging
+  spike test); after :func:`realign_spike` it covers all four.
+
+Nothing here reads a clock or does I/O; state is bounded (the flat line
+keeps at most ``count + 1`` samples).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+
+from jaiabot_sensors.science.qc_config import VariableQc
+
+__all__ = [
+    "AGGREGATE",
+    "FAIL",
+    "FLAG_MEANINGS",
+    "MISSING",
+    "NOT_EVALUATED",
+    "PASS",
+    "SUSPECT",
+    "TESTS",
+    "VariableQartod",
+    "aggregate",
+    "realign_spike",
+]
+
+PASS = 1
+NOT_EVALUATED = 2
+SUSPECT = 3
+FAIL = 4
+MISSING = 9
+
+#: flag -> IOOS meaning, for ``flag_values`` / ``flag_meanings``.
+FLAG_MEANINGS: Mapping[int, str] = {
+    PASS: "pass",
+    NOT_EVALUATED: "not_evaluated",
+    SUSPECT: "suspect",
+    FAIL: "fail",
+    MISSING: "missing",
+}
+
+#: The tests, in the order results list them.
+TESTS: tuple[str, ...] = ("gross_range_test", "spike_test", "rate_of_change_test", "flat_line_test")
+AGGREGATE = "aggregate"
+
+# qartod_compare's precedence: a later one overrides an earlier one.
+_RANK = {MISSING: 0, NOT_EVALUATED: 1, PASS: 2, SUSPECT: 3, FAIL: 4}
+
+
+def aggregate(flags: Iterable[int]) -> int:
+    """The aggregate flag, as ``ioos_qc.qartod.qartod_compare``; MISSING for no tests."""
+    best = MISSING
+    rank = 0
+    for f in flags:
+        r = _RANK.get(f, 0)
+        if r > rank:
+            best, rank = f, r
+    return best
+
+
+class _SlidingRange:
+    """max - min over the last ``size`` positions; missing positions are skipped.
+
+    Monotonic deques of (position, value): O(1) amortised per sample.
+    """
+
+    __slots__ = ("_hi", "_lo", "size")
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._lo: deque[tuple[int, float]] = deque()
+        self._hi: deque[tuple[int, float]] = deque()
+
+    def push(self, n: int, x: float | None) -> float | None:
+        lo, hi = self._lo, self._hi
+        first = n - self.size + 1
+        while lo and lo[0][0] < first:
+            lo.popleft()
+        while hi and hi[0][0] < first:
+            hi.popleft()
+        if x is not None:
+            while lo and lo[-1][1] >= x:
+                lo.pop()
+            lo.append((n, x))
+            while hi and hi[-1][1] <= x:
+                hi.pop()
+            hi.append((n, x))
+        if not lo:
+            return None
+        return hi[0][1] - lo[0][1]
+
+
+class VariableQartod:
+    """The streaming QARTOD tests of one variable.
+
+    Args:
+        config: the tests to run and their thresholds.
+        interval: the series' sampling interval, seconds (> 0), for the
+            flat line test's sample counts.
+    """
+
+    __slots__ = (
+        "_config",
+        "_fail_n",
+        "_fail_range",
+        "_n",
+        "_prev",
+        "_prev2",
+        "_prev_t",
+        "_suspect_n",
+        "_suspect_range",
+    )
+
+    def __init__(self, config: VariableQc, interval: float) -> None:
+        if not (math.isfinite(interval) and interval > 0):
+            raise ValueError(f"interval must be > 0 s, got {interval}")
+        self._config = config
+        flat = config.flat_line_test
+        # ioos_qc: count = int(threshold) / interval, as an int (floor).
+        self._suspect_n = int(int(flat.suspect_threshold) / interval) if flat else 0
+        self._fail_n = int(int(flat.fail_threshold) / interval) if flat else 0
+        self._suspect_range = _SlidingRange(self._suspect_n + 1)
+        self._fail_range = _SlidingRange(self._fail_n + 1)
+        self.reset()
+
+    @property
+    def config(self) -> VariableQc:
+        return self._config
+
+    def reset(self) -> None:
+        """Forget the series (a new mission, a board reset)."""
+        self._n = 0
+        # The spike test's two previous samples: (seen, value); value None = missing.
+        self._prev: tuple[bool, float | None] = (False, None)
+        self._prev2: tuple[bool, float | None] = (False, None)
+        self._prev_t: float | None = None
+        self._suspect_range = _SlidingRange(self._suspect_n + 1)
+        self._fail_range = _SlidingRange(self._fail_n + 1)
+
+    def update(self, t: float, x: float | None) -> dict[str, int]:
+        """Add the sample ``x`` (None or NaN: missing) at ``t`` seconds; its flags.
+
+        Returns test name -> flag for every configured test, plus
+        ``"aggregate"``. ``spike_test`` is the previous sample's (module
+        docstring), so the aggregate here is over this sample's other tests;
+        :func:`realign_spike` and :func:`aggregate` give the full one once
+        the next sample is known.
+        """
+        if x is not None and not math.isfinite(x):
+            x = None
+        cfg = self._config
+        out: dict[str, int] = {}
+        if (g := cfg.gross_range_test) is not None:
+            if x is None:
+                out["gross_range_test"] = MISSING
+            elif x < g.fail_span[0] or x > g.fail_span[1]:
+                out["gross_range_test"] = FAIL
+            elif (s := g.suspect_span) is not None and (x < s[0] or x > s[1]):
+                out["gross_range_test"] = SUSPECT
+            else:
+                out["gross_range_test"] = PASS
+        if (sp := cfg.spike_test) is not None:
+            out["spike_test"] = self._spike(sp.suspect_threshold, sp.fail_threshold, x)
+        if (r := cfg.rate_of_change_test) is not None:
+            out["rate_of_change_test"] = self._rate(r.threshold, r.fail_threshold, t, x)
+        if cfg.flat_line_test is not None:
+            out["flat_line_test"] = self._flat(cfg.flat_line_test.tolerance, x)
+        self._prev2 = self._prev
+        self._prev = (True, x)
+        self._prev_t = t
+        self._n += 1
+        out[AGGREGATE] = aggregate(f for k, f in out.items() if k != "spike_test")
+        return out
+
+    def _spike(self, suspect: float | None, fail: float | None, x: float | None) -> int:
+        seen, centre = self._prev
+        if not seen:
+            return NOT_EVALUATED  # no previous sample to report on yet
+        if centre is None:
+            return MISSING
+        seen2, before = self._prev2
+        if not seen2 or before is None or x is None:
+            return NOT_EVALUATED  # the first sample, or a neighbour missing
+        diff = abs(centre - (before + x) / 2)
+        # ioos_qc tests `if threshold:`: a threshold of 0 (or none) is no test.
+        if fail and diff > fail:
+            return FAIL
+        if suspect and diff > suspect:
+            return SUSPECT
+        return PASS
+
+    def _rate(self, threshold: float, fail: float | None, t: float, x: float | None) -> int:
+        if x is None:
+            return MISSING
+        prev = self._prev[1]
+        prev_t = self._prev_t
+        if prev is None or prev_t is None:
+            return PASS
+        dt = t - prev_t
+        if dt <= 0:
+            # Same or earlier time: ioos_qc's division gives inf (or NaN for
+            # no change); an infinite rate exceeds any threshold.
+            if x == prev:
+                return PASS
+            return FAIL if fail is not None else SUSPECT
+        roc = abs(x - prev) / dt
+        if fail is not None and roc > fail:
+            return FAIL
+        return SUSPECT if roc > threshold else PASS
+
+    def _flat(self, tolerance: float, x: float | None) -> int:
+        n = self._n
+        r_s = self._suspect_range.push(n, x)
+        r_f = self._fail_range.push(n, x)
+        if x is None:
+            return MISSING
+        if n >= self._fail_n and r_f is not None and r_f < tolerance:
+            return FAIL
+        if n >= self._suspect_n and r_s is not None and r_s < tolerance:
+            return SUSPECT
+        return PASS
+
+
+def realign_spike(flags: Sequence[int], last: float | None) -> list[int]:
+    """Move a series of streamed ``spike_test`` flags back onto their samples.
+
+    The streamed flag of sample n is sample n-1's. The last sample's flag,
+    never streamed, is what ``ioos_qc`` gives it: MISSING if ``last`` (the
+    last sample's value) is missing, else NOT_EVALUATED.
+    """
+    if not flags:
+        return []
+    missing = last is None or not math.isfinite(last)
+    return [*flags[1:], MISSING if missing else NOT_EVALUATED]

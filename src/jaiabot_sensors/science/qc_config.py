@@ -1,0 +1,317 @@
+"""QARTOD thresholds per variable, in ``ioos_qc``'s own configuration vocabulary.
+
+A ``[qc.<variable>.qartod]`` table of the TOML configuration is what
+``ioos_qc`` reads under ``<variable>: qartod:`` in its YAML/JSON configs, with
+the same test names and argument names::
+
+    [qc.salinity.qartod]
+    gross_range_test = {fail_span = [0.0, 42.0], suspect_span = [2.0, 40.0]}
+    spike_test = {suspect_threshold = 0.3, fail_threshold = 1.0}
+    rate_of_change_test = {threshold = 1.0}
+    flat_line_test = {tolerance = 0.0001, suspect_threshold = 10, fail_threshold = 30}
+
+A table given for a variable is that variable's *whole* configuration, as
+``ioos_qc`` would run it (a test left out is not run); variables without a
+table keep :data:`DEFAULTS`. Thresholds are in the unit of the variable in
+the merged science record (:mod:`jaiabot_sensors.science.record`):
+conductivity µS/cm, temperature °C, pressure dbar, depth m, salinity PSU,
+dissolved oxygen mg/L, pH, fluorescence in the C-FLUOR's concentration unit;
+rates per second; the flat line thresholds are **seconds** (as in ``ioos_qc``,
+which converts them to a sample count with the series' sampling interval).
+
+Defaults (``fail_span`` is the sensor span, QARTOD's "sensor range";
+``suspect_span`` is the "user range", plausible water for a JaiaBot):
+
+=================  ==================  ==============  =================================
+variable           fail_span           suspect_span    source of the fail span
+=================  ==================  ==============  =================================
+conductivity       5 .. 200 000 µS/cm  100 .. 70 000   Atlas K 1.0 conductivity probe
+temperature        -5 .. 50 °C         -2 .. 35        TSYS01 ±0.1 °C accuracy band
+pressure           -10 .. 290 dbar     -1 .. 100       Bar30 (MS5837-30BA) 0-30 bar abs.
+depth              -10 .. 290 m        -1 .. 100       the Bar30's span, as depth
+salinity           0 .. 42 PSU         2 .. 40         PSS-78 (2-42), Hill ext. below 2
+dissolved_oxygen   0 .. 100 mg/L       0 .. 20         Atlas DO 0.01-100+ mg/L
+ph                 0 .. 14             6.5 .. 9        Atlas pH 0.001-14.000
+fluorescence       0 .. 5              0 .. 4.95       Turner C-FLUOR 0-5 V output
+=================  ==================  ==============  =================================
+
+(fluorescence with the default coefficients, offset 0 and coefficient 1,
+is the voltage; configure the spans in concentration units when the
+coefficients are set.) Spike, rate of change and flat line defaults are set
+from the noise and resolution of each sensor (§4.7 register resolution) and
+a dive through a thermocline at 0.5 m/s; see ``specs/science.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+__all__ = [
+    "DEFAULTS",
+    "DEFAULT_INTERVAL",
+    "VARIABLES",
+    "FlatLine",
+    "GrossRange",
+    "QcConfigError",
+    "QcSettings",
+    "RateOfChange",
+    "Spike",
+    "VariableQc",
+    "parse_qc",
+]
+
+#: The variables QARTOD runs on, in the merged record's order.
+VARIABLES: tuple[str, ...] = (
+    "conductivity",
+    "temperature",
+    "pressure",
+    "depth",
+    "salinity",
+    "dissolved_oxygen",
+    "ph",
+    "fluorescence",
+)
+
+
+class QcConfigError(ValueError):
+    """A ``[qc]`` table that cannot be used; ``key`` is the dotted key."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key = key
+        self.message = message
+        super().__init__(f"{key}: {message}")
+
+
+def _span(v: tuple[float, float]) -> tuple[float, float]:
+    lo, hi = sorted(v)  # ioos_qc sorts the span too
+    return (float(lo), float(hi))
+
+
+@dataclass(frozen=True, slots=True)
+class GrossRange:
+    """``gross_range_test``: outside ``fail_span`` FAIL, outside ``suspect_span`` SUSPECT."""
+
+    fail_span: tuple[float, float]
+    suspect_span: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fail_span", _span(self.fail_span))
+        if self.suspect_span is not None:
+            s = _span(self.suspect_span)
+            object.__setattr__(self, "suspect_span", s)
+            f = self.fail_span
+            if s[0] < f[0] or s[1] > f[1]:
+                raise ValueError(f"suspect_span {s} must fall within fail_span {f}")
+
+
+@dataclass(frozen=True, slots=True)
+class Spike:
+    """``spike_test`` (method "average"): |x[n] - (x[n-1] + x[n+1]) / 2| above a threshold."""
+
+    suspect_threshold: float | None = None
+    fail_threshold: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class RateOfChange:
+    """``rate_of_change_test``: |dx/dt| per second above ``threshold`` SUSPECT."""
+
+    threshold: float
+    fail_threshold: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class FlatLine:
+    """``flat_line_test``: the range over the last N seconds below ``tolerance``."""
+
+    suspect_threshold: float
+    fail_threshold: float
+    tolerance: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.suspect_threshold >= 0 and self.fail_threshold >= 0):
+            raise ValueError("flat_line_test thresholds are seconds, >= 0")
+
+
+@dataclass(frozen=True, slots=True)
+class VariableQc:
+    """The QARTOD tests of one variable; a test that is None is not run."""
+
+    gross_range_test: GrossRange | None = None
+    spike_test: Spike | None = None
+    rate_of_change_test: RateOfChange | None = None
+    flat_line_test: FlatLine | None = None
+
+    def to_ioos(self) -> dict[str, dict[str, Any]]:
+        """The ``ioos_qc`` ``qartod`` section these tests are (for its ``Config``)."""
+        out: dict[str, dict[str, Any]] = {}
+        if (g := self.gross_range_test) is not None:
+            out["gross_range_test"] = {"fail_span": list(g.fail_span)}
+            if g.suspect_span is not None:
+                out["gross_range_test"]["suspect_span"] = list(g.suspect_span)
+        if (s := self.spike_test) is not None:
+            out["spike_test"] = {
+                "suspect_threshold": s.suspect_threshold,
+                "fail_threshold": s.fail_threshold,
+            }
+        if (r := self.rate_of_change_test) is not None:
+            out["rate_of_change_test"] = {"threshold": r.threshold}
+            if r.fail_threshold is not None:
+                out["rate_of_change_test"]["fail_threshold"] = r.fail_threshold
+        if (f := self.flat_line_test) is not None:
+            out["flat_line_test"] = {
+                "suspect_threshold": f.suspect_threshold,
+                "fail_threshold": f.fail_threshold,
+                "tolerance": f.tolerance,
+            }
+        return out
+
+
+def _v(  # noqa: PLR0917 (a table of defaults, one row a call)
+    fail: tuple[float, float],
+    suspect: tuple[float, float],
+    spike: tuple[float, float],
+    rate: float,
+    tolerance: float,
+    flat: tuple[float, float] = (10, 30),
+) -> VariableQc:
+    return VariableQc(
+        GrossRange(fail, suspect),
+        Spike(*spike),
+        RateOfChange(rate),
+        FlatLine(flat[0], flat[1], tolerance),
+    )
+
+
+#: The datasheet defaults (module docstring), by variable.
+DEFAULTS: Mapping[str, VariableQc] = MappingProxyType(
+    {
+        # Register resolution 0.01 µS/cm (§4.7); ~1000 µS/cm per °C near 45 mS/cm.
+        "conductivity": _v((5.0, 200000.0), (100.0, 70000.0), (500.0, 2000.0), 2000.0, 0.005),
+        # A 0.8 °C/m thermocline crossed at 0.5 m/s: 0.4 °C/s.
+        "temperature": _v((-5.0, 50.0), (-2.0, 35.0), (0.5, 2.0), 1.0, 0.0005),
+        # The bot descends at ~0.5 m/s; nothing it does exceeds 2 dbar/s.
+        "pressure": _v((-10.0, 290.0), (-1.0, 100.0), (0.5, 2.0), 2.0, 0.0001, (30, 60)),
+        "depth": _v((-10.0, 290.0), (-1.0, 100.0), (0.5, 2.0), 2.0, 0.0001, (30, 60)),
+        "salinity": _v((0.0, 42.0), (2.0, 40.0), (0.3, 1.0), 1.0, 0.0001),
+        # Register resolution 0.01 mg/L: a tolerance below it flags only repeats.
+        "dissolved_oxygen": _v((0.0, 100.0), (0.0, 20.0), (0.5, 2.0), 1.0, 0.005),
+        # Register resolution 0.001.
+        "ph": _v((0.0, 14.0), (6.5, 9.0), (0.1, 0.5), 0.2, 0.0005),
+        # One ADC count is 5/4096 V = 1.2 mV.
+        "fluorescence": _v((0.0, 5.0), (0.0, 4.95), (0.2, 1.0), 1.0, 0.0005),
+    }
+)
+
+
+#: s; the default sampling interval, 10 Hz (§3.4 default sample_freq).
+DEFAULT_INTERVAL = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class QcSettings:
+    """The QARTOD configuration of every variable.
+
+    Attributes:
+        variables: variable name -> its tests (:data:`VARIABLES` with
+            :data:`DEFAULTS` unless configured).
+        intervals: (sensor, instance) -> its sampling interval in seconds
+            (1 / its configured ``sample_rate``), for the flat line test's
+            sample counts; ``default_interval`` for one not listed.
+        default_interval: seconds.
+    """
+
+    variables: Mapping[str, VariableQc] = field(default_factory=lambda: dict(DEFAULTS))
+    intervals: Mapping[Any, float] = field(default_factory=dict)
+    default_interval: float = DEFAULT_INTERVAL
+
+    def get(self, variable: str) -> VariableQc | None:
+        return self.variables.get(variable)
+
+    def interval_for(self, key: object) -> float:
+        return self.intervals.get(key, self.default_interval)
+
+
+_TESTS: dict[str, tuple[type, dict[str, str]]] = {
+    # test name -> (class, argument -> kind); kind "span", "number" or "number?"
+    "gross_range_test": (GrossRange, {"fail_span": "span", "suspect_span": "span?"}),
+    "spike_test": (Spike, {"suspect_threshold": "number?", "fail_threshold": "number?"}),
+    "rate_of_change_test": (RateOfChange, {"threshold": "number", "fail_threshold": "number?"}),
+    "flat_line_test": (
+        FlatLine,
+        {"suspect_threshold": "number", "fail_threshold": "number", "tolerance": "number?"},
+    ),
+}
+
+
+def _number(key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise QcConfigError(key, f"expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _test(key: str, name: str, table: object) -> Any:
+    cls, args = _TESTS[name]
+    if not isinstance(table, dict):
+        raise QcConfigError(key, f"expected a table of {', '.join(args)}, got {table!r}")
+    kwargs: dict[str, Any] = {}
+    for arg, value in table.items():
+        kind = args.get(arg)
+        where = f"{key}.{arg}"
+        if kind is None:
+            if name == "spike_test" and arg == "method" and value == "average":
+                continue  # ioos_qc's default method, the one implemented here
+            raise QcConfigError(where, f"unknown argument; {name} takes {', '.join(args)}")
+        if kind.startswith("span"):
+            if not isinstance(value, list) or len(value) != 2:
+                raise QcConfigError(where, f"expected [low, high], got {value!r}")
+            kwargs[arg] = (_number(where, value[0]), _number(where, value[1]))
+        else:
+            kwargs[arg] = _number(where, value)
+    for arg, kind in args.items():
+        if not kind.endswith("?") and arg not in kwargs:
+            raise QcConfigError(f"{key}.{arg}", "missing")
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise QcConfigError(key, str(exc)) from None
+
+
+def parse_qc(
+    table: Mapping[str, Any] | None,
+    *,
+    intervals: Mapping[Any, float] | None = None,
+    default_interval: float = DEFAULT_INTERVAL,
+) -> QcSettings:
+    """The ``[qc]`` table of the configuration file as :class:`QcSettings`.
+
+    ``intervals`` and ``default_interval`` are the sensors' sampling
+    intervals (from their configured rates), passed through.
+
+    Raises:
+        QcConfigError: an unknown variable, test or argument, or a bad value
+            (the error names the dotted key).
+    """
+    variables = dict(DEFAULTS)
+    for name, sub in (table or {}).items():
+        where = f"qc.{name}"
+        if name not in VARIABLES:
+            raise QcConfigError(where, f"unknown variable; one of {', '.join(VARIABLES)}")
+        if not isinstance(sub, dict) or set(sub) - {"qartod"}:
+            raise QcConfigError(where, "expected one table, [qc.<variable>.qartod]")
+        tests = sub.get("qartod", {})
+        if not isinstance(tests, dict):
+            raise QcConfigError(f"{where}.qartod", "expected a table of tests")
+        built: dict[str, Any] = {}
+        for test, args in tests.items():
+            if test not in _TESTS:
+                raise QcConfigError(
+                    f"{where}.qartod.{test}", f"unknown test; one of {', '.join(_TESTS)}"
+                )
+            built[test] = _test(f"{where}.qartod.{test}", test, args)
+        variables[name] = VariableQc(**built)
+    return QcSettings(variables, dict(intervals or {}), default_interval)

@@ -1,0 +1,107 @@
+"""QARTOD on the per-sensor readings: which field of which sensor is which variable.
+
+:class:`ReadingQc` keeps one :class:`~jaiabot_sensors.science.qartod.VariableQartod`
+per (sensor, instance, field) and gives a reading its ``qc``: field -> test
+name -> flag, plus ``aggregate`` (the IOOS flags, :mod:`.qartod`). The time of
+a sample is the board's tick (§4.7), unwrapped across its 32-bit wrap; a
+board reset restarts every series (:meth:`ReadingQc.reset`).
+
+The AML's conductivity is mS/cm, not the EC's µS/cm, and has no QC here;
+every sensor's water ``temperature`` is checked against ``[qc.temperature]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
+
+from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.science.qartod import VariableQartod
+from jaiabot_sensors.science.qc_config import QcSettings
+from jaiabot_sensors.settings import SensorKey
+
+__all__ = ["FIELD_VARIABLES", "ReadingQc"]
+
+#: ``Sensor`` value -> (reading field, QC variable) pairs.
+FIELD_VARIABLES: Mapping[int, tuple[tuple[str, str], ...]] = MappingProxyType(
+    {
+        Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"): (
+            ("conductivity_raw", "conductivity"),
+            ("salinity", "salinity"),
+        ),
+        Sensor.Value("BLUE_ROBOTICS__BAR30"): (
+            ("pressure", "pressure"),
+            ("depth", "depth"),
+            ("temperature", "temperature"),
+        ),
+        Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"): (
+            ("ph_raw", "ph"),
+            ("temperature", "temperature"),
+        ),
+        Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"): (
+            ("do_raw", "dissolved_oxygen"),
+            ("temperature", "temperature"),
+        ),
+        Sensor.Value("TURNER__C_FLUOR"): (("concentration", "fluorescence"),),
+        Sensor.Value("TSYS01__SENSOR"): (("temperature", "temperature"),),
+        Sensor.Value("AML__SENSOR"): (("temperature", "temperature"),),
+    }
+)
+
+_WRAP_S = 2**32 / 1000.0
+
+
+class _KeySeries:
+    __slots__ = ("last_ms", "offset", "tests")
+
+    def __init__(self, tests: tuple[tuple[str, VariableQartod], ...]) -> None:
+        self.tests = tests
+        self.last_ms: int | None = None
+        self.offset = 0.0
+
+
+class ReadingQc:
+    """Streaming QARTOD over each sensor's readings.
+
+    Args:
+        settings: the thresholds and each sensor's sampling interval.
+    """
+
+    __slots__ = ("_keys", "_settings")
+
+    def __init__(self, settings: QcSettings | None = None) -> None:
+        self._settings = settings if settings is not None else QcSettings()
+        self._keys: dict[SensorKey, _KeySeries] = {}
+
+    def reset(self) -> None:
+        """Restart every series (a new mission, a board reset)."""
+        self._keys.clear()
+
+    def annotate(self, key: SensorKey, mcu_time_ms: int, reading: Any) -> dict[str, Any] | None:
+        """The ``qc`` of one reading of ``key`` (None if none of its fields is checked).
+
+        ``reading`` is read by attribute (the fields of :data:`FIELD_VARIABLES`);
+        a field that is None or not finite is MISSING.
+        """
+        series = self._keys.get(key)
+        if series is None:
+            series = self._keys[key] = self._series(key)
+        if not series.tests:
+            return None
+        last = series.last_ms
+        if last is not None and mcu_time_ms < last and last - mcu_time_ms > 2**31:
+            series.offset += _WRAP_S  # the 32-bit tick wrapped (§6.2 #10)
+        series.last_ms = mcu_time_ms
+        t = mcu_time_ms / 1000.0 + series.offset
+        return {name: qc.update(t, getattr(reading, name, None)) for name, qc in series.tests}
+
+    def _series(self, key: SensorKey) -> _KeySeries:
+        s = self._settings
+        interval = s.interval_for(key)
+        tests = []
+        for name, variable in FIELD_VARIABLES.get(key.sensor, ()):
+            cfg = s.get(variable)
+            if cfg is not None:
+                tests.append((name, VariableQartod(cfg, interval)))
+        return _KeySeries(tuple(tests))
