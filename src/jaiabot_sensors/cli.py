@@ -506,6 +506,21 @@ def _signals(stop: threading.Event) -> Iterator[None]:
 @click.option("--failed", multiple=True, help="Sensor whose init fails, e.g. BLUE_ROBOTICS__BAR30.")
 @click.option("--constant", is_flag=True, help="Constant sensor values (for derived-value checks).")
 @click.option("--duration", type=click.FloatRange(min=0), help="Exit after S seconds.")
+@click.option(
+    "--scenario",
+    type=click.Choice(["drift", "dive"]),
+    default="drift",
+    show_default=True,
+    help="drift: at the surface; dive: 20 m dives through a stratified column.",
+)
+@click.option(
+    "--spikes", default=0.0, type=click.FloatRange(0, 1), help="Spike this fraction of samples."
+)
+@click.option(
+    "--flatline", multiple=True, metavar="SENSOR[/N]", help="Sensor that sticks (repeats)."
+)
+@click.option("--flatline-at", default=60.0, show_default=True, help="S after start it sticks.")
+@click.option("--flatline-for", default=40.0, show_default=True, help="Seconds it stays stuck.")
 def simulate(
     profile: str,
     symlink: Path | None,
@@ -521,10 +536,28 @@ def simulate(
     failed: tuple[str, ...],
     constant: bool,
     duration: float | None,
+    scenario: str,
+    spikes: float,
+    flatline: tuple[str, ...],
+    flatline_at: float,
+    flatline_for: float,
 ) -> None:
     """Run the simulated board on a pty and print its device path."""
     from jaiabot_sensors.messages import Sensor
-    from jaiabot_sensors.sim import FaultConfig, PtyBoard, SimConfig, SimulatedBoard
+    from jaiabot_sensors.settings import SensorKey
+    from jaiabot_sensors.sim import FaultConfig, PtyBoard, Scenario, SimConfig, SimulatedBoard
+
+    try:
+        stuck = frozenset(SensorKey.parse(name) for name in flatline)
+        water = Scenario(
+            kind=scenario,  # type: ignore[arg-type]
+            spike_rate=spikes,
+            flatline=stuck,
+            flatline_at=flatline_at,
+            flatline_for=flatline_for,
+        )
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--flatline") from None
 
     try:
         failed_values = frozenset(Sensor.Value(name) for name in failed)
@@ -535,6 +568,7 @@ def simulate(
         failed=failed_values,
         seed=seed,
         constant_values=constant,
+        scenario=water,
     )
     faults = FaultConfig(
         corrupt=corrupt, drop=drop, duplicate=duplicate, delay=delay, garbage_text=garbage

@@ -59,6 +59,13 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
     flat_line_test = {tolerance = 0.0001, suspect_threshold = 10, fail_threshold = 30}  # s
     # (jaiabot_sensors.science.qc_config: the variables and their datasheet defaults)
 
+    [science]                       # merged record, casts, export (science.settings)
+    record_rate = 0                 # Hz; 0: one merged record per EC sample
+    max_input_age = 1.0             # s on the board's tick; older inputs are missing
+    bin_size = 0.5                  # m
+    [science.attributes]            # NetCDF global attributes (ACDD), strings
+    platform = "JaiaBot"
+
 The second fluorometer is off unless its own ``[sensors."TURNER__C_FLUOR/2"]``
 table says ``enabled = true``: the board always announces both channels, and
 an unconnected one reads a valid 0 V (§6.2 #20). ``[sensor_defaults]`` does not
@@ -79,6 +86,7 @@ from typing import Any
 
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -140,11 +148,13 @@ class Config:
     Attributes:
         engine: the protocol engine's settings.
         processing: the processing pipeline's settings.
+        science: the merged record, casts and export ([science]).
         source: the file it was read from, or None for the defaults.
     """
 
     engine: EngineSettings = field(default_factory=EngineSettings)
     processing: ProcessingSettings = field(default_factory=ProcessingSettings)
+    science: ScienceSettings = field(default_factory=ScienceSettings)
     source: Path | None = None
 
 
@@ -192,7 +202,7 @@ def _got(exc: ConfigError) -> object:
 
 
 def _config(data: Mapping[str, Any], source: Path | None) -> Config:
-    _only(data, "", ("link", "sensor_defaults", "sensors", "processing", "qc"))
+    _only(data, "", ("link", "sensor_defaults", "sensors", "processing", "qc", "science"))
     base = EngineSettings()
 
     defaults = base.default_sensor
@@ -232,7 +242,8 @@ def _config(data: Mapping[str, Any], source: Path | None) -> Config:
 
     processing = _processing(_table(data, "processing"), analytes)
     processing = dataclasses.replace(processing, qc=_qc(_table(data, "qc"), engine))
-    return Config(engine=engine, processing=processing, source=source)
+    science = _science(_table(data, "science"))
+    return Config(engine=engine, processing=processing, science=science, source=source)
 
 
 def _processing(table: Mapping[str, Any], analytes: dict[int, str]) -> ProcessingSettings:
@@ -267,6 +278,16 @@ def _qc(table: Mapping[str, Any], engine: EngineSettings) -> Any:
             table, intervals=intervals, default_interval=1.0 / engine.default_sensor.sample_rate
         )
     except QcConfigError as exc:
+        raise ConfigError(exc.key, exc.message) from None
+
+
+def _science(table: Mapping[str, Any]) -> ScienceSettings:
+    """The [science] table (science.settings): merged record, casts, export metadata."""
+    from jaiabot_sensors.science.settings import ScienceConfigError, parse_science
+
+    try:
+        return parse_science(table)
+    except ScienceConfigError as exc:
         raise ConfigError(exc.key, exc.message) from None
 
 

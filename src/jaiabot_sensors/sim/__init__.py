@@ -18,7 +18,7 @@ from jaiabot_sensors.sim.board import (
 )
 from jaiabot_sensors.sim.pty import PtyBoard
 from jaiabot_sensors.sim.states import TRANSITIONS, McuState, Trigger
-from jaiabot_sensors.sim.values import CONSTANT_VALUES
+from jaiabot_sensors.sim.values import CONSTANT_VALUES, Scenario
 
 __all__ = [
     "CONSTANT_VALUES",
@@ -31,6 +31,7 @@ __all__ = [
     "Profile",
     "PtyBoard",
     "RejectKind",
+    "Scenario",
     "SimConfig",
     "SimStats",
     "SimulatedBoard",

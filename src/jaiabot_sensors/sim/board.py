@@ -66,7 +66,7 @@ from jaiabot_sensors.messages import (
 )
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim.states import TRANSITIONS, McuState, Trigger
-from jaiabot_sensors.sim.values import PAYLOAD_FIELD, Environment
+from jaiabot_sensors.sim.values import PAYLOAD_FIELD, Environment, Scenario
 from jaiabot_sensors.wire import CRC_SIZE, MessageError, crc32, decode_request, encode_sensor_data
 
 __all__ = [
@@ -183,6 +183,9 @@ class SimConfig:
             an AML never sends (no line arrives).
         seed: seeds the values and, separately, the fault injection.
         constant_values: every sample carries ``values.CONSTANT_VALUES``.
+        scenario: what the water and sensors do (``values.Scenario``: the
+            default drifts at the surface; ``kind="dive"`` dives, with
+            optional spikes and flat-lined sensors).
         boot_tick_ms: tick at the first boot, to reach the 32-bit wrap;
             a :meth:`SimulatedBoard.reset` restarts the tick at 0.
         old_decoder: None = profile default (P2: the backward zero scan
@@ -198,6 +201,7 @@ class SimConfig:
     disconnected: frozenset[SensorKey] = frozenset()
     seed: int = 0
     constant_values: bool = False
+    scenario: Scenario = field(default_factory=Scenario)
     boot_tick_ms: int = 0
     old_decoder: bool | None = None
     idle_gap: float = 0.002
@@ -511,7 +515,9 @@ class SimulatedBoard:
         self._idle_us = max(1, round(config.idle_gap * _US))
         delay = self._facts.loop_delay_ms if config.loop_delay_ms is None else config.loop_delay_ms
         self._loop_delay_ms = delay
-        self._env = Environment(config.seed, constant=config.constant_values)
+        self._env = Environment(
+            config.seed, constant=config.constant_values, scenario=config.scenario
+        )
         self._fault_rng = random.Random(f"jaiabot-sim-faults-{config.seed}")
         self._n = _Counters()
         self._n.samples = dict.fromkeys(self._keys, 0)

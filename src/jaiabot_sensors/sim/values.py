@@ -11,6 +11,15 @@ reading after boot).
 With ``constant=True`` every reading is :data:`CONSTANT_VALUES`, exactly, for
 end-to-end checks of derived values (salinity, specific conductance, ...).
 
+With ``Scenario(kind="dive")`` the bot dives instead of drifting at the
+surface: :func:`dive_depth` (surface 20 s, descend to 20 m at 0.5 m/s, hold
+20 s, ascend at 0.5 m/s, repeat) through a stratified water column
+(:func:`water_column`: a mixed layer over a thermocline at 10 m, a halocline
+at 12 m, dissolved oxygen and pH falling with depth, a chlorophyll maximum at
+9 m), so that casts, depth bins and profiles mean something. Spikes (a
+fraction of the samples of every sensor) and flat-lined sensors (repeating
+their last sample for a while) are options, for the QC tests.
+
 Nothing here does I/O or reads a clock; the same seed and the same sequence
 of calls give the same readings.
 """
@@ -20,12 +29,26 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Mapping
+from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Literal
+
+import gsw
 
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.settings import SensorKey
 
-__all__ = ["CONSTANT_VALUES", "PAYLOAD_FIELD", "Environment", "rtd_voltage"]
+__all__ = [
+    "CONSTANT_VALUES",
+    "DIVE_CYCLE_S",
+    "PAYLOAD_FIELD",
+    "Environment",
+    "Scenario",
+    "WaterColumn",
+    "dive_depth",
+    "rtd_voltage",
+    "water_column",
+]
 
 _EC = Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC")
 _BAR30 = Sensor.Value("BLUE_ROBOTICS__BAR30")
@@ -102,6 +125,99 @@ CONSTANT_VALUES: Mapping[str, Mapping[str, float]] = MappingProxyType(
 )
 
 
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """What the simulated water and sensors do.
+
+    Attributes:
+        kind: ``"drift"`` (at the surface, slowly varying water) or
+            ``"dive"`` (:func:`dive_depth` through :func:`water_column`).
+        spike_rate: fraction of each sensor's samples with a spike added
+            (0..1): conductivity ±3000 µS/cm, temperature ±3 °C, DO ±3 mg/L,
+            pH ±0.8, fluorescence +1 V; never the Bar30's pressure.
+        flatline: sensors that repeat their last sample, exactly, from
+            ``flatline_at`` for ``flatline_for`` seconds (simulation time).
+        flatline_at: s.
+        flatline_for: s.
+    """
+
+    kind: Literal["drift", "dive"] = "drift"
+    spike_rate: float = 0.0
+    flatline: frozenset[SensorKey] = frozenset()
+    flatline_at: float = 60.0
+    flatline_for: float = 40.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("drift", "dive"):
+            raise ValueError(f"scenario must be 'drift' or 'dive', got {self.kind!r}")
+        if not 0.0 <= self.spike_rate <= 1.0:
+            raise ValueError(f"spike_rate must be within 0..1, got {self.spike_rate}")
+        if not (self.flatline_at >= 0 and self.flatline_for >= 0):
+            raise ValueError("flatline_at and flatline_for must be >= 0")
+
+
+#: The dive: seconds at the surface, the bottom depth (m), the vertical speed
+#: (m/s), seconds held at the bottom; the depth at the surface (the sensors
+#: sit below the hull).
+_SURFACE_S = 20.0
+_DIVE_DEPTH = 20.0
+_DIVE_SPEED = 0.5
+_HOLD_S = 20.0
+_SURFACE_DEPTH = 0.3
+_TRAVEL_S = (_DIVE_DEPTH - _SURFACE_DEPTH) / _DIVE_SPEED
+#: One dive, surface to surface: 20 + 39.4 + 20 + 39.4 s.
+DIVE_CYCLE_S = _SURFACE_S + 2 * _TRAVEL_S + _HOLD_S
+_LATITUDE = 45.0  # the processing default; depth <-> pressure only
+
+
+def dive_depth(t: float) -> float:
+    """The sensors' depth (m, positive down) at simulation time ``t`` of a dive scenario."""
+    phase = t % DIVE_CYCLE_S
+    if phase < _SURFACE_S:
+        return _SURFACE_DEPTH
+    phase -= _SURFACE_S
+    if phase < _TRAVEL_S:
+        return _SURFACE_DEPTH + _DIVE_SPEED * phase
+    phase -= _TRAVEL_S
+    if phase < _HOLD_S:
+        return _DIVE_DEPTH
+    phase -= _HOLD_S
+    return _DIVE_DEPTH - _DIVE_SPEED * phase
+
+
+@dataclass(frozen=True, slots=True)
+class WaterColumn:
+    """The water at one depth: °C (ITS-90), PSU, mg/L, pH, C-FLUOR volts."""
+
+    temperature: float
+    salinity: float
+    oxygen: float
+    ph: float
+    fluorescence: float
+
+
+def _step(z: float, centre: float, width: float) -> float:
+    """0 above ``centre``, 1 below, a logistic step ``width`` m wide."""
+    return 1.0 / (1.0 + math.exp(-(z - centre) / width))
+
+
+def water_column(z: float) -> WaterColumn:
+    """The stratified column of the dive scenario at depth ``z`` (m).
+
+    A mixed layer (18 °C, 33.0 PSU) over a thermocline centred at 10 m down to
+    10 °C and a halocline at 12 m up to 34.5 PSU; oxygen falls from 8.5 to
+    5.5 mg/L and pH from 8.10 to 7.95 across an oxycline at 11 m; a
+    chlorophyll maximum at 9 m (C-FLUOR 0.4 V background, 2.0 V peak).
+    """
+    return WaterColumn(
+        temperature=18.0 - 8.0 * _step(z, 10.0, 1.2),
+        salinity=33.0 + 1.5 * _step(z, 12.0, 1.5),
+        oxygen=8.5 - 3.0 * _step(z, 11.0, 2.0),
+        ph=8.10 - 0.15 * _step(z, 11.0, 2.0),
+        fluorescence=0.4 + 1.6 * math.exp(-(((z - 9.0) / 2.5) ** 2)),
+    )
+
+
 class _Drift:
     """A smooth, seeded, zero-mean wander: a sum of three long sinusoids."""
 
@@ -128,17 +244,27 @@ class Environment:
         "_adc_hold",
         "_constant",
         "_fluor",
+        "_held",
         "_noise",
         "_oxygen",
         "_ph",
         "_pressure",
         "_salinity",
+        "_scenario",
+        "_spikes",
         "_temperature",
     )
 
-    def __init__(self, seed: int, *, constant: bool = False) -> None:
+    def __init__(
+        self, seed: int, *, constant: bool = False, scenario: Scenario | None = None
+    ) -> None:
         shape = random.Random(f"jaiabot-sim-environment-{seed}")
         self._noise = random.Random(f"jaiabot-sim-noise-{seed}")
+        # Its own generator, so that spikes leave the noise of a run unchanged.
+        self._spikes = random.Random(f"jaiabot-sim-spikes-{seed}")
+        self._scenario = scenario if scenario is not None else Scenario()
+        #: The last sample of each sensor, repeated while it is flat-lined.
+        self._held: dict[SensorKey, dict[str, float]] = {}
         self._constant = constant
         self._temperature = _Drift(shape, 0.6, 120.0)
         self._salinity = _Drift(shape, 0.15, 200.0)
@@ -153,13 +279,44 @@ class Environment:
     def _gauss(self, sigma: float) -> float:
         return self._noise.gauss(0.0, sigma)
 
+    @property
+    def scenario(self) -> Scenario:
+        return self._scenario
+
+    def _diving(self) -> bool:
+        return self._scenario.kind == "dive" and not self._constant
+
     def water_temperature(self, t: float) -> float:
+        if self._diving():
+            return water_column(dive_depth(t)).temperature + 0.1 * self._temperature(t)
         return _T + self._temperature(t)
+
+    def _salinity_at(self, t: float) -> float:
+        if self._diving():
+            return water_column(dive_depth(t)).salinity + 0.1 * self._salinity(t)
+        return _S + self._salinity(t)
+
+    def _conductivity_at(self, t: float, temp: float) -> float:
+        """µS/cm of the water at ``t`` (without noise)."""
+        salinity = self._salinity_at(t)
+        if self._diving():
+            p = self.sea_pressure(t)
+            return float(gsw.C_from_SP(salinity, temp, p)) * 1000.0
+        return _C * (1.0 + 0.021 * (temp - _T)) * (salinity / _S)
+
+    def sea_pressure(self, t: float) -> float:
+        """dbar below the surface at ``t`` (0 while drifting)."""
+        if not self._diving():
+            return 0.0
+        return float(gsw.p_from_z(-dive_depth(t), _LATITUDE))
 
     def bar30_absolute(self, t: float) -> float:
         """Absolute pressure in mbar, as the MS5837 measures it (one reading)."""
         if self._constant:
             return 1013.25
+        if self._diving():
+            # Waves ride on the dive: a few mbar, as when drifting.
+            return 1013.25 + 100.0 * self.sea_pressure(t) + self._pressure(t) + self._gauss(0.05)
         return 1013.25 + self._pressure(t) + self._gauss(0.05)
 
     def read(
@@ -180,6 +337,54 @@ class Environment:
         only the voltage (the board applies the coefficients) and ``aml`` not
         its ``sensor`` enum (always CONDUCTIVITY, set by the board).
         """
+        values = self._read(
+            key,
+            t,
+            connected=connected,
+            bar30_zero=bar30_zero,
+            boot_id=boot_id,
+            ms_since_boot=ms_since_boot,
+        )
+        if self._constant:
+            return values
+        sc = self._scenario
+        if key in sc.flatline and sc.flatline_at <= t < sc.flatline_at + sc.flatline_for:
+            held = self._held.get(key)
+            if held is not None:
+                return dict(held)
+        if sc.spike_rate > 0.0 and self._spikes.random() < sc.spike_rate:
+            values = self._spike(key, values)
+        self._held[key] = values
+        return dict(values)
+
+    def _spike(self, key: SensorKey, values: dict[str, float]) -> dict[str, float]:
+        sign = self._spikes.choice((-1.0, 1.0))
+        out = dict(values)
+        if key.sensor == _EC:
+            out["conductivity_raw"] = max(0.0, round(values["conductivity_raw"] + sign * 3000.0, 2))
+        elif key.sensor == _DO:
+            out["do_raw"] = max(0.0, round(values["do_raw"] + sign * 3.0, 2))
+        elif key.sensor == _PH:
+            out["ph_raw"] = round(values["ph_raw"] + sign * 0.8, 3)
+        elif key.sensor == _C_FLUOR:
+            counts = round(values["concentration_voltage"] / _CFLUOR_VOLTS_PER_COUNT) + 819
+            out["concentration_voltage"] = (
+                min(_ADC_FULL_SCALE - 1, counts) * _CFLUOR_VOLTS_PER_COUNT
+            )
+        elif key.sensor in (_TSYS01, _AML):
+            out["temperature"] = values["temperature"] + sign * 3.0
+        return out
+
+    def _read(
+        self,
+        key: SensorKey,
+        t: float,
+        *,
+        connected: bool,
+        bar30_zero: float,
+        boot_id: int,
+        ms_since_boot: int,
+    ) -> dict[str, float]:
         field = PAYLOAD_FIELD[key.sensor]
         if key.sensor == _C_FLUOR:
             volts = self._fluor_volts(key, t, connected, boot_id, ms_since_boot)
@@ -188,25 +393,28 @@ class Environment:
             return dict(CONSTANT_VALUES[field])
         temp = self.water_temperature(t)
         if key.sensor == _EC:
-            salinity = _S + self._salinity(t)
-            cond = _C * (1.0 + 0.021 * (temp - _T)) * (salinity / _S) + self._gauss(5.0)
+            salinity = self._salinity_at(t)
+            cond = self._conductivity_at(t, temp) + self._gauss(5.0)
             return {
                 # 32-bit registers in hundredths (§4.7).
                 "conductivity_raw": round(cond, 2),
                 "total_dissolved_solids": round(cond * _TDS_FACTOR, 2),
                 "salinity": round(salinity + self._gauss(0.005), 2),
             }
+        column = water_column(dive_depth(t)) if self._diving() else None
         if key.sensor == _PH:
             t_probe = temp + 0.05 + self._gauss(0.01)
+            ph = 8.1 if column is None else column.ph
             return {
-                "ph_raw": round(8.1 + self._ph(t) + self._gauss(0.002), 3),  # thousandths
+                "ph_raw": round(ph + self._ph(t) + self._gauss(0.002), 3),  # thousandths
                 "temperature": t_probe,
                 "temperature_voltage": rtd_voltage(t_probe),
             }
         if key.sensor == _DO:
             t_probe = temp - 0.05 + self._gauss(0.01)
+            oxygen = 7.5 if column is None else column.oxygen
             return {
-                "do_raw": round(7.5 + self._oxygen(t) + self._gauss(0.01), 2),  # hundredths
+                "do_raw": round(oxygen + self._oxygen(t) + self._gauss(0.01), 2),  # hundredths
                 "temperature": t_probe,
                 "temperature_voltage": rtd_voltage(t_probe),
             }
@@ -216,8 +424,7 @@ class Environment:
                 "temperature": temp + 0.1 + self._gauss(0.01),
             }
         if key.sensor == _AML:
-            salinity = _S + self._salinity(t)
-            cond = _C * (1.0 + 0.021 * (temp - _T)) * (salinity / _S) / 1000.0
+            cond = self._conductivity_at(t, temp) / 1000.0
             return {
                 "conductivity": round(cond + self._gauss(0.002), 3),
                 "temperature": round(temp + self._gauss(0.002), 3),
@@ -239,7 +446,8 @@ class Environment:
         if held is not None and held[0] == boot_id and held[1] == slot:
             counts = held[2]
         else:
-            volts = 1.0 + 0.4 * (key.instance - 1) + self._fluor[key.instance - 1](t)
+            base = water_column(dive_depth(t)).fluorescence if self._diving() else 1.0
+            volts = base + 0.4 * (key.instance - 1) + self._fluor[key.instance - 1](t)
             volts += self._gauss(0.004)
             counts = max(0, min(_ADC_FULL_SCALE - 1, round(volts / _CFLUOR_VOLTS_PER_COUNT)))
             self._adc_hold[key.instance] = (boot_id, slot, counts)

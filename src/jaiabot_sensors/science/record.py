@@ -1,0 +1,370 @@
+"""The merged, time-aligned science record: one CTD row from many sensors.
+
+The board streams each sensor on its own (§4.7); a scientist wants one row
+per instant with every variable in it. :class:`ScienceRecorder` takes the
+per-sensor readings as they come and, at each EC sample (or at
+``record_rate`` Hz), makes a :class:`ScienceRecord` of the latest value of
+each input:
+
+==================  ================================  =========  ========================
+variable            from                              unit       QC
+==================  ================================  =========  ========================
+temperature         ``temperature_sources``, first    °C         [qc.temperature]
+conductivity        EC ``conductivity_raw``           µS/cm      [qc.conductivity]
+pressure            Bar30 ``pressure`` (sea, §4.7)    dbar       [qc.pressure]
+depth               ``-gsw.z_from_p(p, lat)``         m          [qc.depth]
+salinity            ``gsw.SP_from_C`` (PSS-78)        PSU        [qc.salinity]
+absolute_salinity   ``gsw.SA_from_SP``                g/kg       worst of its inputs
+conservative_temp.  ``gsw.CT_from_t``                 °C         worst of its inputs
+sigma0              ``gsw.sigma0(SA, CT)``            kg/m³      worst of its inputs
+sound_speed         ``gsw.sound_speed(SA, CT, p)``    m/s        worst of its inputs
+dissolved_oxygen    DO ``do_raw``                     mg/L       [qc.dissolved_oxygen]
+oxygen_saturation   DO ``do_saturation_percent``      %          as dissolved_oxygen
+ph                  pH ``ph_raw``                     pH         [qc.ph]
+fluorescence        C-FLUOR/1 ``concentration``       probe u.   [qc.fluorescence]
+==================  ================================  =========  ========================
+
+The inputs are aligned on the **board's tick** (``mcu_time_ms``, one clock
+for every sensor, §4.7), not on the host's arrival times: each input's age
+is the record's tick minus the tick of the reading it came from, and an
+input older than ``max_input_age`` is **missing** (None, every flag 9),
+never reused silently. The record keeps both clocks: ``mcu_time_ms`` and
+``host_time`` of the triggering reading, and ``time`` (UTC seconds), the
+host time of the first record after a board (re)start plus the tick
+elapsed since, so record spacing is the board's.
+
+QC on the record is streaming QARTOD (:mod:`.qartod`) on the record's own
+series, with its interval; derived variables get ``aggregate`` only, the
+worst of their inputs'.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import gsw
+
+from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.science.qartod import MISSING, VariableQartod, aggregate
+from jaiabot_sensors.science.qc_config import QcSettings
+from jaiabot_sensors.science.settings import ScienceSettings
+from jaiabot_sensors.settings import SensorKey
+
+__all__ = [
+    "DERIVED_INPUTS",
+    "RECORD_UNITS",
+    "RECORD_VARIABLES",
+    "ScienceRecord",
+    "ScienceRecorder",
+    "recorder_for",
+]
+
+EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
+BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
+PH = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"))
+DO = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"))
+C_FLUOR = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 1)
+
+#: The record's variables, in order, with their units.
+RECORD_UNITS: Mapping[str, str] = {
+    "temperature": "°C",
+    "conductivity": "µS/cm",
+    "pressure": "dbar",
+    "depth": "m",
+    "salinity": "PSU",
+    "absolute_salinity": "g/kg",
+    "conservative_temperature": "°C",
+    "sigma0": "kg/m³",
+    "sound_speed": "m/s",
+    "dissolved_oxygen": "mg/L",
+    "oxygen_saturation": "%",
+    "ph": "pH",
+    "fluorescence": "probe units",
+}
+RECORD_VARIABLES: tuple[str, ...] = tuple(RECORD_UNITS)
+
+#: Measured inputs: variable -> (sensor, reading field); temperature is chosen apart.
+_INPUTS: Mapping[str, tuple[SensorKey, str]] = {
+    "conductivity": (EC, "conductivity_raw"),
+    "pressure": (BAR30, "pressure"),
+    "dissolved_oxygen": (DO, "do_raw"),
+    "oxygen_saturation": (DO, "do_saturation_percent"),
+    "ph": (PH, "ph_raw"),
+    "fluorescence": (C_FLUOR, "concentration"),
+}
+
+#: Derived variable -> the measured variables it is computed from.
+DERIVED_INPUTS: Mapping[str, tuple[str, ...]] = {
+    "depth": ("pressure",),
+    "salinity": ("conductivity", "temperature", "pressure"),
+    "absolute_salinity": ("conductivity", "temperature", "pressure"),
+    "conservative_temperature": ("conductivity", "temperature", "pressure"),
+    "sigma0": ("conductivity", "temperature", "pressure"),
+    "sound_speed": ("conductivity", "temperature", "pressure"),
+    "oxygen_saturation": ("dissolved_oxygen",),
+}
+
+#: Variables with their own QARTOD tests (the rest: aggregate of their inputs).
+_QC_OWN = (
+    "temperature",
+    "conductivity",
+    "pressure",
+    "depth",
+    "salinity",
+    "dissolved_oxygen",
+    "ph",
+    "fluorescence",
+)
+
+_WRAP_MS = 2**32
+
+
+@dataclass(frozen=True, slots=True)
+class ScienceRecord:
+    """One merged record (module docstring).
+
+    Attributes:
+        mcu_time_ms: the board's tick of the record.
+        host_time: the host's clock (s) of the reading that triggered it.
+        time: UTC seconds since the epoch, on the board's tick.
+        values: variable -> value (None: missing or not computable).
+        age: measured variable -> its input's age in seconds at
+            ``mcu_time_ms`` (None: no input at all).
+        qc: variable -> test name -> IOOS flag, plus ``aggregate``.
+        temperature_source: the sensor the temperature came from, or None.
+    """
+
+    mcu_time_ms: int
+    host_time: float
+    time: float
+    values: Mapping[str, float | None]
+    age: Mapping[str, float | None]
+    qc: Mapping[str, Mapping[str, int]]
+    temperature_source: str | None
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"event": "science", "mcu_time_ms", "host_time", "time", "values",
+        "units", "age", "qc", "temperature_source"}``; non-finite numbers null."""
+        return {
+            "event": "science",
+            "mcu_time_ms": self.mcu_time_ms,
+            "host_time": self.host_time,
+            "time": self.time,
+            "values": dict(self.values),
+            "units": dict(RECORD_UNITS),
+            "age": dict(self.age),
+            "qc": {k: dict(v) for k, v in self.qc.items()},
+            "temperature_source": self.temperature_source,
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> ScienceRecord:
+        """The record of :meth:`to_json`'s dict (raises KeyError/TypeError if it is none)."""
+        return cls(
+            mcu_time_ms=int(data["mcu_time_ms"]),
+            host_time=float(data["host_time"]),
+            time=float(data["time"]),
+            values=dict(data["values"]),
+            age=dict(data["age"]),
+            qc={k: dict(v) for k, v in data["qc"].items()},
+            temperature_source=data.get("temperature_source"),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class _Latest:
+    tick: int  # unwrapped
+    values: Mapping[str, Any]
+
+
+def _finite(v: object) -> float | None:
+    if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
+        return float(v)
+    return None
+
+
+class ScienceRecorder:
+    """Readings in, merged records out. Pure: no clock, no I/O.
+
+    Args:
+        processing: temperature sources, latitude and longitude.
+        science: record rate and the input age limit.
+        qc: QARTOD thresholds.
+        ec_interval: seconds between EC samples (1 / its sample rate), the
+            record interval when ``science.record_rate`` is 0.
+    """
+
+    __slots__ = (
+        "_anchor",
+        "_interval",
+        "_last_raw",
+        "_latest",
+        "_max_age_ms",
+        "_next_slot",
+        "_offset",
+        "_processing",
+        "_qc",
+        "_qc_settings",
+        "_rate_ms",
+    )
+
+    def __init__(
+        self,
+        processing: ProcessingSettings | None = None,
+        science: ScienceSettings | None = None,
+        qc: QcSettings | None = None,
+        *,
+        ec_interval: float = 0.1,
+    ) -> None:
+        self._processing = processing if processing is not None else ProcessingSettings()
+        sci = science if science is not None else ScienceSettings()
+        self._qc_settings = qc if qc is not None else QcSettings()
+        self._max_age_ms = sci.max_input_age * 1000.0
+        self._rate_ms = 1000.0 / sci.record_rate if sci.record_rate > 0 else None
+        self._interval = 1.0 / sci.record_rate if sci.record_rate > 0 else ec_interval
+        self.reset()
+
+    @property
+    def interval(self) -> float:
+        """Seconds between records."""
+        return self._interval
+
+    def reset(self) -> None:
+        """Forget everything: call it when the board restarted (its tick restarts)."""
+        self._latest: dict[SensorKey, _Latest] = {}
+        self._anchor: tuple[int, float] | None = None  # (tick, host time)
+        self._last_raw: int | None = None
+        self._offset = 0
+        self._next_slot: float | None = None
+        self._qc: dict[str, VariableQartod] = {}
+        for name in _QC_OWN:
+            cfg = self._qc_settings.get(name)
+            if cfg is not None:
+                self._qc[name] = VariableQartod(cfg, self._interval)
+
+    def add_reading(self, reading: Any) -> ScienceRecord | None:
+        """Add a :class:`~jaiabot_sensors.processing.Reading`; the record it completes, if any."""
+        return self.add(reading.key, reading.mcu_time_ms, reading.host_time, reading.values())
+
+    def add(
+        self, key: SensorKey, mcu_time_ms: int, host_time: float, values: Mapping[str, Any]
+    ) -> ScienceRecord | None:
+        """Add one reading's values (field -> value) of ``key`` at its tick.
+
+        Returns the record this reading triggers: at an EC reading (record
+        rate 0), or at the first reading at or past the next slot of the
+        record clock, made of the inputs before it. None otherwise.
+        """
+        tick = self._unwrap(mcu_time_ms)
+        if self._anchor is None:
+            self._anchor = (tick, host_time)
+        record = None
+        if self._rate_ms is None:
+            self._latest[key] = _Latest(tick, values)
+            if key == EC:
+                record = self._record(tick, host_time)
+        else:
+            if self._next_slot is None:
+                self._next_slot = float(tick)
+            if tick >= self._next_slot:
+                slot = self._next_slot
+                # A slot skipped while nothing arrived makes no record.
+                while self._next_slot <= tick:
+                    self._next_slot += self._rate_ms
+                record = self._record(round(slot), host_time - (tick - slot) / 1000.0)
+            self._latest[key] = _Latest(tick, values)
+        return record
+
+    def _unwrap(self, mcu_time_ms: int) -> int:
+        last = self._last_raw
+        if last is not None and mcu_time_ms < last and last - mcu_time_ms > _WRAP_MS // 2:
+            self._offset += _WRAP_MS  # the 32-bit tick wrapped (§6.2 #10)
+        self._last_raw = mcu_time_ms
+        return mcu_time_ms + self._offset
+
+    def _input(self, key: SensorKey, name: str, tick: int) -> tuple[float | None, float | None]:
+        """(value, age s) of one input; value None when missing or too old."""
+        latest = self._latest.get(key)
+        if latest is None:
+            return None, None
+        age_ms = tick - latest.tick
+        value = _finite(latest.values.get(name))
+        if age_ms > self._max_age_ms or age_ms < 0:
+            value = None
+        return value, age_ms / 1000.0
+
+    def _record(self, tick: int, host_time: float) -> ScienceRecord:
+        p = self._processing
+        values: dict[str, float | None] = {}
+        age: dict[str, float | None] = {}
+        t_value: float | None = None
+        t_age: float | None = None
+        source: str | None = None
+        for key in p.temperature_sources:
+            v, a = self._input(key, "temperature", tick)
+            if a is not None and t_age is None:
+                t_age = a  # the best source's age, even if it is too old
+            if v is not None:
+                t_value, t_age, source = v, a, str(key)
+                break
+        for name, (key, field_name) in _INPUTS.items():
+            values[name], age[name] = self._input(key, field_name, tick)
+        values["temperature"] = t_value
+        age["temperature"] = t_age
+        self._derive(values)
+        mcu_ms = tick % _WRAP_MS
+        assert self._anchor is not None
+        a_tick, a_host = self._anchor
+        utc = a_host + (tick - a_tick) / 1000.0
+        t = tick / 1000.0
+        qc: dict[str, dict[str, int]] = {}
+        for name, stream in self._qc.items():
+            qc[name] = stream.update(t, values.get(name))
+        for name, inputs in DERIVED_INPUTS.items():
+            if name in qc:
+                continue
+            if values.get(name) is None:
+                qc[name] = {"aggregate": MISSING}
+            else:
+                qc[name] = {"aggregate": aggregate(qc[i]["aggregate"] for i in inputs if i in qc)}
+        ordered = {name: values.get(name) for name in RECORD_VARIABLES}
+        return ScienceRecord(
+            mcu_time_ms=mcu_ms,
+            host_time=host_time,
+            time=utc,
+            values=ordered,
+            age={name: age.get(name) for name in RECORD_VARIABLES if name in age},
+            qc={name: qc[name] for name in RECORD_VARIABLES if name in qc},
+            temperature_source=source,
+        )
+
+    def _derive(self, values: dict[str, float | None]) -> None:
+        p = self._processing
+        c, t, pr = values["conductivity"], values["temperature"], values["pressure"]
+        values["depth"] = None if pr is None else _finite(-gsw.z_from_p(pr, p.latitude))
+        sp = sa = ct = None
+        if c is not None and t is not None and pr is not None and c >= 0:
+            sp = _finite(gsw.SP_from_C(c / 1000.0, t, pr))
+            if sp is not None:
+                sa = _finite(gsw.SA_from_SP(sp, pr, p.longitude, p.latitude))
+            if sa is not None:
+                ct = _finite(gsw.CT_from_t(sa, t, pr))
+        values["salinity"] = sp
+        values["absolute_salinity"] = sa
+        values["conservative_temperature"] = ct
+        if sa is not None and ct is not None and pr is not None:
+            values["sigma0"] = _finite(gsw.sigma0(sa, ct))
+            values["sound_speed"] = _finite(gsw.sound_speed(sa, ct, pr))
+        else:
+            values["sigma0"] = values["sound_speed"] = None
+
+
+def recorder_for(config: Any) -> ScienceRecorder:
+    """The recorder a :class:`~jaiabot_sensors.config.Config` describes."""
+    rate = config.engine.for_sensor(EC).sample_rate
+    qc = config.processing.qc if config.processing.qc is not None else QcSettings()
+    return ScienceRecorder(config.processing, config.science, qc, ec_interval=1.0 / rate)

@@ -1,0 +1,133 @@
+"""The ``[science]`` table: the merged record, casts, bins and the export's metadata.
+
+::
+
+    [science]
+    record_rate = 0             # Hz of the merged record; 0: one per EC sample
+    max_input_age = 1.0         # s (board tick): an older input is missing (flag 9)
+    bin_size = 0.5              # m, depth bins of the profiles
+    cast_min_speed = 0.1        # dbar/s: slower is not part of a cast
+    cast_min_span = 1.0         # dbar: a shorter run is no cast
+    cast_window = 2.0           # s over which the vertical speed is taken
+    [science.attributes]        # global attributes of the NetCDF (ACDD-1.3), all strings
+    title = "JaiaBot BIO payload CTD"
+    institution = "..."
+    platform = "JaiaBot 12"     # and any other: creator_name, project, license, ...
+
+The ``[processing]`` table's ``temperature_sources`` choose the record's
+temperature, its ``latitude``/``longitude`` place TEOS-10, and ``[qc]`` its
+QARTOD thresholds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+__all__ = ["DEFAULT_ATTRIBUTES", "ScienceConfigError", "ScienceSettings", "parse_science"]
+
+#: ACDD-1.3 attributes the export writes unless ``[science.attributes]`` says otherwise.
+DEFAULT_ATTRIBUTES: Mapping[str, str] = MappingProxyType(
+    {
+        "title": "JaiaBot BIO payload CTD and water-quality record",
+        "summary": (
+            "Time-aligned conductivity, temperature, pressure, TEOS-10 derived variables, "
+            "dissolved oxygen, pH and fluorescence from a JaiaBot BIO payload board, with "
+            "IOOS QARTOD real-time QC flags, casts and depth-bin averaged profiles."
+        ),
+        "keywords": "CTD, conductivity, temperature, salinity, dissolved oxygen, pH, fluorescence",
+        "institution": "unknown",
+        "creator_name": "unknown",
+        "creator_email": "unknown",
+        "creator_url": "unknown",
+        "publisher_name": "unknown",
+        "publisher_email": "unknown",
+        "publisher_url": "unknown",
+        "project": "JaiaBot",
+        "platform": "JaiaBot",
+        "platform_vocabulary": "https://mmisw.org/ont/ioos/platform",
+        "instrument": "JaiaBot BIO payload (Atlas Scientific OEM EC/DO/pH, Blue Robotics Bar30, "
+        "TSYS01, Turner C-FLUOR)",
+        "license": "unknown",
+        "naming_authority": "com.jaia",
+        "processing_level": "QARTOD real-time QC flags applied; values not altered",
+        "source": "jaiabot-sensors",
+        "standard_name_vocabulary": "CF Standard Name Table v79",
+    }
+)
+
+
+class ScienceConfigError(ValueError):
+    def __init__(self, key: str, message: str) -> None:
+        self.key = key
+        self.message = message
+        super().__init__(f"{key}: {message}")
+
+
+@dataclass(frozen=True, slots=True)
+class ScienceSettings:
+    """How the merged record, casts and bins are made (module docstring).
+
+    Attributes:
+        record_rate: Hz; 0 makes one record per EC sample.
+        max_input_age: s on the board's tick; an input older than this at a
+            record's time is missing (value None, flag 9), never reused.
+        bin_size: m.
+        cast_min_speed: dbar/s.
+        cast_min_span: dbar.
+        cast_window: s.
+        attributes: global attributes of the export (over
+            :data:`DEFAULT_ATTRIBUTES`).
+    """
+
+    record_rate: float = 0.0
+    max_input_age: float = 1.0
+    bin_size: float = 0.5
+    cast_min_speed: float = 0.1
+    cast_min_span: float = 1.0
+    cast_window: float = 2.0
+    attributes: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("record_rate", "max_input_age", "bin_size", "cast_min_speed"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0 or (v == 0 and name != "record_rate"):
+                raise ValueError(f"{name} must be > 0, got {v}")
+        if not (math.isfinite(self.cast_min_span) and self.cast_min_span >= 0):
+            raise ValueError(f"cast_min_span must be >= 0, got {self.cast_min_span}")
+        if not (math.isfinite(self.cast_window) and self.cast_window > 0):
+            raise ValueError(f"cast_window must be > 0, got {self.cast_window}")
+
+    def global_attributes(self) -> dict[str, str]:
+        return {**DEFAULT_ATTRIBUTES, **self.attributes}
+
+
+_NUMBERS = ("record_rate", "max_input_age", "bin_size", "cast_min_speed", "cast_min_span")
+
+
+def parse_science(table: Mapping[str, Any] | None) -> ScienceSettings:
+    """The ``[science]`` table as :class:`ScienceSettings`.
+
+    Raises:
+        ScienceConfigError: an unknown key or a bad value.
+    """
+    kwargs: dict[str, Any] = {}
+    for name, value in (table or {}).items():
+        where = f"science.{name}"
+        if name == "attributes":
+            if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
+                raise ScienceConfigError(where, "expected a table of strings")
+            kwargs[name] = dict(value)
+        elif name in (*_NUMBERS, "cast_window"):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ScienceConfigError(where, f"expected a number, got {value!r}")
+            kwargs[name] = float(value)
+        else:
+            raise ScienceConfigError(where, "unknown key")
+    try:
+        return ScienceSettings(**kwargs)
+    except ValueError as exc:
+        raise ScienceConfigError("science", str(exc)) from None

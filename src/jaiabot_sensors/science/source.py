@@ -1,0 +1,168 @@
+"""Where the records of an export or a plot come from: a capture or a JSON Lines file.
+
+* A capture (``--record``, :mod:`jaiabot_sensors.capture`; rotated files
+  are read oldest first) is replayed through a fresh engine and processor
+  exactly as ``jaiabot-sensors replay`` does, with the run's own wall clock,
+  and the readings feed a :class:`~jaiabot_sensors.science.record.ScienceRecorder`.
+* A JSON Lines file (``--json`` output or ``--output FILE.jsonl``): its
+  ``reading`` objects feed the recorder the same way (``board_reset`` objects
+  restart it). Lines that are not JSON objects are counted and skipped.
+
+Either way the records are made with the configuration given now, so the
+same input and configuration always give the same records. The instruments'
+firmware versions and calibration confirmations are gathered from the
+readings, for the export's metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from jaiabot_sensors.capture import MAGIC
+from jaiabot_sensors.config import Config
+from jaiabot_sensors.science.record import ScienceRecord, recorder_for
+from jaiabot_sensors.settings import SensorKey
+
+__all__ = ["Instrument", "Loaded", "SourceError", "load_records"]
+
+
+class SourceError(Exception):
+    """The input cannot be read as a capture or a JSON Lines file."""
+
+
+@dataclass(slots=True)
+class Instrument:
+    """What the readings said about one sensor."""
+
+    key: str
+    readings: int = 0
+    firmware_version: int | None = None
+    calibration_confirmation: int | None = None
+
+
+@dataclass(slots=True)
+class Loaded:
+    """The records of an input, and what was learnt on the way."""
+
+    records: list[ScienceRecord] = field(default_factory=list)
+    instruments: dict[str, Instrument] = field(default_factory=dict)
+    skipped_lines: int = 0
+    problems: list[str] = field(default_factory=list)
+    kind: str = ""
+
+
+def _note(loaded: Loaded, key: str, version: Any, confirmation: Any) -> None:
+    inst = loaded.instruments.get(key)
+    if inst is None:
+        inst = loaded.instruments[key] = Instrument(key)
+    inst.readings += 1
+    if isinstance(version, int):
+        inst.firmware_version = version
+    if isinstance(confirmation, int):
+        inst.calibration_confirmation = confirmation
+
+
+def load_records(path: Path, config: Config | None = None) -> Loaded:
+    """The merged records of a capture or a JSON Lines file (module docstring).
+
+    Raises:
+        SourceError: the file cannot be opened.
+    """
+    cfg = config if config is not None else Config()
+    try:
+        with path.open("rb") as f:
+            head = f.read(len(MAGIC))
+    except OSError as exc:
+        raise SourceError(str(exc)) from None
+    if head == MAGIC:
+        return _from_capture(path, cfg)
+    return _from_jsonl(path, cfg)
+
+
+def _from_capture(path: Path, config: Config) -> Loaded:
+    from jaiabot_sensors.capture import CaptureError, capture_files, read_capture
+    from jaiabot_sensors.events import BoardReset, Sample
+    from jaiabot_sensors.processing import Processor
+    from jaiabot_sensors.replay import Replayer
+
+    loaded = Loaded(kind="capture")
+    processor = Processor(config.processing)
+    recorder = recorder_for(config)
+    replayer = Replayer(strict=False)
+    for part in capture_files(path):
+        try:
+            reader = read_capture(part)
+            for record in reader:
+                offset = record.wall - record.now
+                for event in replayer.feed(record):
+                    if isinstance(event, BoardReset):
+                        processor.reset()
+                        recorder.reset()
+                    elif isinstance(event, Sample):
+                        reading = processor.process(event, event.now + offset)
+                        _note(
+                            loaded,
+                            str(reading.key),
+                            reading.firmware_version,
+                            reading.calibration_confirmation,
+                        )
+                        made = recorder.add_reading(reading)
+                        if made is not None:
+                            loaded.records.append(made)
+            if reader.truncated is not None:
+                loaded.problems.append(f"{part}: {reader.truncated}")
+        except (CaptureError, OSError) as exc:
+            loaded.problems.append(str(exc))
+            break
+    return loaded
+
+
+def _lines(path: Path) -> Iterator[str]:
+    try:
+        with path.open(encoding="utf-8", errors="replace") as f:
+            yield from f
+    except OSError as exc:
+        raise SourceError(str(exc)) from None
+
+
+def _from_jsonl(path: Path, config: Config) -> Loaded:
+    loaded = Loaded(kind="jsonl")
+    recorder = recorder_for(config)
+    for line in _lines(path):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except ValueError:
+            loaded.skipped_lines += 1
+            continue
+        if not isinstance(obj, dict):
+            loaded.skipped_lines += 1
+            continue
+        event = obj.get("event")
+        if event == "board_reset":
+            recorder.reset()
+            continue
+        if event != "reading":
+            continue
+        try:
+            key = SensorKey.parse(f"{obj['sensor']}/{obj['instance']}")
+            tick = int(obj["mcu_time_ms"])
+            host = obj.get("host_time")
+            host_time = float(host) if isinstance(host, int | float) else math.nan
+            values = obj.get("values") or {}
+            if not isinstance(values, dict):
+                raise TypeError("values")
+        except (KeyError, TypeError, ValueError):
+            loaded.skipped_lines += 1
+            continue
+        _note(loaded, str(key), obj.get("firmware_version"), obj.get("calibration_confirmation"))
+        made = recorder.add(key, tick, host_time, values)
+        if made is not None:
+            loaded.records.append(made)
+    return loaded
