@@ -847,3 +847,11 @@ def replay(ctx: click.Context, capture: Path, as_json: bool) -> None:
     for problem in problems:
         click.echo(f"replay: {problem}", err=True)
     ctx.exit(EXIT_PASS if not problems else EXIT_FAIL)
+
+
+# --------------------------------------------------------------------------- science
+
+from jaiabot_sensors.cli_science import export, plot  # noqa: E402 (the commands, registered here)
+
+main.add_command(export)
+main.add_command(plot)

@@ -38,6 +38,8 @@ DEFAULT_ATTRIBUTES: Mapping[str, str] = MappingProxyType(
             "dissolved oxygen, pH and fluorescence from a JaiaBot BIO payload board, with "
             "IOOS QARTOD real-time QC flags, casts and depth-bin averaged profiles."
         ),
+        "comment": "Simulated or field data from jaiabot-sensors; see the qc_* attributes.",
+        "acknowledgement": "unknown",
         "keywords": "CTD, conductivity, temperature, salinity, dissolved oxygen, pH, fluorescence",
         "institution": "unknown",
         "creator_name": "unknown",
