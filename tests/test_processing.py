@@ -414,8 +414,12 @@ def test_processor_feeds_dependencies() -> None:
     assert p.latest(EC) is r
 
 
+# The original host's window (7) and threshold (3), which these series are sized for.
+HAMPEL_7 = dataclasses.replace(SETTINGS, hampel_window=7, hampel_threshold=3.0)
+
+
 def test_processor_flags_an_outlier_without_touching_the_value() -> None:
-    p = Processor(SETTINGS)
+    p = Processor(HAMPEL_7)
     series = [10.0, 10.1, 9.9, 10.05, 9.95, 10.02, 9.98]
     for v in series:
         assert not any(
@@ -431,7 +435,7 @@ def test_processor_flags_an_outlier_without_touching_the_value() -> None:
 
 
 def test_processor_hampel_is_per_instance() -> None:
-    p = Processor(SETTINGS)
+    p = Processor(HAMPEL_7)
     for v in (1.0, 1.1, 0.9, 1.0, 1.05, 0.95, 1.02):
         p.process(sample(CF1, concentration=v, instance=1), 1.0)
     r = p.process(sample(CF2, concentration=50.0, instance=2), 1.0)

@@ -18,7 +18,7 @@ from test_replay import RecordedSession
 from jaiabot_sensors.capture import CaptureWriter
 from jaiabot_sensors.cli import main
 from jaiabot_sensors.science.qartod import FLAG_MEANINGS
-from jaiabot_sensors.science.record import RECORD_VARIABLES
+from jaiabot_sensors.science.record import RECORD_VARIABLES, ScienceRecord
 from jaiabot_sensors.sim import Scenario, SimConfig, SimulatedBoard
 
 CONFIG = """
@@ -155,6 +155,15 @@ def test_export_from_a_capture(tmp_path: Path) -> None:
         rows = list(csv.DictReader(f))[1:]
     assert len(rows) > 400
     assert {r["cast_direction"] for r in rows} == {"", "descent"}
+    # `replay --json` prints the merged records beside the readings: the same ones.
+    result = CliRunner().invoke(main, ["replay", "--json", str(path)])
+    lines = [json.loads(line) for line in result.output.splitlines()]
+    science = [ScienceRecord.from_json(d) for d in lines if d["event"] == "science"]
+    assert len(science) == len(rows)
+    assert [
+        repr(r.values["salinity"]) if r.values["salinity"] is not None else "" for r in science
+    ] == [r["salinity"] for r in rows]
+    assert all(set(r.qc) >= {"salinity", "temperature"} for r in science)
 
 
 def test_bad_output_and_empty_input(tmp_path: Path) -> None:

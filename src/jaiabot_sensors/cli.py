@@ -36,8 +36,9 @@ from jaiabot_sensors.events import (
     UnknownSensor,
 )
 from jaiabot_sensors.output import ReadingWriter
-from jaiabot_sensors.processing import Processor
+from jaiabot_sensors.processing import Processor, Reading
 from jaiabot_sensors.runtime import SensorLink
+from jaiabot_sensors.science.record import recorder_for
 
 EXIT_PASS = 0
 EXIT_FAIL = 1
@@ -163,6 +164,11 @@ def _human(item: Any) -> str | None:
         flags = data.get("flags") or []
         tail = f"  flags={','.join(flags)}" if flags else ""
         return f"reading {data['sensor']}/{data['instance']} t={data['mcu_time_ms']} {values}{tail}"
+    if kind == "science":
+        values = " ".join(
+            f"{k}={v:.4g}" for k, v in (data.get("values") or {}).items() if v is not None
+        )
+        return f"science t={data['mcu_time_ms']} {values}"
     if kind in ("host_state", "sensor_state"):
         who = f"{data['sensor']}/{data['instance']} " if kind == "sensor_state" else ""
         return f"{kind} {who}{data['old']} -> {data['new']} ({data['reason']})"
@@ -179,13 +185,26 @@ class _Printer:
         *,
         readings: bool = True,
         writer: ReadingWriter | None = None,
+        science: Any = None,
     ) -> None:
         self.as_json = as_json
         self.out = out
         self.readings = readings
         self.writer = writer
+        # A ScienceRecorder: the merged record, emitted after the reading that completes it.
+        self.science = science
 
     def emit(self, item: Any) -> None:
+        self._emit(item)
+        if self.science is not None:
+            if isinstance(item, BoardReset):
+                self.science.reset()
+            elif isinstance(item, Reading):
+                record = self.science.add_reading(item)
+                if record is not None:
+                    self._emit(record)
+
+    def _emit(self, item: Any) -> None:
         if self.writer is not None and hasattr(item, "csv_row"):
             self.writer.write(item)
         if self.as_json:
@@ -402,7 +421,7 @@ def _run(
 ) -> int:
     stop = threading.Event()
     writer = ReadingWriter(output) if output is not None else None
-    printer = _Printer(as_json, sys.stdout, writer=writer)
+    printer = _Printer(as_json, sys.stdout, writer=writer, science=recorder_for(config))
     with _signals(stop), contextlib.ExitStack() as stack:
         if writer is not None:
             stack.callback(writer.close)
@@ -809,7 +828,7 @@ def replay(ctx: click.Context, capture: Path, as_json: bool) -> None:
 
     config: Config = ctx.obj["config"]
     as_json = as_json or ctx.obj["as_json"]
-    printer = _Printer(as_json, sys.stdout)
+    printer = _Printer(as_json, sys.stdout, science=recorder_for(config))
     processor = Processor(config.processing)
     replayer = Replayer(strict=False)
     problems: list[str] = []

@@ -47,8 +47,8 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
     stale_age = 5.0                 # s: an older input reading is not used
     barometric_pressure = 1013.25   # hPa, for DO solubility
     # assumed_salinity = 0.0        # PSU for DO when no EC salinity; unset: none
-    hampel_window = 7
-    hampel_threshold = 3.0
+    hampel_window = 21              # 21 and 4: 0.32 % of white noise flagged (7 and 3: 4.8 %)
+    hampel_threshold = 4.0
     [processing.ranges.TSYS01__SENSOR]   # range check overrides, per sensor type
     temperature = [-2.0, 35.0]      # [low, high], or false for no range check
 

@@ -70,7 +70,11 @@ class ProcessingSettings:
             salinity exists; None (the default) computes no solubility then.
             Readings that use it carry ``assumed_input:salinity``.
         hampel_window: samples in the outlier flagger's window (§3.6).
-        hampel_threshold: outlier threshold, in scaled MADs (§3.6).
+        hampel_threshold: outlier threshold, in scaled MADs (§3.6). The
+            original host's 7 and 3 flag 4.8 % of white Gaussian noise (a
+            MAD of 7 samples underestimates sigma, and the flagger is causal);
+            21 and 4 flag 0.32 % (tests/test_science_hampel.py), near the
+            0.27 % of a 3-sigma test on known sigma.
         ranges: overrides of the physical range checks, by
             ``(Sensor value, field)``: ``(low, high)``, or None for no check.
         qc: the QARTOD tests of each reading (the ``[qc]`` tables,
@@ -86,8 +90,8 @@ class ProcessingSettings:
     analyte_names: Mapping[int, str] = field(default_factory=dict)
     barometric_pressure: float = STANDARD_ATMOSPHERE_HPA
     assumed_salinity: float | None = None
-    hampel_window: int = 7
-    hampel_threshold: float = 3.0
+    hampel_window: int = 21
+    hampel_threshold: float = 4.0
     ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(default_factory=dict)
     qc: QcSettings | None = field(default_factory=QcSettings)
     # Memo of checks(); derived from the fields above, never compared or shown.
