@@ -239,3 +239,14 @@ def test_defaults_cover_every_variable_and_ioos_qc_accepts_them() -> None:
     config_mod = pytest.importorskip("ioos_qc.config")
     # ioos_qc's own Config parser takes our to_ioos() sections unchanged.
     config_mod.Config({name: {"qartod": DEFAULTS[name].to_ioos()} for name in VARIABLES})
+
+
+def test_the_flat_line_state_stays_bounded_on_a_slow_drift() -> None:
+    cfg = VariableQc(flat_line_test=FlatLine(2, 4, 1.0))
+    qc = VariableQartod(cfg, 1.0)
+    flags = [qc.update(float(i), 10.0 + 1e-6 * i)["flat_line_test"] for i in range(5000)]
+    assert flags[:5] == [PASS, PASS, SUSPECT, SUSPECT, FAIL]
+    assert set(flags[4:]) == {FAIL}
+    run = qc._flat_run  # private, but its bound is the point
+    assert len(run._lo) <= 5
+    assert len(run._hi) <= 5

@@ -40,7 +40,7 @@ Flags are IOOS's (:data:`PASS` 1, :data:`NOT_EVALUATED` 2, :data:`SUSPECT` 3,
   spike test); after :func:`realign_spike` it covers all four.
 
 Nothing here reads a clock or does I/O; state is bounded (the flat line
-keeps at most ``count + 1`` samples).
+keeps at most ``count + 1`` samples of the larger threshold).
 """
 
 from __future__ import annotations
@@ -99,36 +99,51 @@ def aggregate(flags: Iterable[int]) -> int:
     return best
 
 
-class _SlidingRange:
-    """max - min over the last ``size`` positions; missing positions are skipped.
+class _FlatRun:
+    """The start of the longest run ending now whose range is below ``tolerance``.
 
-    Monotonic deques of (position, value): O(1) amortised per sample.
+    ``max - min`` over a window only grows with the window, so the last
+    ``k + 1`` samples are flat exactly when the flat run ending at sample n
+    starts at or before n - k: one run serves both thresholds. Monotonic
+    deques of (position, value) keep its minimum and maximum, O(1) amortised
+    per sample; missing samples change nothing. No run is followed further
+    back than ``longest`` samples (the larger threshold's count), which
+    bounds the deques.
     """
 
-    __slots__ = ("_hi", "_lo", "size")
+    __slots__ = ("_hi", "_lo", "longest", "start", "tolerance")
 
-    def __init__(self, size: int) -> None:
-        self.size = size
+    def __init__(self, tolerance: float, longest: int) -> None:
+        self.tolerance = tolerance
+        self.longest = longest
+        self.start = 0
         self._lo: deque[tuple[int, float]] = deque()
         self._hi: deque[tuple[int, float]] = deque()
 
-    def push(self, n: int, x: float | None) -> float | None:
+    def push(self, n: int, x: float) -> int:
+        """Add sample ``x`` at position ``n``; the run's start."""
         lo, hi = self._lo, self._hi
-        first = n - self.size + 1
-        while lo and lo[0][0] < first:
-            lo.popleft()
-        while hi and hi[0][0] < first:
-            hi.popleft()
-        if x is not None:
-            while lo and lo[-1][1] >= x:
-                lo.pop()
-            lo.append((n, x))
-            while hi and hi[-1][1] <= x:
-                hi.pop()
-            hi.append((n, x))
-        if not lo:
-            return None
-        return hi[0][1] - lo[0][1]
+        if self.start < n - self.longest:
+            self.start = n - self.longest
+            while lo and lo[0][0] < self.start:
+                lo.popleft()
+            while hi and hi[0][0] < self.start:
+                hi.popleft()
+        while lo and lo[-1][1] >= x:
+            lo.pop()
+        lo.append((n, x))
+        while hi and hi[-1][1] <= x:
+            hi.pop()
+        hi.append((n, x))
+        tol = self.tolerance
+        while hi[0][1] - lo[0][1] >= tol:
+            # The older of the two extremes cannot be in a flat run ending at n.
+            self.start = min(hi[0][0], lo[0][0]) + 1
+            while lo[0][0] < self.start:
+                lo.popleft()
+            while hi[0][0] < self.start:
+                hi.popleft()
+        return self.start
 
 
 class VariableQartod:
@@ -143,13 +158,12 @@ class VariableQartod:
     __slots__ = (
         "_config",
         "_fail_n",
-        "_fail_range",
+        "_flat_run",
         "_n",
         "_prev",
         "_prev2",
         "_prev_t",
         "_suspect_n",
-        "_suspect_range",
     )
 
     def __init__(self, config: VariableQc, interval: float) -> None:
@@ -160,8 +174,6 @@ class VariableQartod:
         # ioos_qc: count = int(threshold) / interval, as an int (floor).
         self._suspect_n = int(int(flat.suspect_threshold) / interval) if flat else 0
         self._fail_n = int(int(flat.fail_threshold) / interval) if flat else 0
-        self._suspect_range = _SlidingRange(self._suspect_n + 1)
-        self._fail_range = _SlidingRange(self._fail_n + 1)
         self.reset()
 
     @property
@@ -175,8 +187,9 @@ class VariableQartod:
         self._prev: tuple[bool, float | None] = (False, None)
         self._prev2: tuple[bool, float | None] = (False, None)
         self._prev_t: float | None = None
-        self._suspect_range = _SlidingRange(self._suspect_n + 1)
-        self._fail_range = _SlidingRange(self._fail_n + 1)
+        flat = self._config.flat_line_test
+        longest = max(self._suspect_n, self._fail_n)
+        self._flat_run = _FlatRun(flat.tolerance if flat is not None else 0.0, longest)
 
     def update(self, t: float, x: float | None) -> dict[str, int]:
         """Add the sample ``x`` (None or NaN: missing) at ``t`` seconds; its flags.
@@ -205,7 +218,7 @@ class VariableQartod:
         if (r := cfg.rate_of_change_test) is not None:
             out["rate_of_change_test"] = self._rate(r.threshold, r.fail_threshold, t, x)
         if cfg.flat_line_test is not None:
-            out["flat_line_test"] = self._flat(cfg.flat_line_test.tolerance, x)
+            out["flat_line_test"] = self._flat(x)
         self._prev2 = self._prev
         self._prev = (True, x)
         self._prev_t = t
@@ -249,15 +262,14 @@ class VariableQartod:
             return FAIL
         return SUSPECT if roc > threshold else PASS
 
-    def _flat(self, tolerance: float, x: float | None) -> int:
-        n = self._n
-        r_s = self._suspect_range.push(n, x)
-        r_f = self._fail_range.push(n, x)
+    def _flat(self, x: float | None) -> int:
         if x is None:
             return MISSING
-        if n >= self._fail_n and r_f is not None and r_f < tolerance:
+        n = self._n
+        flat = n - self._flat_run.push(n, x)  # samples before n in the flat run
+        if flat >= self._fail_n:
             return FAIL
-        if n >= self._suspect_n and r_s is not None and r_s < tolerance:
+        if flat >= self._suspect_n:
             return SUSPECT
         return PASS
 

@@ -1,0 +1,85 @@
+"""Each per-sensor reading carries its QARTOD flags (`qc`), in JSON and CSV, from the config."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+
+from test_processing import sample
+
+from jaiabot_sensors.config import parse_config
+from jaiabot_sensors.processing import ProcessingSettings, Processor, csv_header
+from jaiabot_sensors.science.qartod import FAIL, NOT_EVALUATED, PASS, SUSPECT
+from jaiabot_sensors.settings import SensorKey
+
+EC = SensorKey.parse("ATLAS_SCIENTIFIC__OEM_EC")
+TSYS = SensorKey.parse("TSYS01__SENSOR")
+AML = SensorKey.parse("AML__SENSOR")
+
+
+def test_a_reading_carries_its_qc_in_json_and_csv() -> None:
+    p = Processor()
+    r = p.process(sample(EC, tick=1000, conductivity_raw=40000.0), 1.0)
+    assert r.qc is not None
+    assert set(r.qc) == {"conductivity_raw", "salinity"}
+    assert r.qc["conductivity_raw"] == {
+        "gross_range_test": PASS,
+        "spike_test": NOT_EVALUATED,
+        "rate_of_change_test": PASS,
+        "flat_line_test": PASS,
+        "aggregate": PASS,
+    }
+    # No temperature and pressure yet: no salinity, MISSING.
+    assert r.qc["salinity"]["aggregate"] == 9
+    assert r.to_json()["qc"] == {k: dict(v) for k, v in r.qc.items()}
+    out = io.StringIO()
+    w = csv.DictWriter(out, fieldnames=csv_header())
+    w.writeheader()
+    w.writerow(r.csv_row())
+    row = next(csv.DictReader(io.StringIO(out.getvalue())))
+    assert "conductivity_raw.gross_range_test=1" in row["qc"].split(";")
+    assert "salinity.aggregate=9" in row["qc"].split(";")
+
+
+def test_the_series_of_a_sensor_is_tested_on_its_ticks() -> None:
+    p = Processor()
+    flags = []
+    for i, t in enumerate((15.0, 15.0, 30.0, 15.0, 15.0)):
+        r = p.process(sample(TSYS, tick=1000 + 100 * i, temperature=t), 1.0)
+        assert r.qc is not None
+        flags.append(r.qc["temperature"])
+    # 15 -> 30 in 0.1 s: 150 °C/s; the spike's flag comes with the next sample.
+    assert flags[2]["rate_of_change_test"] == SUSPECT
+    assert flags[3]["spike_test"] == FAIL
+    assert flags[2]["gross_range_test"] == PASS  # 30 °C is within -2..35
+    p.reset()
+    r = p.process(sample(TSYS, tick=50, temperature=15.0), 1.0)
+    assert r.qc is not None
+    assert r.qc["temperature"]["spike_test"] == NOT_EVALUATED  # a new series
+
+
+def test_qc_comes_from_the_config_and_can_be_off() -> None:
+    config = parse_config(
+        "[qc.temperature.qartod]\n"
+        "gross_range_test = {fail_span = [0, 40], suspect_span = [10, 20]}\n"
+    )
+    p = Processor(config.processing)
+    r = p.process(sample(AML, tick=1000, conductivity=40.0, temperature=25.0), 1.0)
+    assert r.qc == {"temperature": {"gross_range_test": SUSPECT, "aggregate": SUSPECT}}
+    off = Processor(dataclasses.replace(ProcessingSettings(), qc=None))
+    assert off.process(sample(TSYS, tick=1000, temperature=25.0), 1.0).qc is None
+
+
+def test_the_flat_line_counts_the_sensors_configured_rate() -> None:
+    config = parse_config('[sensors."TSYS01__SENSOR"]\nsample_rate = 1\n')
+    qc = config.processing.qc
+    assert qc is not None
+    assert qc.interval_for(TSYS) == 1.0
+    assert qc.interval_for(EC) == 0.1
+    p = Processor(config.processing)
+    last = None
+    for i in range(12):  # 11 identical samples, 1 s apart: 10 s = the suspect threshold
+        last = p.process(sample(TSYS, tick=1000 * (i + 1), temperature=12.5), 1.0).qc
+    assert last is not None
+    assert last["temperature"]["flat_line_test"] == SUSPECT
