@@ -40,8 +40,9 @@ from jaiabot_sensors.events import (
 )
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
-from jaiabot_sensors.processing import Processor
+from jaiabot_sensors.processing import Processor, Reading
 from jaiabot_sensors.runtime import SensorLink
+from jaiabot_sensors.science.record import recorder_for
 
 EXIT_PASS = 0
 EXIT_FAIL = 1
@@ -185,6 +186,11 @@ def _human(item: Any) -> str | None:
         flags = data.get("flags") or []
         tail = f"  flags={','.join(flags)}" if flags else ""
         return f"reading {data['sensor']}/{data['instance']} t={data['mcu_time_ms']} {values}{tail}"
+    if kind == "science":
+        values = " ".join(
+            f"{k}={v:.4g}" for k, v in (data.get("values") or {}).items() if v is not None
+        )
+        return f"science t={data['mcu_time_ms']} {values}"
     if kind in ("host_state", "sensor_state"):
         who = f"{data['sensor']}/{data['instance']} " if kind == "sensor_state" else ""
         return f"{kind} {who}{data['old']} -> {data['new']} ({data['reason']})"
@@ -216,14 +222,27 @@ class _Printer:
         *,
         readings: bool = True,
         writer: ReadingWriter | None = None,
+        science: Any = None,
     ) -> None:
         self.as_json = as_json
         self.out = out
         self.readings = readings
         self.writer = writer
+        # A ScienceRecorder: the merged record, emitted after the reading that completes it.
+        self.science = science
 
     def emit(self, item: Any) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
+        self._emit(item)
+        if self.science is not None:
+            if isinstance(item, BoardReset):
+                self.science.reset()
+            elif isinstance(item, Reading):
+                record = self.science.add_reading(item)
+                if record is not None:
+                    self._emit(record)
+
+    def _emit(self, item: Any) -> None:
         if self.writer is not None and hasattr(item, "csv_row"):
             self.writer.write(item)
         if self.as_json:
@@ -473,7 +492,7 @@ def _run(
 ) -> int:
     stop = threading.Event()
     writer = _reading_writer(output)
-    printer = _Printer(as_json, sys.stdout, writer=writer)
+    printer = _Printer(as_json, sys.stdout, writer=writer, science=recorder_for(config))
     with _signals(stop), contextlib.ExitStack() as stack:
         if writer is not None:
             stack.callback(writer.close)
@@ -716,6 +735,21 @@ def _signals(stop: threading.Event) -> Iterator[None]:
 )
 @click.option("--constant", is_flag=True, help="Constant sensor values (for derived-value checks).")
 @click.option("--duration", type=click.FloatRange(min=0), help="Exit after S seconds.")
+@click.option(
+    "--scenario",
+    type=click.Choice(["drift", "dive"]),
+    default="drift",
+    show_default=True,
+    help="drift: at the surface; dive: 20 m dives through a stratified column.",
+)
+@click.option(
+    "--spikes", default=0.0, type=click.FloatRange(0, 1), help="Spike this fraction of samples."
+)
+@click.option(
+    "--flatline", multiple=True, metavar="SENSOR[/N]", help="Sensor that sticks (repeats)."
+)
+@click.option("--flatline-at", default=60.0, show_default=True, help="S after start it sticks.")
+@click.option("--flatline-for", default=40.0, show_default=True, help="Seconds it stays stuck.")
 def simulate(
     profile: str,
     symlink: Path | None,
@@ -733,6 +767,11 @@ def simulate(
     absent: tuple[str, ...],
     constant: bool,
     duration: float | None,
+    scenario: str,
+    spikes: float,
+    flatline: tuple[str, ...],
+    flatline_at: float,
+    flatline_for: float,
 ) -> None:
     """Run the simulated board on a pty and print its device path.
 
@@ -742,7 +781,19 @@ def simulate(
     """
     from jaiabot_sensors.messages import Sensor
     from jaiabot_sensors.settings import SensorKey
-    from jaiabot_sensors.sim import FaultConfig, PtyBoard, SimConfig, SimulatedBoard
+    from jaiabot_sensors.sim import FaultConfig, PtyBoard, Scenario, SimConfig, SimulatedBoard
+
+    try:
+        stuck = frozenset(SensorKey.parse(name) for name in flatline)
+        water = Scenario(
+            kind=scenario,  # type: ignore[arg-type]
+            spike_rate=spikes,
+            flatline=stuck,
+            flatline_at=flatline_at,
+            flatline_for=flatline_for,
+        )
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--flatline") from None
 
     try:
         failed_values = frozenset(Sensor.Value(name) for name in failed)
@@ -767,6 +818,7 @@ def simulate(
             failed=failed_values,
             seed=seed,
             constant_values=constant,
+            scenario=water,
         )
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
@@ -1230,7 +1282,7 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
     _apply_overrides(ctx, overrides)
     config: Config = ctx.obj["config"]
     as_json = as_json or ctx.obj["as_json"]
-    printer = _Printer(as_json, sys.stdout)
+    printer = _Printer(as_json, sys.stdout, science=recorder_for(config))
     problems: list[str] = []
     notes: list[str] = []
     try:
@@ -1306,3 +1358,11 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
     for problem in problems:
         _say(f"replay: {problem}", err=True)
     ctx.exit(EXIT_PASS if not problems else EXIT_FAIL)
+
+
+# --------------------------------------------------------------------------- science
+
+from jaiabot_sensors.cli_science import export, plot  # noqa: E402 (the commands, registered here)
+
+main.add_command(export)
+main.add_command(plot)

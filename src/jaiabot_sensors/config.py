@@ -56,6 +56,20 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
     [processing.ranges.TSYS01__SENSOR]   # range check overrides, per sensor type
     temperature = [-2.0, 35.0]      # [low, high], or false for no range check
 
+    [qc.salinity.qartod]            # QARTOD per variable, in ioos_qc's vocabulary
+    gross_range_test = {fail_span = [0.0, 42.0], suspect_span = [2.0, 40.0]}
+    spike_test = {suspect_threshold = 0.3, fail_threshold = 1.0}
+    rate_of_change_test = {threshold = 1.0}          # per second
+    flat_line_test = {tolerance = 0.0001, suspect_threshold = 10, fail_threshold = 30}  # s
+    # (jaiabot_sensors.science.qc_config: the variables and their datasheet defaults)
+
+    [science]                       # merged record, casts, export (science.settings)
+    record_rate = 0                 # Hz; 0: one merged record per EC sample
+    max_input_age = 1.0             # s on the board's tick; older inputs are missing
+    bin_size = 0.5                  # m
+    [science.attributes]            # NetCDF global attributes (ACDD), strings
+    platform = "JaiaBot"
+
 The second fluorometer is off unless its own ``[sensors."TURNER__C_FLUOR/2"]``
 table says ``enabled = true``: the board always announces both channels, and
 an unconnected one reads a valid 0 V (§6.2 #20). ``[sensor_defaults]`` does not
@@ -82,6 +96,7 @@ from typing import Any
 
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -143,11 +158,13 @@ class Config:
     Attributes:
         engine: the protocol engine's settings.
         processing: the processing pipeline's settings.
+        science: the merged record, casts and export ([science]).
         source: the file it was read from, or None for the defaults.
     """
 
     engine: EngineSettings = field(default_factory=EngineSettings)
     processing: ProcessingSettings = field(default_factory=ProcessingSettings)
+    science: ScienceSettings = field(default_factory=ScienceSettings)
     source: Path | None = None
 
 
@@ -195,7 +212,7 @@ def _got(exc: ConfigError) -> object:
 
 
 def _config(data: Mapping[str, Any], source: Path | None) -> Config:
-    _only(data, "", ("link", "sensor_defaults", "sensors", "processing"))
+    _only(data, "", ("link", "sensor_defaults", "sensors", "processing", "qc", "science"))
     base = EngineSettings()
 
     defaults = base.default_sensor
@@ -234,7 +251,9 @@ def _config(data: Mapping[str, Any], source: Path | None) -> Config:
     engine = _replace(EngineSettings, "link", engine, sensors=sensors, default_sensor=defaults)
 
     processing = _processing(_table(data, "processing"), analytes)
-    return Config(engine=engine, processing=processing, source=source)
+    processing = dataclasses.replace(processing, qc=_qc(_table(data, "qc"), engine))
+    science = _science(_table(data, "science"))
+    return Config(engine=engine, processing=processing, science=science, source=source)
 
 
 def _processing(table: Mapping[str, Any], analytes: dict[int, str]) -> ProcessingSettings:
@@ -253,10 +272,33 @@ def _processing(table: Mapping[str, Any], analytes: dict[int, str]) -> Processin
     fields = {
         f: t
         for f, t in _hints(ProcessingSettings).items()
-        if f not in ("ranges", "analyte_names", "_checks")
+        if f not in ("ranges", "analyte_names", "_checks", "qc")
     }
     base = ProcessingSettings(analyte_names=analytes, ranges=ranges)
     return _build(ProcessingSettings, "processing", table, fields, base)
+
+
+def _qc(table: Mapping[str, Any], engine: EngineSettings) -> Any:
+    """The [qc] tables (science.qc_config), with each sensor's sampling interval."""
+    from jaiabot_sensors.science.qc_config import QcConfigError, parse_qc
+
+    intervals = {key: 1.0 / s.sample_rate for key, s in engine.sensors.items()}
+    try:
+        return parse_qc(
+            table, intervals=intervals, default_interval=1.0 / engine.default_sensor.sample_rate
+        )
+    except QcConfigError as exc:
+        raise ConfigError(exc.key, exc.message) from None
+
+
+def _science(table: Mapping[str, Any]) -> ScienceSettings:
+    """The [science] table (science.settings): merged record, casts, export metadata."""
+    from jaiabot_sensors.science.settings import ScienceConfigError, parse_science
+
+    try:
+        return parse_science(table)
+    except ScienceConfigError as exc:
+        raise ConfigError(exc.key, exc.message) from None
 
 
 def _ranges(

@@ -20,6 +20,7 @@ from jaiabot_sensors.processing.qa import Hampel
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.registry import DRIVERS
 from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.science.reading_qc import ReadingQc
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["Processor", "UnknownReading"]
@@ -39,7 +40,7 @@ class Processor:
     engine.
     """
 
-    __slots__ = ("_drivers", "_keys", "_latest", "_settings")
+    __slots__ = ("_drivers", "_keys", "_latest", "_qc", "_settings")
 
     def __init__(
         self,
@@ -57,6 +58,8 @@ class Processor:
         # Per key, made at its first sample: its driver's function (None: no
         # driver) and one Hampel flagger per CHECKED quantity, by name.
         self._keys: dict[SensorKey, _KeyState] = {}
+        qc = self._settings.qc
+        self._qc = ReadingQc(qc) if qc is not None else None
 
     @property
     def settings(self) -> ProcessingSettings:
@@ -74,6 +77,8 @@ class Processor:
         """
         self._latest.clear()
         self._keys.clear()
+        if self._qc is not None:
+            self._qc.reset()
 
     def process(self, sample: Sample, host_time: float) -> Reading:
         """Process one sample; return its reading, which also becomes ``latest``.
@@ -98,10 +103,15 @@ class Processor:
                 for name, hampel in flaggers
                 if hampel.update(getattr(reading, name))
             )
-            if outliers:
-                # Readings are frozen: an outlier (rare, see qa.py) gets a
-                # new reading with its flags added.
-                reading = dataclasses.replace(reading, flags=reading.flags + outliers)
+            qc = None if self._qc is None else self._qc.annotate(key, reading.mcu_time_ms, reading)
+            if outliers or qc is not None:
+                # Readings are frozen: an outlier (rare, see qa.py) or the
+                # QARTOD flags (IOOS scheme, beside ours) make one new reading.
+                reading = dataclasses.replace(
+                    reading,
+                    flags=reading.flags + outliers,
+                    qc=qc if qc is not None else reading.qc,
+                )
         self._latest[key] = reading
         return reading
 

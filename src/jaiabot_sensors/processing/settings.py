@@ -14,6 +14,7 @@ from typing import Any
 
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.qa import DEFAULT_THRESHOLD, DEFAULT_WINDOW
+from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = [
@@ -80,6 +81,8 @@ class ProcessingSettings:
             :mod:`jaiabot_sensors.processing.qa`).
         ranges: overrides of the physical range checks, by
             ``(Sensor value, field)``: ``(low, high)``, or None for no check.
+        qc: the QARTOD tests of each reading (the ``[qc]`` tables,
+            :mod:`jaiabot_sensors.science.qc_config`); None for none.
     """
 
     temperature_sources: tuple[SensorKey, ...] = DEFAULT_TEMPERATURE_SOURCES
@@ -94,6 +97,7 @@ class ProcessingSettings:
     hampel_window: int = DEFAULT_WINDOW
     hampel_threshold: float = DEFAULT_THRESHOLD
     ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(default_factory=dict)
+    qc: QcSettings | None = field(default_factory=QcSettings)
     # Memo of checks(); derived from the fields above, never compared or shown.
     _checks: dict[tuple[type, int], tuple[tuple[str, float, float], ...]] = field(
         default_factory=dict, init=False, repr=False, compare=False
