@@ -210,7 +210,10 @@ def test_stop_is_a_close_by_the_host_not_a_lost_port(board: PtyBoard) -> None:
     last = _host_changes(items)[-1]
     assert (last.new, last.reason) == (HostState.IDLE, "closed by host")
     lost = [i for i in items if isinstance(i, SensorStateChanged) and i.new is SensorState.LOST]
-    assert len(lost) == 2
+    # Every sensor the board announced but the disabled second fluorometer:
+    # EC, Bar30, and the C-FLUOR/1 and AML the board always announces (§4.5).
+    always = {Sensor.Value("TURNER__C_FLUOR"), Sensor.Value("AML__SENSOR")}
+    assert {i.key.sensor for i in lost} == {EC.sensor, BAR30.sensor, *always}
     assert {i.reason for i in lost} == {"closed by host"}
     assert not [i for i in items if getattr(i, "reason", None) == "port lost"]
 
