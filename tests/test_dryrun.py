@@ -367,3 +367,85 @@ def test_dry_run_passes_for_a_p3_board_without_an_aml(tmp_path: Path) -> None:
     assert aml.reason == "announced, no data"
     assert aml.samples == 0
     assert aml.state == "silent"
+
+
+# ------------------------------------------------------------------ issue 8: the whole check
+# against the faithful simulator (§4.11, §4.12), over real ptys, as a technician runs it.
+
+
+def _json_report(stdout: str) -> dict[str, Any]:
+    report: dict[str, Any] = json.loads(stdout.strip().splitlines()[-1])
+    assert report["event"] == "dry_run"
+    return report
+
+
+@pytest.mark.pty
+def test_builtin_dry_run_passes_on_both_firmwares_at_the_rates_they_deliver() -> None:
+    # The two runs at once: each owns its simulated board and pty.
+    procs = {
+        profile: subprocess.Popen(
+            [sys.executable, "-m", "jaiabot_sensors", "--dry-run", "--json", "--profile", profile],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for profile in ("p2", "p3")
+    }
+    out = {profile: proc.communicate(timeout=120) for profile, proc in procs.items()}
+    for profile, proc in procs.items():
+        assert proc.returncode == 0, out[profile]
+    p2 = {(s["sensor"], s["instance"]): s for s in _json_report(out["p2"][0])["sensors"]}
+    streaming = {k: s for k, s in p2.items() if s["state"] == "streaming"}
+    # Five sensors asked for 10 Hz on P2's main loop: ≈ 7.3–7.9 Hz each (§4.11).
+    assert {k[0] for k in streaming} == {Sensor.Name(k.sensor) for k in P2_KEYS}
+    for s in streaming.values():
+        assert s["configured_rate"] == 10
+        assert 7.2 <= s["achieved_rate"] <= 8.0, s
+        low, high = s["expected_rate"]
+        assert low <= s["achieved_rate"] <= high, s
+        assert s["passed"]
+    assert p2[("AML__SENSOR", 1)]["reason"] == "announced, no data"
+    p3 = _json_report(out["p3"][0])
+    assert p3["board_version"] == 5
+    for s in p3["sensors"]:
+        if s["state"] == "streaming":
+            assert 9.5 <= s["achieved_rate"] <= 10.05, s  # ≈ 9.8–9.9 Hz (§4.12)
+
+
+@pytest.mark.pty
+def test_dry_run_passes_on_a_board_after_a_completed_calibration(tmp_path: Path) -> None:
+    # After `calibrate ec` (rc 0) every burst also announces NONE, and STOP
+    # set every rate to 10 Hz (§4.11): a second dry run on the same board passes.
+    board = SimulatedBoard(SimConfig(profile="p2"), now=time.monotonic())
+    with PtyBoard(board, symlink=tmp_path / "bio-payload") as pty:
+        calibration = _cli(
+            "--port", str(pty.symlink), "calibrate", "ec", "--yes",
+            "--value", "low=12880", "--value", "high=80000",
+        )  # fmt: skip
+        assert calibration.returncode == 0, calibration.stdout + calibration.stderr[-2000:]
+        dry = _cli("--port", str(pty.symlink), "--dry-run", "--json")
+        assert pty.board.calibration_confirmation[EC.sensor] != 0
+    assert dry.returncode == 0, dry.stdout[-3000:] + dry.stderr[-2000:]
+    report = _json_report(dry.stdout)
+    assert report["passed"]
+    assert report["none_announcements"] > 0  # the board announced NONE; the host ignored it
+    assert all(s["sensor"] != "NONE" for s in report["sensors"])
+
+
+@pytest.mark.pty
+def test_dry_run_fails_a_sensor_that_really_under_delivers(tmp_path: Path) -> None:
+    # The AML probe prints 2 lines a second; the board sends AML only when a
+    # line came in (§4.7): asked 10 Hz, it streams 2 Hz. Steady, but far below
+    # what the firmware could deliver: the check fails it and only it.
+    config = SimConfig(profile="p3", aml_line_rate=2.0)
+    with PtyBoard(SimulatedBoard(config, now=time.monotonic()), symlink=tmp_path / "bp") as pty:
+        proc = _cli("--port", str(pty.symlink), "--dry-run", "--json")
+    assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-2000:]
+    report = _json_report(proc.stdout)
+    assert not report["passed"]
+    failing = [s for s in report["sensors"] if not s["passed"]]
+    assert [(s["sensor"], s["instance"]) for s in failing] == [("AML__SENSOR", 1)]
+    (aml,) = failing
+    assert aml["achieved_rate"] == pytest.approx(2.0, abs=0.3)
+    assert aml["achieved_rate"] < aml["expected_rate"][0]
+    assert "AML__SENSOR/1" in report["reason"]
