@@ -507,17 +507,17 @@ def test_a_port_that_never_opens_is_named_and_fails_the_run(
     held = None
     master = slave = -1
     if cause == "typo":
-        port, expected = str(tmp_path / "ttyUSBX"), "does not exist (a typo in --port"
+        port, expected = str(tmp_path / "ttyUSBX"), "the port does not exist (check the path)"
     elif cause == "directory":
-        port, expected = str(tmp_path), "is a directory, not a serial port"
+        port, expected = str(tmp_path), "the port is a directory, not a serial device"
     elif cause == "not a tty":
         (tmp_path / "file").write_text("")
-        port, expected = str(tmp_path / "file"), "is not a serial device (not a tty)"
+        port, expected = str(tmp_path / "file"), "the port is not a serial device (not a tty)"
     else:
         import serial
 
         master, slave = os.openpty()
-        port, expected = os.ttyname(slave), "is in use by another program"
+        port, expected = os.ttyname(slave), "the port is held by another program"
         held = serial.Serial(port, exclusive=True)  # another instance holds it
     try:
         args = ["--duration", "1.5"] if mode == "--duration" else ["--dry-run", "--timeout", "20"]
@@ -528,26 +528,10 @@ def test_a_port_that_never_opens_is_named_and_fails_the_run(
             os.close(master)
             os.close(slave)
     assert code == 1, output[-2000:]
-    assert f"never connected: {port} {expected}" in output
+    assert f"never connected: {port}: {expected}" in output
     assert output.count("cannot open the port") == 1  # told once, not per retry
     if mode == "--dry-run":
         assert "did not answer" not in output
-
-
-def test_permission_denied_is_named() -> None:
-    from jaiabot_sensors.cli import _port_problem
-
-    # root opens any tty, so the error text is given (pyserial's words for EACCES)
-    master, slave = os.openpty()
-    try:
-        tty = os.ttyname(slave)
-        error = f"[Errno 13] could not open port {tty}: [Errno 13] Permission denied: '{tty}'"
-        problem = _port_problem(tty, error)
-    finally:
-        os.close(master)
-        os.close(slave)
-    assert f"permission denied on {tty}" in problem
-    assert "dialout" in problem
 
 
 # --------------------------------------------------------------------------- every command

@@ -279,10 +279,12 @@ def test_unanswered_cfg_is_resent_with_backoff_then_failed() -> None:
         if e.sensor_state(EC) is SensorState.FAILED:
             break
     assert e.sensor_state(EC) is SensorState.FAILED
-    # The first unanswered cfg may mean a board left calibrating: one STOP,
-    # then the cfgs again, with backoff (see the calibration tests below).
-    assert stops == [pytest.approx(sent_at[0] + 3.0, abs=0.11)]
-    gaps = [round(b - a) for a, b in itertools.pairwise(sent_at[1:])]
+    # A second unanswered cfg (no NONE announced to say so sooner) may mean a
+    # board left calibrating: one STOP, then the cfgs again, with backoff (see
+    # the calibration tests below). One lost request alone sends no STOP.
+    assert sent_at[1] == pytest.approx(sent_at[0] + 3.0, abs=0.11)
+    assert stops == [pytest.approx(sent_at[1] + 6.0, abs=0.25)]
+    gaps = [round(b - a) for a, b in itertools.pairwise(sent_at[2:])]
     assert gaps == [3, 6, 12]
     # retried slowly, and a sample then brings it back
     while t < 250 and e.sensor_state(EC) is SensorState.FAILED:
@@ -626,6 +628,13 @@ def test_sensor_first_announced_after_none_on_a_board_calibrated_earlier_is_opti
     assert host(e) is HostState.STREAMING
     # Without NONE it is required: waited for, then FAILED.
     e = discovered([EC, TSYS01])
+    run(e, [EC], 1.0, 30.0)
+    assert e.sensor_state(TSYS01) is SensorState.CONFIGURING
+    assert host(e) is HostState.CONFIGURING
+    # A sensor with a table of its own in the settings is as that table says,
+    # NONE or not: there, a TSYS01 that never streams is still a failure.
+    own = EngineSettings(sensors={TSYS01: SensorSettings(required=True)})
+    e = discovered([NONE, EC, TSYS01], own)
     run(e, [EC], 1.0, 30.0)
     assert e.sensor_state(TSYS01) is SensorState.CONFIGURING
     assert host(e) is HostState.CONFIGURING

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import queue
+import threading
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaiabot_sensors.events import HostState, HostStateChanged
-from jaiabot_sensors.runtime import QueuePolicy, _ItemQueue
+from jaiabot_sensors.runtime import QueuePolicy, SensorLink, _ItemQueue
 
 
 def state(n: int) -> HostStateChanged:
@@ -90,3 +91,14 @@ def test_any_batches_stay_bounded_in_order_and_keep_what_fits(
     assert kept == states[max(0, len(states) - bound) :]
     assert q.events_dropped == len(states) - len(kept)
     assert q.dropped + q.events_dropped + len(got) == len(sent)
+
+
+def test_items_of_a_link_stopped_before_it_started_ends() -> None:
+    link = SensorLink("/dev/null-never-opened")
+    link.stop()
+    got: list[object] = []
+    consumer = threading.Thread(target=lambda: got.extend(link.items()), daemon=True)
+    consumer.start()
+    consumer.join(10)
+    assert not consumer.is_alive(), "items() waits for ever on a link that never ran"
+    assert got == []

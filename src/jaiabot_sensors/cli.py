@@ -13,7 +13,6 @@ import math
 import os
 import queue
 import signal
-import stat
 import sys
 import threading
 import time
@@ -553,8 +552,8 @@ class _PortWatch:
         h = link.health()
         if h.engine.connections > 0:
             self.connected = True
-        elif h.last_open_error is not None:
-            self.problem = _port_problem(self.port, h.last_open_error)
+        elif h.port_error is not None:
+            self.problem = h.port_error.message  # the runtime's classification
             if not self.told:
                 self.told = True
                 _say(f"jaiabot-sensors: cannot open the port: {self.problem} (retrying)", err=True)
@@ -566,29 +565,6 @@ class _PortWatch:
         patience = min(timeout, self.DRY_RUN_PATIENCE)
         if not self.connected and self.problem is not None and waited >= patience:
             raise _PortNeverOpened(self.problem)
-
-
-def _port_problem(port: str, error: str | None) -> str:
-    """Why ``port`` does not open, in words: from the path itself and the open error."""
-    if "://" not in port:  # a path, not a pyserial URL
-        try:
-            info = os.stat(port)
-        except FileNotFoundError:
-            return f"{port} does not exist (a typo in --port, or the board is unplugged)"
-        except OSError as exc:
-            return f"{port}: {exc.strerror}"
-        if stat.S_ISDIR(info.st_mode):
-            return f"{port} is a directory, not a serial port"
-        if not stat.S_ISCHR(info.st_mode):
-            return f"{port} is not a serial device (not a tty)"
-    text = error or ""
-    if "Errno 13" in text or "Permission denied" in text:
-        return f"permission denied on {port} (the user needs access to it, e.g. the dialout group)"
-    if "exclusively lock" in text:
-        return f"{port} is in use by another program (another jaiabot-sensors?)"
-    if "Inappropriate ioctl" in text:
-        return f"{port} is not a serial device (not a tty)"
-    return f"{port}: {text}" if text else f"{port} could not be opened"
 
 
 def _port_failure(as_json: bool, printer: _Printer, problem: str) -> int:
@@ -654,7 +630,20 @@ def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[
         "reconnects": h.reconnects,
         "open_failures": h.open_failures,
         "last_open_error": h.last_open_error,
+        "port_error": (
+            {
+                "kind": h.port_error.kind.value,
+                "permanent": h.port_error.permanent,
+                "message": h.port_error.message,
+            }
+            if h.port_error is not None
+            else None
+        ),
         "items_dropped": h.items_dropped,
+        "events_dropped": h.events_dropped,
+        "processing_errors": h.processing_errors,
+        "callback_errors": h.callback_errors,
+        "reader_alive": h.reader_alive,
         "sensors": [
             {
                 "sensor": s.key.name,

@@ -501,6 +501,8 @@ class SensorLink:
         self._wake()
         if self._thread is not None:
             self._thread.join(timeout)
+        elif self._queue is not None:
+            self._queue.close()  # never started: items() must end all the same
         self.check()
 
     def __enter__(self) -> SensorLink:
