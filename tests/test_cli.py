@@ -623,13 +623,21 @@ def test_the_human_dry_run_report() -> None:
     assert re.fullmatch(r"  frames good:       \d+", lines[3])
     assert lines[4] == "  framing errors:    none"
     assert lines[5] == "  board resets:      0"
-    assert lines[6].split() == ["sensor", "inst", "state", "rate", "(Hz)", "samples", "check"]
-    rows = lines[7:-1]
+    assert lines[6] == "  expected rates:    P3 main loop (see jaiabot_sensors.dryrun)"
+    header = ["sensor", "inst", "state", "asked", "expected", "achieved", "samples", "check"]
+    assert lines[7].split() == header
+    rows = lines[8:-1]
     assert len(rows) == 8  # every announced sensor, the second fluorometer too
     for row in rows:
-        assert re.match(r"  [A-Z_0-9]+ +[12] +\w+ ", row), row
+        assert re.match(r"  [A-Z_0-9]+ +[12] +\w+ +10 ", row), row
     assert sum(" ok (" in row for row in rows) == 8
-    assert lines[-1].startswith("PASS: ")
+    ec = next(row for row in rows if row.startswith("  ATLAS_SCIENTIFIC__OEM_EC "))
+    assert re.search(r" 10 +\d+\.\d-\d+\.\d +9\.\d\d +\d+  ok \(streaming\)$", ec), ec
+    aml = next(row for row in rows if row.startswith("  AML__SENSOR "))
+    assert aml.endswith("ok (announced, no data)"), aml
+    assert lines[-1] == (
+        "PASS: 6 sensor(s) streaming at what the board can deliver; 1 announced, no data"
+    )
     assert "host_state idle -> discovery" in verbose
     assert "host_state idle -> discovery" not in out
 

@@ -183,8 +183,12 @@ def test_cli_dry_run_json_exits_zero_and_lists_every_sensor() -> None:
     assert last["event"] == "dry_run"
     assert last["passed"] is True
     streaming = {(s["sensor"], s["instance"]) for s in last["sensors"] if s["state"] == "streaming"}
-    assert len(streaming) == 7  # P3: every sensor but the disabled second fluorometer
+    # P3's built-in board: every sensor but the disabled second fluorometer and
+    # the AML, whose probe it does not have (announced, no data, §4.12).
+    assert len(streaming) == 6
     assert ("TURNER__C_FLUOR", 2) not in streaming
+    states = {(s["sensor"], s["instance"]): s["state"] for s in last["sensors"]}
+    assert states[("AML__SENSOR", 1)] == "silent"
 
 
 def test_cli_usage_error_exits_two() -> None:

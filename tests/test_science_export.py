@@ -157,7 +157,7 @@ def test_export_from_a_capture(tmp_path: Path) -> None:
     assert {r["cast_direction"] for r in rows} == {"", "descent"}
     # `replay --json` prints the merged records beside the readings: the same ones.
     result = CliRunner().invoke(main, ["replay", "--json", str(path)])
-    lines = [json.loads(line) for line in result.output.splitlines()]
+    lines = [json.loads(line) for line in result.stdout.splitlines()]
     science = [ScienceRecord.from_json(d) for d in lines if d["event"] == "science"]
     assert len(science) == len(rows)
     assert [

@@ -185,7 +185,7 @@ def test_a_dive_is_a_descent_then_an_ascent() -> None:
         if series.cast[i] == 0:
             assert phase_depth < 0.5 or phase_depth > 19.5, (i, phase_depth)
         else:
-            assert 0.3 < phase_depth < 20.0
+            assert 0.2 < phase_depth < 20.0  # a cast starts once the speed shows
     assert set(series.direction) == {"", DESCENT, ASCENT}
 
 
