@@ -281,7 +281,10 @@ class _ItemQueue:
 
     Bounded in items. Over the bound, droppable items go first (the oldest
     with ``drop_oldest``; with ``drop_newest`` the batch coming in loses its
-    own), then, if only kept events remain, the oldest of those. Kept events
+    own, and a kept event of that batch that still finds no room takes the
+    place of the oldest queued reading: state events always get room before
+    readings keep theirs), then, if only kept events remain, the oldest of
+    those. Kept events
     found while dropping move to ``_head``: they are older than anything left
     in ``_items``, so the order the consumer sees stays the order of events,
     and no item is scanned twice.
