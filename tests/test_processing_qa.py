@@ -136,8 +136,8 @@ def false_alarm_rate(window: int, threshold: float, n: int = 20_000) -> float:
 
 def test_the_defaults_rarely_flag_white_noise() -> None:
     # Seeded, so the numbers are fixed; the bounds leave room for nothing but
-    # a change of the flagger. bench/hampel.py measures the table over 10^6
-    # samples: 0.32 % for the defaults, 4.8 % for window 7 and 3 MADs.
+    # a change of the flagger. bench/hampel.py measures the table over 200,000
+    # samples: 0.30 % for the defaults, 4.77 % for window 7 and 3 MADs.
     assert (DEFAULT_WINDOW, DEFAULT_THRESHOLD) == (21, 4.0)
     rate = false_alarm_rate(DEFAULT_WINDOW, DEFAULT_THRESHOLD)
     assert 0.0015 < rate < 0.006
