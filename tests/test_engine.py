@@ -279,12 +279,10 @@ def test_unanswered_cfg_is_resent_with_backoff_then_failed() -> None:
         if e.sensor_state(EC) is SensorState.FAILED:
             break
     assert e.sensor_state(EC) is SensorState.FAILED
-    # A second unanswered cfg (no NONE announced to say so sooner) may mean a
-    # board left calibrating: one STOP, then the cfgs again, with backoff (see
-    # the calibration tests below). One lost request alone sends no STOP.
-    assert sent_at[1] == pytest.approx(sent_at[0] + 3.0, abs=0.11)
-    assert stops == [pytest.approx(sent_at[1] + 6.0, abs=0.25)]
-    gaps = [round(b - a) for a, b in itertools.pairwise(sent_at[2:])]
+    # The first unanswered cfg may mean a board left calibrating: one STOP,
+    # then the cfgs again, with backoff (see the calibration tests below).
+    assert stops == [pytest.approx(sent_at[0] + 3.0, abs=0.11)]
+    gaps = [round(b - a) for a, b in itertools.pairwise(sent_at[1:])]
     assert gaps == [3, 6, 12]
     # retried slowly, and a sample then brings it back
     while t < 250 and e.sensor_state(EC) is SensorState.FAILED:

@@ -863,18 +863,15 @@ class Engine:
         so. A healthy board answers every cfg of an announced sensor with data,
         even an empty sub-message when the read fails (§4.7), so a required
         sensor's unanswered cfg, in a board session in which we sent no
-        calibration command, is the sign. It needs corroboration, since a
-        healthy board may lose one request on the line: NONE announced (only
-        a calibration command makes the firmware announce it, §4.11), or a
-        second unanswered cfg. The engine then sends STOP_CALIBRATION, once per
-        board session; the board runs every sensor at 10 Hz, every cfg is re-sent.
+        calibration command, is the sign (NONE announced, §4.11, confirms it;
+        it is logged). The engine then sends STOP_CALIBRATION, once per board
+        session; the board runs every sensor at 10 Hz and every cfg is re-sent.
         """
         if (
             not self.settings.for_sensor(sensor.key).required  # as configured
             or self._host_calibrated
             or self._ended_calibration
             or self._host.state is H.CALIBRATING
-            or not (self._board_calibrated or sensor.cfg_attempts >= 2)
         ):
             return False
         self._ended_calibration = True
