@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import re
 from pathlib import Path
 
@@ -23,22 +24,62 @@ from jaiabot_sensors.machines import (
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _rows(table: list[dict[str, object]]) -> dict[tuple[object, str], object]:
-    """(source, trigger) -> dest, as the table declares it (None = internal)."""
-    rows: dict[tuple[object, str], object] = {}
+#: The facts the sensor table's conditions read (SensorModel's attributes).
+FACTS = ("init_failed", "cfg_owed")
+
+
+def _names(value: object) -> tuple[str, ...]:
+    if value is None:
+        return ()
+    return (value,) if isinstance(value, str) else tuple(value)  # type: ignore[arg-type]
+
+
+def _rows(
+    table: list[dict[str, object]],
+) -> dict[tuple[object, str], list[tuple[tuple[str, ...], tuple[str, ...], object]]]:
+    """(source, trigger) -> [(conditions, unless, dest)], in the table's order (None = internal)."""
+    rows: dict[tuple[object, str], list[tuple[tuple[str, ...], tuple[str, ...], object]]] = {}
     for row in table:
         sources = row["source"] if isinstance(row["source"], list) else [row["source"]]
+        conditions, unless = _names(row.get("conditions")), _names(row.get("unless"))
+        assert set(conditions) | set(unless) <= set(FACTS), f"unknown fact in {row}"
         for source in sources:
             key = (source, str(row["trigger"]))
-            assert key not in rows, f"duplicate row for {key}"
-            rows[key] = row["dest"]
+            earlier = rows.setdefault(key, [])
+            # A row after an unconditional one for the same pair could never fire.
+            assert all(c or u for c, u, _ in earlier), f"unreachable row for {key}"
+            earlier.append((conditions, unless, row["dest"]))
     return rows
+
+
+def _outcome(
+    rows: list[tuple[tuple[str, ...], tuple[str, ...], object]], facts: dict[str, bool]
+) -> object:
+    """The dest of the first row whose conditions hold, as transitions tries them."""
+    for conditions, unless, dest in rows:
+        if all(facts[c] for c in conditions) and not any(facts[u] for u in unless):
+            return dest
+    raise AssertionError(f"no row holds for {facts}: the pair has no outcome")
+
+
+def _dests(
+    rows: dict[tuple[object, str], list[tuple[tuple[str, ...], tuple[str, ...], object]]],
+) -> dict[tuple[object, str], set[object]]:
+    return {key: {dest for _, _, dest in options} for key, options in rows.items()}
 
 
 HOST_ROWS = _rows(HOST_TRANSITIONS)
 SENSOR_ROWS = _rows(SENSOR_TRANSITIONS)
 HOST_TRIGGERS = sorted({str(r["trigger"]) for r in HOST_TRANSITIONS})
 SENSOR_TRIGGERS = sorted({str(r["trigger"]) for r in SENSOR_TRANSITIONS})
+FACT_VALUES = [
+    dict(zip(FACTS, values, strict=True))
+    for values in itertools.product((False, True), repeat=len(FACTS))
+]
+
+
+def test_the_host_table_has_no_conditions() -> None:
+    assert all(c == u == () for options in HOST_ROWS.values() for c, u, _ in options)
 
 
 @pytest.mark.parametrize("state", list(HostState))
@@ -50,7 +91,7 @@ def test_every_host_state_and_trigger(state: HostState, trigger: str) -> None:
     key = (state, trigger)
     if key in HOST_ROWS:
         changed = fire(machine, "host", model, trigger)
-        dest = HOST_ROWS[key]
+        dest = _outcome(HOST_ROWS[key], {})
         expected = state if dest is None else dest
         assert model.state is expected
         assert changed is (expected is not state)
@@ -62,45 +103,72 @@ def test_every_host_state_and_trigger(state: HostState, trigger: str) -> None:
         assert model.state is state  # a refused trigger changes nothing
 
 
+@pytest.mark.parametrize(
+    "facts", FACT_VALUES, ids=lambda f: ",".join(k for k, v in f.items() if v) or "none"
+)
 @pytest.mark.parametrize("state", list(SensorState))
 @pytest.mark.parametrize("trigger", SENSOR_TRIGGERS)
-def test_every_sensor_state_and_trigger(state: SensorState, trigger: str) -> None:
+def test_every_sensor_state_and_trigger(
+    state: SensorState, trigger: str, facts: dict[str, bool]
+) -> None:
     machine = sensor_machine()
     model = SensorModel()
+    for name, value in facts.items():
+        setattr(model, name, value)
     machine.add_model(model)
     machine.set_state(state, model)
     key = (state, trigger)
     if key in SENSOR_ROWS:
-        fire(machine, "sensor", model, trigger)
-        dest = SENSOR_ROWS[key]
-        assert model.state is (state if dest is None else dest)
+        changed = fire(machine, "sensor", model, trigger)
+        dest = _outcome(SENSOR_ROWS[key], facts)
+        expected = state if dest is None else dest
+        assert model.state is expected
+        assert changed is (expected is not state)
     else:
         with pytest.raises(ProtocolStateError):
             fire(machine, "sensor", model, trigger)
         assert model.state is state
 
 
-def _reachable(rows: dict[tuple[object, str], object], start: object) -> set[object]:
+def test_a_sample_counts_only_once_our_cfg_left_and_the_board_reports_no_failure() -> None:
+    # The two conditions of the table, read as the protocol states them.
+    for state in (
+        SensorState.CONFIGURING,
+        SensorState.STALE,
+        SensorState.FAILED,
+        SensorState.SILENT,
+    ):
+        rows = SENSOR_ROWS[(state, "sample")]
+        assert _outcome(rows, {"init_failed": False, "cfg_owed": False}) is SensorState.STREAMING
+        assert _outcome(rows, {"init_failed": True, "cfg_owed": False}) is None
+        assert _outcome(rows, {"init_failed": False, "cfg_owed": True}) is None
+    rows = SENSOR_ROWS[(SensorState.FAILED, "reconfigure")]
+    assert _outcome(rows, {"init_failed": True, "cfg_owed": False}) is None
+    assert _outcome(rows, {"init_failed": False, "cfg_owed": False}) is SensorState.CONFIGURING
+
+
+def _reachable(rows: dict[tuple[object, str], set[object]], start: object) -> set[object]:
     seen = {start}
     frontier = [start]
     while frontier:
         state = frontier.pop()
-        for (source, _), dest in rows.items():
-            if source == state and dest is not None and dest not in seen:
-                seen.add(dest)
-                frontier.append(dest)
+        for (source, _), dests in rows.items():
+            for dest in dests:
+                if source == state and dest is not None and dest not in seen:
+                    seen.add(dest)
+                    frontier.append(dest)
     return seen
 
 
 def test_every_host_state_is_reachable_and_can_lose_the_port() -> None:
-    assert _reachable(HOST_ROWS, HostState.IDLE) == set(HostState)
+    assert _reachable(_dests(HOST_ROWS), HostState.IDLE) == set(HostState)
     for state in HostState:
         if state is not HostState.IDLE:  # IDLE has no port to lose
             assert (state, "disconnect") in HOST_ROWS, f"{state} cannot lose its port"
 
 
 def test_every_sensor_state_is_reachable_and_can_be_lost() -> None:
-    assert _reachable(SENSOR_ROWS, SensorState.ANNOUNCED) | {SensorState.ANNOUNCED} == set(
+    assert _reachable(_dests(SENSOR_ROWS), SensorState.ANNOUNCED) | {SensorState.ANNOUNCED} == set(
         SensorState
     )
     for state in SensorState:
@@ -110,8 +178,8 @@ def test_every_sensor_state_is_reachable_and_can_be_lost() -> None:
 def test_bootloader_is_absorbing() -> None:
     leaving = [
         trigger
-        for (source, trigger), dest in HOST_ROWS.items()
-        if source is HostState.BOOTLOADER and dest not in (None, HostState.BOOTLOADER)
+        for (source, trigger), dests in _dests(HOST_ROWS).items()
+        if source is HostState.BOOTLOADER and dests - {None, HostState.BOOTLOADER}
     ]
     assert leaving == []
 

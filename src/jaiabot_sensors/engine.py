@@ -21,7 +21,6 @@ decides when their triggers fire. Recovery rules and timing constants are in
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 from collections import OrderedDict, deque
 from dataclasses import dataclass
@@ -135,7 +134,6 @@ _STOP = _CT.Value("STOP_CALIBRATION")
 H = HostState
 S = SensorState
 
-_S_ANSWERING = (S.CONFIGURING, S.STALE, S.FAILED, S.SILENT)  # a first sample moves these on
 #: States that need nothing more from the host for it to be STREAMING.
 _S_SETTLED = (S.DISABLED, S.FAILED, S.LOST, S.SILENT)
 
@@ -151,11 +149,6 @@ class CommandRefused(RuntimeError):
     """A command the engine will not send, and why (local misuse, not corruption)."""
 
 
-class _FailReason(enum.Enum):
-    INIT_FAILED = "init_failed"
-    NO_ANSWER = "no_answer"
-
-
 class _Sensor(SensorModel):
     """The engine's record of one (sensor, instance)."""
 
@@ -163,11 +156,10 @@ class _Sensor(SensorModel):
         self.key = key
         self.settings = settings
         self.info: SensorInfo | None = None
-        self.fail_reason: _FailReason | None = None
-        self.cfg_pending = False
-        # The board's cfg for this sensor is wrong or missing (new, reset,
-        # STOP_CALIBRATION): samples do not count until ours has left.
-        self.cfg_required = True
+        # init_failed and cfg_owed (SensorModel) are what the table's
+        # conditions read: whether a sample counts, whether it is reconfigured.
+        self.init_failed = False
+        self.cfg_owed = True
         self.cfg_attempts = 0
         self.cfg_sent_at: float | None = None
         self.retry_at: float | None = None
@@ -423,7 +415,7 @@ class Engine:
                     samples=s.samples,
                     samples_lost=s.samples_lost,
                     cfgs_sent=s.cfgs_sent,
-                    init_failed=s.fail_reason is _FailReason.INIT_FAILED,
+                    init_failed=s.init_failed,
                     firmware_version=info.payload_board_version if info else None,
                     calibration_confirmation=info.calibration_confirmation if info else None,
                     required=s.settings.required,
@@ -709,27 +701,23 @@ class Engine:
             self._sensors[key] = sensor
             self._sensor_changed(sensor, None, now, "announced")
         sensor.info = info
+        sensor.init_failed = info.init_failed
         self._events.append(SensorAnnounced(now, info, repeated, tick))
         if not sensor.settings.enabled:
             if sensor.state is S.ANNOUNCED:
                 self._sensor_fire(sensor, "disable", now, "disabled in settings")
             return
         if info.init_failed:
-            sensor.fail_reason = _FailReason.INIT_FAILED
             self._cancel_cfg(sensor)
+            sensor.retry_at = None  # no slow retry either: no cfg is sent to it
             self._sensor_fire(sensor, "announce_failed", now, "board reports init_failed")
             return
-        if sensor.fail_reason is _FailReason.INIT_FAILED:
-            # The board no longer reports the failure (it was re-initialised,
-            # or a calibration command moved it out of FAILED, §4.2).
-            sensor.fail_reason = None
         if sensor.state in (S.LOST, S.FAILED):
             # Back after a loss, or announced healthy after init_failed or
             # unanswered cfgs: a fresh start for this sensor.
-            sensor.fail_reason = None
             sensor.cfg_attempts = 0
             sensor.retry_at = None
-            sensor.cfg_required = True
+            sensor.cfg_owed = True
             self._sensor_fire(sensor, "announce", now, "announced")
         else:
             self._sensor_fire(sensor, "announce", now, "announced again")
@@ -765,23 +753,15 @@ class Engine:
             sensor.last_tick = tick
         sensor.last_sample_at = now
         sensor.samples += 1
-        # A sample proves a cfg worked, unless ours has not left yet (the board
-        # runs an old or default rate), or the board itself reported this
-        # sensor's init failed (after STOP_CALIBRATION it streams empty
-        # sub-messages for it, §4.2, §4.8).
-        if (
-            state in _S_ANSWERING
-            and not (sensor.cfg_pending and sensor.cfg_required)
-            and sensor.fail_reason is not _FailReason.INIT_FAILED
-        ):
+        # A sample proves a cfg worked; the table's conditions say when it
+        # does not (ours has not left yet, or the board reports init_failed).
+        if self._sensor_fire(sensor, "sample", now, "first sample"):
             sensor.cfg_attempts = 0
             sensor.retry_at = None
-            sensor.fail_reason = None
             sensor.ewma_period_ms = None
             sensor.deltas.clear()
             sensor.longest_gap_ms = None
             self._cancel_cfg(sensor)
-            self._sensor_fire(sensor, "sample", now, "first sample")
         self._events.append(Sample(now, key, tick, msg, sensor.info))
 
     @staticmethod
@@ -889,13 +869,12 @@ class Engine:
             sensor.period_ms = period_ms or sensor.settings.period_ms
             if sensor.state in (S.DISABLED, S.LOST):
                 continue
-            if sensor.state is S.FAILED and sensor.fail_reason is _FailReason.INIT_FAILED:
-                continue  # never configured; a healthy announcement clears it
+            self._sensor_fire(sensor, "reconfigure", now, reason)
+            if sensor.state is S.FAILED:
+                continue  # the board reports init_failed: the table keeps it FAILED
             sensor.cfg_attempts = 0
             sensor.retry_at = None
-            sensor.fail_reason = None
-            sensor.cfg_required = True
-            self._sensor_fire(sensor, "reconfigure", now, reason)
+            sensor.cfg_owed = True
             self._queue_cfg(sensor)
 
     def _lose_all(self, now: float, reason: str) -> None:
@@ -997,7 +976,7 @@ class Engine:
         self._next_refresh_at = now + interval if interval > 0 else None
 
     def _sensor_deadline(self, s: _Sensor) -> float | None:
-        if s.cfg_pending:
+        if s.key in self._cfg_queue:
             return None  # the scheduler's deadline covers it
         if self._host.state is H.CALIBRATING and s.state is not S.STREAMING:
             return None  # no cfg goes out while calibrating
@@ -1014,8 +993,8 @@ class Engine:
     def _sensor_timers(self, now: float) -> None:
         calibrating = self._host.state is H.CALIBRATING
         for s in self._sensors.values():
-            if s.cfg_pending:
-                continue
+            if s.key in self._cfg_queue:
+                continue  # the scheduler will send it
             state = s.state
             if state is S.STREAMING:
                 if (
@@ -1037,7 +1016,6 @@ class Engine:
                     continue  # the STOP goes first; every cfg follows it
                 if s.cfg_attempts >= s.settings.max_cfg_attempts:
                     if state is not S.SILENT:
-                        s.fail_reason = _FailReason.NO_ANSWER
                         s.retry_at = now + s.settings.failed_retry_interval
                         self._sensor_fire(
                             s, "give_up", now, f"no sample after {s.cfg_attempts} cfg(s)"
@@ -1048,7 +1026,6 @@ class Engine:
                 self._queue_cfg(s)
             elif (
                 state is S.FAILED
-                and s.fail_reason is _FailReason.NO_ANSWER
                 and s.retry_at is not None
                 and now >= s.retry_at
                 and not calibrating
@@ -1099,11 +1076,9 @@ class Engine:
         )
 
     def _queue_cfg(self, sensor: _Sensor) -> None:
-        sensor.cfg_pending = True
         self._cfg_queue[sensor.key] = None
 
     def _cancel_cfg(self, sensor: _Sensor) -> None:
-        sensor.cfg_pending = False
         self._cfg_queue.pop(sensor.key, None)
 
     def _clear_schedule(self) -> None:
@@ -1112,8 +1087,6 @@ class Engine:
         self._want_stop = False
         self._cfg_queue.clear()
         self._commands.clear()
-        for s in self._sensors.values():
-            s.cfg_pending = False
 
     def _queue_command(self, req: SensorRequest, what: str) -> None:
         self._require_talking(what)
@@ -1151,12 +1124,13 @@ class Engine:
             elif self._cfg_queue:
                 key, _ = self._cfg_queue.popitem(last=False)
                 sensor = self._sensors[key]
-                sensor.cfg_pending = False
+                # Sent or refused (EncodeError), ours is no longer on its way:
+                # samples at the board's rate count from now on.
+                sensor.cfg_owed = False
                 if self._send(
                     self._cfg_request(sensor), f"cfg {key} {sensor.settings.sample_rate} Hz", now
                 ):
                     sensor.cfg_attempts += 1
-                    sensor.cfg_required = False
                     sensor.cfgs_sent += 1
                     sensor.cfg_sent_at = now
                     sensor.period_ms = sensor.settings.period_ms
@@ -1228,7 +1202,7 @@ class Engine:
                         # board streams it again now, at 1 Hz; no cfg of ours
                         # goes out until STOP_CALIBRATION.
                         self._cancel_cfg(s)
-                        s.cfg_required = False
+                        s.cfg_owed = False
                         self._sensor_fire(
                             s, "reconfigure", now, f"{CalibrationType.Name(ctype)} sent"
                         )
@@ -1250,10 +1224,13 @@ class Engine:
             self._events.append(HostStateChanged(now, old, self._host.state, reason))
             _log.info("host_state", old=old.value, new=self._host.state.value, reason=reason)
 
-    def _sensor_fire(self, sensor: _Sensor, trigger: str, now: float, reason: str) -> None:
+    def _sensor_fire(self, sensor: _Sensor, trigger: str, now: float, reason: str) -> bool:
+        """Fire ``trigger`` on one sensor; True if its state changed."""
         old = sensor.state
         if fire(self._sensor_machine, str(sensor.key), sensor, trigger):
             self._sensor_changed(sensor, old, now, reason)
+            return True
+        return False
 
     def _sensor_changed(
         self, sensor: _Sensor, old: SensorState | None, now: float, reason: str

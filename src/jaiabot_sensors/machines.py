@@ -33,8 +33,10 @@ The **sensor machine** is one (sensor, instance)::
                                +--give_up--> FAILED --send_cfg--> CONFIGURING (slow retry)
                                +--no_data--> SILENT --sample--> STREAMING
 
-``announce_failed`` (the board said ``init_failed``) makes any sensor FAILED
-and no cfg is sent to it; a later ``announce`` without the flag clears it.
+``announce_failed`` (the board said ``init_failed``) makes any sensor FAILED;
+while the board says so (the ``init_failed`` condition), ``reconfigure``
+leaves it FAILED, no cfg is sent to it and its samples do not make it
+STREAMING; a later ``announce`` without the flag clears it.
 ``no_data`` is an *optional* sensor's first cfg going unanswered: the AML the
 board always announces, fitted or not (§4.12), or a sensor first announced
 after a calibration command or after NONE (absent hardware the firmware then
@@ -59,6 +61,13 @@ only *whether* it may. A trigger with no row for the current state raises
 :class:`ProtocolStateError`. ``dest=None`` marks an internal transition: the
 trigger is legal there and changes nothing (a repeated announcement, a sample
 of a sensor that already streams).
+
+A row may have ``conditions`` / ``unless``: names of :class:`SensorModel`'s
+facts (``init_failed``: the board's word; ``cfg_owed``: ours has not left
+since the board's cfg went wrong). Rows are tried in order; a row without
+conditions after a conditional one for the same (state, trigger) is its
+"otherwise", so every (state, trigger) pair with rows has exactly one outcome
+for every value of the facts (tests/test_machines.py walks them all).
 """
 
 from __future__ import annotations
@@ -137,6 +146,8 @@ HOST_TRANSITIONS: Final[list[dict[str, Any]]] = [
 ]
 
 _ALL_SENSOR = list(SensorState)
+#: States a first sample moves on to STREAMING (see the ``sample`` rows).
+_ANSWERING = [S.CONFIGURING, S.STALE, S.FAILED, S.SILENT]
 _KNOWN = [S.ANNOUNCED, S.CONFIGURING, S.STREAMING, S.STALE, S.SILENT, S.STOPPED, S.DISABLED]
 
 SENSOR_TRANSITIONS: Final[list[dict[str, Any]]] = [
@@ -170,16 +181,22 @@ SENSOR_TRANSITIONS: Final[list[dict[str, Any]]] = [
     {"trigger": "send_cfg", "source": [S.CONFIGURING, S.STALE, S.SILENT], "dest": None},
     # First sample after a cfg: streaming. From FAILED: the retry worked. From
     # SILENT: an optional sensor (an AML probe plugged in) sent after all.
+    # Not while the board runs a cfg that is not ours (cfg_owed: new, reset,
+    # STOP_CALIBRATION; ours has not left yet) and not while the board reports
+    # the sensor's init failed (after STOP_CALIBRATION it streams empty
+    # sub-messages for it, §4.2, §4.8): such a sample proves nothing.
     {
         "trigger": "sample",
-        "source": [S.CONFIGURING, S.STALE, S.FAILED, S.SILENT],
+        "source": _ANSWERING,
         "dest": S.STREAMING,
+        "unless": ["cfg_owed", "init_failed"],
     },
     # Samples while streaming, before our cfg left (the board still has an old
-    # one), while stopped, disabled or not (re)announced: data, no state change.
+    # one), while stopped, disabled or not (re)announced, or from a sensor the
+    # board reports failed: data, no state change.
     {
         "trigger": "sample",
-        "source": [S.STREAMING, S.ANNOUNCED, S.STOPPED, S.DISABLED, S.LOST],
+        "source": [S.STREAMING, S.ANNOUNCED, S.STOPPED, S.DISABLED, S.LOST, *_ANSWERING],
         "dest": None,
     },
     # Several periods without a sample.
@@ -197,13 +214,20 @@ SENSOR_TRANSITIONS: Final[list[dict[str, Any]]] = [
         "dest": S.STOPPED,
     },
     {"trigger": "stop", "source": [S.STOPPED, S.DISABLED, S.LOST], "dest": None},
-    # The board forgot or overrode our cfg (reset, STOP_CALIBRATION): send it again.
+    # The board forgot or overrode our cfg (reset, STOP_CALIBRATION): send it
+    # again. A sensor the board reports init_failed stays FAILED: no cfg is
+    # sent to it (§4.2); a healthy announcement clears it.
     {
         "trigger": "reconfigure",
-        "source": [S.STREAMING, S.STALE, S.SILENT, S.STOPPED, S.FAILED],
+        "source": [S.STREAMING, S.STALE, S.SILENT, S.STOPPED],
         "dest": S.CONFIGURING,
     },
-    {"trigger": "reconfigure", "source": [S.ANNOUNCED, S.CONFIGURING, S.DISABLED], "dest": None},
+    {"trigger": "reconfigure", "source": S.FAILED, "dest": S.CONFIGURING, "unless": "init_failed"},
+    {
+        "trigger": "reconfigure",
+        "source": [S.ANNOUNCED, S.CONFIGURING, S.DISABLED, S.FAILED],
+        "dest": None,
+    },
     # Link down or board silent: unknown until announced again. A DISABLED
     # sensor stays disabled: its samples must never be published (§4.11).
     {
@@ -236,9 +260,14 @@ class HostModel:
 
 
 class SensorModel:
-    """One sensor's machine model: its state, nothing else."""
+    """One sensor's machine model: its state and what the table's conditions read."""
 
     state: SensorState
+    #: The board's latest announcement of this sensor says ``init_failed`` (§4.2).
+    init_failed: bool = False
+    #: The board runs a cfg for this sensor that is not ours (it is new, the
+    #: board reset, STOP_CALIBRATION set 10 Hz) and ours has not left yet.
+    cfg_owed: bool = True
 
 
 def _bound_by_transitions(*_args: object, **_kwargs: object) -> bool:
@@ -318,6 +347,7 @@ def mermaid(kind: str) -> str:
         initial=initial,
         auto_transitions=False,
         graph_engine="mermaid",
+        show_conditions=True,  # the conditions are part of the story
         title=f"{kind} state machine",
     )
     text: str = graph.get_graph().draw(None)
