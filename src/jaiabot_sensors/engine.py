@@ -293,10 +293,9 @@ class Engine:
         # A metadata request that may wait for the cfgs (periodic refresh, after
         # a reset): data resumes first, the new sensor set is learnt after.
         self._want_refresh = False
-        # A STOP_CALIBRATION to send before anything else (see _board_reset
-        # and _board_left_calibrating), and why.
-        self._want_stop = False
-        self._stop_reason = ""
+        # Why a STOP_CALIBRATION must go before anything else (see
+        # _board_reset and _board_left_calibrating); None if none must.
+        self._stop_reason: str | None = None
         self._start_sent_at: float | None = None
         self._cfg_queue: OrderedDict[SensorKey, None] = OrderedDict()
         self._commands: deque[_Command] = deque()
@@ -528,7 +527,7 @@ class Engine:
         """
         name = self._check_enum(CalibrationType, calibration_type, "calibration_type")
         self._require_command_version(name)
-        req = SensorRequest(time=0, calibration_type=calibration_type)  # type: ignore[arg-type]
+        req = SensorRequest(calibration_type=calibration_type)  # type: ignore[arg-type]
         if value is not None:
             if not math.isfinite(value):
                 raise CommandRefused(f"{name}: calibration_value must be finite, got {value}")
@@ -546,7 +545,7 @@ class Engine:
         self._require_command_version(name)
         if not math.isfinite(value) or value < 0:
             raise CommandRefused(f"{name}: value must be finite and >= 0, got {value}")
-        req = SensorRequest(time=0, compensation_type=compensation_type)  # type: ignore[arg-type]
+        req = SensorRequest(compensation_type=compensation_type)  # type: ignore[arg-type]
         req.compensation_value = value
         self._queue_command(req, f"compensation {name} {value}")
 
@@ -568,7 +567,7 @@ class Engine:
                 f"confirm={BOOTLOADER_CONFIRMATION!r} to mean it"
             )
         self._require_talking("enter_bootloader")
-        req = SensorRequest(time=0, mcu_command="ENTER_BOOTLOADER_MODE")
+        req = SensorRequest(mcu_command="ENTER_BOOTLOADER_MODE")
         # Ahead of everything else: nothing queued behind it would be read.
         self._commands.appendleft(_Command(req, "mcu_command ENTER_BOOTLOADER_MODE"))
 
@@ -817,7 +816,6 @@ class Engine:
             # A START_x left around the reset: the rebooted board may have
             # processed it and stopped every other sensor, ignoring our cfgs
             # until a STOP. Send one first, so that the board's state is known.
-            self._want_stop = True
             self._stop_reason = "after a reset"
         self._start_sent_at = None
         self._reconfigure_all(now, f"board reset ({cause.value})", None)
@@ -848,7 +846,6 @@ class Engine:
             return False
         self._ended_calibration = True
         self._calibrations_ended += 1
-        self._want_stop = True
         self._stop_reason = "ending a calibration the board may have been left in"
         _log.warning(
             "board_left_calibrating",
@@ -1068,7 +1065,7 @@ class Engine:
 
     def _has_work(self) -> bool:
         return bool(
-            self._want_stop
+            self._stop_reason is not None
             or self._want_metadata
             or self._cfg_queue
             or self._want_refresh
@@ -1084,7 +1081,7 @@ class Engine:
     def _clear_schedule(self) -> None:
         self._want_metadata = False
         self._want_refresh = False
-        self._want_stop = False
+        self._stop_reason = None
         self._cfg_queue.clear()
         self._commands.clear()
 
@@ -1103,15 +1100,16 @@ class Engine:
         if self._out or now - self._last_send < self.settings.min_send_interval:
             return
         while self._has_work():
-            if self._want_stop:
-                self._want_stop = False
-                req = SensorRequest(time=0, calibration_type="STOP_CALIBRATION")
-                if self._send(req, f"calibration STOP_CALIBRATION ({self._stop_reason})", now):
+            if self._stop_reason is not None:
+                req = SensorRequest(calibration_type="STOP_CALIBRATION")
+                what = f"calibration STOP_CALIBRATION ({self._stop_reason})"
+                self._stop_reason = None
+                if self._send(req, what, now):
                     self._after_command(req, now)
                     return
             elif self._want_metadata or (self._want_refresh and not self._cfg_queue):
                 self._want_metadata = self._want_refresh = False
-                req = SensorRequest(time=0, request_metadata=True)
+                req = SensorRequest(request_metadata=True)
                 if self._send(req, "request_metadata", now):
                     self._solicited_until = now + self.settings.solicit_window
                     if self._recheck_pending and self._host.state is not H.DISCOVERY:
@@ -1155,7 +1153,7 @@ class Engine:
         if sensor.key.instance != 1:
             # Only P3 boards know the field; omitted means instance 1 (§9.1 #5).
             cfg.instance = sensor.key.instance  # type: ignore[assignment]
-        req = SensorRequest(time=0)
+        req = SensorRequest()
         req.cfg.CopyFrom(cfg)
         return req
 
@@ -1190,6 +1188,8 @@ class Engine:
         # Every calibration command is answered by a full metadata burst.
         self._solicited_until = now + self.settings.solicit_window
         target = _START_TARGETS.get(ctype)
+        # No cfg waits here to be cancelled: a command leaves only when no cfg
+        # does (_schedule's priorities).
         self._start_sent_at = now if target is not None else None
         if target is not None:
             self._host_fire("start_calibration", now, CalibrationType.Name(ctype))
@@ -1201,13 +1201,11 @@ class Engine:
                         # Stopped by an earlier START for another chip: the
                         # board streams it again now, at 1 Hz; no cfg of ours
                         # goes out until STOP_CALIBRATION.
-                        self._cancel_cfg(s)
                         s.cfg_owed = False
                         self._sensor_fire(
                             s, "reconfigure", now, f"{CalibrationType.Name(ctype)} sent"
                         )
                 else:
-                    self._cancel_cfg(s)
                     self._sensor_fire(s, "stop", now, f"{CalibrationType.Name(ctype)} sent")
         elif ctype == _STOP:
             self._host_fire("stop_calibration", now, "STOP_CALIBRATION sent")

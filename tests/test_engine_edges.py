@@ -1,0 +1,400 @@
+"""The engine's edges, fed hand-made frames: what it says, and the bounds of each rule.
+
+Most of these were found by mutation testing (specs/mutation.md): each pins a
+line of engine.py that tests/test_engine.py reached without noticing a change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections.abc import Callable
+
+import pytest
+from test_engine import BAR30, EC, FLUOR2, PH, md, requests, sample
+
+from jaiabot_sensors.engine import (
+    BOOTLOADER_CONFIRMATION,
+    CommandRefused,
+    Engine,
+    EngineHealth,
+    SensorHealth,
+)
+from jaiabot_sensors.events import (
+    BoardReset,
+    CommandSent,
+    Event,
+    HostState,
+    HostStateChanged,
+    ResetCause,
+    Sample,
+    SensorAnnounced,
+    SensorInfo,
+    SensorState,
+    SensorStateChanged,
+)
+from jaiabot_sensors.messages import CalibrationType, CompensationType, SensorData, SensorRequest
+from jaiabot_sensors.wire import (
+    Frame,
+    FrameDecoder,
+    decode_sensor_data,
+    encode_frame,
+    encode_sensor_data,
+)
+
+H = HostState
+S = SensorState
+
+#: A LogRecord's own attributes; the rest are the key/values the engine logged.
+_RECORD = set(logging.LogRecord("", 0, "", 0, "", None, None).__dict__) | {"message", "asctime"}
+
+
+def _logged(caplog: pytest.LogCaptureFixture) -> list[tuple[str, str, dict[str, object]]]:
+    return [
+        (r.levelname, r.getMessage(), {k: v for k, v in r.__dict__.items() if k not in _RECORD})
+        for r in caplog.records
+        if r.name == "jaiabot_sensors.engine"
+    ]
+
+
+def _story(events: list[Event]) -> list[tuple[object, ...]]:
+    """What changed, and why, in order: state changes, requests, resets."""
+    out: list[tuple[object, ...]] = []
+    for ev in events:
+        if isinstance(ev, HostStateChanged):
+            out.append((ev.now, "host", ev.old, ev.new, ev.reason))
+        elif isinstance(ev, SensorStateChanged):
+            out.append((ev.now, str(ev.key), ev.old, ev.new, ev.reason))
+        elif isinstance(ev, CommandSent):
+            out.append((ev.now, "sent", ev.what, ev.size))
+        elif isinstance(ev, BoardReset):
+            out.append((ev.now, "reset", ev.cause, ev.last_tick_ms, ev.new_tick_ms))
+    return out
+
+
+# ----------------------------------------------------------------------------- what it says
+
+EC_NAME = "ATLAS_SCIENTIFIC__OEM_EC/1"
+
+
+def test_every_change_says_why_in_its_event_and_its_log(caplog: pytest.LogCaptureFixture) -> None:
+    # The events and the log are the operator's account of the link: each
+    # state change, request and reset, with its reason, in order.
+    caplog.set_level(logging.INFO, logger="jaiabot_sensors.engine")
+    e = Engine()
+    events = e.connection_made(0.0)
+    requests(e)
+    events += e.receive_data(md(1000, EC), 0.5)
+    t = 0.5
+    for _ in range(10):
+        t = round(t + 0.1, 1)
+        events += e.tick(t)
+        requests(e)
+    events += e.receive_data(sample(2000, EC), 1.6)
+    events += e.tick(4.0)  # no sample for 2.4 s: stale
+    requests(e)
+    events += e.receive_data(sample(5000, EC), 4.5)
+    events += e.receive_data(sample(100, EC), 4.6)  # the tick went back
+    events += e.tick(5.2)
+    requests(e)
+    events += e.tick(30.0)  # the cfg after the reset went unanswered
+    events += e.connection_lost(31.0)
+    cfg = f"cfg {EC_NAME} 10 Hz"
+    assert _story(events) == [
+        (0.0, "host", H.IDLE, H.DISCOVERY, "port open"),
+        (0.0, "sent", "request_metadata", 10),
+        (0.5, EC_NAME, None, S.ANNOUNCED, "announced"),
+        (1.0, "host", H.DISCOVERY, H.CONFIGURING, "1 sensor(s) announced"),
+        (1.1, "sent", cfg, 23),
+        (1.1, EC_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
+        (1.6, EC_NAME, S.CONFIGURING, S.STREAMING, "first sample"),
+        (1.6, "host", H.CONFIGURING, H.STREAMING, "1 sensor(s) streaming"),
+        (4.0, EC_NAME, S.STREAMING, S.STALE, "no sample for 2.4 s"),
+        (4.0, "host", H.STREAMING, H.CONFIGURING, f"not streaming: {EC_NAME}"),
+        (4.0, "sent", cfg, 24),
+        (4.5, EC_NAME, S.STALE, S.STREAMING, "first sample"),
+        (4.5, "host", H.CONFIGURING, H.STREAMING, "1 sensor(s) streaming"),
+        (4.6, "reset", ResetCause.TICK_BACKWARDS, 5000, 100),
+        (4.6, EC_NAME, S.STREAMING, S.CONFIGURING, "board reset (tick_backwards)"),
+        (4.6, "host", H.STREAMING, H.CONFIGURING, "board reset (tick_backwards)"),
+        (5.2, "sent", cfg, 24),
+        (
+            30.0,
+            "sent",
+            "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)",
+            14,
+        ),
+        (31.0, "host", H.CONFIGURING, H.IDLE, "port lost"),
+        (31.0, EC_NAME, S.CONFIGURING, S.LOST, "port lost"),
+    ]
+
+    def state(sensor: str | None, old: str | None, new: str, reason: str) -> tuple[object, ...]:
+        if sensor is None:
+            return ("INFO", "host_state", {"old": old, "new": new, "reason": reason})
+        kv = {"sensor": sensor, "old": old, "new": new, "reason": reason}
+        return ("INFO", "sensor_state", kv)
+
+    assert _logged(caplog) == [
+        state(None, "idle", "discovery", "port open"),
+        state(EC_NAME, None, "announced", "announced"),
+        state(None, "discovery", "configuring", "1 sensor(s) announced"),
+        state(EC_NAME, "announced", "configuring", "cfg sent"),
+        state(EC_NAME, "configuring", "streaming", "first sample"),
+        state(None, "configuring", "streaming", "1 sensor(s) streaming"),
+        state(EC_NAME, "streaming", "stale", "no sample for 2.4 s"),
+        state(None, "streaming", "configuring", f"not streaming: {EC_NAME}"),
+        state(EC_NAME, "stale", "streaming", "first sample"),
+        state(None, "configuring", "streaming", "1 sensor(s) streaming"),
+        ("WARNING", "board_reset", {"cause": "tick_backwards", "last_tick": 5000, "new_tick": 100}),
+        state(EC_NAME, "streaming", "configuring", "board reset (tick_backwards)"),
+        state(None, "streaming", "configuring", "board reset (tick_backwards)"),
+        (
+            "WARNING",
+            "board_left_calibrating",
+            {
+                "sensor": EC_NAME,
+                "none_announced": False,
+                "detail": "a cfg went unanswered: sending STOP_CALIBRATION",
+            },
+        ),
+        state(None, "configuring", "idle", "port lost"),
+        state(EC_NAME, "configuring", "lost", "port lost"),
+    ]
+
+
+def _decoded(frame: bytes) -> SensorData:
+    (item,) = FrameDecoder().feed(frame)
+    assert isinstance(item, Frame)
+    msg = decode_sensor_data(item.payload)
+    assert isinstance(msg, SensorData)
+    return msg
+
+
+def test_announcements_and_samples_carry_what_the_board_said() -> None:
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    first = md(1000, EC, version=4)
+    events = e.receive_data(first, 0.5)
+    info = SensorInfo(EC, 4, False, None)
+    assert [x for x in events if isinstance(x, SensorAnnounced)] == [
+        SensorAnnounced(0.5, info, False, 1000)
+    ]
+    e.tick(1.1)
+    requests(e)
+    frame = sample(1700, EC)
+    events = e.receive_data(frame, 1.7)
+    assert [x for x in events if isinstance(x, Sample)] == [
+        Sample(1.7, EC, 1700, _decoded(frame), info)
+    ]
+    # A sample of a sensor never announced: passed on without info, and asked about.
+    events = e.receive_data(sample(1800, PH), 1.8)
+    assert [x for x in events if isinstance(x, Sample)] == [
+        Sample(1.8, PH, 1800, _decoded(sample(1800, PH)), None)
+    ]
+    # A repeated announcement (solicited: no reset) says so, with what changed.
+    e.request_metadata()
+    e.tick(2.2)
+    assert requests(e)[0].request_metadata
+    d = SensorData(time=2300)
+    d.metadata.sensor = EC.sensor  # type: ignore[assignment]
+    d.metadata.calibration.confirmation = 3
+    events = e.receive_data(encode_sensor_data(d), 2.3)
+    assert [x for x in events if isinstance(x, SensorAnnounced)] == [
+        SensorAnnounced(2.3, SensorInfo(EC, None, False, 3), True, 2300)
+    ]
+    assert e.board_version == 4  # an announcement without a version keeps the last one
+    assert not [x for x in events if isinstance(x, BoardReset)]
+
+
+def test_health_counts_every_kind_of_input() -> None:
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    e.receive_data(md(500, EC) + md(500, BAR30, failed=True) + md(500, FLUOR2), 0.5)
+    e.tick(1.0)
+    e.tick(1.25)
+    (cfg,) = requests(e)
+    assert cfg.cfg.sensor == EC.sensor
+    # 100 ms apart, one sample missing (a 200 ms delta): one lost, 10 Hz delivered.
+    for tick, t in [(2000, 2.0), (2100, 2.125), (2200, 2.25), (2400, 2.5), (2500, 2.625)]:
+        e.receive_data(sample(tick, EC), t)
+    unknown = SensorData(time=2700)
+    unknown.metadata.ParseFromString(bytes.fromhex("0863"))  # sensor = 99
+    e.receive_data(encode_frame(unknown.SerializePartialToString()), 2.75)
+    e.receive_data(b"\x05ab\x00", 2.75)  # not COBS
+    e.receive_data(encode_frame(b"\xff\xff\xff"), 2.75)  # not a SensorData
+    e.receive_data(sample(2700, FLUOR2), 2.75)  # disabled
+    e.receive_data(sample(2700, PH), 2.75)  # never announced
+    # a payload under a tag this schema lacks (19): counted by tag
+    e.receive_data(encode_frame(SensorData(time=2750).SerializeToString() + b"\x98\x01\x01"), 2.75)
+    sensor = SensorHealth(
+        key=EC,
+        state=S.STREAMING,
+        enabled=True,
+        configured_rate=10.0,
+        expected_rate=10.0,
+        achieved_rate=10.0,
+        last_sample_age=0.375,
+        samples=5,
+        samples_lost=1,
+        cfgs_sent=1,
+        init_failed=False,
+        firmware_version=5,
+        calibration_confirmation=None,
+        required=True,
+        longest_gap=0.2,
+    )
+    failed = dataclasses.replace(
+        sensor,
+        key=BAR30,
+        state=S.FAILED,
+        achieved_rate=None,
+        last_sample_age=None,
+        samples=0,
+        samples_lost=0,
+        cfgs_sent=0,
+        init_failed=True,
+        longest_gap=None,
+    )
+    disabled = dataclasses.replace(failed, key=FLUOR2, state=S.DISABLED, enabled=False, samples=1)
+    disabled = dataclasses.replace(disabled, init_failed=False)
+    h = e.health(3.0)
+    assert h == EngineHealth(
+        now=3.0,
+        host_state=H.STREAMING,
+        state_age=1.0,
+        connected=True,
+        board_version=5,
+        frames_ok=13,
+        frames_recovered=0,
+        frame_errors={
+            "empty": 0,
+            "cobs": 1,
+            "too_short": 0,
+            "crc_mismatch": 0,
+            "oversize": 0,
+            "garbage_prefix": 0,
+        },
+        message_errors={"decode": 1, "missing_required": 0, "unknown_sensor": 1},
+        bytes_in=236,
+        bytes_dropped=4,
+        last_frame_age=0.25,
+        resets=0,
+        connections=1,
+        requests_sent=2,
+        commands_queued=0,
+        unannounced_samples=1,
+        disabled_samples=1,
+        unknown_sensors=2,
+        sensors=(sensor, failed, disabled),
+        none_announcements=0,
+        unknown_fields={"19": 1},
+        calibrations_ended=0,
+    )
+    assert h.frame_errors_total == 1
+    # Before any input: nothing known, and no age for the initial IDLE.
+    fresh = Engine().health(7.0)
+    assert (fresh.host_state, fresh.connected, fresh.state_age) == (H.IDLE, False, 0.0)
+    assert (fresh.connections, fresh.requests_sent, fresh.last_frame_age) == (0, 0, None)
+
+
+# ----------------------------------------------------------------------------- commands
+
+CT = CalibrationType
+EC_TEMP = CompensationType.Value("SET_EC_TEMPERATURE_COMPENSATION")
+
+
+def _refused(call: Callable[[], object]) -> str:
+    with pytest.raises(CommandRefused) as info:
+        call()
+    return str(info.value)
+
+
+def test_each_refused_command_says_why() -> None:
+    e = Engine()
+    start = CT.Value("START_EC_CALIBRATION")
+    dry = CT.Value("CALIBRATE_EC_DRY")
+    assert _refused(lambda: e.calibrate(start)) == (
+        "START_EC_CALIBRATION: not allowed in host state idle"
+    )
+    assert _refused(e.request_metadata) == "request_metadata: not allowed in host state idle"
+    assert _refused(lambda: e.enter_bootloader(BOOTLOADER_CONFIRMATION)) == (
+        "enter_bootloader: not allowed in host state idle"
+    )
+    e.connection_made(0.0)
+    assert _refused(lambda: e.calibrate(start)) == (
+        "START_EC_CALIBRATION: the board's firmware version is unknown (no announcement yet); "
+        "calibration numbering differs between versions, so nothing is sent"
+    )
+    e.receive_data(md(500, EC, version=3), 0.5)
+    assert _refused(lambda: e.calibrate(start)) == (
+        "START_EC_CALIBRATION: board firmware version 3 uses another CalibrationType "
+        "numbering; commands need version >= 4"
+    )
+    assert _refused(lambda: e.compensate(EC_TEMP, 1.0)).startswith(
+        "SET_EC_TEMPERATURE_COMPENSATION: board firmware version 3 "
+    )
+    e.receive_data(md(600, EC, version=4), 0.6)  # 4 is the first version that may
+    assert _refused(lambda: e.calibrate(999)) == "calibration_type 999 is not a known value"
+    assert _refused(lambda: e.compensate(999, 1.0)) == "compensation_type 999 is not a known value"
+    assert _refused(lambda: e.calibrate(dry, math.nan)) == (
+        "CALIBRATE_EC_DRY: calibration_value must be finite, got nan"
+    )
+    for bad in (math.inf, -0.5):
+        assert _refused(lambda: e.compensate(EC_TEMP, bad)) == (  # noqa: B023
+            f"SET_EC_TEMPERATURE_COMPENSATION: value must be finite and >= 0, got {bad}"
+        )
+    assert _refused(lambda: e.enter_bootloader("yes")) == (
+        "enter_bootloader erases the board's application; "
+        "pass confirm='erase-application' to mean it"
+    )
+    assert e.health(0.6).commands_queued == 0
+    e.compensate(EC_TEMP, 0.0)  # zero is a value
+    for _ in range(29):
+        e.calibrate(dry, 1.5)
+    assert _refused(lambda: e.calibrate(dry, 1.5)) == (
+        "calibration CALIBRATE_EC_DRY 1.5: 30 commands already queued"
+    )
+    assert e.health(0.6).commands_queued == 30
+
+
+def test_commands_leave_in_order_with_their_values_and_the_time(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # SensorRequest.time is µs since the epoch: now + epoch_offset (§1.1).
+    e = Engine(epoch_offset=1000.0)
+    e.connection_made(0.0)
+    (first,) = requests(e)
+    assert first.time == 1_000_000_000
+    e.receive_data(md(500, EC), 0.5)
+    e.tick(1.0)
+    e.tick(1.25)
+    requests(e)  # EC's cfg
+    e.receive_data(sample(1300, EC), 1.3)
+    e.compensate(EC_TEMP, 21.5)
+    e.calibrate(CT.Value("CALIBRATE_EC_DRY"))
+    e.calibrate(CT.Value("CALIBRATE_EC_LOW"), 12880.0)
+    sent: list[SensorRequest] = []
+    events: list[Event] = []
+    t = 1.25
+    for i in range(40):  # EC streams at 8 Hz meanwhile
+        t = 1.25 + i * 0.125
+        events += e.receive_data(sample(1300 + 125 * i, EC), t)
+        events += e.tick(t)
+        sent += requests(e)
+    commands = [c for c in events if isinstance(c, CommandSent)]
+    assert [c.what for c in commands] == [
+        "compensation SET_EC_TEMPERATURE_COMPENSATION 21.5",
+        "calibration CALIBRATE_EC_DRY",
+        "calibration CALIBRATE_EC_LOW 12880.0",
+    ]
+    assert [r.time for r in sent] == [int((c.now + 1000.0) * 1_000_000) for c in commands]
+    assert [c.now for c in commands] == [2.375, 3.5, 4.625]  # paced: 1.125 s apart
+    assert sent[0].compensation_type == EC_TEMP
+    assert sent[0].compensation_value == 21.5
+    assert sent[1].calibration_type == CT.Value("CALIBRATE_EC_DRY")
+    assert not sent[1].HasField("calibration_value")
+    assert sent[2].calibration_value == 12880.0
+    assert e.health(t).requests_sent == 5
