@@ -9,10 +9,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import zlib
 from collections.abc import Callable
 
 import pytest
-from test_engine import BAR30, EC, FLUOR2, PH, md, requests, sample
+from test_engine import BAR30, EC, FLUOR2, PH, host, md, requests, sample
 
 from jaiabot_sensors.engine import (
     BOOTLOADER_CONFIRMATION,
@@ -35,6 +36,7 @@ from jaiabot_sensors.events import (
     SensorStateChanged,
 )
 from jaiabot_sensors.messages import CalibrationType, CompensationType, SensorData, SensorRequest
+from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import (
     Frame,
     FrameDecoder,
@@ -398,3 +400,183 @@ def test_commands_leave_in_order_with_their_values_and_the_time(
     assert not sent[1].HasField("calibration_value")
     assert sent[2].calibration_value == 12880.0
     assert e.health(t).requests_sent == 5
+
+
+# ----------------------------------------------------------------------------- bounds of each rule
+
+
+def _slow_streaming(settings: EngineSettings) -> Engine:
+    """EC streaming at 10 Hz from t = 5.5 (tick = ms since t = -1), cfg sent at 5.0."""
+    e = Engine(settings)
+    e.connection_made(0.0)
+    requests(e)
+    e.receive_data(md(1500, EC), 0.5)
+    e.tick(1.0)
+    assert host(e) is H.CONFIGURING
+    e.tick(5.0)
+    (cfg,) = requests(e)
+    assert cfg.cfg.sensor == EC.sensor
+    for i in range(6):
+        e.receive_data(sample(6500 + 100 * i, EC), 5.5 + i / 10)
+    assert host(e) is H.STREAMING
+    return e
+
+
+SLOW = EngineSettings(min_send_interval=5.0)
+
+
+@pytest.mark.parametrize(("after", "reset"), [(4.0, False), (4.5, True)])
+def test_an_announcement_within_solicit_window_of_a_reset_is_not_another_reset(
+    after: float, reset: bool
+) -> None:
+    # One reboot, seen by the tick, is followed by the board's own burst
+    # within solicit_window (4 s): the same reboot, not a second one.
+    e = _slow_streaming(SLOW)
+    (first,) = [x for x in e.receive_data(sample(100, EC), 6.0) if isinstance(x, BoardReset)]
+    assert first.cause is ResetCause.TICK_BACKWARDS
+    # (the cfg that restarts EC leaves at 10.0; the metadata refresh only after it)
+    events = e.receive_data(md(round(after * 1000) + 100, EC), 6.0 + after)
+    causes = [x.cause for x in events if isinstance(x, BoardReset)]
+    assert causes == ([ResetCause.UNSOLICITED_METADATA] if reset else [])
+    assert e.health(6.0 + after).resets == (2 if reset else 1)
+
+
+@pytest.mark.parametrize(("after", "reset"), [(4.0, False), (4.5, True)])
+def test_an_announcement_within_solicit_window_of_our_request_is_its_answer(
+    after: float, reset: bool
+) -> None:
+    e = _slow_streaming(SLOW)
+    e.request_metadata()
+    e.tick(10.0)
+    (req,) = requests(e)
+    assert req.request_metadata
+    events = e.receive_data(md(round((10.0 + after) * 1000) + 1000, EC), 10.0 + after)
+    causes = [x.cause for x in events if isinstance(x, BoardReset)]
+    assert causes == ([ResetCause.UNSOLICITED_METADATA] if reset else [])
+
+
+@pytest.mark.parametrize(("jump", "reset"), [(2.0, False), (2.25, True)])
+def test_a_tick_late_by_up_to_reset_tolerance_is_latency_not_a_reset(
+    jump: float, reset: bool
+) -> None:
+    e = Engine()
+    e.connection_made(0.0)
+    e.receive_data(md(1000, EC), 1.0)  # the board booted at 0.0
+    events = e.receive_data(md(2000, PH), 2.0 + jump)  # as if it booted at `jump`
+    assert [x.last_tick_ms for x in events if isinstance(x, BoardReset)] == (
+        [1000] if reset else []
+    )
+
+
+@pytest.mark.parametrize(("start_before", "stop"), [(4.0, True), (4.5, False)])
+def test_a_reset_right_after_a_start_sends_stop_first(start_before: float, stop: bool) -> None:
+    # The rebooted board may have run the START_x that left just before the
+    # reset (§4.2): a STOP_CALIBRATION first makes its state known.
+    e = _slow_streaming(SLOW)
+    e.calibrate(CT.Value("START_EC_CALIBRATION"))
+    e.receive_data(sample(11000, EC), 10.0)
+    (start,) = requests(e)
+    assert start.calibration_type == CT.Value("START_EC_CALIBRATION")
+    events = e.receive_data(sample(50, EC), 10.0 + start_before)  # rebooted
+    assert [x.cause for x in events if isinstance(x, BoardReset)] == [ResetCause.TICK_BACKWARDS]
+    events = e.tick(15.0)
+    sent = requests(e)
+    (what,) = [c.what for c in events if isinstance(c, CommandSent)]
+    if stop:
+        assert what == "calibration STOP_CALIBRATION (after a reset)"
+        assert sent[0].calibration_type == CT.Value("STOP_CALIBRATION")
+    else:
+        assert what == f"cfg {EC_NAME} 10 Hz"
+
+
+def test_the_tick_delta_bounds_of_the_rate() -> None:
+    # 1 ms apart is a delta; the same tick again is a repeat; a tick exactly
+    # half the 32-bit range ahead reads as one from before (a delayed frame).
+    e = _slow_streaming(SLOW)
+    base = 6500 + 100 * 5
+    for tick, t in [(base + 1, 6.125), (base + 1, 6.25), ((base + 1 + 2**31) % 2**32, 6.375)]:
+        e.receive_data(sample(tick, EC), t)
+    (h,) = e.health(6.5).sensors
+    assert (h.samples, h.samples_lost) == (9, 0)
+    assert h.longest_gap == 0.1  # the 1-ms delta counted, the others did not
+    # the moving average of the periods: five of 100 ms, then one of 1 ms
+    assert h.achieved_rate == pytest.approx(1000 / (100 + 0.2 * (1 - 100)))
+
+
+def test_the_achieved_rate_is_a_moving_average_of_the_deltas() -> None:
+    e = _slow_streaming(SLOW)
+    e.receive_data(sample(6500 + 500 + 140, EC), 6.125)  # 140 ms: late, not a gap
+    (h,) = e.health(6.25).sensors
+    # After 100, 100, 100, 100, 100 and 140 ms: 100 + 0.2 x (140 - 100) = 108 ms.
+    assert h.achieved_rate == pytest.approx(1000 / 108)
+    assert h.samples_lost == 0
+
+
+@pytest.mark.parametrize("avoid", [True, False])
+def test_a_request_whose_crc_ends_in_zero_is_moved_by_a_microsecond(avoid: bool) -> None:
+    # P0-P2 boards lose a frame whose CRC's last byte is 0x00 (§2.3, §6.2 #1).
+    t = next(
+        i / 1000
+        for i in range(100_000)
+        if zlib.crc32(SensorRequest(time=i * 1000, request_metadata=True).SerializeToString())
+        & 0xFF
+        == 0
+    )
+    e = Engine(EngineSettings(avoid_zero_crc_lsb=avoid))
+    e.connection_made(t)
+    (req,) = requests(e)
+    assert req.request_metadata
+    assert (req.time > int(t * 1_000_000)) is avoid
+
+
+def test_an_unanswered_cfg_after_our_own_calibration_sends_no_stop() -> None:
+    # We calibrated this board ourselves (START, then STOP): it is not left
+    # calibrating, so an unanswered cfg is only that, and the sensor fails.
+    e = _slow_streaming(EngineSettings())
+    e.calibrate(CT.Value("START_EC_CALIBRATION"))
+    e.calibrate(CT.Value("STOP_CALIBRATION"))
+    sent: list[SensorRequest] = []
+    events: list[Event] = []
+    for i in range(1, 600):  # a board that answers nothing from 6.1 on
+        events += e.tick(6.0 + i / 10)
+        sent += requests(e)
+    calibrations = [CT.Name(r.calibration_type) for r in sent if r.HasField("calibration_type")]
+    assert calibrations == ["START_EC_CALIBRATION", "STOP_CALIBRATION"]
+    assert e.sensor_state(EC) is S.FAILED
+    assert e.health(66.0).calibrations_ended == 0
+
+
+def test_a_board_left_calibrating_is_sent_one_stop_per_board_session() -> None:
+    # A board that stays silent after our STOP: no second STOP; the sensor
+    # fails, is retried once a minute, and fails again at once.
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    e.receive_data(md(500, EC), 0.5)
+    events: list[Event] = []
+    for i in range(1, 1400):
+        events += e.tick(0.5 + i / 10)
+        requests(e)
+    cfg = f"cfg {EC_NAME} 10 Hz"
+    assert _story(events) == [
+        (1.0, "host", H.DISCOVERY, H.CONFIGURING, "1 sensor(s) announced"),
+        (1.1, "sent", cfg, 23),
+        (1.1, EC_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
+        (
+            4.2,
+            "sent",
+            "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)",
+            14,
+        ),
+        (5.4, "sent", cfg, 24),  # every cfg again after the STOP, with the backoff
+        (8.4, "sent", cfg, 24),
+        (14.4, "sent", cfg, 24),
+        (26.5, "sent", cfg, 24),
+        (50.5, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (61.0, "sent", "request_metadata", 13),  # the periodic refresh
+        (110.5, "sent", cfg, 24),  # failed_retry_interval (60 s) later
+        (110.5, EC_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
+        (121.0, "sent", "request_metadata", 13),
+        (134.5, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+    ]
+    assert e.health(140.0).calibrations_ended == 1
