@@ -563,20 +563,80 @@ def test_a_board_left_calibrating_is_sent_one_stop_per_board_session() -> None:
         (1.1, "sent", cfg, 23),
         (1.1, EC_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
         (
-            4.2,
+            4.1,  # first_sample_timeout (3 s) after the cfg
             "sent",
             "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)",
             14,
         ),
-        (5.4, "sent", cfg, 24),  # every cfg again after the STOP, with the backoff
-        (8.4, "sent", cfg, 24),
-        (14.4, "sent", cfg, 24),
-        (26.5, "sent", cfg, 24),
-        (50.5, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (5.2, "sent", cfg, 24),  # every cfg again after the STOP, with the backoff
+        (8.2, "sent", cfg, 24),
+        (14.2, "sent", cfg, 24),
+        (26.2, "sent", cfg, 24),
+        (50.2, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
         (61.0, "sent", "request_metadata", 13),  # the periodic refresh
-        (110.5, "sent", cfg, 24),  # failed_retry_interval (60 s) later
-        (110.5, EC_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
+        (110.2, "sent", cfg, 24),  # failed_retry_interval (60 s) later
+        (110.2, EC_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
         (121.0, "sent", "request_metadata", 13),
-        (134.5, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (134.2, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
     ]
     assert e.health(140.0).calibrations_ended == 1
+
+
+PH_NAME = "ATLAS_SCIENTIFIC__OEM_PH/1"
+
+
+def test_driven_only_by_next_deadline_every_timer_fires_on_time() -> None:
+    # A caller that sleeps until next_deadline() and ticks then (runtime.py)
+    # sees each timer fire at its deadline, and never finds the deadline it
+    # just served still due (a busy loop). EC streams for 2 s, then both
+    # sensors fall silent on a board that answers nothing.
+    e = Engine()
+    events = e.connection_made(0.0)
+    requests(e)
+    events += e.receive_data(md(500, EC) + md(500, PH), 0.25)
+    events += e.tick(1.25)
+    requests(e)
+    for i in range(20):
+        t = 1.5 + i / 10
+        events += e.receive_data(sample(round(t * 1000) + 250, EC), t)
+        requests(e)
+    for _ in range(16):
+        deadline = e.next_deadline()
+        assert deadline is not None
+        t = deadline
+        events += e.tick(t)
+        requests(e)
+        later = e.next_deadline()
+        assert later is None or later > t
+    story = [tuple(round(x, 6) if isinstance(x, float) else x for x in s) for s in _story(events)]
+    ec, ph = f"cfg {EC_NAME} 10 Hz", f"cfg {PH_NAME} 10 Hz"
+    assert story[4:] == [
+        (1.25, "host", H.DISCOVERY, H.CONFIGURING, "2 sensor(s) announced"),
+        (1.25, "sent", ec, 23),
+        (1.25, EC_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
+        (1.5, EC_NAME, S.CONFIGURING, S.STREAMING, "first sample"),
+        (2.4, "sent", ph, 24),  # paced: min_send_interval after EC's
+        (2.4, PH_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
+        (4.4, EC_NAME, S.STREAMING, S.STALE, "no sample for 1.0 s"),  # stale_timeout
+        (4.4, "sent", ec, 24),
+        (
+            5.5,  # PH's cfg unanswered at 5.4; the STOP waits for the pacing
+            "sent",
+            "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)",
+            14,
+        ),
+        (5.5, EC_NAME, S.STALE, S.CONFIGURING, "STOP_CALIBRATION reset every rate to 10 Hz"),
+        (6.6, "sent", ph, 24),
+        (7.7, "sent", ec, 24),
+        (9.6, "sent", ph, 24),  # 3 s, 6 s, 12 s, 24 s after each
+        (10.7, "sent", ec, 24),
+        (15.6, "sent", ph, 24),
+        (16.7, "sent", ec, 24),
+        (27.6, "sent", ph, 24),
+        (28.7, "sent", ec, 24),
+        (51.6, PH_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (52.7, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (61.25, "sent", "request_metadata", 13),  # metadata_refresh_interval after discovery
+        (111.6, "sent", ph, 24),  # failed_retry_interval after giving up
+        (111.6, PH_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
+    ]

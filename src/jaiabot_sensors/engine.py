@@ -824,7 +824,7 @@ class Engine:
         # recovered), once the cfgs that restart the data have left.
         self._want_refresh = True
 
-    def _board_left_calibrating(self, sensor: _Sensor, now: float) -> bool:
+    def _board_left_calibrating(self, sensor: _Sensor) -> None:
         """A required cfg went unanswered: the board may still be calibrating. End it.
 
         A board left in calibration by an earlier session (a killed
@@ -836,14 +836,14 @@ class Engine:
         calibration command, is the sign (NONE announced, §4.11, confirms it;
         it is logged). The engine then sends STOP_CALIBRATION, once per board
         session; the board runs every sensor at 10 Hz and every cfg is re-sent.
+        Called only outside CALIBRATING (no cfg timer runs then).
         """
         if (
             not self.settings.for_sensor(sensor.key).required  # as configured
             or self._host_calibrated
             or self._ended_calibration
-            or self._host.state is H.CALIBRATING
         ):
-            return False
+            return
         self._ended_calibration = True
         self._calibrations_ended += 1
         self._stop_reason = "ending a calibration the board may have been left in"
@@ -853,7 +853,6 @@ class Engine:
             none_announced=self._board_calibrated,
             detail="a cfg went unanswered: sending STOP_CALIBRATION",
         )
-        return True
 
     def _reconfigure_all(self, now: float, reason: str, period_ms: int | None) -> None:
         """The board forgot or overrode every cfg: send each one again.
@@ -922,7 +921,7 @@ class Engine:
 
     def _discovery_timers(self, now: float) -> None:
         if self._last_announce_at is not None:
-            if now - self._last_announce_at >= self.settings.discovery_quiet:
+            if now >= self._last_announce_at + self.settings.discovery_quiet:
                 self._host_fire("discovered", now, f"{len(self._heard)} sensor(s) announced")
                 self._last_announce_at = None
                 self._next_discovery_at = None
@@ -988,6 +987,8 @@ class Engine:
         return None
 
     def _sensor_timers(self, now: float) -> None:
+        # Each timer fires at now >= the very sum _sensor_deadline returns, so
+        # that a tick at next_deadline() always does what it was due for.
         calibrating = self._host.state is H.CALIBRATING
         for s in self._sensors.values():
             if s.key in self._cfg_queue:
@@ -996,7 +997,7 @@ class Engine:
             if state is S.STREAMING:
                 if (
                     s.last_sample_at is not None
-                    and now - s.last_sample_at > s.settings.stale_timeout(s.period_ms)
+                    and now >= s.last_sample_at + s.settings.stale_timeout(s.period_ms)
                 ):
                     self._sensor_fire(
                         s, "stale", now, f"no sample for {now - s.last_sample_at:.1f} s"
@@ -1007,10 +1008,11 @@ class Engine:
             elif state in (S.CONFIGURING, S.STALE, S.SILENT):
                 if calibrating or s.cfg_sent_at is None:
                     continue
-                if now - s.cfg_sent_at < s.response_timeout():
+                if now < s.cfg_sent_at + s.response_timeout():
                     continue
-                if state is S.CONFIGURING and self._board_left_calibrating(s, now):
-                    continue  # the STOP goes first; every cfg follows it
+                if state is S.CONFIGURING:
+                    # A STOP, if one goes, leaves before the cfg queued below.
+                    self._board_left_calibrating(s)
                 if s.cfg_attempts >= s.settings.max_cfg_attempts:
                     if state is not S.SILENT:
                         s.retry_at = now + s.settings.failed_retry_interval
@@ -1041,7 +1043,7 @@ class Engine:
         if not any(s.state in (S.STREAMING, S.STALE) for s in self._sensors.values()):
             return
         base = self._last_frame_at if self._last_frame_at is not None else self._connected_at
-        if base is None or now - base < self.settings.silence_timeout:
+        if base is None or now < base + self.settings.silence_timeout:
             return
         self._host_fire("silence", now, f"no valid frame for {now - base:.1f} s")
         self._lose_all(now, "board silent")
@@ -1097,7 +1099,7 @@ class Engine:
         # in the same idle window is lost (§2.4, §4.4). Priorities: metadata
         # (nothing works without it), then cfgs, then a metadata refresh, then
         # commands.
-        if self._out or now - self._last_send < self.settings.min_send_interval:
+        if self._out or now < self._last_send + self.settings.min_send_interval:
             return
         while self._has_work():
             if self._stop_reason is not None:
