@@ -26,6 +26,7 @@ from jaiabot_sensors.events import (
     BoardReset,
     CommandSent,
     Event,
+    FrameRejected,
     HostState,
     HostStateChanged,
     ResetCause,
@@ -34,12 +35,14 @@ from jaiabot_sensors.events import (
     SensorInfo,
     SensorState,
     SensorStateChanged,
+    UnknownSensor,
 )
 from jaiabot_sensors.messages import CalibrationType, CompensationType, SensorData, SensorRequest
 from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import (
     Frame,
     FrameDecoder,
+    MessageError,
     decode_sensor_data,
     encode_frame,
     encode_sensor_data,
@@ -190,6 +193,8 @@ def test_announcements_and_samples_carry_what_the_board_said() -> None:
     assert [x for x in events if isinstance(x, Sample)] == [
         Sample(1.7, EC, 1700, _decoded(frame), info)
     ]
+    (h,) = e.health(1.7).sensors
+    assert (h.state, h.achieved_rate) == (S.STREAMING, None)  # one sample: no rate yet
     # A sample of a sensor never announced: passed on without info, and asked about.
     events = e.receive_data(sample(1800, PH), 1.8)
     assert [x for x in events if isinstance(x, Sample)] == [
@@ -207,6 +212,8 @@ def test_announcements_and_samples_carry_what_the_board_said() -> None:
         SensorAnnounced(2.3, SensorInfo(EC, None, False, 3), True, 2300)
     ]
     assert e.board_version == 4  # an announcement without a version keeps the last one
+    (h,) = e.health(2.3).sensors
+    assert (h.firmware_version, h.calibration_confirmation) == (None, 3)
     assert not [x for x in events if isinstance(x, BoardReset)]
 
 
@@ -306,6 +313,8 @@ def test_health_counts_every_kind_of_input() -> None:
 
 CT = CalibrationType
 EC_TEMP = CompensationType.Value("SET_EC_TEMPERATURE_COMPENSATION")
+# not the enum's first value, which an unset field reads as
+DO_SALINITY = CompensationType.Value("SET_DO_SALINITY_COMPENSATION")
 
 
 def _refused(call: Callable[[], object]) -> str:
@@ -375,7 +384,7 @@ def test_commands_leave_in_order_with_their_values_and_the_time(
     e.tick(1.25)
     requests(e)  # EC's cfg
     e.receive_data(sample(1300, EC), 1.3)
-    e.compensate(EC_TEMP, 21.5)
+    e.compensate(DO_SALINITY, 21.5)
     e.calibrate(CT.Value("CALIBRATE_EC_DRY"))
     e.calibrate(CT.Value("CALIBRATE_EC_LOW"), 12880.0)
     sent: list[SensorRequest] = []
@@ -388,13 +397,13 @@ def test_commands_leave_in_order_with_their_values_and_the_time(
         sent += requests(e)
     commands = [c for c in events if isinstance(c, CommandSent)]
     assert [c.what for c in commands] == [
-        "compensation SET_EC_TEMPERATURE_COMPENSATION 21.5",
+        "compensation SET_DO_SALINITY_COMPENSATION 21.5",
         "calibration CALIBRATE_EC_DRY",
         "calibration CALIBRATE_EC_LOW 12880.0",
     ]
     assert [r.time for r in sent] == [int((c.now + 1000.0) * 1_000_000) for c in commands]
     assert [c.now for c in commands] == [2.375, 3.5, 4.625]  # paced: 1.125 s apart
-    assert sent[0].compensation_type == EC_TEMP
+    assert sent[0].compensation_type == DO_SALINITY
     assert sent[0].compensation_value == 21.5
     assert sent[1].calibration_type == CT.Value("CALIBRATE_EC_DRY")
     assert not sent[1].HasField("calibration_value")
@@ -640,3 +649,82 @@ def test_driven_only_by_next_deadline_every_timer_fires_on_time() -> None:
         (111.6, "sent", ph, 24),  # failed_retry_interval after giving up
         (111.6, PH_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
     ]
+
+
+def test_each_bad_message_is_an_event_and_counted_by_kind(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    caplog.set_level(logging.INFO, logger="jaiabot_sensors.engine")
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    unknown = SensorData(time=300)
+    unknown.metadata.ParseFromString(bytes.fromhex("0863"))  # sensor = 99
+    bad = [encode_frame(unknown.SerializePartialToString()), encode_frame(b"\xff\xff\xff")]
+    errors = [decode_sensor_data(_payload(f)) for f in bad]
+    events: list[Event] = []
+    for i in range(2):
+        events += e.receive_data(b"".join(bad), 0.25 + i / 8)
+    rejected = [x for x in events if isinstance(x, (FrameRejected, UnknownSensor))]
+    u, d = errors
+    assert isinstance(u, MessageError)
+    assert isinstance(d, MessageError)
+    assert rejected == [
+        UnknownSensor(0.25, 99, u.detail),
+        FrameRejected(0.25, d),
+        UnknownSensor(0.375, 99, u.detail),
+        FrameRejected(0.375, d),
+    ]
+    h = e.health(0.5)
+    assert h.message_errors == {"decode": 2, "missing_required": 0, "unknown_sensor": 2}
+    assert h.unknown_sensors == 2
+    # Frames lost during discovery may have been announcements: ask again, once
+    # the quiet period shows the burst is over, and say why.
+    e.receive_data(md(400, EC), 0.5)
+    e.tick(1.0)
+    repeated = [kv for _, msg, kv in _logged(caplog) if msg == "discovery_repeated"]
+    assert repeated == [{"missing": [], "late": [], "frame_errors": 4}]
+    e.tick(1.1)
+    assert requests(e)[0].request_metadata
+
+
+def _payload(frame: bytes) -> bytes:
+    (item,) = FrameDecoder().feed(frame)
+    assert isinstance(item, Frame)
+    return item.payload
+
+
+def test_an_unknown_field_is_warned_about_once_per_tag(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="jaiabot_sensors.engine")
+    e = Engine()
+    e.connection_made(0.0)
+    for i in range(3):
+        e.receive_data(
+            encode_frame(SensorData(time=300 + i).SerializeToString() + b"\x98\x01\x01"), 0.25
+        )
+    assert e.health(0.5).unknown_fields == {"19": 3}
+    assert [(lvl, msg, kv) for lvl, msg, kv in _logged(caplog) if msg == "unknown_field"] == [
+        (
+            "WARNING",
+            "unknown_field",
+            {
+                "field": "19",
+                "detail": "SensorData carries a field this host does not know; counted, not used",
+            },
+        )
+    ]
+
+
+def test_bootloader_command_is_said_and_ends_everything() -> None:
+    e = _slow_streaming(EngineSettings())
+    e.calibrate(CT.Value("CALIBRATE_EC_DRY"))  # queued, never sent: the erase goes first
+    e.enter_bootloader(BOOTLOADER_CONFIRMATION)
+    events = e.tick(6.25)
+    (req,) = requests(e)
+    assert req.mcu_command == 1
+    assert _story(events) == [
+        (6.25, "sent", "mcu_command ENTER_BOOTLOADER_MODE", 14),
+        (6.25, "host", H.STREAMING, H.BOOTLOADER, "ENTER_BOOTLOADER_MODE sent"),
+    ]
+    assert e.next_deadline() is None
+    assert e.health(6.25).commands_queued == 0

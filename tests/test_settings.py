@@ -7,6 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from jaiabot_sensors.engine import Engine, _Sensor
+from jaiabot_sensors.events import SensorInfo
 from jaiabot_sensors.settings import (
     SECOND_FLUOROMETER,
     EngineSettings,
@@ -29,7 +30,8 @@ def test_any_fluorometer_cfg_fits_a_frame_under_128_bytes(
     offset: float, coefficient: float, serial: int, rate: int
 ) -> None:
     coeffs = FluorometerCoefficients(offset, coefficient, serial)
-    sensor = _Sensor(SECOND_FLUOROMETER, SensorSettings(sample_rate=rate, fluorometer=coeffs))
+    info = SensorInfo(SECOND_FLUOROMETER, None, False, None)
+    sensor = _Sensor(SECOND_FLUOROMETER, SensorSettings(sample_rate=rate, fluorometer=coeffs), info)
     req = Engine()._cfg_request(sensor)
     req.time = 2**64 - 1  # the longest varint
     assert len(encode_request(req)) <= MAX_REQUEST_FRAME

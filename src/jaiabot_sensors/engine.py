@@ -152,10 +152,11 @@ class CommandRefused(RuntimeError):
 class _Sensor(SensorModel):
     """The engine's record of one (sensor, instance)."""
 
-    def __init__(self, key: SensorKey, settings: SensorSettings) -> None:
+    def __init__(self, key: SensorKey, settings: SensorSettings, info: SensorInfo) -> None:
         self.key = key
         self.settings = settings
-        self.info: SensorInfo | None = None
+        #: The board's latest announcement of it.
+        self.info = info
         # init_failed and cfg_owed (SensorModel) are what the table's
         # conditions read: whether a sample counts, whether it is reconfigured.
         self.init_failed = False
@@ -317,10 +318,9 @@ class Engine:
         self._recheck_at: float | None = None
         # board session (since the port opened or the board reset): did a
         # calibration command leave (ours), did the board announce NONE
-        # (someone's, §4.11), and did we end a calibration left running.
+        # (someone's, §4.11).
         self._host_calibrated = False
         self._board_calibrated = False
-        self._ended_calibration = False
         # board
         self._board_version: int | None = None
         self._boot_est: float | None = None
@@ -415,8 +415,8 @@ class Engine:
                     samples_lost=s.samples_lost,
                     cfgs_sent=s.cfgs_sent,
                     init_failed=s.init_failed,
-                    firmware_version=info.payload_board_version if info else None,
-                    calibration_confirmation=info.calibration_confirmation if info else None,
+                    firmware_version=info.payload_board_version,
+                    calibration_confirmation=info.calibration_confirmation,
                     required=s.settings.required,
                     longest_gap=(
                         s.longest_gap_ms / 1000.0 if s.longest_gap_ms is not None else None
@@ -473,7 +473,6 @@ class Engine:
         self._clear_schedule()
         self._decoder.reset()
         self._out.clear()
-        self._connected_at = None
         return self._drain()
 
     def receive_data(self, data: bytes, now: float) -> list[Event]:
@@ -695,7 +694,7 @@ class Engine:
                 # Not a failure if it never streams; a fitted sensor always
                 # does, even an empty sub-message when its read fails (§4.7).
                 settings = dataclasses.replace(settings, required=False)
-            sensor = _Sensor(key, settings)
+            sensor = _Sensor(key, settings, info)
             self._sensor_machine.add_model(sensor)
             self._sensors[key] = sensor
             self._sensor_changed(sensor, None, now, "announced")
@@ -798,7 +797,6 @@ class Engine:
         """A board we know nothing about yet (port opened, or it rebooted)."""
         self._host_calibrated = False
         self._board_calibrated = False
-        self._ended_calibration = False
 
     def _board_reset(
         self, now: float, cause: ResetCause, last_tick: int | None, new_tick: int
@@ -840,11 +838,10 @@ class Engine:
         """
         if (
             not self.settings.for_sensor(sensor.key).required  # as configured
-            or self._host_calibrated
-            or self._ended_calibration
+            or self._host_calibrated  # ours, or the STOP this sent: once per session
+            or self._stop_reason is not None  # a STOP waits already
         ):
             return
-        self._ended_calibration = True
         self._calibrations_ended += 1
         self._stop_reason = "ending a calibration the board may have been left in"
         _log.warning(
@@ -874,10 +871,9 @@ class Engine:
             self._queue_cfg(sensor)
 
     def _lose_all(self, now: float, reason: str) -> None:
+        # Its cfg attempts and retry start afresh when it is announced again;
+        # the caller clears the send queue (_clear_schedule).
         for sensor in self._sensors.values():
-            self._cancel_cfg(sensor)
-            sensor.cfg_attempts = 0
-            sensor.retry_at = None
             sensor.restart_rate()
             sensor.period_ms = sensor.settings.period_ms
             self._sensor_fire(sensor, "lose", now, reason)
@@ -1081,14 +1077,15 @@ class Engine:
         self._cfg_queue.pop(sensor.key, None)
 
     def _clear_schedule(self) -> None:
-        self._want_metadata = False
-        self._want_refresh = False
+        # (the metadata wishes need no clearing: what follows is IDLE or
+        # BOOTLOADER, which send nothing, or a discovery, whose first request
+        # clears them)
         self._stop_reason = None
         self._cfg_queue.clear()
         self._commands.clear()
 
     def _queue_command(self, req: SensorRequest, what: str) -> None:
-        self._require_talking(what)
+        # (the caller checked that a board is connected: _require_command_version)
         if len(self._commands) >= self.settings.max_queued_requests:
             raise CommandRefused(f"{what}: {len(self._commands)} commands already queued")
         self._commands.append(_Command(req, what))
