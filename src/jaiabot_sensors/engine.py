@@ -21,7 +21,6 @@ decides when their triggers fire. Recovery rules and timing constants are in
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 from collections import OrderedDict, deque
 from dataclasses import dataclass
@@ -135,7 +134,6 @@ _STOP = _CT.Value("STOP_CALIBRATION")
 H = HostState
 S = SensorState
 
-_S_ANSWERING = (S.CONFIGURING, S.STALE, S.FAILED, S.SILENT)  # a first sample moves these on
 #: States that need nothing more from the host for it to be STREAMING.
 _S_SETTLED = (S.DISABLED, S.FAILED, S.LOST, S.SILENT)
 
@@ -151,23 +149,18 @@ class CommandRefused(RuntimeError):
     """A command the engine will not send, and why (local misuse, not corruption)."""
 
 
-class _FailReason(enum.Enum):
-    INIT_FAILED = "init_failed"
-    NO_ANSWER = "no_answer"
-
-
 class _Sensor(SensorModel):
     """The engine's record of one (sensor, instance)."""
 
-    def __init__(self, key: SensorKey, settings: SensorSettings) -> None:
+    def __init__(self, key: SensorKey, settings: SensorSettings, info: SensorInfo) -> None:
         self.key = key
         self.settings = settings
-        self.info: SensorInfo | None = None
-        self.fail_reason: _FailReason | None = None
-        self.cfg_pending = False
-        # The board's cfg for this sensor is wrong or missing (new, reset,
-        # STOP_CALIBRATION): samples do not count until ours has left.
-        self.cfg_required = True
+        #: The board's latest announcement of it.
+        self.info = info
+        # init_failed and cfg_owed (SensorModel) are what the table's
+        # conditions read: whether a sample counts, whether it is reconfigured.
+        self.init_failed = False
+        self.cfg_owed = True
         self.cfg_attempts = 0
         self.cfg_sent_at: float | None = None
         self.retry_at: float | None = None
@@ -301,10 +294,9 @@ class Engine:
         # A metadata request that may wait for the cfgs (periodic refresh, after
         # a reset): data resumes first, the new sensor set is learnt after.
         self._want_refresh = False
-        # A STOP_CALIBRATION to send before anything else (see _board_reset
-        # and _board_left_calibrating), and why.
-        self._want_stop = False
-        self._stop_reason = ""
+        # Why a STOP_CALIBRATION must go before anything else (see
+        # _board_reset and _board_left_calibrating); None if none must.
+        self._stop_reason: str | None = None
         self._start_sent_at: float | None = None
         self._cfg_queue: OrderedDict[SensorKey, None] = OrderedDict()
         self._commands: deque[_Command] = deque()
@@ -326,10 +318,9 @@ class Engine:
         self._recheck_at: float | None = None
         # board session (since the port opened or the board reset): did a
         # calibration command leave (ours), did the board announce NONE
-        # (someone's, §4.11), and did we end a calibration left running.
+        # (someone's, §4.11).
         self._host_calibrated = False
         self._board_calibrated = False
-        self._ended_calibration = False
         # board
         self._board_version: int | None = None
         self._boot_est: float | None = None
@@ -423,9 +414,9 @@ class Engine:
                     samples=s.samples,
                     samples_lost=s.samples_lost,
                     cfgs_sent=s.cfgs_sent,
-                    init_failed=s.fail_reason is _FailReason.INIT_FAILED,
-                    firmware_version=info.payload_board_version if info else None,
-                    calibration_confirmation=info.calibration_confirmation if info else None,
+                    init_failed=s.init_failed,
+                    firmware_version=info.payload_board_version,
+                    calibration_confirmation=info.calibration_confirmation,
                     required=s.settings.required,
                     longest_gap=(
                         s.longest_gap_ms / 1000.0 if s.longest_gap_ms is not None else None
@@ -486,7 +477,6 @@ class Engine:
         self._clear_schedule()
         self._decoder.reset()
         self._out.clear()
-        self._connected_at = None
         return self._drain()
 
     def receive_data(self, data: bytes, now: float) -> list[Event]:
@@ -540,7 +530,7 @@ class Engine:
         """
         name = self._check_enum(CalibrationType, calibration_type, "calibration_type")
         self._require_command_version(name)
-        req = SensorRequest(time=0, calibration_type=calibration_type)  # type: ignore[arg-type]
+        req = SensorRequest(calibration_type=calibration_type)  # type: ignore[arg-type]
         if value is not None:
             if not math.isfinite(value):
                 raise CommandRefused(f"{name}: calibration_value must be finite, got {value}")
@@ -558,7 +548,7 @@ class Engine:
         self._require_command_version(name)
         if not math.isfinite(value) or value < 0:
             raise CommandRefused(f"{name}: value must be finite and >= 0, got {value}")
-        req = SensorRequest(time=0, compensation_type=compensation_type)  # type: ignore[arg-type]
+        req = SensorRequest(compensation_type=compensation_type)  # type: ignore[arg-type]
         req.compensation_value = value
         self._queue_command(req, f"compensation {name} {value}")
 
@@ -580,7 +570,7 @@ class Engine:
                 f"confirm={BOOTLOADER_CONFIRMATION!r} to mean it"
             )
         self._require_talking("enter_bootloader")
-        req = SensorRequest(time=0, mcu_command="ENTER_BOOTLOADER_MODE")
+        req = SensorRequest(mcu_command="ENTER_BOOTLOADER_MODE")
         # Ahead of everything else: nothing queued behind it would be read.
         self._commands.appendleft(_Command(req, "mcu_command ENTER_BOOTLOADER_MODE"))
 
@@ -712,32 +702,28 @@ class Engine:
                 # Not a failure if it never streams; a fitted sensor always
                 # does, even an empty sub-message when its read fails (§4.7).
                 settings = dataclasses.replace(settings, required=False)
-            sensor = _Sensor(key, settings)
+            sensor = _Sensor(key, settings, info)
             self._sensor_machine.add_model(sensor)
             self._sensors[key] = sensor
             self._sensor_changed(sensor, None, now, "announced")
         sensor.info = info
+        sensor.init_failed = info.init_failed
         self._events.append(SensorAnnounced(now, info, repeated, tick))
         if not sensor.settings.enabled:
             if sensor.state is S.ANNOUNCED:
                 self._sensor_fire(sensor, "disable", now, "disabled in settings")
             return
         if info.init_failed:
-            sensor.fail_reason = _FailReason.INIT_FAILED
             self._cancel_cfg(sensor)
+            sensor.retry_at = None  # no slow retry either: no cfg is sent to it
             self._sensor_fire(sensor, "announce_failed", now, "board reports init_failed")
             return
-        if sensor.fail_reason is _FailReason.INIT_FAILED:
-            # The board no longer reports the failure (it was re-initialised,
-            # or a calibration command moved it out of FAILED, §4.2).
-            sensor.fail_reason = None
         if sensor.state in (S.LOST, S.FAILED):
             # Back after a loss, or announced healthy after init_failed or
             # unanswered cfgs: a fresh start for this sensor.
-            sensor.fail_reason = None
             sensor.cfg_attempts = 0
             sensor.retry_at = None
-            sensor.cfg_required = True
+            sensor.cfg_owed = True
             self._sensor_fire(sensor, "announce", now, "announced")
         else:
             self._sensor_fire(sensor, "announce", now, "announced again")
@@ -773,23 +759,15 @@ class Engine:
             sensor.last_tick = tick
         sensor.last_sample_at = now
         sensor.samples += 1
-        # A sample proves a cfg worked, unless ours has not left yet (the board
-        # runs an old or default rate), or the board itself reported this
-        # sensor's init failed (after STOP_CALIBRATION it streams empty
-        # sub-messages for it, §4.2, §4.8).
-        if (
-            state in _S_ANSWERING
-            and not (sensor.cfg_pending and sensor.cfg_required)
-            and sensor.fail_reason is not _FailReason.INIT_FAILED
-        ):
+        # A sample proves a cfg worked; the table's conditions say when it
+        # does not (ours has not left yet, or the board reports init_failed).
+        if self._sensor_fire(sensor, "sample", now, "first sample"):
             sensor.cfg_attempts = 0
             sensor.retry_at = None
-            sensor.fail_reason = None
             sensor.ewma_period_ms = None
             sensor.deltas.clear()
             sensor.longest_gap_ms = None
             self._cancel_cfg(sensor)
-            self._sensor_fire(sensor, "sample", now, "first sample")
         self._events.append(Sample(now, key, tick, msg, sensor.info))
 
     @staticmethod
@@ -827,7 +805,6 @@ class Engine:
         """A board we know nothing about yet (port opened, or it rebooted)."""
         self._host_calibrated = False
         self._board_calibrated = False
-        self._ended_calibration = False
 
     def _board_reset(
         self, now: float, cause: ResetCause, last_tick: int | None, new_tick: int
@@ -845,7 +822,6 @@ class Engine:
             # A START_x left around the reset: the rebooted board may have
             # processed it and stopped every other sensor, ignoring our cfgs
             # until a STOP. Send one first, so that the board's state is known.
-            self._want_stop = True
             self._stop_reason = "after a reset"
         self._start_sent_at = None
         self._reconfigure_all(now, f"board reset ({cause.value})", None)
@@ -854,7 +830,7 @@ class Engine:
         # recovered), once the cfgs that restart the data have left.
         self._want_refresh = True
 
-    def _board_left_calibrating(self, sensor: _Sensor, now: float) -> bool:
+    def _board_left_calibrating(self, sensor: _Sensor) -> None:
         """A required cfg went unanswered: the board may still be calibrating. End it.
 
         A board left in calibration by an earlier session (a killed
@@ -866,17 +842,15 @@ class Engine:
         calibration command, is the sign (NONE announced, §4.11, confirms it;
         it is logged). The engine then sends STOP_CALIBRATION, once per board
         session; the board runs every sensor at 10 Hz and every cfg is re-sent.
+        Called only outside CALIBRATING (no cfg timer runs then).
         """
         if (
             not self.settings.for_sensor(sensor.key).required  # as configured
-            or self._host_calibrated
-            or self._ended_calibration
-            or self._host.state is H.CALIBRATING
+            or self._host_calibrated  # ours, or the STOP this sent: once per session
+            or self._stop_reason is not None  # a STOP waits already
         ):
-            return False
-        self._ended_calibration = True
+            return
         self._calibrations_ended += 1
-        self._want_stop = True
         self._stop_reason = "ending a calibration the board may have been left in"
         _log.warning(
             "board_left_calibrating",
@@ -884,7 +858,6 @@ class Engine:
             none_announced=self._board_calibrated,
             detail="a cfg went unanswered: sending STOP_CALIBRATION",
         )
-        return True
 
     def _reconfigure_all(self, now: float, reason: str, period_ms: int | None) -> None:
         """The board forgot or overrode every cfg: send each one again.
@@ -897,20 +870,18 @@ class Engine:
             sensor.period_ms = period_ms or sensor.settings.period_ms
             if sensor.state in (S.DISABLED, S.LOST):
                 continue
-            if sensor.state is S.FAILED and sensor.fail_reason is _FailReason.INIT_FAILED:
-                continue  # never configured; a healthy announcement clears it
+            self._sensor_fire(sensor, "reconfigure", now, reason)
+            if sensor.state is S.FAILED:
+                continue  # the board reports init_failed: the table keeps it FAILED
             sensor.cfg_attempts = 0
             sensor.retry_at = None
-            sensor.fail_reason = None
-            sensor.cfg_required = True
-            self._sensor_fire(sensor, "reconfigure", now, reason)
+            sensor.cfg_owed = True
             self._queue_cfg(sensor)
 
     def _lose_all(self, now: float, reason: str) -> None:
+        # Its cfg attempts and retry start afresh when it is announced again;
+        # the caller clears the send queue (_clear_schedule).
         for sensor in self._sensors.values():
-            self._cancel_cfg(sensor)
-            sensor.cfg_attempts = 0
-            sensor.retry_at = None
             sensor.restart_rate()
             sensor.period_ms = sensor.settings.period_ms
             self._sensor_fire(sensor, "lose", now, reason)
@@ -954,7 +925,7 @@ class Engine:
 
     def _discovery_timers(self, now: float) -> None:
         if self._last_announce_at is not None:
-            if now - self._last_announce_at >= self.settings.discovery_quiet:
+            if now >= self._last_announce_at + self.settings.discovery_quiet:
                 self._host_fire("discovered", now, f"{len(self._heard)} sensor(s) announced")
                 self._last_announce_at = None
                 self._next_discovery_at = None
@@ -1005,7 +976,7 @@ class Engine:
         self._next_refresh_at = now + interval if interval > 0 else None
 
     def _sensor_deadline(self, s: _Sensor) -> float | None:
-        if s.cfg_pending:
+        if s.key in self._cfg_queue:
             return None  # the scheduler's deadline covers it
         if self._host.state is H.CALIBRATING and s.state is not S.STREAMING:
             return None  # no cfg goes out while calibrating
@@ -1020,15 +991,17 @@ class Engine:
         return None
 
     def _sensor_timers(self, now: float) -> None:
+        # Each timer fires at now >= the very sum _sensor_deadline returns, so
+        # that a tick at next_deadline() always does what it was due for.
         calibrating = self._host.state is H.CALIBRATING
         for s in self._sensors.values():
-            if s.cfg_pending:
-                continue
+            if s.key in self._cfg_queue:
+                continue  # the scheduler will send it
             state = s.state
             if state is S.STREAMING:
                 if (
                     s.last_sample_at is not None
-                    and now - s.last_sample_at > s.settings.stale_timeout(s.period_ms)
+                    and now >= s.last_sample_at + s.settings.stale_timeout(s.period_ms)
                 ):
                     self._sensor_fire(
                         s, "stale", now, f"no sample for {now - s.last_sample_at:.1f} s"
@@ -1039,13 +1012,13 @@ class Engine:
             elif state in (S.CONFIGURING, S.STALE, S.SILENT):
                 if calibrating or s.cfg_sent_at is None:
                     continue
-                if now - s.cfg_sent_at < s.response_timeout():
+                if now < s.cfg_sent_at + s.response_timeout():
                     continue
-                if state is S.CONFIGURING and self._board_left_calibrating(s, now):
-                    continue  # the STOP goes first; every cfg follows it
+                if state is S.CONFIGURING:
+                    # A STOP, if one goes, leaves before the cfg queued below.
+                    self._board_left_calibrating(s)
                 if s.cfg_attempts >= s.settings.max_cfg_attempts:
                     if state is not S.SILENT:
-                        s.fail_reason = _FailReason.NO_ANSWER
                         s.retry_at = now + s.settings.failed_retry_interval
                         self._sensor_fire(
                             s, "give_up", now, f"no sample after {s.cfg_attempts} cfg(s)"
@@ -1056,7 +1029,6 @@ class Engine:
                 self._queue_cfg(s)
             elif (
                 state is S.FAILED
-                and s.fail_reason is _FailReason.NO_ANSWER
                 and s.retry_at is not None
                 and now >= s.retry_at
                 and not calibrating
@@ -1075,7 +1047,7 @@ class Engine:
         if not any(s.state in (S.STREAMING, S.STALE) for s in self._sensors.values()):
             return
         base = self._last_frame_at if self._last_frame_at is not None else self._connected_at
-        if base is None or now - base < self.settings.silence_timeout:
+        if base is None or now < base + self.settings.silence_timeout:
             return
         self._host_fire("silence", now, f"no valid frame for {now - base:.1f} s")
         self._lose_all(now, "board silent")
@@ -1099,7 +1071,7 @@ class Engine:
 
     def _has_work(self) -> bool:
         return bool(
-            self._want_stop
+            self._stop_reason is not None
             or self._want_metadata
             or self._cfg_queue
             or self._want_refresh
@@ -1107,24 +1079,21 @@ class Engine:
         )
 
     def _queue_cfg(self, sensor: _Sensor) -> None:
-        sensor.cfg_pending = True
         self._cfg_queue[sensor.key] = None
 
     def _cancel_cfg(self, sensor: _Sensor) -> None:
-        sensor.cfg_pending = False
         self._cfg_queue.pop(sensor.key, None)
 
     def _clear_schedule(self) -> None:
-        self._want_metadata = False
-        self._want_refresh = False
-        self._want_stop = False
+        # (the metadata wishes need no clearing: what follows is IDLE or
+        # BOOTLOADER, which send nothing, or a discovery, whose first request
+        # clears them)
+        self._stop_reason = None
         self._cfg_queue.clear()
         self._commands.clear()
-        for s in self._sensors.values():
-            s.cfg_pending = False
 
     def _queue_command(self, req: SensorRequest, what: str) -> None:
-        self._require_talking(what)
+        # (the caller checked that a board is connected: _require_command_version)
         if len(self._commands) >= self.settings.max_queued_requests:
             raise CommandRefused(f"{what}: {len(self._commands)} commands already queued")
         self._commands.append(_Command(req, what))
@@ -1135,18 +1104,19 @@ class Engine:
         # in the same idle window is lost (§2.4, §4.4). Priorities: metadata
         # (nothing works without it), then cfgs, then a metadata refresh, then
         # commands.
-        if self._out or now - self._last_send < self.settings.min_send_interval:
+        if self._out or now < self._last_send + self.settings.min_send_interval:
             return
         while self._has_work():
-            if self._want_stop:
-                self._want_stop = False
-                req = SensorRequest(time=0, calibration_type="STOP_CALIBRATION")
-                if self._send(req, f"calibration STOP_CALIBRATION ({self._stop_reason})", now):
+            if self._stop_reason is not None:
+                req = SensorRequest(calibration_type="STOP_CALIBRATION")
+                what = f"calibration STOP_CALIBRATION ({self._stop_reason})"
+                self._stop_reason = None
+                if self._send(req, what, now):
                     self._after_command(req, now)
                     return
             elif self._want_metadata or (self._want_refresh and not self._cfg_queue):
                 self._want_metadata = self._want_refresh = False
-                req = SensorRequest(time=0, request_metadata=True)
+                req = SensorRequest(request_metadata=True)
                 if self._send(req, "request_metadata", now):
                     self._solicited_until = now + self.settings.solicit_window
                     if self._recheck_pending and self._host.state is not H.DISCOVERY:
@@ -1159,12 +1129,13 @@ class Engine:
             elif self._cfg_queue:
                 key, _ = self._cfg_queue.popitem(last=False)
                 sensor = self._sensors[key]
-                sensor.cfg_pending = False
+                # Sent or refused (EncodeError), ours is no longer on its way:
+                # samples at the board's rate count from now on.
+                sensor.cfg_owed = False
                 if self._send(
                     self._cfg_request(sensor), f"cfg {key} {sensor.settings.sample_rate} Hz", now
                 ):
                     sensor.cfg_attempts += 1
-                    sensor.cfg_required = False
                     sensor.cfgs_sent += 1
                     sensor.cfg_sent_at = now
                     sensor.period_ms = sensor.settings.period_ms
@@ -1189,7 +1160,7 @@ class Engine:
         if sensor.key.instance != 1:
             # Only P3 boards know the field; omitted means instance 1 (§9.1 #5).
             cfg.instance = sensor.key.instance  # type: ignore[assignment]
-        req = SensorRequest(time=0)
+        req = SensorRequest()
         req.cfg.CopyFrom(cfg)
         return req
 
@@ -1224,6 +1195,8 @@ class Engine:
         # Every calibration command is answered by a full metadata burst.
         self._solicited_until = now + self.settings.solicit_window
         target = _START_TARGETS.get(ctype)
+        # No cfg waits here to be cancelled: a command leaves only when no cfg
+        # does (_schedule's priorities).
         self._start_sent_at = now if target is not None else None
         if target is not None:
             self._host_fire("start_calibration", now, CalibrationType.Name(ctype))
@@ -1235,13 +1208,11 @@ class Engine:
                         # Stopped by an earlier START for another chip: the
                         # board streams it again now, at 1 Hz; no cfg of ours
                         # goes out until STOP_CALIBRATION.
-                        self._cancel_cfg(s)
-                        s.cfg_required = False
+                        s.cfg_owed = False
                         self._sensor_fire(
                             s, "reconfigure", now, f"{CalibrationType.Name(ctype)} sent"
                         )
                 else:
-                    self._cancel_cfg(s)
                     self._sensor_fire(s, "stop", now, f"{CalibrationType.Name(ctype)} sent")
         elif ctype == _STOP:
             self._host_fire("stop_calibration", now, "STOP_CALIBRATION sent")
@@ -1258,10 +1229,13 @@ class Engine:
             self._events.append(HostStateChanged(now, old, self._host.state, reason))
             _log.info("host_state", old=old.value, new=self._host.state.value, reason=reason)
 
-    def _sensor_fire(self, sensor: _Sensor, trigger: str, now: float, reason: str) -> None:
+    def _sensor_fire(self, sensor: _Sensor, trigger: str, now: float, reason: str) -> bool:
+        """Fire ``trigger`` on one sensor; True if its state changed."""
         old = sensor.state
         if fire(self._sensor_machine, str(sensor.key), sensor, trigger):
             self._sensor_changed(sensor, old, now, reason)
+            return True
+        return False
 
     def _sensor_changed(
         self, sensor: _Sensor, old: SensorState | None, now: float, reason: str
