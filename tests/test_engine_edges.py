@@ -431,7 +431,7 @@ def _slow_streaming(settings: EngineSettings) -> Engine:
     return e
 
 
-SLOW = EngineSettings(min_send_interval=5.0)
+SLOW = EngineSettings(min_send_interval=5.0, silence_timeout=10.0)  # silence > pacing (issue 9.5)
 
 
 @pytest.mark.parametrize(("after", "reset"), [(4.0, False), (4.5, True)])
