@@ -81,6 +81,30 @@ def test_unwrapped_gsw_calls_equal_the_public_functions() -> None:
         assert seawater.depth(p, lat) == -float(gsw.z_from_p(p, lat))
 
 
+def test_the_records_teos10_chain_equals_the_public_functions() -> None:
+    # science/record.py derives its variables with seawater.teos10 (the
+    # unwrapped ufuncs): the numbers of gsw's public functions, exactly.
+    lon, lat = -70.7, 41.5
+    for c, t, p in [(45.0, 18.0, 10.0), (1.0, 2.0, 0.0), (60.0, 30.0, 4000.0)]:
+        sp = float(gsw.SP_from_C(c, t, p))
+        sa = float(gsw.SA_from_SP(sp, p, lon, lat))
+        ct = float(gsw.CT_from_t(sa, t, p))
+        expected = (
+            -float(gsw.z_from_p(p, lat)),
+            sp,
+            sa,
+            ct,
+            float(gsw.sigma0(sa, ct)),
+            float(gsw.sound_speed(sa, ct, p)),
+        )
+        assert seawater.teos10(c, t, p, lon, lat) == expected
+    # A missing input: nothing computed from it; depth needs only p.
+    assert seawater.teos10(None, 18.0, 10.0, lon, lat)[1:] == (None,) * 5
+    assert seawater.teos10(45.0, None, 10.0, lon, lat)[1:] == (None,) * 5
+    assert seawater.teos10(-1.0, 18.0, 10.0, lon, lat)[1:] == (None,) * 5
+    assert seawater.teos10(45.0, 18.0, None, lon, lat) == (None,) * 6
+
+
 def test_outside_the_domain_there_is_no_value_and_no_warning() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -248,5 +248,6 @@ def test_the_flat_line_state_stays_bounded_on_a_slow_drift() -> None:
     assert flags[:5] == [PASS, PASS, SUSPECT, SUSPECT, FAIL]
     assert set(flags[4:]) == {FAIL}
     run = qc._flat_run  # private, but its bound is the point
+    assert run is not None
     assert len(run._lo) <= 5
     assert len(run._hi) <= 5

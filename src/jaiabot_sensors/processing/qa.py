@@ -28,6 +28,7 @@ by the driver instead.
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, insort
 from collections import deque
 from collections.abc import Iterable
 
@@ -45,15 +46,23 @@ DEFAULT_THRESHOLD = 4.0
 
 def median(values: Iterable[float]) -> float:
     """The median of non-empty values (the mean of the middle two for an even count)."""
-    s = sorted(values)
+    return _middle(sorted(values))
+
+
+def _middle(s: list[float]) -> float:
+    """The median of sorted, non-empty values."""
     mid = len(s) // 2
     return s[mid] if len(s) % 2 else 0.5 * (s[mid - 1] + s[mid])
 
 
 class Hampel:
-    """A causal Hampel outlier flagger for one quantity."""
+    """A causal Hampel outlier flagger for one quantity.
 
-    __slots__ = ("_window", "threshold", "window")
+    The window is kept twice: in arrival order (which sample leaves next)
+    and sorted (``bisect``: the median is its middle, no sort per sample).
+    """
+
+    __slots__ = ("_sorted", "_window", "threshold", "window")
 
     def __init__(self, window: int = DEFAULT_WINDOW, threshold: float = DEFAULT_THRESHOLD) -> None:
         """Args:
@@ -69,7 +78,8 @@ class Hampel:
             raise ValueError(f"threshold must be > 0, got {threshold}")
         self.window = window
         self.threshold = threshold
-        self._window: deque[float] = deque(maxlen=window)
+        self._window: deque[float] = deque()
+        self._sorted: list[float] = []
 
     @property
     def warmed_up(self) -> bool:
@@ -79,17 +89,24 @@ class Hampel:
     def reset(self) -> None:
         """Forget every sample."""
         self._window.clear()
+        self._sorted.clear()
 
     def update(self, x: float | None) -> bool:
         """Add one sample (None: none this time); True if it is an outlier against its window."""
         if x is None or not math.isfinite(x):
             return False
-        window = self._window
+        window, s = self._window, self._sorted
+        if len(window) == self.window:
+            # The oldest sample leaves; any one of its equal values in s will do.
+            del s[bisect_left(s, window.popleft())]
         window.append(x)
-        if len(window) < self.window:
+        insort(s, x)
+        if len(s) < self.window:
             return False
-        med = median(window)
-        mad = median([abs(v - med) for v in window])
+        med = _middle(s)
+        # |v - med| over the sorted window is a falling run then a rising
+        # one: the sort in median() merges the two.
+        mad = median([abs(v - med) for v in s])
         # hampel_filter.h: |x - median| > num_mads * (1.4826 * MAD).
         return mad > 0.0 and abs(x - med) > self.threshold * (MAD_SCALE * mad)
 

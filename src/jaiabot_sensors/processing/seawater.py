@@ -31,6 +31,7 @@ innermost function with those zeros, 1 µs instead of 2.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -43,6 +44,7 @@ __all__ = [
     "depth",
     "practical_salinity",
     "sound_speed",
+    "teos10",
 ]
 
 #: (low, high) of conductivity (mS/cm), temperature (°C, ITS-90), sea pressure (dbar).
@@ -68,6 +70,7 @@ def _unwrapped(f: Callable[..., Any]) -> Callable[..., Any]:
 _SP_from_C = _unwrapped(gsw.SP_from_C)
 _SA_from_SP = _unwrapped(gsw.SA_from_SP)
 _CT_from_t = _unwrapped(gsw.CT_from_t)
+_sigma0 = _unwrapped(gsw.sigma0)
 _sound_speed = _unwrapped(gsw.sound_speed)
 
 
@@ -105,6 +108,41 @@ def sound_speed(sp: float, t90: float, p_dbar: float, lon: float, lat: float) ->
     sa = _SA_from_SP(sp, p_dbar, lon, lat)
     ct = _CT_from_t(sa, t90, p_dbar)
     return float(_sound_speed(sa, ct, p_dbar))
+
+
+def teos10(
+    c_ms_cm: float | None,
+    t90: float | None,
+    p_dbar: float | None,
+    lon: float,
+    lat: float,
+) -> tuple[float | None, ...]:
+    """The merged record's chain: (depth, SP, SA, CT, sigma0, sound speed).
+
+    Depth is ``-z_from_p(p, lat)``; SP is PSS-78 from C (mS/cm, >= 0), T
+    and p; SA, CT, sigma0 and the sound speed follow (TEOS-10). Each value
+    is None when an input is missing or gsw's answer is not finite, and so
+    is every value computed from it. Unlike the drivers' functions there is
+    no domain: gsw decides (its NaN is None), as for the public functions.
+    """
+    d = sp = sa = ct = sigma0 = speed = None
+    if p_dbar is not None:
+        d = _finite(-_z_from_p(p_dbar, lat, 0.0, 0.0))
+        if c_ms_cm is not None and t90 is not None and c_ms_cm >= 0:
+            sp = _finite(_SP_from_C(c_ms_cm, t90, p_dbar))
+            if sp is not None:
+                sa = _finite(_SA_from_SP(sp, p_dbar, lon, lat))
+            if sa is not None:
+                ct = _finite(_CT_from_t(sa, t90, p_dbar))
+            if sa is not None and ct is not None:
+                sigma0 = _finite(_sigma0(sa, ct))
+                speed = _finite(_sound_speed(sa, ct, p_dbar))
+    return d, sp, sa, ct, sigma0, speed
+
+
+def _finite(v: Any) -> float | None:
+    f = float(v)
+    return f if math.isfinite(f) else None
 
 
 def depth(p_dbar: float, lat: float) -> float | None:

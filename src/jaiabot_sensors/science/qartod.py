@@ -149,6 +149,9 @@ class _FlatRun:
 class VariableQartod:
     """The streaming QARTOD tests of one variable.
 
+    The configuration is read once, here: each test's thresholds become
+    plain floats in slots, so a sample costs the comparisons and one dict.
+
     Args:
         config: the tests to run and their thresholds.
         interval: the series' sampling interval, seconds (> 0), for the
@@ -159,10 +162,13 @@ class VariableQartod:
         "_config",
         "_fail_n",
         "_flat_run",
+        "_gross",
         "_n",
         "_prev",
         "_prev2",
         "_prev_t",
+        "_rate",
+        "_spike",
         "_suspect_n",
     )
 
@@ -170,6 +176,17 @@ class VariableQartod:
         if not (math.isfinite(interval) and interval > 0):
             raise ValueError(f"interval must be > 0 s, got {interval}")
         self._config = config
+        g = config.gross_range_test
+        # (fail low, fail high, suspect low, suspect high); no suspect span: none is
+        # outside it (the sample is finite when compared).
+        self._gross: tuple[float, float, float, float] | None = None
+        if g is not None:
+            s = g.suspect_span if g.suspect_span is not None else (-math.inf, math.inf)
+            self._gross = (g.fail_span[0], g.fail_span[1], s[0], s[1])
+        sp = config.spike_test
+        self._spike = None if sp is None else (sp.suspect_threshold, sp.fail_threshold)
+        r = config.rate_of_change_test
+        self._rate = None if r is None else (r.threshold, r.fail_threshold)
         flat = config.flat_line_test
         # ioos_qc: count = int(threshold) / interval, as an int (floor).
         self._suspect_n = int(int(flat.suspect_threshold) / interval) if flat else 0
@@ -189,7 +206,7 @@ class VariableQartod:
         self._prev_t: float | None = None
         flat = self._config.flat_line_test
         longest = max(self._suspect_n, self._fail_n)
-        self._flat_run = _FlatRun(flat.tolerance if flat is not None else 0.0, longest)
+        self._flat_run = _FlatRun(flat.tolerance, longest) if flat is not None else None
 
     def update(self, t: float, x: float | None) -> dict[str, int]:
         """Add the sample ``x`` (None or NaN: missing) at ``t`` seconds; its flags.
@@ -202,31 +219,40 @@ class VariableQartod:
         """
         if x is not None and not math.isfinite(x):
             x = None
-        cfg = self._config
         out: dict[str, int] = {}
-        if (g := cfg.gross_range_test) is not None:
+        # The other tests flag a sample 1, 3 or 4 and a missing one 9 (all of
+        # them then), so qartod_compare's precedence over them is the largest
+        # flag; with none of them configured, MISSING (as aggregate()).
+        worst = MISSING if x is None else 0
+        if (g := self._gross) is not None:
             if x is None:
-                out["gross_range_test"] = MISSING
-            elif x < g.fail_span[0] or x > g.fail_span[1]:
-                out["gross_range_test"] = FAIL
-            elif (s := g.suspect_span) is not None and (x < s[0] or x > s[1]):
-                out["gross_range_test"] = SUSPECT
+                f = MISSING
+            elif x < g[0] or x > g[1]:
+                f = FAIL
+            elif x < g[2] or x > g[3]:
+                f = SUSPECT
             else:
-                out["gross_range_test"] = PASS
-        if (sp := cfg.spike_test) is not None:
-            out["spike_test"] = self._spike(sp.suspect_threshold, sp.fail_threshold, x)
-        if (r := cfg.rate_of_change_test) is not None:
-            out["rate_of_change_test"] = self._rate(r.threshold, r.fail_threshold, t, x)
-        if cfg.flat_line_test is not None:
-            out["flat_line_test"] = self._flat(x)
+                f = PASS
+            out["gross_range_test"] = f
+            worst = f if f > worst else worst
+        if self._spike is not None:
+            out["spike_test"] = self._spike_flag(self._spike, x)
+        if self._rate is not None:
+            f = self._rate_flag(self._rate, t, x)
+            out["rate_of_change_test"] = f
+            worst = f if f > worst else worst
+        if self._flat_run is not None:
+            f = self._flat(self._flat_run, x)
+            out["flat_line_test"] = f
+            worst = f if f > worst else worst
         self._prev2 = self._prev
         self._prev = (True, x)
         self._prev_t = t
         self._n += 1
-        out[AGGREGATE] = aggregate(f for k, f in out.items() if k != "spike_test")
+        out[AGGREGATE] = worst or MISSING
         return out
 
-    def _spike(self, suspect: float | None, fail: float | None, x: float | None) -> int:
+    def _spike_flag(self, thresholds: tuple[float | None, float | None], x: float | None) -> int:
         seen, centre = self._prev
         if not seen:
             return NOT_EVALUATED  # no previous sample to report on yet
@@ -235,6 +261,7 @@ class VariableQartod:
         seen2, before = self._prev2
         if not seen2 or before is None or x is None:
             return NOT_EVALUATED  # the first sample, or a neighbour missing
+        suspect, fail = thresholds
         diff = abs(centre - (before + x) / 2)
         # ioos_qc tests `if threshold:`: a threshold of 0 (or none) is no test.
         if fail and diff > fail:
@@ -243,13 +270,14 @@ class VariableQartod:
             return SUSPECT
         return PASS
 
-    def _rate(self, threshold: float, fail: float | None, t: float, x: float | None) -> int:
+    def _rate_flag(self, thresholds: tuple[float, float | None], t: float, x: float | None) -> int:
         if x is None:
             return MISSING
         prev = self._prev[1]
         prev_t = self._prev_t
         if prev is None or prev_t is None:
             return PASS
+        threshold, fail = thresholds
         dt = t - prev_t
         if dt <= 0:
             # Same or earlier time: ioos_qc's division gives inf (or NaN for
@@ -262,11 +290,11 @@ class VariableQartod:
             return FAIL
         return SUSPECT if roc > threshold else PASS
 
-    def _flat(self, x: float | None) -> int:
+    def _flat(self, run: _FlatRun, x: float | None) -> int:
         if x is None:
             return MISSING
         n = self._n
-        flat = n - self._flat_run.push(n, x)  # samples before n in the flat run
+        flat = n - run.push(n, x)  # samples before n in the flat run
         if flat >= self._fail_n:
             return FAIL
         if flat >= self._suspect_n:

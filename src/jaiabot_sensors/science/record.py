@@ -45,9 +45,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import gsw
-
 from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing import seawater
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.science.qartod import MISSING, VariableQartod, aggregate
 from jaiabot_sensors.science.qc_config import QcSettings
@@ -344,23 +343,21 @@ class ScienceRecorder:
 
     def _derive(self, values: dict[str, float | None]) -> None:
         p = self._processing
-        c, t, pr = values["conductivity"], values["temperature"], values["pressure"]
-        values["depth"] = None if pr is None else _finite(-gsw.z_from_p(pr, p.latitude))
-        sp = sa = ct = None
-        if c is not None and t is not None and pr is not None and c >= 0:
-            sp = _finite(gsw.SP_from_C(c / 1000.0, t, pr))
-            if sp is not None:
-                sa = _finite(gsw.SA_from_SP(sp, pr, p.longitude, p.latitude))
-            if sa is not None:
-                ct = _finite(gsw.CT_from_t(sa, t, pr))
-        values["salinity"] = sp
-        values["absolute_salinity"] = sa
-        values["conservative_temperature"] = ct
-        if sa is not None and ct is not None and pr is not None:
-            values["sigma0"] = _finite(gsw.sigma0(sa, ct))
-            values["sound_speed"] = _finite(gsw.sound_speed(sa, ct, pr))
-        else:
-            values["sigma0"] = values["sound_speed"] = None
+        c = values["conductivity"]
+        (
+            values["depth"],
+            values["salinity"],
+            values["absolute_salinity"],
+            values["conservative_temperature"],
+            values["sigma0"],
+            values["sound_speed"],
+        ) = seawater.teos10(
+            None if c is None else c / 1000.0,
+            values["temperature"],
+            values["pressure"],
+            p.longitude,
+            p.latitude,
+        )
 
 
 def recorder_for(config: Any) -> ScienceRecorder:
