@@ -48,7 +48,7 @@ from typing import Any
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
 from jaiabot_sensors.processing.settings import ProcessingSettings
-from jaiabot_sensors.science.qartod import MISSING, VariableQartod, aggregate
+from jaiabot_sensors.science.qartod import AGGREGATE, MISSING, VariableQartod, aggregate
 from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.settings import SensorKey
@@ -239,11 +239,17 @@ class ScienceRecorder:
         self._last_raw: int | None = None
         self._offset = 0
         self._next_slot: float | None = None
-        self._qc: dict[str, VariableQartod] = {}
-        for name in _QC_OWN:
-            cfg = self._qc_settings.get(name)
+        # The record's QC, in its order: a variable with its own tests gets
+        # its stream; a derived one without, the inputs whose worst it takes
+        # (measured variables, all before it in RECORD_VARIABLES).
+        plan: list[tuple[str, VariableQartod | None, tuple[str, ...]]] = []
+        for name in RECORD_VARIABLES:
+            cfg = self._qc_settings.get(name) if name in _QC_OWN else None
             if cfg is not None:
-                self._qc[name] = VariableQartod(cfg, self._interval)
+                plan.append((name, VariableQartod(cfg, self._interval), ()))
+            elif name in DERIVED_INPUTS:
+                plan.append((name, None, DERIVED_INPUTS[name]))
+        self._qc = tuple(plan)
 
     def add_reading(self, reading: Any) -> ScienceRecord | None:
         """Add a :class:`~jaiabot_sensors.processing.Reading`; the record it completes, if any."""
@@ -321,23 +327,20 @@ class ScienceRecorder:
         utc = a_host + (tick - a_tick) / 1000.0
         t = tick / 1000.0
         qc: dict[str, dict[str, int]] = {}
-        for name, stream in self._qc.items():
-            qc[name] = stream.update(t, values.get(name))
-        for name, inputs in DERIVED_INPUTS.items():
-            if name in qc:
-                continue
-            if values.get(name) is None:
-                qc[name] = {"aggregate": MISSING}
+        for name, stream, inputs in self._qc:
+            if stream is not None:
+                qc[name] = stream.update(t, values[name])
+            elif values[name] is None:
+                qc[name] = {AGGREGATE: MISSING}
             else:
-                qc[name] = {"aggregate": aggregate(qc[i]["aggregate"] for i in inputs if i in qc)}
-        ordered = {name: values.get(name) for name in RECORD_VARIABLES}
+                qc[name] = {AGGREGATE: aggregate([qc[i][AGGREGATE] for i in inputs if i in qc])}
         return ScienceRecord(
             mcu_time_ms=mcu_ms,
             host_time=host_time,
             time=utc,
-            values=ordered,
-            age={name: age.get(name) for name in RECORD_VARIABLES if name in age},
-            qc={name: qc[name] for name in RECORD_VARIABLES if name in qc},
+            values={name: values[name] for name in RECORD_VARIABLES},
+            age={name: age[name] for name in RECORD_VARIABLES if name in age},
+            qc=qc,
             temperature_source=source,
         )
 
