@@ -101,6 +101,8 @@ def test_json_readings_carry_derived_values_equal_to_the_reference(
         assert {"mcu_time_ms", "host_time", "values", "units", "flags"} <= set(r)
         assert r["firmware_version"] == 5
     assert {"host_state", "sensor_state", "health"} <= {line["event"] for line in lines}
+    # The merged record is opt-in for a live run ([science] live_record, off).
+    assert "science" not in {line["event"] for line in lines}
 
     sent = CONSTANT_VALUES
     ec = latest[("ATLAS_SCIENTIFIC__OEM_EC", 1)]["values"]
@@ -441,15 +443,28 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
         return in_process.invoke(main, list(args))
 
     cfg = tmp_path / "site.toml"
-    cfg.write_text("[processing]\nlatitude = 80.0\nlongitude = 10.0\n")
+    cfg.write_text(
+        "[processing]\nlatitude = 80.0\nlongitude = 10.0\n[science]\nlive_record = true\n"
+    )
     cap = tmp_path / "run.capture"
     port = constant_board.path
     live = here(
         "--port", port, "--json", "--duration", "8", "--config", str(cfg), "--record", str(cap)
     )
     assert live.exit_code == 0, live.stderr[-2000:]
-    live_values = readings_by_tick([json.loads(line) for line in live.stdout.splitlines()])
+    live_lines = [json.loads(line) for line in live.stdout.splitlines()]
+    live_values = readings_by_tick(live_lines)
     assert live_values
+    # live_record = true: one merged record after each EC reading.
+    events = [line["event"] for line in live_lines]
+    science = [i for i, e in enumerate(events) if e == "science"]
+    ec = [
+        i
+        for i, line in enumerate(live_lines)
+        if line["event"] == "reading" and line["sensor"] == "ATLAS_SCIENTIFIC__OEM_EC"
+    ]
+    assert science
+    assert [i - 1 for i in science] == ec
 
     # Without --config: the capture's own processing settings, the same values.
     proc = here("replay", str(cap), "--json")

@@ -15,6 +15,7 @@ from jaiabot_sensors import config as config_module
 from jaiabot_sensors.config import Config, ConfigError, load_config, parse_config
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import ProcessingSettings
+from jaiabot_sensors.science.settings import parse_science
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -151,6 +152,7 @@ def test_sensor_defaults_do_not_switch_the_second_fluorometer_on() -> None:
         ("[link]\ndiscovery_backoff = [1]", "link.discovery_backoff", "an array of 2"),
         ("[link]\ndiscovery_backoff = [1, 'x']", "link.discovery_backoff[1]", "a finite number"),
         ("[link]\navoid_zero_crc_lsb = 1", "link.avoid_zero_crc_lsb", "true or false"),
+        ("[science]\nlive_record = 1", "science.live_record", "true or false"),
         ("[sensor_defaults]\nsample_rate = 0", "sensor_defaults.sample_rate", "1..100"),
         ("[sensor_defaults]\nsample_rate = 2.5", "sensor_defaults.sample_rate", "an integer"),
         ("[sensor_defaults]\nsample_rate = true", "sensor_defaults.sample_rate", "an integer"),
@@ -410,3 +412,8 @@ def test_library_users_get_the_same_checks(field: str, value: object) -> None:
 def test_sensor_settings_checks_name_the_field(field: str, value: object) -> None:
     with pytest.raises((ValueError, TypeError), match=field):
         SensorSettings(**{field: value})  # type: ignore[arg-type]
+
+
+def test_the_live_record_is_off_unless_asked_for() -> None:
+    assert load_config(None).science.live_record is False
+    assert parse_science({"live_record": True}).live_record is True

@@ -491,7 +491,10 @@ def _run(
 ) -> int:
     stop = threading.Event()
     writer = _reading_writer(output)
-    printer = _Printer(as_json, sys.stdout, writer=writer, science=recorder_for(config))
+    # The merged record only when asked for ([science] live_record): export
+    # and replay rebuild it from the readings.
+    science = recorder_for(config) if config.science.live_record else None
+    printer = _Printer(as_json, sys.stdout, writer=writer, science=science)
     with _signals(stop), contextlib.ExitStack() as stack:
         if writer is not None:
             stack.callback(writer.close)

@@ -3,6 +3,7 @@
 ::
 
     [science]
+    live_record = false         # print the merged record in a --port run (replay always does)
     record_rate = 0             # Hz of the merged record; 0: one per EC sample
     max_input_age = 1.0         # s (board tick): an older input is missing (flag 9)
     bin_size = 0.5              # m, depth bins of the profiles
@@ -74,6 +75,11 @@ class ScienceSettings:
     """How the merged record, casts and bins are made (module docstring).
 
     Attributes:
+        live_record: whether ``--port`` runs print the merged record beside
+            the readings. Off by default: it costs about a third of the
+            CLI's CPU per reading on the bot (README, benchmarks), and
+            ``export`` and ``replay`` rebuild the same records from the
+            readings or a capture.
         record_rate: Hz; 0 makes one record per EC sample.
         max_input_age: s on the board's tick; an input older than this at a
             record's time is missing (value None, flag 9), never reused.
@@ -85,6 +91,7 @@ class ScienceSettings:
             :data:`DEFAULT_ATTRIBUTES`).
     """
 
+    live_record: bool = False
     record_rate: float = 0.0
     max_input_age: float = 1.0
     bin_size: float = 0.5
@@ -123,6 +130,10 @@ def parse_science(table: Mapping[str, Any] | None) -> ScienceSettings:
             if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
                 raise ScienceConfigError(where, "expected a table of strings")
             kwargs[name] = dict(value)
+        elif name == "live_record":
+            if not isinstance(value, bool):
+                raise ScienceConfigError(where, f"expected true or false, got {value!r}")
+            kwargs[name] = value
         elif name in (*_NUMBERS, "cast_window"):
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ScienceConfigError(where, f"expected a number, got {value!r}")
