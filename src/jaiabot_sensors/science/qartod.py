@@ -129,12 +129,13 @@ class _FlatRun:
                 lo.popleft()
             while hi and hi[0][0] < self.start:
                 hi.popleft()
+        item = (n, x)
         while lo and lo[-1][1] >= x:
             lo.pop()
-        lo.append((n, x))
+        lo.append(item)
         while hi and hi[-1][1] <= x:
             hi.pop()
-        hi.append((n, x))
+        hi.append(item)
         tol = self.tolerance
         while hi[0][1] - lo[0][1] >= tol:
             # The older of the two extremes cannot be in a flat run ending at n.
