@@ -45,11 +45,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import gsw
-
 from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing import seawater
 from jaiabot_sensors.processing.settings import ProcessingSettings
-from jaiabot_sensors.science.qartod import MISSING, VariableQartod, aggregate
+from jaiabot_sensors.science.qartod import AGGREGATE, MISSING, VariableQartod, aggregate
 from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.settings import SensorKey
@@ -240,11 +239,17 @@ class ScienceRecorder:
         self._last_raw: int | None = None
         self._offset = 0
         self._next_slot: float | None = None
-        self._qc: dict[str, VariableQartod] = {}
-        for name in _QC_OWN:
-            cfg = self._qc_settings.get(name)
+        # The record's QC, in its order: a variable with its own tests gets
+        # its stream; a derived one without, the inputs whose worst it takes
+        # (measured variables, all before it in RECORD_VARIABLES).
+        plan: list[tuple[str, VariableQartod | None, tuple[str, ...]]] = []
+        for name in RECORD_VARIABLES:
+            cfg = self._qc_settings.get(name) if name in _QC_OWN else None
             if cfg is not None:
-                self._qc[name] = VariableQartod(cfg, self._interval)
+                plan.append((name, VariableQartod(cfg, self._interval), ()))
+            elif name in DERIVED_INPUTS:
+                plan.append((name, None, DERIVED_INPUTS[name]))
+        self._qc = tuple(plan)
 
     def add_reading(self, reading: Any) -> ScienceRecord | None:
         """Add a :class:`~jaiabot_sensors.processing.Reading`; the record it completes, if any."""
@@ -322,45 +327,40 @@ class ScienceRecorder:
         utc = a_host + (tick - a_tick) / 1000.0
         t = tick / 1000.0
         qc: dict[str, dict[str, int]] = {}
-        for name, stream in self._qc.items():
-            qc[name] = stream.update(t, values.get(name))
-        for name, inputs in DERIVED_INPUTS.items():
-            if name in qc:
-                continue
-            if values.get(name) is None:
-                qc[name] = {"aggregate": MISSING}
+        for name, stream, inputs in self._qc:
+            if stream is not None:
+                qc[name] = stream.update(t, values[name])
+            elif values[name] is None:
+                qc[name] = {AGGREGATE: MISSING}
             else:
-                qc[name] = {"aggregate": aggregate(qc[i]["aggregate"] for i in inputs if i in qc)}
-        ordered = {name: values.get(name) for name in RECORD_VARIABLES}
+                qc[name] = {AGGREGATE: aggregate([qc[i][AGGREGATE] for i in inputs if i in qc])}
         return ScienceRecord(
             mcu_time_ms=mcu_ms,
             host_time=host_time,
             time=utc,
-            values=ordered,
-            age={name: age.get(name) for name in RECORD_VARIABLES if name in age},
-            qc={name: qc[name] for name in RECORD_VARIABLES if name in qc},
+            values={name: values[name] for name in RECORD_VARIABLES},
+            age={name: age[name] for name in RECORD_VARIABLES if name in age},
+            qc=qc,
             temperature_source=source,
         )
 
     def _derive(self, values: dict[str, float | None]) -> None:
         p = self._processing
-        c, t, pr = values["conductivity"], values["temperature"], values["pressure"]
-        values["depth"] = None if pr is None else _finite(-gsw.z_from_p(pr, p.latitude))
-        sp = sa = ct = None
-        if c is not None and t is not None and pr is not None and c >= 0:
-            sp = _finite(gsw.SP_from_C(c / 1000.0, t, pr))
-            if sp is not None:
-                sa = _finite(gsw.SA_from_SP(sp, pr, p.longitude, p.latitude))
-            if sa is not None:
-                ct = _finite(gsw.CT_from_t(sa, t, pr))
-        values["salinity"] = sp
-        values["absolute_salinity"] = sa
-        values["conservative_temperature"] = ct
-        if sa is not None and ct is not None and pr is not None:
-            values["sigma0"] = _finite(gsw.sigma0(sa, ct))
-            values["sound_speed"] = _finite(gsw.sound_speed(sa, ct, pr))
-        else:
-            values["sigma0"] = values["sound_speed"] = None
+        c = values["conductivity"]
+        (
+            values["depth"],
+            values["salinity"],
+            values["absolute_salinity"],
+            values["conservative_temperature"],
+            values["sigma0"],
+            values["sound_speed"],
+        ) = seawater.teos10(
+            None if c is None else c / 1000.0,
+            values["temperature"],
+            values["pressure"],
+            p.longitude,
+            p.latitude,
+        )
 
 
 def recorder_for(config: Any) -> ScienceRecorder:
