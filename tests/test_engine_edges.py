@@ -13,7 +13,7 @@ import zlib
 from collections.abc import Callable
 
 import pytest
-from test_engine import BAR30, EC, FLUOR2, PH, host, md, requests, sample
+from test_engine import BAR30, EC, FLUOR2, PH, discovered, host, md, requests, sample
 
 from jaiabot_sensors.engine import (
     BOOTLOADER_CONFIRMATION,
@@ -38,7 +38,7 @@ from jaiabot_sensors.events import (
     UnknownSensor,
 )
 from jaiabot_sensors.messages import CalibrationType, CompensationType, SensorData, SensorRequest
-from jaiabot_sensors.settings import EngineSettings
+from jaiabot_sensors.settings import EngineSettings, SensorSettings
 from jaiabot_sensors.wire import (
     Frame,
     FrameDecoder,
@@ -728,3 +728,77 @@ def test_bootloader_command_is_said_and_ends_everything() -> None:
     ]
     assert e.next_deadline() is None
     assert e.health(6.25).commands_queued == 0
+
+
+def test_a_start_for_a_stopped_sensor_lets_it_stream_and_stop_resets_every_rate() -> None:
+    # START_EC stops PH; START_PH then makes PH the target: the board streams
+    # it at 1 Hz with no cfg of ours (§4.8), so its sample counts. STOP sets
+    # every rate to 10 Hz until each cfg is sent again.
+    settings = EngineSettings(sensors={PH: SensorSettings(sample_rate=4)})
+    e = discovered([EC, PH], settings)
+    t = 1.0
+    while host(e) is not H.STREAMING:
+        t = round(t + 0.1, 1)
+        for k in (EC, PH):
+            e.receive_data(sample(round(t * 1000), k), t)
+        e.tick(t)
+        requests(e)
+    for name in ("START_EC_CALIBRATION", "START_PH_CALIBRATION", "STOP_CALIBRATION"):
+        e.calibrate(CT.Value(name))
+    events: list[Event] = []
+    rates: dict[float, tuple[float, float]] = {}
+    start = t
+    streaming = True  # the board streams both until the first START arrives
+    for i in range(1, 60):
+        t = round(start + i / 10, 1)
+        if streaming:
+            for k in (EC, PH):
+                events += e.receive_data(sample(round(t * 1000), k), t)
+        events += e.tick(t)
+        for r in requests(e):
+            streaming = streaming and not r.HasField("calibration_type")
+            if r.calibration_type == CT.Value("START_PH_CALIBRATION"):
+                events += e.receive_data(sample(round(t * 1000) + 500, PH), t + 0.05)
+        ec, ph = e.health(t).sensors
+        rates[t] = (ec.expected_rate, ph.expected_rate)
+    story = [s for s in _story(events) if s[1] != "sent"]
+    sent = [s[0] for s in _story(events) if s[1] == "sent"]
+    s1, s2, s3 = sent[:3]
+    assert story == [
+        (s1, "host", H.STREAMING, H.CALIBRATING, "START_EC_CALIBRATION"),
+        (s1, PH_NAME, S.STREAMING, S.STOPPED, "START_EC_CALIBRATION sent"),
+        (s2, EC_NAME, S.STREAMING, S.STOPPED, "START_PH_CALIBRATION sent"),
+        (s2, PH_NAME, S.STOPPED, S.CONFIGURING, "START_PH_CALIBRATION sent"),
+        (s2 + 0.05, PH_NAME, S.CONFIGURING, S.STREAMING, "first sample"),
+        (s3, "host", H.CALIBRATING, H.CONFIGURING, "STOP_CALIBRATION sent"),
+        (s3, EC_NAME, S.STOPPED, S.CONFIGURING, "STOP_CALIBRATION reset every rate to 10 Hz"),
+        (s3, PH_NAME, S.STREAMING, S.CONFIGURING, "STOP_CALIBRATION reset every rate to 10 Hz"),
+    ]
+    assert rates[s1] == (1.0, 4.0)  # EC is START_EC's target: 1 Hz
+    assert rates[s2] == (1.0, 1.0)
+    assert rates[s3] == (10.0, 10.0)  # until our cfgs leave
+    assert rates[round(start + 5.9, 1)] == (10.0, 4.0)
+
+
+def test_a_sensor_streaming_unannounced_is_asked_about_once_per_window() -> None:
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    e.receive_data(sample(100, PH), 0.25)  # discovering: its burst will tell
+    e.receive_data(md(500, EC), 0.5)
+    e.tick(1.0)
+    assert host(e) is H.CONFIGURING
+    e.tick(1.1)
+    requests(e)  # EC's cfg
+    e.receive_data(sample(1500, EC), 1.5)  # answered
+    # The metadata request left at 0.0: its window is over at 4.0.
+    asked: list[float] = []
+    ticks = [4.0, *(4.125 + i / 8 for i in range(40))]
+    for i, now in enumerate(ticks):
+        e.receive_data(sample(3900 + 125 * i, PH), now)
+        e.tick(now)
+        asked += [now for r in requests(e) if r.request_metadata]
+    # Asked once (paced behind EC's stale cfg), not again within its window.
+    assert len(asked) == 1
+    assert 4.125 < asked[0] < 4.125 + 4.0
+    assert e.health(9.0).unannounced_samples == 42
