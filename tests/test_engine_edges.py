@@ -762,7 +762,7 @@ def test_a_start_for_a_stopped_sensor_lets_it_stream_and_stop_resets_every_rate(
         ec, ph = e.health(t).sensors
         rates[t] = (ec.expected_rate, ph.expected_rate)
     story = [s for s in _story(events) if s[1] != "sent"]
-    sent = [s[0] for s in _story(events) if s[1] == "sent"]
+    sent = [x.now for x in events if isinstance(x, CommandSent)]
     s1, s2, s3 = sent[:3]
     assert story == [
         (s1, "host", H.STREAMING, H.CALIBRATING, "START_EC_CALIBRATION"),
