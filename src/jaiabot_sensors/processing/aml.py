@@ -14,7 +14,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import AML, Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
+from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, raw
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -38,7 +38,11 @@ _SENSOR_NAMES: dict[int, str] = {v: AML.Sensor.Name(v) for v in AML.Sensor.value
 
 
 def process(
-    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+    sample: Sample,
+    host_time: float,
+    inputs: Inputs,
+    settings: ProcessingSettings,
+    qa: Annotate | None = None,
 ) -> AMLReading:
     flags: list[str] = []
     msg = sample.data.aml
@@ -50,6 +54,7 @@ def process(
         host_time,
         flags=flags,
         settings=settings,
+        qa=qa,
         aml_sensor=kind,
         conductivity=raw(msg, "conductivity", flags),
         temperature=raw(msg, "temperature", flags),

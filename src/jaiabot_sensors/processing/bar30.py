@@ -18,7 +18,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
+from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -54,7 +54,11 @@ class Bar30Reading(Reading):
 
 
 def process(
-    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+    sample: Sample,
+    host_time: float,
+    inputs: Inputs,
+    settings: ProcessingSettings,
+    qa: Annotate | None = None,
 ) -> Bar30Reading:
     flags: list[str] = []
     msg = sample.data.bar30
@@ -73,6 +77,7 @@ def process(
         host_time,
         flags=flags,
         settings=settings,
+        qa=qa,
         pressure_raw=p_raw,
         temperature=t,
         pressure=p,

@@ -18,7 +18,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
+from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, raw
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -39,7 +39,11 @@ class CFluorReading(Reading):
 
 
 def process(
-    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+    sample: Sample,
+    host_time: float,
+    inputs: Inputs,
+    settings: ProcessingSettings,
+    qa: Annotate | None = None,
 ) -> CFluorReading:
     flags: list[str] = []
     msg = sample.data.c_fluor
@@ -50,6 +54,7 @@ def process(
         host_time,
         flags=flags,
         settings=settings,
+        qa=qa,
         concentration=raw(msg, "concentration", flags),
         concentration_voltage=raw(msg, "concentration_voltage", flags),
         analyte_name=settings.analyte_names.get(sample.key.instance),

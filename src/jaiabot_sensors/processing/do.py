@@ -28,7 +28,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, build, lookup, raw
+from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, lookup, raw
 from jaiabot_sensors.processing.flags import ASSUMED_INPUT, OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import STANDARD_ATMOSPHERE_HPA, ProcessingSettings
@@ -81,7 +81,11 @@ class DOReading(Reading):
 
 
 def process(
-    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+    sample: Sample,
+    host_time: float,
+    inputs: Inputs,
+    settings: ProcessingSettings,
+    qa: Annotate | None = None,
 ) -> DOReading:
     flags: list[str] = []
     msg = sample.data.oem_do
@@ -115,6 +119,7 @@ def process(
         host_time,
         flags=flags,
         settings=settings,
+        qa=qa,
         do_raw=do_raw,
         do_solubility=solubility,
         do_saturation_percent=saturation,

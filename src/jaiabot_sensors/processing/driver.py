@@ -2,10 +2,11 @@
 
 A driver is pure: it takes one :class:`~jaiabot_sensors.events.Sample`, the
 host time, the latest readings of other sensors (by key; it reads only the
-ones it depends on) and the settings, and returns a new frozen reading,
-built once with all its flags by :func:`build`. It keeps no state (the
-:class:`~jaiabot_sensors.processing.Processor` holds the latest readings
-and the Hampel windows) and raises for no input value, finite or not.
+ones it depends on), the settings and, from the
+:class:`~jaiabot_sensors.processing.Processor`, the sensor's QA (an
+:data:`Annotate`: its Hampel windows and QARTOD series), and returns a new
+frozen reading, built once with all its flags and QC by :func:`build`. It
+keeps no state of its own and raises for no input value, finite or not.
 
 Adding a sensor type is adding one module that defines its reading class and
 a ``DRIVER``, and listing that module in :mod:`.registry`.
@@ -37,12 +38,21 @@ from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.settings import SensorKey
 
-__all__ = ["Driver", "Inputs", "begin", "build", "lookup", "meta", "raw"]
+__all__ = ["Annotate", "Driver", "Inputs", "begin", "build", "lookup", "meta", "raw"]
 
 R = TypeVar("R", bound=Reading)
 
 #: The latest reading of each sensor, by key.
 Inputs = Mapping[SensorKey, Reading]
+
+#: A sensor's QA, applied once its values are known and before its reading is
+#: built: ``(mcu_time_ms, values) -> (extra flags, qc)``, where ``values`` are
+#: the value fields the driver gives :func:`build` (a field not given is None)
+#: and ``qc`` is the reading's QARTOD flags or None (the Processor's Hampel
+#: outlier flags and :class:`~jaiabot_sensors.science.reading_qc.ReadingQc`).
+Annotate = Callable[
+    [int, Mapping[str, Any]], tuple[tuple[str, ...], Mapping[str, Mapping[str, int]] | None]
+]
 
 
 def _no_dependencies(settings: ProcessingSettings) -> tuple[SensorKey, ...]:
@@ -57,7 +67,8 @@ class Driver(Generic[R]):
         sensor: the ``Sensor`` enum value it handles.
         payload: the ``SensorData`` oneof field it reads (``"oem_ec"``, ...).
         reading_type: the reading class it returns.
-        process: ``(sample, host_time, inputs, settings) -> reading``.
+        process: ``(sample, host_time, inputs, settings, qa=None) -> reading``;
+            ``qa`` (an :data:`Annotate`) is passed on to :func:`build`.
         depends_on: the keys of the sensors whose readings it reads, under
             the given settings.
     """
@@ -65,7 +76,7 @@ class Driver(Generic[R]):
     sensor: int
     payload: str
     reading_type: type[R]
-    process: Callable[[Sample, float, Inputs, ProcessingSettings], R]
+    process: Callable[[Sample, float, Inputs, ProcessingSettings, Annotate | None], R]
     depends_on: Callable[[ProcessingSettings], tuple[SensorKey, ...]] = _no_dependencies
 
 
@@ -157,6 +168,7 @@ def build(
     *,
     flags: list[str],
     settings: ProcessingSettings,
+    qa: Annotate | None = None,
     **values: Any,
 ) -> R:
     """The reading a driver returns, built once with every flag it carries.
@@ -165,7 +177,8 @@ def build(
     None); ``flags`` the driver's own, in its order. The reading's flags are
     :func:`begin`'s (``payload`` is the sensor's payload field), then the
     driver's, then ``nonfinite`` or ``out_of_range`` for each checked
-    quantity outside its range (``settings.checks``).
+    quantity outside its range (``settings.checks``), then those of ``qa``,
+    which also gives the reading its ``qc`` (None without ``qa``).
     """
     head, version, confirmation = begin(sample, payload)
     head += flags
@@ -174,6 +187,10 @@ def build(
         if v is None or lo <= v <= hi:  # NaN and infinities fail the comparison
             continue
         head.append(f"{OUT_OF_RANGE if math.isfinite(v) else NONFINITE}:{name}")
+    qc = None
+    if qa is not None:
+        extra, qc = qa(sample.mcu_time_ms, values)
+        head += extra
     return reading_type(
         key=sample.key,
         mcu_time_ms=sample.mcu_time_ms,
@@ -181,5 +198,6 @@ def build(
         firmware_version=version,
         calibration_confirmation=confirmation,
         flags=tuple(head),
+        qc=qc,
         **values,
     )

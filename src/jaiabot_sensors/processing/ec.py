@@ -27,7 +27,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas, seawater
-from jaiabot_sensors.processing.driver import Driver, Inputs, build, lookup, raw
+from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, lookup, raw
 from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -115,7 +115,11 @@ def temperature_input(
 
 
 def process(
-    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+    sample: Sample,
+    host_time: float,
+    inputs: Inputs,
+    settings: ProcessingSettings,
+    qa: Annotate | None = None,
 ) -> ECReading:
     flags: list[str] = []
     msg = sample.data.oem_ec
@@ -158,6 +162,7 @@ def process(
         host_time,
         flags=flags,
         settings=settings,
+        qa=qa,
         conductivity_raw=c_raw,
         total_dissolved_solids=tds,
         salinity_raw=s_raw,

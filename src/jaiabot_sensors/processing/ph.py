@@ -13,7 +13,7 @@ from typing import ClassVar
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
+from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, raw
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -48,7 +48,11 @@ class PHReading(Reading):
 
 
 def process(
-    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+    sample: Sample,
+    host_time: float,
+    inputs: Inputs,
+    settings: ProcessingSettings,
+    qa: Annotate | None = None,
 ) -> PHReading:
     flags: list[str] = []
     msg = sample.data.oem_ph
@@ -69,6 +73,7 @@ def process(
         host_time,
         flags=flags,
         settings=settings,
+        qa=qa,
         ph_raw=ph_raw,
         ph=ph,
         temperature=t,

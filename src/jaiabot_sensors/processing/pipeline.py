@@ -8,7 +8,6 @@ the host time is an argument.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -56,7 +55,8 @@ class Processor:
         self._drivers = dict(drivers)
         self._latest: dict[SensorKey, Reading] = {}
         # Per key, made at its first sample: its driver's function (None: no
-        # driver) and one Hampel flagger per CHECKED quantity, by name.
+        # driver) and its QA (one Hampel flagger per CHECKED quantity, by
+        # name, and its QARTOD series).
         self._keys: dict[SensorKey, _KeyState] = {}
         qc = self._settings.qc
         self._qc = ReadingQc(qc) if qc is not None else None
@@ -91,43 +91,52 @@ class Processor:
         state = self._keys.get(key)
         if state is None:
             state = self._keys[key] = self._key_state(key)
-        process, flaggers = state
+        process, qa = state
         if process is None:
             info = sample.info
             flags = (NO_DRIVER,) if info is not None else (UNANNOUNCED, NO_DRIVER)
             reading: Reading = UnknownReading(**meta(sample, host_time), flags=flags)
         else:
-            reading = process(sample, host_time, self._latest, self._settings)
-            outliers = tuple(
-                f"{OUTLIER}:{name}"
-                for name, hampel in flaggers
-                if hampel.update(getattr(reading, name))
-            )
-            qc = None if self._qc is None else self._qc.annotate(key, reading.mcu_time_ms, reading)
-            if outliers or qc is not None:
-                # Readings are frozen: an outlier (rare, see qa.py) or the
-                # QARTOD flags (IOOS scheme, beside ours) make one new reading.
-                reading = dataclasses.replace(
-                    reading,
-                    flags=reading.flags + outliers,
-                    qc=qc if qc is not None else reading.qc,
-                )
+            # The driver builds the reading once, its QA flags and qc included.
+            reading = process(sample, host_time, self._latest, self._settings, qa)
         self._latest[key] = reading
         return reading
 
     def _key_state(self, key: SensorKey) -> _KeyState:
         driver = self._drivers.get(key.sensor)
         if driver is None:
-            return (None, ())
+            return (None, _KeyQa(key, (), None))
         s = self._settings
         names: tuple[str, ...] = driver.reading_type.CHECKED
-        return (
-            driver.process,
-            tuple((name, Hampel(s.hampel_window, s.hampel_threshold)) for name in names),
+        hampels = tuple((name, Hampel(s.hampel_window, s.hampel_threshold)) for name in names)
+        return (driver.process, _KeyQa(key, hampels, self._qc))
+
+
+class _KeyQa:
+    """One key's QA (an :data:`~jaiabot_sensors.processing.driver.Annotate`):
+    a Hampel flagger per checked quantity, and its QARTOD series."""
+
+    __slots__ = ("_hampels", "_key", "_qc")
+
+    def __init__(
+        self, key: SensorKey, hampels: tuple[tuple[str, Hampel], ...], qc: ReadingQc | None
+    ) -> None:
+        self._key = key
+        self._hampels = hampels
+        self._qc = qc
+
+    def __call__(
+        self, mcu_time_ms: int, values: Mapping[str, Any]
+    ) -> tuple[tuple[str, ...], Mapping[str, Mapping[str, int]] | None]:
+        # An outlier is rare (see qa.py); the QARTOD flags are IOOS's, beside ours.
+        outliers = tuple(
+            f"{OUTLIER}:{name}" for name, hampel in self._hampels if hampel.update(values.get(name))
         )
+        qc = None if self._qc is None else self._qc.annotate(self._key, mcu_time_ms, values)
+        return outliers, qc
 
 
+# A process of None: no driver for the sensor type (its _KeyQa is never used).
 _KeyState = tuple[
-    Callable[[Sample, float, Any, ProcessingSettings], Reading] | None,
-    tuple[tuple[str, Hampel], ...],
+    Callable[[Sample, float, Any, ProcessingSettings, _KeyQa], Reading] | None, _KeyQa
 ]

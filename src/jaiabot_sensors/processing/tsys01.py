@@ -11,7 +11,7 @@ from typing import ClassVar
 
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.driver import Driver, Inputs, build, raw
+from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, raw
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -28,7 +28,11 @@ class TSYS01Reading(Reading):
 
 
 def process(
-    sample: Sample, host_time: float, inputs: Inputs, settings: ProcessingSettings
+    sample: Sample,
+    host_time: float,
+    inputs: Inputs,
+    settings: ProcessingSettings,
+    qa: Annotate | None = None,
 ) -> TSYS01Reading:
     flags: list[str] = []
     msg = sample.data.tsys01
@@ -39,6 +43,7 @@ def process(
         host_time,
         flags=flags,
         settings=settings,
+        qa=qa,
         temperature=raw(msg, "temperature", flags),
     )
 

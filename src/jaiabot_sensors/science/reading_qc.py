@@ -78,11 +78,14 @@ class ReadingQc:
         """Restart every series (a new mission, a board reset)."""
         self._keys.clear()
 
-    def annotate(self, key: SensorKey, mcu_time_ms: int, reading: Any) -> dict[str, Any] | None:
+    def annotate(
+        self, key: SensorKey, mcu_time_ms: int, values: Mapping[str, Any]
+    ) -> dict[str, Any] | None:
         """The ``qc`` of one reading of ``key`` (None if none of its fields is checked).
 
-        ``reading`` is read by attribute (the fields of :data:`FIELD_VARIABLES`);
-        a field that is None or not finite is MISSING.
+        ``values`` are the reading's value fields by name (those of
+        :data:`FIELD_VARIABLES`); a field that is absent, None or not finite
+        is MISSING.
         """
         series = self._keys.get(key)
         if series is None:
@@ -94,7 +97,7 @@ class ReadingQc:
             series.offset += _WRAP_S  # the 32-bit tick wrapped (§6.2 #10)
         series.last_ms = mcu_time_ms
         t = mcu_time_ms / 1000.0 + series.offset
-        return {name: qc.update(t, getattr(reading, name, None)) for name, qc in series.tests}
+        return {name: qc.update(t, values.get(name)) for name, qc in series.tests}
 
     def _series(self, key: SensorKey) -> _KeySeries:
         s = self._settings
