@@ -186,8 +186,8 @@ finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 
 @settings(deadline=None)
 @given(
-    values=st.lists(st.one_of(finite, st.integers(-3, 3).map(float)), min_size=1, max_size=40),
-    window=st.integers(1, 9),
+    values=st.lists(st.one_of(finite, st.integers(-3, 3).map(float)), min_size=1, max_size=60),
+    window=st.integers(1, 25),
     threshold=st.floats(0.5, 5.0),
 )
 def test_matches_the_definition(values: list[float], window: int, threshold: float) -> None:
@@ -198,6 +198,28 @@ def test_matches_the_definition(values: list[float], window: int, threshold: flo
             values[i + 1 - window : i + 1], x, threshold
         )
         assert h.update(x) is expected
+
+
+# A skewed window of 21: five far below, five at -1, 0, five at 1, five at 2.
+# Its median is 0 and its MAD 1; the bound of qa.py (the nearer of s[4] and
+# s[15]) is also 1, while the farther of them is 100.
+SKEWED = [-100.0] * 5 + [-1.0] * 5 + [0.0] + [1.0] * 5 + [2.0] * 4
+
+
+@pytest.mark.parametrize("threshold", [1.0, 1.0 / MAD_SCALE, 2.0 / MAD_SCALE, 1.349, 1.35])
+@pytest.mark.parametrize("x", [1.0, 2.0])
+def test_the_mad_bound_never_hides_an_outlier(threshold: float, x: float) -> None:
+    # x enters last. At threshold 1 a sample at 2 is an outlier (2 > 1.4826
+    # MAD); 1/1.4826 and 2/1.4826 put 1 and 2 exactly on the threshold (not
+    # outliers: the test is strict). A bound taken from the wrong order
+    # statistics (the farther one, 100) would call every one of them normal.
+    h = Hampel(21, threshold)
+    for v in SKEWED:
+        assert h.update(v) is False  # the window fills
+    window = [*SKEWED, x]
+    assert h.update(x) is naive_is_outlier(window, x, threshold)
+    if threshold == 1.0 and x == 2.0:
+        assert naive_is_outlier(window, x, threshold)  # the case the bound must not decide
 
 
 def test_check_range() -> None:

@@ -104,11 +104,29 @@ class Hampel:
         if len(s) < self.window:
             return False
         med = _middle(s)
+        dev = abs(x - med)
+        n = len(s)
+        if n >= 3:
+            # A lower bound of the MAD first, from two order statistics: with
+            # q = (n - 1) // 2, the values strictly between s[a] and s[b]
+            # (b - a = q + 1) are the only ones nearer the median than both,
+            # so fewer than q + 1 deviations are below their smaller
+            # distance, which is at most the MAD (the (q + 1)-th smallest
+            # deviation, or the mean of it and the next). The same float
+            # operations as the exact test below, which is monotone in the
+            # MAD: under the bound's threshold, not an outlier, exactly as the
+            # MAD would say. For normal data the bound is ~0.95 MAD: it
+            # decides almost every sample without the MAD.
+            a = (n - 2 - (n - 1) // 2) // 2
+            b = a + (n - 1) // 2 + 1
+            bound = min(med - s[a], s[b] - med)
+            if dev <= self.threshold * (MAD_SCALE * bound):
+                return False
         # |v - med| over the sorted window is a falling run then a rising
         # one: the sort in median() merges the two.
         mad = median([abs(v - med) for v in s])
         # hampel_filter.h: |x - median| > num_mads * (1.4826 * MAD).
-        return mad > 0.0 and abs(x - med) > self.threshold * (MAD_SCALE * mad)
+        return mad > 0.0 and dev > self.threshold * (MAD_SCALE * mad)
 
 
 def check_range(value: float, limits: tuple[float, float] | None) -> bool:
