@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import itertools
 import re
 from pathlib import Path
@@ -197,3 +198,70 @@ def test_checked_in_diagrams_match_the_tables() -> None:
         assert body == mermaid(kind) + "\n", (
             f"the {kind} diagram in specs/protocol.md is stale: run scripts/gen_diagrams.py"
         )
+
+
+class _T(enum.Enum):
+    A = "a"
+    B = "b"
+
+
+class _Toy:
+    state: _T
+    c = False
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def count(self) -> None:
+        self.calls += 1
+
+
+def _toy(rows: list[dict[str, object]]) -> tuple[object, _Toy]:
+    from transitions import Machine
+
+    model = _Toy()
+    machine = Machine(model=model, states=_T, transitions=rows, initial=_T.A)
+    return machine, model
+
+
+def test_an_internal_row_with_a_condition_is_run_by_the_machine() -> None:
+    # fire() answers "changes nothing" from the table only for an internal row
+    # without conditions; a conditional one may fall through to the next row.
+    machine, model = _toy(
+        [
+            {"trigger": "t", "source": _T.A, "dest": None, "conditions": "c"},
+            {"trigger": "t", "source": _T.A, "dest": _T.B},
+        ]
+    )
+    assert fire(machine, "toy", model, "t") is True  # type: ignore[arg-type]
+    assert model.state is _T.B
+
+
+def test_an_internal_row_with_callbacks_is_run_by_the_machine() -> None:
+    for when in ("prepare", "before", "after"):
+        machine, model = _toy([{"trigger": "t", "source": _T.A, "dest": None, when: "count"}])
+        assert fire(machine, "toy", model, "t") is False  # type: ignore[arg-type]
+        assert model.calls == 1, when
+
+
+def test_a_row_that_changes_nothing_is_answered_without_running_the_machine(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # A sample of a streaming sensor is the commonest trigger (one per frame):
+    # the table says it changes nothing, so transitions (~14 µs) is not run.
+    machine = sensor_machine()
+    model = SensorModel()
+    machine.add_model(model)
+    machine.set_state(SensorState.STREAMING, model)
+
+    def refuse(*_args: object, **_kwargs: object) -> bool:
+        raise AssertionError("the machine ran")
+
+    monkeypatch.setattr(machine.events["sample"], "trigger", refuse)
+    assert fire(machine, "sensor", model, "sample") is False
+    assert model.state is SensorState.STREAMING
+    # A row that does change the state still runs it.
+    machine.set_state(SensorState.CONFIGURING, model)
+    model.cfg_owed = False
+    with pytest.raises(AssertionError, match="the machine ran"):
+        fire(machine, "sensor", model, "sample")

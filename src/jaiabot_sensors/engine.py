@@ -1232,7 +1232,7 @@ class Engine:
     def _sensor_fire(self, sensor: _Sensor, trigger: str, now: float, reason: str) -> bool:
         """Fire ``trigger`` on one sensor; True if its state changed."""
         old = sensor.state
-        if fire(self._sensor_machine, str(sensor.key), sensor, trigger):
+        if fire(self._sensor_machine, sensor.key, sensor, trigger):
             self._sensor_changed(sensor, old, now, reason)
             return True
         return False

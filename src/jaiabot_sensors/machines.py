@@ -315,18 +315,40 @@ def sensor_machine() -> Machine:
     )
 
 
-def fire(machine: Machine, name: str, model: HostModel | SensorModel, trigger: str) -> bool:
+def fire(machine: Machine, name: object, model: HostModel | SensorModel, trigger: str) -> bool:
     """Fire ``trigger`` on ``model``; True if the state changed.
+
+    ``name`` names the machine in the error (a key is made a string only then).
+    A (state, trigger) whose first row is an internal transition without
+    conditions (``dest=None``: a sample of a sensor that streams, a repeated
+    announcement) changes nothing whatever the model's facts: the table says
+    so, and it is answered from the table's rows without running the machine
+    (which costs ~14 µs a trigger, once per sample otherwise).
 
     Raises:
         ProtocolStateError: if the table has no row for (state, trigger).
     """
     before = model.state
+    event = machine.events[trigger]
+    rows = event.transitions.get(before.name)
+    if rows and _changes_nothing(rows[0]):
+        return False
     try:
-        machine.events[trigger].trigger(model)
+        event.trigger(model)
     except MachineError:
-        raise ProtocolStateError(name, before, trigger) from None
+        raise ProtocolStateError(str(name), before, trigger) from None
     return model.state is not before
+
+
+def _changes_nothing(row: Any) -> bool:
+    """True for a ``transitions`` row that is internal, unconditional and has no callbacks."""
+    return (
+        row.dest is None
+        and not row.conditions
+        and not row.prepare
+        and not row.before
+        and not row.after
+    )
 
 
 def mermaid(kind: str) -> str:
