@@ -626,3 +626,26 @@ def test_encode_errors_name_the_missing_field() -> None:
         wire.encode_sensor_data(SensorData())
     with pytest.raises(EncodeError, match="missing required fields: time"):
         wire.encode_request(SensorRequest(request_metadata=True))
+
+
+def test_only_fields_that_can_hold_text_are_checked_for_utf8() -> None:
+    # The UTF-8 check walks the fields that are strings or hold one at some
+    # depth: metadata (its key/value pairs) and c_fluor (analyte_name) in
+    # SensorData, cfg (its key/value pairs) in SensorRequest; no other payload.
+    assert [f.name for f in wire._text_fields(SensorData.DESCRIPTOR)] == ["metadata", "c_fluor"]
+    assert [f.name for f in wire._text_fields(SensorRequest.DESCRIPTOR)] == ["cfg"]
+    assert wire._text_fields(SensorData.DESCRIPTOR) is wire._text_fields(SensorData.DESCRIPTOR)
+
+
+def test_a_non_utf8_cfg_value_in_a_request_is_decode() -> None:
+    # The host's own request, as the simulated board decodes it: cfg.value
+    # (a string two messages down) holding a lone 0xC3.
+    msg = SensorRequest(time=1, cfg=Configuration(sensor="TSYS01__SENSOR"))
+    msg.cfg.cfg.add(key="a", value="b")
+    payload = msg.SerializeToString()
+    bad = payload[:-1] + b"\xc3"
+    assert payload.endswith(b"b")
+    result = wire.decode_request(bad)
+    assert isinstance(result, MessageError)
+    assert result.kind is MessageErrorKind.DECODE
+    assert result.detail == "cfg.cfg.value is not valid UTF-8"

@@ -20,7 +20,7 @@ import enum
 import struct
 import zlib
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from cobs import cobs
 from google.protobuf.descriptor import FieldDescriptor
@@ -443,18 +443,52 @@ def _parse(cls: type[_M], payload: bytes) -> _M | MessageError:
 
 
 def _non_utf8_field(msg: Message) -> str | None:
-    """The name of the first set string field (at any depth) not holding text, or None."""
-    for field, value in msg.ListFields():
-        values = value if field.is_repeated else (value,)
+    """The name of the first set string field (at any depth) not holding text, or None.
+
+    Only the fields that can hold a string (:func:`_text_fields`) are looked
+    at: a Bar30 sample has none, so it costs two ``HasField``.
+    """
+    for field in _text_fields(msg.DESCRIPTOR):
+        name = field.name
+        if field.is_repeated:
+            values = getattr(msg, name)
+        elif msg.HasField(name):
+            values = (getattr(msg, name),)
+        else:
+            continue
         if field.type == FieldDescriptor.TYPE_STRING:
             if not all(isinstance(v, str) for v in values):
-                return str(field.name)
-        elif field.message_type is not None:
+                return str(name)
+        else:
             for sub in values:
                 inner = _non_utf8_field(sub)
                 if inner is not None:
-                    return f"{field.name}.{inner}"
+                    return f"{name}.{inner}"
     return None
+
+
+_TEXT_FIELDS: dict[str, tuple[FieldDescriptor, ...]] = {}
+
+
+def _text_fields(descriptor: Any) -> tuple[FieldDescriptor, ...]:
+    """The fields of a message type that are strings, or messages that hold one at
+    some depth, in declaration order (worked out once per type). ``descriptor``
+    is a ``Descriptor`` (the stubs type upb's apart from the Python one)."""
+    fields = _TEXT_FIELDS.get(descriptor.full_name)
+    if fields is None:
+        fields = tuple(f for f in descriptor.fields if _holds_text(f, set()))
+        _TEXT_FIELDS[descriptor.full_name] = fields
+    return fields
+
+
+def _holds_text(field: FieldDescriptor, seen: set[str]) -> bool:
+    if field.type == FieldDescriptor.TYPE_STRING:
+        return True
+    sub = field.message_type
+    if sub is None or sub.full_name in seen:  # a recursive type is looked at once
+        return False
+    seen.add(sub.full_name)
+    return any(_holds_text(f, seen) for f in sub.fields)
 
 
 def decode_sensor_data(payload: bytes) -> SensorData | MessageError:
