@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from jaiabot_sensors.engine import Engine, _Sensor
 from jaiabot_sensors.events import SensorInfo
+from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.settings import (
     SECOND_FLUOROMETER,
     EngineSettings,
@@ -75,3 +76,12 @@ def test_stale_timeout_follows_the_period_the_board_runs() -> None:
     assert ten_hz.stale_timeout() == 1.0  # five 100 ms periods is below the 1 s floor
     assert ten_hz.stale_timeout(1000) == 5.0  # a calibration target at 1 Hz
     assert SensorSettings(sample_rate=1).stale_timeout() == 5.0
+
+
+def test_a_key_names_its_sensor_and_an_unknown_one_by_value() -> None:
+    assert SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC")).name == "ATLAS_SCIENTIFIC__OEM_EC"
+    assert str(SensorKey(Sensor.Value("TURNER__C_FLUOR"), 2)) == "TURNER__C_FLUOR/2"
+    assert SensorKey(Sensor.Value("NONE")).name == "NONE"
+    # A value this schema lacks (a newer board's sensor type).
+    assert SensorKey(99, 1).name == "UNKNOWN_99"
+    assert str(SensorKey(99, 3)) == "UNKNOWN_99/3"

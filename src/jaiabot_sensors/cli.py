@@ -203,9 +203,11 @@ class _Printer:
 
     # NaN and infinities are not JSON: they print as null. Almost no object
     # has one, so the walk through every value (_json_safe) runs only when
-    # the strict encoder refuses. One encoder for every line.
-    _strict = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
-    _lenient = json.JSONEncoder(separators=(",", ":"))
+    # the strict encoder refuses. One encoder for every line; every object
+    # it is given was built for that line (to_json, _event_json), so none
+    # can contain itself and the circular-reference bookkeeping is skipped.
+    _strict = json.JSONEncoder(separators=(",", ":"), allow_nan=False, check_circular=False)
+    _lenient = json.JSONEncoder(separators=(",", ":"), check_circular=False)
 
     @classmethod
     def _dumps(cls, data: dict[str, Any]) -> str:
@@ -232,6 +234,8 @@ class _Printer:
 
     def emit(self, item: Any) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
+        if isinstance(item, Sample):
+            return  # never printed: its reading is (one per sample)
         self._emit(item)
         if self.science is not None:
             if isinstance(item, BoardReset):

@@ -29,6 +29,10 @@ DEFAULT_SAMPLE_RATE = 10
 #: Sensor enum values the board can stream, in the board's announcement order.
 KNOWN_SENSORS: tuple[int, ...] = tuple(v for v in Sensor.values() if v != Sensor.Value("NONE"))
 
+# Sensor value -> enum name, read once: every reading's JSON and CSV row names
+# its sensor, and the enum wrapper's Name() costs ~1.5 µs a call.
+_SENSOR_NAMES: Mapping[int, str] = {v: Sensor.Name(v) for v in Sensor.values()}
+
 
 class SensorKey(NamedTuple):
     """One sensor on the board: its ``Sensor`` enum value and its instance (1-based)."""
@@ -39,10 +43,8 @@ class SensorKey(NamedTuple):
     @property
     def name(self) -> str:
         """The ``Sensor`` enum name, e.g. ``"ATLAS_SCIENTIFIC__OEM_EC"``."""
-        try:
-            return Sensor.Name(self.sensor)
-        except ValueError:
-            return f"UNKNOWN_{self.sensor}"
+        name = _SENSOR_NAMES.get(self.sensor)
+        return name if name is not None else f"UNKNOWN_{self.sensor}"
 
     def __str__(self) -> str:
         return f"{self.name}/{self.instance}"
