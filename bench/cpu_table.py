@@ -2,7 +2,7 @@
 
     python bench/cpu_table.py [--window 10] [--rounds 3] [--settle 20]
 
-Three hosts run **at the same time**, each in its own process against its
+Four hosts run **at the same time**, each in its own process against its
 own simulated board process (``bench/_board.py``), and are measured over
 the same window, so the machine's noise is shared:
 
@@ -13,7 +13,10 @@ the same window, so the machine's noise is shared:
 - ``SensorLink`` (``bench/_link_host.py``): the library with its defaults,
   a supervisor consuming ``items()``;
 - ``CLI --json``: ``jaiabot-sensors --port PTY --json`` (engine,
-  TEOS-10 processing, QA flags, JSON on stdout).
+  TEOS-10 processing, Hampel and QARTOD flags, JSON on stdout), with its
+  default ``--batch-window`` (0.5 s);
+- ``CLI, 0.2 s window``: the same with ``--batch-window 0.2``, the
+  library's default.
 
 Two cases: **load** (a P3 board, seven instances at 10 Hz, ~70 frames/s)
 and **idle** (a board with nothing fitted: connected, silent). CPU is the
@@ -39,7 +42,7 @@ from _machine import ROOT, Board, machine, proc_cpu, wait
 
 from jaiabot_sensors.runtime import SensorLink
 
-HOSTS = ("minimal host", "SensorLink", "CLI --json")
+HOSTS = ("minimal host", "SensorLink", "CLI --json", "CLI, 0.2 s window")
 
 
 def _cli() -> list[str]:
@@ -68,7 +71,7 @@ class _Host:
             # The link host prints its own running totals once a second.
             if line.startswith('{"samples"'):
                 self.lines = int(line.split(":")[1].split(",")[0])
-            elif self.name != "CLI --json" or '"reading"' in line:
+            elif not self.name.startswith("CLI") or '"reading"' in line:
                 self.lines += 1
 
     def close(self) -> None:
@@ -93,6 +96,7 @@ def measure(idle: bool, window: float, settle: float) -> dict[str, tuple[float, 
             [sys.executable, str(ROOT / "bench" / "minimal_host.py"), boards[0].path],
             [sys.executable, str(ROOT / "bench" / "_link_host.py"), boards[1].path],
             [*_cli(), "--port", boards[2].path, "--json"],
+            [*_cli(), "--port", boards[3].path, "--json", "--batch-window", "0.2"],
         ]
         hosts = [_Host(name, cmd) for name, cmd in zip(HOSTS, cmds, strict=True)]
         time.sleep(settle)  # imports, discovery, cfgs (one per second), steady state
@@ -120,26 +124,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--settle", type=float, default=20.0, help="seconds before measuring")
     args = parser.parse_args(argv)
     print(machine())
-    print(f"window {args.window:g} s, all three hosts at once; CPU % of one core")
+    print(f"window {args.window:g} s, all four hosts at once; CPU % of one core")
     ratios: dict[str, list[float]] = {name: [] for name in HOSTS[1:]}
     for r in range(1, args.rounds + 1):
         load = measure(False, args.window, args.settle)
         idle = measure(True, args.window, min(args.settle, 8.0))
         print(f"\nround {r}")
-        print(f"  {'host':14} {'idle':>7} {'load':>7} {'lines/s':>8} {'load / minimal':>15}")
+        print(f"  {'host':18} {'idle':>7} {'load':>7} {'lines/s':>8} {'load / minimal':>15}")
         base = load[HOSTS[0]][0]
         for name in HOSTS:
             ratio = load[name][0] / base if base > 0 else float("nan")
             if name in ratios:
                 ratios[name].append(ratio)
             print(
-                f"  {name:14} {idle[name][0]:6.2f}% {load[name][0]:6.2f}% "
+                f"  {name:18} {idle[name][0]:6.2f}% {load[name][0]:6.2f}% "
                 f"{load[name][1]:8.1f} {ratio:14.2f}x",
                 flush=True,
             )
     print("\nload / minimal host over the rounds:")
     for name, values in ratios.items():
-        print(f"  {name:14} {min(values):.2f}x .. {max(values):.2f}x")
+        print(f"  {name:18} {min(values):.2f}x .. {max(values):.2f}x")
     return 0
 
 

@@ -17,6 +17,7 @@ import termios
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import gsw
 import pytest
@@ -182,6 +183,9 @@ def test_negative_compensation_is_a_usage_error() -> None:
         (["--port", "/dev/null", "--duration", "inf"], "--duration"),
         (["--port", "/dev/null", "--duration", "-1"], "--duration"),
         (["--dry-run", "--timeout", "-5"], "--timeout"),
+        (["--port", "/dev/null", "--batch-window", "1.5"], "--batch-window"),
+        (["--port", "/dev/null", "--batch-window", "-0.1"], "--batch-window"),
+        (["--port", "/dev/null", "--batch-window", "nan"], "--batch-window"),
         (["--dry-run", "--timeout", "nan"], "--timeout"),
         (["--port", "/dev/null", "calibrate", "ec", "--timeout", "0"], "--timeout"),
         (
@@ -194,6 +198,30 @@ def test_absurd_times_are_usage_errors(in_process: CliRunner, args: list[str], o
     code, output = run(in_process, *args)
     assert code == 2, output
     assert option in output
+
+
+@pytest.mark.parametrize(("args", "window"), [([], 0.5), (["--batch-window", "0"], 0.0)])
+def test_the_run_hands_its_batch_window_to_the_link(
+    in_process: CliRunner, monkeypatch: pytest.MonkeyPatch, args: list[str], window: float
+) -> None:
+    # The run prints for a person or a log: 0.5 s by default (the library's is
+    # 0.2 s, for a supervisor), and what --batch-window says.
+    from jaiabot_sensors import cli, runtime
+
+    seen: list[float] = []
+
+    class Link(runtime.SensorLink):
+        def __init__(self, *a: Any, batch_window: float = runtime.BATCH_WINDOW, **k: Any) -> None:
+            seen.append(batch_window)
+            super().__init__(*a, batch_window=batch_window, **k)
+
+    monkeypatch.setattr(cli, "SensorLink", Link)
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        code, output = run(in_process, "--port", pty.path, "--json", "--duration", "0.5", *args)
+    assert code == 0, output
+    assert seen == [window]
+    assert runtime.BATCH_WINDOW == 0.2
 
 
 def test_an_out_of_range_link_setting_is_a_usage_error_naming_the_key(

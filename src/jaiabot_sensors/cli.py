@@ -65,6 +65,13 @@ class _Seconds(click.FloatRange):
 
 #: Seconds >= 0 (a duration), and > 0 (a timeout to wait for something).
 _DURATION = _Seconds(min=0)
+
+#: The run's batch window (s): its lines go to a terminal or a log, which a
+#: reading up to half a second late does not hurt, while each hand-over costs
+#: a wake-up and a cold start of the code that handles it (README, "CPU at the
+#: link": 0.5 s takes the CLI under the minimal host's CPU, 0.2 s does not).
+#: The library's own default (runtime.BATCH_WINDOW) is 0.2 s.
+CLI_BATCH_WINDOW = 0.5
 _TIMEOUT = _Seconds(min=0, min_open=True)
 
 
@@ -346,6 +353,14 @@ class _Main(click.Group):
     help="Rotate the capture at this size; 4 older files are kept.",
 )
 @click.option(
+    "--batch-window",
+    default=CLI_BATCH_WINDOW,
+    show_default=True,
+    type=_Seconds(min=0, max=1.0),
+    help="Run: seconds the reader gathers what the board sends before handing it over "
+    "(a line is up to this late; less is more CPU; 0: each read at once).",
+)
+@click.option(
     "--log-format", type=click.Choice(["console", "json"]), default="console", show_default=True
 )
 @click.option("-v", "--verbose", count=True, help="More logging on stderr (-v info, -vv debug).")
@@ -364,6 +379,7 @@ def main(
     output: Path | None,
     record: Path | None,
     record_max_mb: int,
+    batch_window: float,
     log_format: str,
     verbose: int,
 ) -> None:
@@ -393,7 +409,7 @@ def main(
         ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder, verbose))
     if port is None:
         raise click.UsageError("give --port PATH (or --dry-run to check against a simulated board)")
-    ctx.exit(_run(port, baud, duration, as_json, config, output, recorder))
+    ctx.exit(_run(port, baud, duration, as_json, config, output, recorder, batch_window))
 
 
 def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> Any:
@@ -492,6 +508,7 @@ def _run(
     config: Config,
     output: Path | None,
     recorder: Any = None,
+    batch_window: float = CLI_BATCH_WINDOW,
 ) -> int:
     stop = threading.Event()
     writer = _reading_writer(output)
@@ -508,6 +525,7 @@ def _run(
             settings=config.engine,
             processor=Processor(config.processing),
             recorder=recorder,
+            batch_window=batch_window,
         )
         watch = _PortWatch(port)
         with link:
