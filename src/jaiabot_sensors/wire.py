@@ -467,17 +467,17 @@ def _non_utf8_field(msg: Message) -> str | None:
     return None
 
 
-_TEXT_FIELDS: dict[str, tuple[FieldDescriptor, ...]] = {}
+_TEXT_FIELDS: dict[Any, tuple[FieldDescriptor, ...]] = {}
 
 
 def _text_fields(descriptor: Any) -> tuple[FieldDescriptor, ...]:
     """The fields of a message type that are strings, or messages that hold one at
     some depth, in declaration order (worked out once per type). ``descriptor``
     is a ``Descriptor`` (the stubs type upb's apart from the Python one)."""
-    fields = _TEXT_FIELDS.get(descriptor.full_name)
+    fields = _TEXT_FIELDS.get(descriptor)
     if fields is None:
         fields = tuple(f for f in descriptor.fields if _holds_text(f, set()))
-        _TEXT_FIELDS[descriptor.full_name] = fields
+        _TEXT_FIELDS[descriptor] = fields
     return fields
 
 

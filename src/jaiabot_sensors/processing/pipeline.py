@@ -129,9 +129,10 @@ class _KeyQa:
         self, mcu_time_ms: int, values: Mapping[str, Any]
     ) -> tuple[tuple[str, ...], Mapping[str, Mapping[str, int]] | None]:
         # An outlier is rare (see qa.py); the QARTOD flags are IOOS's, beside ours.
-        outliers = tuple(
-            f"{OUTLIER}:{name}" for name, hampel in self._hampels if hampel.update(values.get(name))
-        )
+        outliers: tuple[str, ...] = ()
+        for name, hampel in self._hampels:
+            if hampel.update(values.get(name)):
+                outliers += (f"{OUTLIER}:{name}",)
         qc = None if self._qc is None else self._qc.annotate(self._key, mcu_time_ms, values)
         return outliers, qc
 
