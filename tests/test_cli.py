@@ -326,6 +326,42 @@ class Terminal:
         self.text += data.decode(errors="replace")
         return bool(data)
 
+    def wait_until_reading_the_terminal(self, timeout: float = 90.0) -> None:
+        """Return once the CLI's main thread sleeps in read() on its terminal (fd 0).
+
+        A prompt on the screen is not yet a read: ``input()`` writes the prompt,
+        then calls read(), with no check for signals in between. A signal that
+        lands in that gap (the test's own wake-up on the prompt can preempt the
+        CLI right there) runs its Python handler only after the read returns,
+        that is never, at a prompt nobody answers. Signals and a hang-up are
+        therefore sent only once the read is under way, as a person's would be.
+        Read from ``/proc/PID/syscall`` (Linux); elsewhere, a short pause.
+        """
+        path = Path(f"/proc/{self.proc.pid}/syscall")
+        if not path.exists():  # pragma: no cover - not Linux
+            time.sleep(1.0)
+            return
+        end = time.monotonic() + timeout
+        while True:
+            fields = path.read_text().split()
+            # "NR fd ...": the syscall and its first argument, "running" when on a CPU.
+            if len(fields) > 1 and fields[0] in _READ_SYSCALLS and fields[1] == "0x0":
+                return
+            if time.monotonic() > end:
+                raise AssertionError(f"not reading its terminal: {fields[:2]} {self.text[-500:]!r}")
+            if self.proc.poll() is not None:
+                raise AssertionError(f"exited at the prompt: {self.text[-2000:]!r}")
+            time.sleep(0.02)
+
+    def kill(self) -> None:
+        """End the CLI and its terminal whatever state it is in (a failed test's cleanup)."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        if self.master >= 0:
+            os.close(self.master)
+            self.master = -1
+
     def hang_up(self) -> None:
         os.close(self.master)
         self.master = -1
@@ -343,6 +379,10 @@ class Terminal:
             os.close(self.master)
             self.master = -1
         return self.proc.returncode
+
+
+#: read(2)'s number on x86-64, on arm64 (and riscv), and on 32-bit arm and x86.
+_READ_SYSCALLS = frozenset({"0", "63", "3"})
 
 
 def stopped(board: SimulatedBoard) -> list[str]:
@@ -367,14 +407,17 @@ def test_every_way_out_of_calibrate_sends_stop_calibration() -> None:
             board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
             pty = stack.enter_context(PtyBoard(board))
             runs[how] = (pty, Terminal("--port", pty.path, "calibrate", "ec"))
+            # A failure below must not leave the CLIs running into later tests.
+            stack.callback(runs[how][1].kill)
         for how, (pty, term) in runs.items():
             term.read_until("Run this step?")  # after START: the board is calibrating
             assert stopped(pty.board), how  # every sensor but EC (read here: a copy)
+            term.wait_until_reading_the_terminal()
             if how == "SIGINT":
                 term.proc.send_signal(signal.SIGINT)
             elif how == "SIGINT twice":
                 term.proc.send_signal(signal.SIGINT)
-                term.read_until("ending the calibration", 30)
+                term.read_until("ending the calibration")
                 term.proc.send_signal(signal.SIGINT)  # while STOP_CALIBRATION goes out
             elif how == "SIGTERM":
                 term.proc.send_signal(signal.SIGTERM)
