@@ -238,13 +238,23 @@ def samples(link: SensorLink) -> int:
     return sum(s.samples for s in link.health().engine.sensors)
 
 
+#: Far fewer items than the run produces, but room to spare for the state events
+#: a full queue keeps (about 50 in this run: announcements and state changes from
+#: two connections, more when a loaded machine makes a sensor go stale and
+#: back): at 60 those could take every slot, and no reading would be left to check.
+QUEUE_SIZE = 120
+
+
 def _unplug_with_a_consumer_that_does_not_read(
     board: PtyBoard, policy: QueuePolicy
 ) -> tuple[list[Any], LinkHealth]:
     # The queue holds far fewer items than the run produces; the consumer
     # reads nothing until the end: the slowest consumer there is.
     link = SensorLink(
-        str(board.symlink), queue_size=60, queue_policy=policy, reconnect_backoff=(0.1, 0.5)
+        str(board.symlink),
+        queue_size=QUEUE_SIZE,
+        queue_policy=policy,
+        reconnect_backoff=(0.1, 0.5),
     )
     with link:
         assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
@@ -254,7 +264,7 @@ def _unplug_with_a_consumer_that_does_not_read(
         assert wait_for(lambda: link.host_state is HostState.STREAMING, 20)
         # Enough samples after the reconnect to fill the queue on their own.
         streamed = samples(link)
-        assert wait_for(lambda: samples(link) > streamed + 60, 20)
+        assert wait_for(lambda: samples(link) > streamed + QUEUE_SIZE, 30)
     return drain(link), link.health()
 
 
@@ -262,7 +272,7 @@ def test_a_full_queue_keeps_the_unplug_and_drops_the_oldest_readings(board: PtyB
     items, h = _unplug_with_a_consumer_that_does_not_read(board, "drop_oldest")
     assert h.items_dropped > 0
     assert h.events_dropped == 0
-    assert len(items) <= 60
+    assert len(items) <= QUEUE_SIZE
     changes = [(c.new, c.reason) for c in _host_changes(items)]
     lost = changes.index((HostState.IDLE, "port lost"))
     back = [i for i, (new, _) in enumerate(changes) if new is HostState.STREAMING and i > lost]
