@@ -162,3 +162,28 @@ def test_a_permanent_error_is_retried_at_the_longest_backoff(tmp_path: Path) -> 
         time.sleep(0.5)
         failures = link.health().open_failures
     assert failures <= 2
+
+
+def test_a_port_lost_at_its_first_write_is_retried(
+    board: PtyBoard, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The device opens, then vanishes before the metadata request is written:
+    # the open closes it again (port lost). The reader must retry, not die.
+    real_write = SensorLink._write
+    failed: list[bool] = []
+
+    def first_write_fails(self: SensorLink, port: serial.Serial, out: bytes) -> bool:
+        if not failed:
+            failed.append(True)
+            return False
+        return real_write(self, port, out)
+
+    monkeypatch.setattr(SensorLink, "_write", first_write_fails)
+    with SensorLink(board.path, reconnect_backoff=(0.05, 0.2)) as link:
+        assert wait_for(lambda: link.health().engine.host_state is HostState.STREAMING, 30)
+        h = link.health()
+        link.check()  # the reader is alive: nothing to raise
+    assert failed == [True]
+    assert h.reader_alive
+    assert h.reconnects == 1
+    assert h.engine.connections == 2

@@ -670,7 +670,12 @@ class SensorLink:
                     continue
                 delay = self._backoff[0]
             port = self._serial
-            assert port is not None
+            if port is None:
+                # Opened, then lost at its first write (the device vanished
+                # right after the open): port lost, so back off and retry.
+                self._stop.wait(delay)
+                delay = min(delay * 2, self._backoff[1])
+                continue
             try:
                 data = self._read(port)
             except (serial.SerialException, OSError) as exc:  # unplug; OSError: pyserial #401
