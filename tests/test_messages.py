@@ -342,7 +342,10 @@ def test_unknown_oneof_member_is_passed_on_with_no_data() -> None:
         (bytes.fromhex("08 05 5a 0a 08 03 2a 06 0a 01 41 12 01 c3"), "metadata.metadata.value"),
     ],
 )
-def test_non_utf8_string_is_decode(payload: bytes, field: str) -> None:
+def test_non_utf8_string_is_decode(
+    payload: bytes, field: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(wire, "_TEXT_FIELDS", {})  # worked out afresh (see below)
     result = wire.decode_sensor_data(payload)
     assert isinstance(result, MessageError)
     assert result.kind is MessageErrorKind.DECODE
@@ -628,18 +631,24 @@ def test_encode_errors_name_the_missing_field() -> None:
         wire.encode_request(SensorRequest(request_metadata=True))
 
 
-def test_only_fields_that_can_hold_text_are_checked_for_utf8() -> None:
+def test_only_fields_that_can_hold_text_are_checked_for_utf8(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     # The UTF-8 check walks the fields that are strings or hold one at some
     # depth: metadata (its key/value pairs) and c_fluor (analyte_name) in
     # SensorData, cfg (its key/value pairs) in SensorRequest; no other payload.
+    # An empty table, so that it is worked out here (a table filled before a
+    # mutation run forks would hide the mutants of the code that fills it).
+    monkeypatch.setattr(wire, "_TEXT_FIELDS", {})
     assert [f.name for f in wire._text_fields(SensorData.DESCRIPTOR)] == ["metadata", "c_fluor"]
     assert [f.name for f in wire._text_fields(SensorRequest.DESCRIPTOR)] == ["cfg"]
     assert wire._text_fields(SensorData.DESCRIPTOR) is wire._text_fields(SensorData.DESCRIPTOR)
 
 
-def test_a_non_utf8_cfg_value_in_a_request_is_decode() -> None:
+def test_a_non_utf8_cfg_value_in_a_request_is_decode(monkeypatch: pytest.MonkeyPatch) -> None:
     # The host's own request, as the simulated board decodes it: cfg.value
     # (a string two messages down) holding a lone 0xC3.
+    monkeypatch.setattr(wire, "_TEXT_FIELDS", {})
     msg = SensorRequest(time=1, cfg=Configuration(sensor="TSYS01__SENSOR"))
     msg.cfg.cfg.add(key="a", value="b")
     payload = msg.SerializeToString()

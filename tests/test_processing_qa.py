@@ -222,6 +222,26 @@ def test_the_mad_bound_never_hides_an_outlier(threshold: float, x: float) -> Non
         assert naive_is_outlier(window, x, threshold)  # the case the bound must not decide
 
 
+def test_the_threshold_is_strict_where_the_bound_is_below_the_mad() -> None:
+    # Window 5 of 0, 1, 10, 11, 20: median 10, deviations 10, 9, 0, 1, 10, so
+    # MAD 9 while the bound (the nearer of s[0] and s[3]) is 1: the exact
+    # test decides. At a threshold that puts 20 exactly on it (T * 1.4826 * 9
+    # == 10 in floats), 20 is not an outlier; a step below that, it is.
+    values, x = [0.0, 1.0, 10.0, 11.0], 20.0
+    threshold = 10.0 / (MAD_SCALE * 9.0)
+    for _ in range(8):  # a float or two away at most
+        if threshold * (MAD_SCALE * 9.0) == 10.0:
+            break
+        threshold = math.nextafter(threshold, 0.0 if threshold * (MAD_SCALE * 9.0) > 10 else 9.0)
+    assert threshold * (MAD_SCALE * 9.0) == 10.0
+    for t, outlier in ((threshold, False), (math.nextafter(threshold, 0.0), True)):
+        h = Hampel(5, t)
+        for v in values:
+            h.update(v)
+        assert h.update(x) is outlier
+        assert naive_is_outlier([*values, x], x, t) is outlier
+
+
 def test_check_range() -> None:
     assert check_range(1.0, (0.0, 1.0))
     assert check_range(0.0, (0.0, 1.0))  # inclusive at both ends
