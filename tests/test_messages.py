@@ -658,3 +658,37 @@ def test_a_non_utf8_cfg_value_in_a_request_is_decode(monkeypatch: pytest.MonkeyP
     assert isinstance(result, MessageError)
     assert result.kind is MessageErrorKind.DECODE
     assert result.detail == "cfg.cfg.value is not valid UTF-8"
+
+
+def test_the_text_field_table_handles_a_recursive_message_type(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # No message of the board's schema contains itself, but a newer schema may:
+    # the walk must look at each type once and end. Node { Node child; int32 x; }
+    # holds no text; Tree { Tree child; string name; } does.
+    from google.protobuf import descriptor_pb2, descriptor_pool
+
+    monkeypatch.setattr(wire, "_TEXT_FIELDS", {})
+    proto = descriptor_pb2.FileDescriptorProto(name="recursive_test.proto", package="rt")
+    for name, kind in (
+        ("Node", descriptor_pb2.FieldDescriptorProto.TYPE_INT32),
+        ("Tree", descriptor_pb2.FieldDescriptorProto.TYPE_STRING),
+    ):
+        msg = proto.message_type.add(name=name)
+        msg.field.add(
+            name="child",
+            number=1,
+            label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL,
+            type=descriptor_pb2.FieldDescriptorProto.TYPE_MESSAGE,
+            type_name=f".rt.{name}",
+        )
+        msg.field.add(
+            name="x", number=2, label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL, type=kind
+        )
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(proto)
+    assert wire._text_fields(pool.FindMessageTypeByName("rt.Node")) == ()
+    assert [f.name for f in wire._text_fields(pool.FindMessageTypeByName("rt.Tree"))] == [
+        "child",
+        "x",
+    ]
