@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 
+import pytest
 from hypothesis import settings
 
 settings.register_profile("default", settings.get_profile("default"), deadline=None)
@@ -50,3 +51,20 @@ settings.register_profile(
 
 if profile := os.getenv("HYPOTHESIS_PROFILE"):
     settings.load_profile(profile)
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
+    """``-n auto`` (the README's test command): two workers per core.
+
+    Most of the suite's wall time is tests over a real pty waiting on the
+    simulated board in real time (its firmware takes one request a second,
+    §4.4): with one worker a core the cores sit idle about half the run
+    (2 cores: 6 min 16 s with two workers, 3 min 39 s with four, one quiet
+    machine, the same 1458 tests). Nothing in the suite depends on a worker
+    having a core to itself: no timed assertion, every wait a condition with
+    a generous ceiling. ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still wins.
+    """
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None  # xdist's own hook reads it
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return 2 * (cores or 1)
