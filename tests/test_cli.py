@@ -82,9 +82,12 @@ def test_json_readings_carry_derived_values_equal_to_the_reference(
     cfg.write_text(CONFIG)
     out = tmp_path / "readings.csv"
     proc = cli(
-        "--port", constant_board.path, "--json", "--duration", "13",
+        "--port", constant_board.path, "--json", "--duration", "20",
         "--config", str(cfg), "--output", str(out),
     )  # fmt: skip
+    # 20 s: discovery and seven paced cfgs take ~9 s, the TSYS01 (the last)
+    # streams after ~10 s, later on a loaded machine and up to --batch-window
+    # (0.5 s) later still; the assertions need every sensor's reading.
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
     readings = [r for r in lines if r["event"] == "reading"]
@@ -253,7 +256,8 @@ def test_a_full_disk_on_output_is_survived_and_the_human_output_reads(
     # The human output of a run, at the same time on a board of its own (the waits overlap).
     board = SimulatedBoard(SimConfig(profile="p3", constant_values=True), now=time.monotonic())
     with PtyBoard(board) as other:
-        human = popen_cli("--port", other.path, "--duration", "12")
+        # 20 s: every sensor streaming (~10 s, later under load) with margin.
+        human = popen_cli("--port", other.path, "--duration", "20")
         proc = cli(
             "--port", constant_board.path, "--json", "--duration", "10", "--output", str(full)
         )
