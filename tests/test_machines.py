@@ -101,6 +101,8 @@ def test_every_host_state_and_trigger(state: HostState, trigger: str) -> None:
             fire(machine, "host", model, trigger)
         assert info.value.state is state
         assert info.value.trigger == trigger
+        assert info.value.machine == "host"
+        assert str(info.value) == f"host: {trigger!r} is not allowed in state {state}"
         assert model.state is state  # a refused trigger changes nothing
 
 
@@ -265,3 +267,32 @@ def test_a_row_that_changes_nothing_is_answered_without_running_the_machine(
     model.cfg_owed = False
     with pytest.raises(AssertionError, match="the machine ran"):
         fire(machine, "sensor", model, "sample")
+
+
+def test_a_refused_trigger_names_the_sensor_it_was_fired_on() -> None:
+    # The engine passes the sensor's key (made a string only for the error).
+    from jaiabot_sensors.messages import Sensor
+    from jaiabot_sensors.settings import SensorKey
+
+    machine = sensor_machine()
+    model = SensorModel()
+    machine.add_model(model)
+    machine.set_state(SensorState.LOST, model)
+    key = SensorKey(Sensor.Value("TSYS01__SENSOR"))
+    with pytest.raises(ProtocolStateError) as info:
+        fire(machine, key, model, "stale")  # only a streaming sensor goes stale
+    assert info.value.machine == "TSYS01__SENSOR/1"
+
+
+def test_the_machines_have_the_tables_triggers_and_no_others() -> None:
+    # auto_transitions=False (libraries.md): no to_<STATE> triggers that would
+    # let a caller jump to any state past the table.
+    host = host_machine(HostModel())
+    assert set(host.events) == {row["trigger"] for row in HOST_TRANSITIONS}
+    sensor = sensor_machine()
+    assert set(sensor.events) == {row["trigger"] for row in SENSOR_TRANSITIONS}
+
+
+def test_mermaid_refuses_an_unknown_kind() -> None:
+    with pytest.raises(ValueError, match="kind must be 'host' or 'sensor', got 'engine'"):
+        mermaid("engine")
