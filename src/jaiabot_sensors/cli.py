@@ -871,6 +871,17 @@ def _config_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     )(fn)
 
 
+def _board_timeout_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``--timeout`` of a board command (``calibrate``, ``compensate``)."""
+    return click.option(
+        "--timeout",
+        default=20.0,
+        show_default=True,
+        type=_TIMEOUT,
+        help="Seconds to wait for the board.",
+    )(fn)
+
+
 def _port_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     """``--port``, ``--record`` and ``--record-max-mb`` after a board command too."""
     fn = click.option(
@@ -1048,13 +1059,7 @@ def _value_options(proc: Any, values: tuple[str, ...]) -> dict[str, float]:
     help="The value of a step (e.g. low=12880), instead of asking.",
 )
 @click.option("--yes", is_flag=True, help="Run the optional steps too, without asking.")
-@click.option(
-    "--timeout",
-    default=20.0,
-    show_default=True,
-    type=_TIMEOUT,
-    help="Seconds to wait for the board.",
-)
+@_board_timeout_option
 @_config_option
 @_port_options
 @click.pass_context
@@ -1220,13 +1225,7 @@ def _send_stop(link: SensorLink, proc: Any, timeout: float) -> bool:
     ),
 )
 @click.argument("value", type=float)
-@click.option(
-    "--timeout",
-    default=20.0,
-    show_default=True,
-    type=_TIMEOUT,
-    help="Seconds to wait for the board.",
-)
+@_board_timeout_option
 @_config_option
 @_port_options
 @click.pass_context
