@@ -9,6 +9,9 @@ Feeds the same seeded white noise through ``processing.qa.Hampel`` for each
 warm-up) flagged as outliers. Noise has no outliers, so every flag is a
 false alarm. For comparison, a test of |x - mean| > t sigma with sigma known
 flags 2 (1 - Phi(t)) of the samples: 0.27 % for t = 3, 0.0063 % for t = 4.
+
+Last, for the defaults, how often ``Hampel.update`` computes the exact MAD
+(its lower bound did not decide) on the same noise.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import argparse
 import math
 import random
 
+from jaiabot_sensors.processing import qa
 from jaiabot_sensors.processing.qa import DEFAULT_THRESHOLD, DEFAULT_WINDOW, Hampel
 
 PAIRS = ((7, 3.0), (7, 5.0), (11, 4.0), (15, 4.0), (15, 5.0), (21, 3.0), (21, 4.0), (31, 4.0))
@@ -43,6 +47,27 @@ def main() -> None:
         mark = "  <- default" if (window, threshold) == (DEFAULT_WINDOW, DEFAULT_THRESHOLD) else ""
         mark = mark or ("  <- hampel_filter.h (§3.6)" if (window, threshold) == (7, 3.0) else "")
         print(f"window {window:2d}, {threshold:.1f} MADs: {100 * r:6.3f} % ± {100 * se:.3f}{mark}")
+    print(f"exact MAD computed for {100 * exact_mad_share(noise):.2f} % of the samples (defaults)")
+
+
+def exact_mad_share(noise: list[float]) -> float:
+    """Share of samples for which the defaults' Hampel computed the exact MAD."""
+    calls = 0
+    median = qa.median
+
+    def counting(values: list[float]) -> float:
+        nonlocal calls
+        calls += 1
+        return median(values)
+
+    qa.median = counting  # type: ignore[assignment]
+    try:
+        h = Hampel()
+        for x in noise:
+            h.update(x)
+    finally:
+        qa.median = median
+    return calls / len(noise)
 
 
 if __name__ == "__main__":

@@ -115,8 +115,9 @@ class Hampel:
             # deviation, or the mean of it and the next). The same float
             # operations as the exact test below, which is monotone in the
             # MAD: under the bound's threshold, not an outlier, exactly as the
-            # MAD would say. For normal data the bound is ~0.95 MAD: it
-            # decides almost every sample without the MAD.
+            # MAD would say. On Gaussian noise at the defaults the bound's
+            # median is 0.89 MAD, and only 2 % of the samples need the MAD
+            # (bench/hampel.py).
             a = (n - 2 - (n - 1) // 2) // 2
             b = a + (n - 1) // 2 + 1
             bound = min(med - s[a], s[b] - med)
