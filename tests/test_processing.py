@@ -557,3 +557,9 @@ def test_csv_rows_fit_the_fixed_header() -> None:
     )
     assert rows[3]["ph_raw [pH]"] == ""
     assert "nonfinite:ph_raw" in rows[3]["flags"].split(";")
+
+
+@pytest.mark.parametrize("limits", [(5.0, 1.0), (math.nan, 1.0), (0.0, math.nan)])
+def test_a_range_whose_low_is_not_below_its_high_is_refused(limits: tuple[float, float]) -> None:
+    with pytest.raises(ValueError, match=r"range of TSYS01__SENSOR\.temperature: low > high"):
+        ProcessingSettings(ranges={(TSYS.sensor, "temperature"): limits})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -15,7 +16,6 @@ from jaiabot_sensors.science.casts import (
     Cast,
     bin_average,
     detect_casts,
-    label,
 )
 from jaiabot_sensors.science.qartod import FAIL, MISSING, PASS, SUSPECT, TESTS
 from jaiabot_sensors.science.record import RECORD_VARIABLES, ScienceRecord, ScienceRecorder
@@ -229,5 +229,20 @@ def test_dive_bins_hold_the_water_column() -> None:
         want = water_column(z + 0.3).temperature
         got = by_depth[z].values["temperature"]
         assert got == pytest.approx(want, abs=0.35), z
-    numbers, _ = label(len(series), series.casts)
-    assert numbers == series.cast
+    # Every record is labelled with the cast it falls in, 0 between casts: the
+    # dive's casts, numbered in order, and records outside every cast.
+    assert sorted(set(series.cast)) == [0, *range(1, len(series.casts) + 1)]
+    for c in series.casts:
+        assert set(series.cast[c.start : c.stop]) == {c.number}
+    inside = {i for c in series.casts for i in range(c.start, c.stop)}
+    assert all(series.cast[i] == 0 for i in range(len(series)) if i not in inside)
+
+
+def test_a_record_without_a_host_time_prints_null() -> None:
+    # A JSONL without host_time gives NaN (science/source.py); JSON has no NaN.
+    rec = ScienceRecorder()
+    record = _add(rec, EC, 1000, conductivity_raw=45000.0)
+    assert record is not None
+    data = dataclasses.replace(record, host_time=math.nan).to_json()
+    assert data["host_time"] is None
+    assert dataclasses.replace(record, host_time=5.0).to_json()["host_time"] == 5.0

@@ -129,7 +129,7 @@ class ProcessingSettings:
         for (sensor, name), limits in self.ranges.items():
             if limits is not None:
                 lo, hi = limits
-                if math.isnan(lo) or math.isnan(hi) or not (lo <= hi):
+                if not (lo <= hi):  # NaN fails it too
                     raise ValueError(f"range of {SensorKey(sensor).name}.{name}: low > high")
 
     def range_for(

@@ -151,7 +151,7 @@ class ScienceRecord:
         return {
             "event": "science",
             "mcu_time_ms": self.mcu_time_ms,
-            "host_time": self.host_time,
+            "host_time": self.host_time if math.isfinite(self.host_time) else None,
             "time": self.time,
             "values": dict(self.values),
             "units": dict(RECORD_UNITS),
