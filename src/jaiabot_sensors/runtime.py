@@ -670,12 +670,7 @@ class SensorLink:
                     continue
                 delay = self._backoff[0]
             port = self._serial
-            if port is None:
-                # Opened, then lost at its first write (the device vanished
-                # right after the open): port lost, so back off and retry.
-                self._stop.wait(delay)
-                delay = min(delay * 2, self._backoff[1])
-                continue
+            assert port is not None
             try:
                 data = self._read(port)
             except (serial.SerialException, OSError) as exc:  # unplug; OSError: pyserial #401
@@ -752,7 +747,8 @@ class SensorLink:
         return _TIMEOUT_STEPS[-1]
 
     def _open(self) -> PortError | None:
-        """Open the port and tell the engine; the classified error if it failed."""
+        """Open the port and tell the engine; the classified error if it failed
+        (or if the port was lost at its first write)."""
         try:
             port = serial.Serial(
                 self.port,
@@ -795,7 +791,12 @@ class SensorLink:
         written = self._write(port, out)
         self._dispatch(events, wall)
         if not written:
+            # Opened, then lost at its first write (the device vanished right
+            # after the open): port lost, and a transient cause to back off on.
             self._close(PORT_LOST)
+            return PortError(
+                PortErrorKind.VANISHED, None, f"{self.port}: lost at its first write", False
+            )
         return None
 
     def _close(self, reason: str) -> None:
