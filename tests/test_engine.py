@@ -590,6 +590,17 @@ def test_aml_announced_but_silent_is_announced_no_data_and_holds_nothing_up() ->
     assert e.sensor_state(AML) is SensorState.STREAMING
 
 
+def test_an_optional_sensor_with_one_cfg_attempt_is_silent_not_failed() -> None:
+    # max_cfg_attempts = 1: its first cfg is also its last, and an optional
+    # sensor that never answers is still "announced, no data", not FAILED.
+    settings = EngineSettings(sensors={AML: SensorSettings(max_cfg_attempts=1, required=False)})
+    e = discovered([EC, AML], settings)
+    sent = run(e, [EC], 1.0, 60.0, dt=0.5)
+    assert e.sensor_state(AML) is SensorState.SILENT
+    assert _cfgs(sent).count(AML.sensor) == 1
+    assert host(e) is HostState.STREAMING
+
+
 def test_a_required_aml_that_never_streams_fails() -> None:
     e = discovered([EC, AML], EngineSettings(sensors={AML: SensorSettings(required=True)}))
     t = 1.0

@@ -1018,7 +1018,10 @@ class Engine:
                     # A STOP, if one goes, leaves before the cfg queued below.
                     self._board_left_calibrating(s)
                 if s.cfg_attempts >= s.settings.max_cfg_attempts:
-                    if state is not S.SILENT:
+                    if state is S.CONFIGURING and not s.settings.required:
+                        # Optional even at its last cfg: announced, no data.
+                        self._sensor_fire(s, "no_data", now, "optional; no sample after its cfg")
+                    elif state is not S.SILENT:
                         s.retry_at = now + s.settings.failed_retry_interval
                         self._sensor_fire(
                             s, "give_up", now, f"no sample after {s.cfg_attempts} cfg(s)"
