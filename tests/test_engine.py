@@ -818,6 +818,38 @@ def test_a_sensor_known_before_an_unplug_and_not_heard_again_is_asked_for() -> N
     assert sorted(_cfgs(sent)) == sorted([EC.sensor, PH.sensor])
 
 
+@pytest.mark.parametrize(
+    "extra",
+    [
+        "unknown sensor",  # a whole announcement of a type this schema lacks
+        "empty frames",  # two delimiters in a row
+        "text before a frame",  # recovered from behind it
+    ],
+)
+def test_a_burst_with_nothing_lost_is_not_asked_for_again(extra: str) -> None:
+    # Only an error that may have been a lost announcement repeats the
+    # metadata request: each repeat costs the cfgs behind it a 1.1 s slot.
+    e = Engine()
+    e.connection_made(0.0)
+    requests(e)
+    burst = md(1000, EC) + md(1000, PH)
+    if extra == "unknown sensor":
+        unknown = SensorData(time=1000)
+        unknown.metadata.ParseFromString(bytes.fromhex("0863"))  # sensor = 99
+        burst += encode_frame(unknown.SerializePartialToString())
+    elif extra == "empty frames":
+        burst += b"\x00\x00"
+    else:
+        burst = b"SENSOR: 3\r\n" + burst
+    e.receive_data(burst, 0.4)
+    # The first slot after the quiet period goes to a cfg, not a metadata request.
+    (first,) = run(e, [], 0.4, 1.6)
+    assert first.HasField("cfg")
+    sent = run(e, [EC, PH], 1.6, 6.0)
+    assert not any(r.request_metadata for r in [first, *sent])
+    assert sorted(_cfgs([first, *sent])) == sorted([EC.sensor, PH.sensor])
+
+
 def test_discovery_repeats_are_bounded() -> None:
     # A configured sensor the board does not have: asked for twice, no more.
     e = Engine(EngineSettings(sensors={TSYS01: SensorSettings()}))

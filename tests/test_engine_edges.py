@@ -679,11 +679,12 @@ def test_each_bad_message_is_an_event_and_counted_by_kind(
     assert h.message_errors == {"decode": 2, "missing_required": 0, "unknown_sensor": 2}
     assert h.unknown_sensors == 2
     # Frames lost during discovery may have been announcements: ask again, once
-    # the quiet period shows the burst is over, and say why.
+    # the quiet period shows the burst is over, and say why. The two that do
+    # not parse count; the two whole announcements of sensor 99 do not.
     e.receive_data(md(400, EC), 0.5)
     e.tick(1.0)
     repeated = [kv for _, msg, kv in _logged(caplog) if msg == "discovery_repeated"]
-    assert repeated == [{"missing": [], "late": [], "frame_errors": 4}]
+    assert repeated == [{"missing": [], "late": [], "frame_errors": 2}]
     e.tick(1.1)
     assert requests(e)[0].request_metadata
 

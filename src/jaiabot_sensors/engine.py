@@ -141,6 +141,17 @@ _S_SETTLED = (S.DISABLED, S.FAILED, S.LOST, S.SILENT)
 #: calibration command and never streamed (§4.11, §4.12); counted, nothing more.
 _NONE = Sensor.Value("NONE")
 
+#: Frame errors that may have been a lost announcement (discovery asks again):
+#: not an empty frame (two delimiters) nor the text before a recovered frame.
+_MAY_HIDE_A_FRAME = frozenset(
+    (
+        FrameErrorKind.COBS,
+        FrameErrorKind.TOO_SHORT,
+        FrameErrorKind.CRC_MISMATCH,
+        FrameErrorKind.OVERSIZE,
+    )
+)
+
 #: Tick deltas kept per sensor to estimate the period the board really runs.
 _RATE_WINDOW = 7
 
@@ -494,7 +505,8 @@ class Engine:
                 else:
                     self._on_data(msg, now)
             else:
-                self._discovery_errors += 1
+                if item.kind in _MAY_HIDE_A_FRAME:
+                    self._discovery_errors += 1
                 self._events.append(FrameRejected(now, item))
         return self._run(now)
 
@@ -578,11 +590,13 @@ class Engine:
 
     def _message_error(self, err: MessageError, now: float) -> None:
         self._message_errors[err.kind.value] += 1
-        self._discovery_errors += 1
         if err.kind is MessageErrorKind.UNKNOWN_SENSOR:
+            # A whole, valid announcement of a type this schema lacks: asking
+            # again would only bring it again (not a lost announcement).
             self._unknown_sensors += 1
             self._events.append(UnknownSensor(now, err.value, err.detail))
         else:
+            self._discovery_errors += 1  # it may have been an announcement
             self._events.append(FrameRejected(now, err))
 
     def _on_data(self, msg: SensorData, now: float) -> None:
