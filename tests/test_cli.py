@@ -737,12 +737,19 @@ COMPENSATE_PH = ("compensate", "ph_temperature", "20", "--timeout", "60")
 
 def test_ctrl_c_while_the_command_loads_exits_130_quietly() -> None:
     """A Ctrl-C in the first second, while numpy/gsw/protobuf still load (issue 9.7)."""
-    # The child signals itself 10 ms into the entry point, while the CLI's
-    # imports (numpy, gsw, protobuf: hundreds of ms) are under way.
+    # The child signals itself when the CLI's imports reach numpy (an import
+    # hook, not a timer: a timer thread starved on a loaded machine let the
+    # command finish first), so the Ctrl-C lands inside the loading.
     code = (
-        "import os, signal, sys, threading, jaiabot_sensors._entry as e;"
-        "sys.argv = ['jaiabot-sensors', '--version'];"
-        "threading.Timer(0.01, os.kill, (os.getpid(), signal.SIGINT)).start(); e.main()"
+        "import os, signal, sys, jaiabot_sensors._entry as e\n"
+        "class Hook:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'numpy':\n"
+        "            os.kill(os.getpid(), signal.SIGINT)\n"
+        "        return None\n"
+        "sys.meta_path.insert(0, Hook())\n"
+        "sys.argv = ['jaiabot-sensors', '--version']\n"
+        "e.main()\n"
     )
     proc = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
@@ -783,7 +790,7 @@ def test_ctrl_c_once_the_command_runs_exits_130_quietly() -> None:
                     break
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=90)  # a ceiling: a loaded machine is slow
     finally:
         os.close(master)
         os.close(slave)
