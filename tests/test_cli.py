@@ -238,14 +238,37 @@ def test_an_out_of_range_link_setting_is_a_usage_error_naming_the_key(
     assert ">= 1.5 s" in output
 
 
+#: A child CLI's environment: unbuffered, and SIGABRT prints every thread's
+#: stack (``finish``), so that a hang in CI says where it hung.
+CHILD_ENV = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"}
+
+
 def popen_cli(*args: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "jaiabot_sensors", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        env=CHILD_ENV,
     )
+
+
+def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
+    """``proc``'s stdout and stderr once it exits; a failure if it has not within ``timeout``.
+
+    A child started with :data:`CHILD_ENV` that hangs is sent SIGABRT, and the
+    failure shows the stacks its fault handler printed.
+    """
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        try:
+            _, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        pytest.fail(f"{proc.args} did not exit within {timeout} s; its stderr:\n{err[-6000:]}")
 
 
 def test_a_full_disk_on_output_is_survived_and_the_human_output_reads(
@@ -261,7 +284,7 @@ def test_a_full_disk_on_output_is_survived_and_the_human_output_reads(
         proc = cli(
             "--port", constant_board.path, "--json", "--duration", "10", "--output", str(full)
         )
-        human_out, human_err = human.communicate(timeout=120)
+        human_out, human_err = finish(human, 120)
     check_the_human_run_output(human.returncode, human_out, human_err)
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
@@ -634,7 +657,8 @@ def test_simulate_help_lists_its_faults(in_process: CliRunner) -> None:
         assert option in output
 
 
-SIM_ARGS = ("--duration", "30")
+#: Only a ceiling, should the test not get to signal it: the board must stop on SIGTERM.
+SIM_ARGS = ("--duration", "600")
 
 
 def test_simulate_serves_a_board_on_the_pty_it_prints(tmp_path: Path) -> None:
@@ -647,7 +671,7 @@ def test_simulate_serves_a_board_on_the_pty_it_prints(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        env=CHILD_ENV,
     )
     try:
         assert sim.stdout is not None
@@ -657,8 +681,8 @@ def test_simulate_serves_a_board_on_the_pty_it_prints(tmp_path: Path) -> None:
             msgs = read_messages(port, 8, within=10.0)
         assert [m.metadata.sensor for m in msgs] == [2, 3, 4, 5, 6, 6, 7, 8]
     finally:
-        sim.send_signal(signal.SIGTERM)  # stops before --duration: a clean exit
-        _, err = sim.communicate(timeout=30)
+        sim.send_signal(signal.SIGTERM)  # a clean exit, long before --duration
+        _, err = finish(sim, 30)
     assert sim.returncode == 0, err
     assert not link.exists()  # the symlink goes with the board
 
@@ -700,10 +724,11 @@ def test_the_human_dry_run_report() -> None:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
+            env=CHILD_ENV,
         )
         for extra in ([], ["-v"])
     ]
-    (out, err), (verbose, _) = (p.communicate(timeout=120) for p in runs)
+    (out, err), (verbose, _) = (finish(p, 120) for p in runs)
     assert runs[0].returncode == 0, out + err[-2000:]
     lines = out.splitlines()
     # just the report: its events need -v
@@ -776,12 +801,7 @@ def test_ctrl_c_once_the_command_runs_exits_130_quietly() -> None:
     master, slave = os.openpty()  # a port nobody answers on
     tty = os.ttyname(slave)
     try:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "jaiabot_sensors", "--port", tty, *COMPENSATE_PH],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        proc = popen_cli("--port", tty, *COMPENSATE_PH)
         fd_dir = Path(f"/proc/{proc.pid}/fd")
         end = time.monotonic() + 60
         while time.monotonic() < end:  # until the link has the port open: past the imports
@@ -790,10 +810,49 @@ def test_ctrl_c_once_the_command_runs_exits_130_quietly() -> None:
                     break
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=90)  # a ceiling: a loaded machine is slow
+        _, err = finish(proc, 90)  # a ceiling: a loaded machine is slow
     finally:
         os.close(master)
         os.close(slave)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert "Aborted!" not in err
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_and_sigterm_ask_a_command_to_stop_and_the_handlers_come_back(
+    signum: signal.Signals,
+) -> None:
+    from jaiabot_sensors import cli as cli_module
+
+    before = signal.getsignal(signum)
+    with cli_module._signals() as stop:
+        assert not stop.requested
+        signal.raise_signal(signum)
+        assert stop.requested
+        assert stop.signum == signum
+    assert signal.getsignal(signum) is before
+
+
+def test_the_stop_handler_calls_nothing_that_could_wait_for_a_lock() -> None:
+    # The handler runs in the main thread between two bytecodes, maybe while
+    # that thread holds a lock; ``threading.Event.set`` there waited for the
+    # Event's lock, held by the same thread inside ``Event.wait``: forever
+    # (a `simulate` that ignored SIGTERM in CI). The handler may call nothing.
+    from jaiabot_sensors import cli as cli_module
+
+    calls: list[str] = []
+
+    def trace(frame: Any, event: str, arg: Any) -> None:
+        if event == "call":
+            calls.append(frame.f_code.co_qualname)
+
+    with cli_module._signals():
+        handler = signal.getsignal(signal.SIGTERM)
+        assert callable(handler)
+        sys.settrace(trace)
+        try:
+            handler(signal.SIGTERM, None)
+        finally:
+            sys.settrace(None)
+    assert calls == ["_signals.<locals>.handler"]

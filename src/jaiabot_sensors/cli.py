@@ -14,7 +14,6 @@ import os
 import queue
 import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -510,13 +509,12 @@ def _run(
     recorder: Any = None,
     batch_window: float = CLI_BATCH_WINDOW,
 ) -> int:
-    stop = threading.Event()
     writer = _reading_writer(output)
     # The merged record only when asked for ([science] live_record): export
     # and replay rebuild it from the readings.
     science = recorder_for(config) if config.science.live_record else None
     printer = _Printer(as_json, sys.stdout, writer=writer, science=science)
-    with _signals(stop), contextlib.ExitStack() as stack:
+    with _signals() as stop, contextlib.ExitStack() as stack:
         if writer is not None:
             stack.callback(writer.close)
         link = SensorLink(
@@ -531,7 +529,7 @@ def _run(
         with link:
             end = time.monotonic() + duration if duration is not None else math.inf
             last_health = time.monotonic()
-            while not stop.is_set() and time.monotonic() < end:
+            while not stop.requested and time.monotonic() < end:
                 _drain(link, printer, timeout=min(0.5, max(0.0, end - time.monotonic())))
                 link.check()
                 watch.check(link)
@@ -688,14 +686,35 @@ def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[
     }
 
 
+class _StopSignal:
+    """Whether SIGINT or SIGTERM asked the command to stop; the main loop polls it.
+
+    A plain attribute, not a ``threading.Event``: a handler runs in the main
+    thread between two of its bytecodes, possibly inside ``Event.wait`` while
+    that thread holds the Event's lock, and ``Event.set`` would then wait for
+    that lock forever. Assigning an attribute takes no lock.
+    """
+
+    __slots__ = ("signum",)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+
 @contextlib.contextmanager
-def _signals(stop: threading.Event) -> Iterator[None]:
+def _signals() -> Iterator[_StopSignal]:
+    stop = _StopSignal()
+
     def handler(signum: int, frame: object) -> None:
-        stop.set()
+        stop.signum = signum
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield
+        yield stop
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -839,23 +858,22 @@ def simulate(
     faults = FaultConfig(
         corrupt=corrupt, drop=drop, duplicate=duplicate, delay=delay, garbage_text=garbage
     )
-    stop = threading.Event()
     schedule = sorted([(t, "reset") for t in reset_at] + [(t, "unplug") for t in unplug_at])
     with (
-        _signals(stop),
+        _signals() as stop,
         PtyBoard(SimulatedBoard(config, faults, now=time.monotonic()), symlink=symlink) as board,
     ):
         click.echo(str(symlink) if symlink is not None else board.path)
         start = time.monotonic()
         end = start + duration if duration is not None else math.inf
-        while not stop.is_set() and time.monotonic() < end:
+        while not stop.requested and time.monotonic() < end:
             while schedule and time.monotonic() - start >= schedule[0][0]:
                 _, what = schedule.pop(0)
                 if what == "reset":
                     board.reset()
                 else:
                     board.unplug(unplug_for)
-            stop.wait(0.05)
+            time.sleep(0.05)  # a signal is seen within 50 ms
 
 
 # --------------------------------------------------------------------------- calibration
