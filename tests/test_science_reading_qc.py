@@ -83,3 +83,17 @@ def test_the_flat_line_counts_the_sensors_configured_rate() -> None:
         last = p.process(sample(TSYS, tick=1000 * (i + 1), temperature=12.5), 1.0).qc
     assert last is not None
     assert last["temperature"]["flat_line_test"] == SUSPECT
+
+
+def test_the_series_runs_on_across_the_boards_tick_wrap() -> None:
+    # 32-bit ms tick (§6.2 #10): a slow warming, 1 s a sample, the tick
+    # wrapping after the 5th. Unwrapped, the step over the wrap is 1 s, not
+    # -49.7 days (which the rate-of-change test takes for an infinite rate).
+    config = parse_config('[sensors."TSYS01__SENSOR"]\nsample_rate = 1\n')
+    p = Processor(config.processing)
+    start = 2**32 - 5000
+    for i in range(10):
+        tick = (start + 1000 * i) % 2**32
+        qc = p.process(sample(TSYS, tick=tick, temperature=12.5 + 0.01 * i), 1.0).qc
+        assert qc is not None
+        assert qc["temperature"]["rate_of_change_test"] == PASS, (i, tick)

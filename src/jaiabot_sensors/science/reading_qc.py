@@ -19,6 +19,7 @@ from typing import Any
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.science.qartod import VariableQartod
 from jaiabot_sensors.science.qc_config import QcSettings
+from jaiabot_sensors.science.ticks import TickUnwrap
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["FIELD_VARIABLES", "ReadingQc"]
@@ -49,16 +50,13 @@ FIELD_VARIABLES: Mapping[int, tuple[tuple[str, str], ...]] = MappingProxyType(
     }
 )
 
-_WRAP_S = 2**32 / 1000.0
-
 
 class _KeySeries:
-    __slots__ = ("last_ms", "offset", "tests")
+    __slots__ = ("tests", "unwrap")
 
     def __init__(self, tests: tuple[tuple[str, VariableQartod], ...]) -> None:
         self.tests = tests
-        self.last_ms: int | None = None
-        self.offset = 0.0
+        self.unwrap = TickUnwrap()
 
 
 class ReadingQc:
@@ -92,11 +90,7 @@ class ReadingQc:
             series = self._keys[key] = self._series(key)
         if not series.tests:
             return None
-        last = series.last_ms
-        if last is not None and mcu_time_ms < last and last - mcu_time_ms > 2**31:
-            series.offset += _WRAP_S  # the 32-bit tick wrapped (§6.2 #10)
-        series.last_ms = mcu_time_ms
-        t = mcu_time_ms / 1000.0 + series.offset
+        t = series.unwrap(mcu_time_ms) / 1000.0
         return {name: qc.update(t, values.get(name)) for name, qc in series.tests}
 
     def _series(self, key: SensorKey) -> _KeySeries:

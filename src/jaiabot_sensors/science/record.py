@@ -51,6 +51,7 @@ from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.science.qartod import AGGREGATE, MISSING, VariableQartod, aggregate
 from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.science.settings import ScienceSettings
+from jaiabot_sensors.science.ticks import TICK_WRAP_MS, TickUnwrap
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = [
@@ -118,8 +119,6 @@ _QC_OWN = (
     "ph",
     "fluorescence",
 )
-
-_WRAP_MS = 2**32
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,15 +199,14 @@ class ScienceRecorder:
     __slots__ = (
         "_anchor",
         "_interval",
-        "_last_raw",
         "_latest",
         "_max_age_ms",
         "_next_slot",
-        "_offset",
         "_processing",
         "_qc",
         "_qc_settings",
         "_rate_ms",
+        "_unwrap",
     )
 
     def __init__(
@@ -236,8 +234,7 @@ class ScienceRecorder:
         """Forget everything: call it when the board restarted (its tick restarts)."""
         self._latest: dict[SensorKey, _Latest] = {}
         self._anchor: tuple[int, float] | None = None  # (tick, host time)
-        self._last_raw: int | None = None
-        self._offset = 0
+        self._unwrap = TickUnwrap()
         self._next_slot: float | None = None
         # The record's QC, in its order: a variable with its own tests gets
         # its stream; a derived one without, the inputs whose worst it takes
@@ -284,13 +281,6 @@ class ScienceRecorder:
             self._latest[key] = _Latest(tick, values)
         return record
 
-    def _unwrap(self, mcu_time_ms: int) -> int:
-        last = self._last_raw
-        if last is not None and mcu_time_ms < last and last - mcu_time_ms > _WRAP_MS // 2:
-            self._offset += _WRAP_MS  # the 32-bit tick wrapped (§6.2 #10)
-        self._last_raw = mcu_time_ms
-        return mcu_time_ms + self._offset
-
     def _input(self, key: SensorKey, name: str, tick: int) -> tuple[float | None, float | None]:
         """(value, age s) of one input; value None when missing or too old."""
         latest = self._latest.get(key)
@@ -321,7 +311,7 @@ class ScienceRecorder:
         values["temperature"] = t_value
         age["temperature"] = t_age
         self._derive(values)
-        mcu_ms = tick % _WRAP_MS
+        mcu_ms = tick % TICK_WRAP_MS
         assert self._anchor is not None
         a_tick, a_host = self._anchor
         utc = a_host + (tick - a_tick) / 1000.0

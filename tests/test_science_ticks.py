@@ -1,0 +1,41 @@
+"""The board's 32-bit tick, unwrapped (§6.2 #10)."""
+
+from __future__ import annotations
+
+from hypothesis import given
+from hypothesis import strategies as st
+
+from jaiabot_sensors.science.ticks import TICK_WRAP_MS, TickUnwrap
+
+
+def test_a_wrap_adds_the_range_and_keeps_adding_it() -> None:
+    unwrap = TickUnwrap()
+    ticks = [TICK_WRAP_MS - 200, TICK_WRAP_MS - 100, 0, 100, 50]
+    assert [unwrap(t) for t in ticks] == [
+        TICK_WRAP_MS - 200,
+        TICK_WRAP_MS - 100,
+        TICK_WRAP_MS,
+        TICK_WRAP_MS + 100,
+        TICK_WRAP_MS + 50,  # a step back within the range is passed on
+    ]
+
+
+def test_a_step_back_of_up_to_half_the_range_is_not_a_wrap() -> None:
+    half = TICK_WRAP_MS // 2
+    unwrap = TickUnwrap()
+    assert unwrap(half + 10) == half + 10
+    assert unwrap(10) == 10  # exactly half the range back: a reset, not a wrap
+    assert unwrap(half + 11) == half + 11
+    assert unwrap(10) == TICK_WRAP_MS + 10  # one more: a wrap
+
+
+@given(st.lists(st.integers(0, 60_000), min_size=1, max_size=50), st.integers(0, TICK_WRAP_MS - 1))
+def test_a_stream_that_moves_on_is_unwrapped_to_its_true_count(
+    steps: list[int], first: int
+) -> None:
+    unwrap = TickUnwrap()
+    true = first
+    assert unwrap(first) == first
+    for step in steps:
+        true += step
+        assert unwrap(true % TICK_WRAP_MS) == true
