@@ -268,7 +268,7 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
         except subprocess.TimeoutExpired:
             proc.kill()
             _, err = proc.communicate()
-        pytest.fail(f"{proc.args} did not exit within {timeout} s; its stderr:\n{err[-6000:]}")
+        pytest.fail(f"{proc.args!r} did not exit within {timeout} s; its stderr:\n{err[-6000:]}")
 
 
 def test_a_full_disk_on_output_is_survived_and_the_human_output_reads(
