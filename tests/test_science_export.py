@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
+import itertools
 import json
 import math
 import subprocess
@@ -90,6 +91,9 @@ def test_the_netcdf_holds_the_record_qc_casts_bins_and_metadata(files: dict[str,
         assert t.units == "seconds since 1970-01-01T00:00:00Z"
         assert t.standard_name == "time"
         n = t.shape[0]
+        steps = sorted(b - a for a, b in itertools.pairwise(t[:].tolist()))
+        mid = (steps[(len(steps) - 1) // 2] + steps[len(steps) // 2]) / 2
+        assert ds.time_coverage_resolution == f"PT{mid:.3f}S"
         for name in RECORD_VARIABLES:
             v = ds[name]
             assert v.shape == (n,)
@@ -262,3 +266,11 @@ for args in (["export", {str(files["jsonl"])!r}, "-o", {str(tmp_path / "x.nc")!r
     assert done.stdout.splitlines()[-1] == "exit 0", done.stderr  # CSV needs no extra
     assert "pip install 'jaiabot-sensors[science]'" in done.stderr
     assert (tmp_path / "x.csv").stat().st_size > 0
+
+
+def test_the_time_resolution_is_the_median_step_between_records() -> None:
+    from jaiabot_sensors.science.export import _median_step
+
+    assert _median_step([0.0, 1.0, 3.0]) == 1.5  # an even count: the mean of the middle two
+    assert _median_step([0.0, 1.0, 3.0, 3.5]) == 1.0
+    assert _median_step([7.0]) == 0.0

@@ -31,6 +31,7 @@ import csv
 import datetime as dt
 import itertools
 import math
+import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -223,8 +224,8 @@ def _global_attributes(
 
 
 def _median_step(times: Sequence[float]) -> float:
-    steps = sorted(b - a for a, b in itertools.pairwise(times))
-    return steps[len(steps) // 2] if steps else 0.0
+    steps = [b - a for a, b in itertools.pairwise(times)]
+    return statistics.median(steps) if steps else 0.0
 
 
 def write_netcdf(
