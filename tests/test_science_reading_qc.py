@@ -11,6 +11,7 @@ from test_processing import sample
 from jaiabot_sensors.config import parse_config
 from jaiabot_sensors.processing import ProcessingSettings, Processor, csv_header
 from jaiabot_sensors.science.qartod import FAIL, NOT_EVALUATED, PASS, SUSPECT
+from jaiabot_sensors.science.reading_qc import ReadingQc
 from jaiabot_sensors.settings import SensorKey
 
 EC = SensorKey.parse("ATLAS_SCIENTIFIC__OEM_EC")
@@ -97,3 +98,28 @@ def test_the_series_runs_on_across_the_boards_tick_wrap() -> None:
         qc = p.process(sample(TSYS, tick=tick, temperature=12.5 + 0.01 * i), 1.0).qc
         assert qc is not None
         assert qc["temperature"]["rate_of_change_test"] == PASS, (i, tick)
+
+
+def test_a_sensor_with_no_checked_field_has_no_qc_and_the_default_settings_apply() -> None:
+    qc = ReadingQc()  # the default thresholds
+    assert qc.annotate(SensorKey(0), 1000, {"temperature": 15.0}) is None  # NONE: no fields
+    flags = qc.annotate(TSYS, 1000, {"temperature": 15.0})
+    assert flags is not None
+    assert flags["temperature"]["gross_range_test"] == PASS
+
+
+def test_the_tests_see_the_tick_in_seconds() -> None:
+    # 0.5 °C in 1000 ms is 0.5 °C/s: at the threshold, not above it (a tick
+    # read as anything but ms would make it a hair more, or far less).
+    settings = parse_config(
+        "[qc.temperature.qartod]\nrate_of_change_test = {threshold = 0.5}\n"
+    ).processing.qc
+    assert settings is not None
+    qc = ReadingQc(settings)
+    qc.annotate(TSYS, 1000, {"temperature": 15.0})
+    same = qc.annotate(TSYS, 2000, {"temperature": 15.5})
+    steep = qc.annotate(TSYS, 2500, {"temperature": 16.0})  # 1 °C/s
+    assert same is not None
+    assert steep is not None
+    assert same["temperature"]["rate_of_change_test"] == PASS
+    assert steep["temperature"]["rate_of_change_test"] == SUSPECT

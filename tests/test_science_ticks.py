@@ -39,3 +39,10 @@ def test_a_stream_that_moves_on_is_unwrapped_to_its_true_count(
     for step in steps:
         true += step
         assert unwrap(true % TICK_WRAP_MS) == true
+
+
+def test_each_wrap_adds_the_range_again() -> None:
+    unwrap = TickUnwrap()
+    quarter = TICK_WRAP_MS // 4
+    true = [quarter * i for i in range(10)]  # 2.25 times round the counter
+    assert [unwrap(t % TICK_WRAP_MS) for t in true] == true
