@@ -279,10 +279,12 @@ def test_unanswered_cfg_is_resent_with_backoff_then_failed() -> None:
         if e.sensor_state(EC) is SensorState.FAILED:
             break
     assert e.sensor_state(EC) is SensorState.FAILED
-    # The first unanswered cfg may mean a board left calibrating: one STOP,
-    # then the cfgs again, with backoff (see the calibration tests below).
-    assert stops == [pytest.approx(sent_at[0] + 3.0, abs=0.11)]
-    gaps = [round(b - a) for a, b in itertools.pairwise(sent_at[1:])]
+    # A second unanswered cfg (no NONE announced, so one lost cfg is not
+    # enough) may mean a board left calibrating: one STOP, then the cfgs
+    # again, with backoff (see the calibration tests below).
+    assert round(sent_at[1] - sent_at[0]) == 3
+    assert stops == [pytest.approx(sent_at[1] + 6.0, abs=0.11)]
+    gaps = [round(b - a) for a, b in itertools.pairwise(sent_at[2:])]
     assert gaps == [3, 6, 12]
     # retried slowly, and a sample then brings it back
     while t < 250 and e.sensor_state(EC) is SensorState.FAILED:
@@ -909,6 +911,58 @@ def test_board_left_calibrating_is_ended_and_every_sensor_configured() -> None:
     assert sorted(set(_cfgs(after))) == sorted(k.sensor for k in keys)
     assert host(e) is HostState.STREAMING
     assert e.health(t).calibrations_ended == 1
+
+
+def _cfgs_until_streaming(e: Engine, key: SensorKey, lost: int, t: float) -> list[SensorRequest]:
+    """Tick a board streaming everything else; ``key`` answers only its cfg after ``lost``."""
+    sent: list[SensorRequest] = []
+    cfgs = 0
+    others = [k for k in e.sensor_keys if k != key]
+    while t < 40.0 and e.sensor_state(key) is not SensorState.STREAMING:
+        t = round(t + 0.1, 1)
+        tick = round(t * 1000) + 5000
+        for k in others + ([key] if cfgs > lost else []):
+            e.receive_data(sample(tick, k), t)
+        e.tick(t)
+        for r in requests(e):
+            sent.append(r)
+            cfgs += r.HasField("cfg") and r.cfg.sensor == key.sensor
+    return sent
+
+
+def _stops(sent: list[SensorRequest]) -> int:
+    stop = CalibrationType.Value("STOP_CALIBRATION")
+    return sum(r.HasField("calibration_type") and r.calibration_type == stop for r in sent)
+
+
+def test_one_lost_cfg_on_a_healthy_board_is_only_sent_again() -> None:
+    # No NONE in its metadata: the board ran no calibration command, so it
+    # cannot have been left calibrating. A STOP would cost every configured
+    # rate (10 Hz until each cfg is re-sent); the lost cfg only goes again.
+    e = discovered([EC, PH])
+    sent = _cfgs_until_streaming(e, PH, lost=1, t=1.0)
+    assert e.sensor_state(PH) is SensorState.STREAMING
+    assert _stops(sent) == 0
+    assert _cfgs(sent).count(PH.sensor) == 2
+    assert e.health(40.0).calibrations_ended == 0
+
+
+def test_a_second_unanswered_cfg_without_none_sends_the_stop() -> None:
+    # NONE's announcement may have been lost: a sensor that ignores two cfgs
+    # is taken for one the board keeps STOPPED (a board left calibrating).
+    e = discovered([EC, PH])
+    sent = _cfgs_until_streaming(e, PH, lost=2, t=1.0)
+    assert _stops(sent) == 1
+    assert e.health(40.0).calibrations_ended == 1
+
+
+def test_none_announced_and_one_unanswered_cfg_send_the_stop() -> None:
+    e = discovered([NONE, EC, PH])
+    sent = _cfgs_until_streaming(e, PH, lost=1, t=1.0)
+    stop = next(i for i, r in enumerate(sent) if r.HasField("calibration_type"))
+    ph_cfgs = [i for i, r in enumerate(sent) if r.HasField("cfg") and r.cfg.sensor == PH.sensor]
+    assert ph_cfgs[0] < stop < ph_cfgs[1]  # straight after the first
+    assert e.health(40.0).calibrations_ended == 1
 
 
 def test_no_stop_is_sent_on_a_board_we_calibrate_ourselves() -> None:

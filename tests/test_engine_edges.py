@@ -103,8 +103,10 @@ def test_every_change_says_why_in_its_event_and_its_log(caplog: pytest.LogCaptur
     events += e.receive_data(sample(100, EC), 4.6)  # the tick went back
     events += e.tick(5.2)
     requests(e)
-    events += e.tick(30.0)  # the cfg after the reset went unanswered
-    events += e.connection_lost(31.0)
+    events += e.tick(30.0)  # the cfg after the reset went unanswered: again
+    requests(e)
+    events += e.tick(40.0)  # unanswered again: the board may be left calibrating
+    events += e.connection_lost(41.0)
     cfg = f"cfg {EC_NAME} 10 Hz"
     assert _story(events) == [
         (0.0, "host", H.IDLE, H.DISCOVERY, "port open"),
@@ -124,14 +126,15 @@ def test_every_change_says_why_in_its_event_and_its_log(caplog: pytest.LogCaptur
         (4.6, EC_NAME, S.STREAMING, S.CONFIGURING, "board reset (tick_backwards)"),
         (4.6, "host", H.STREAMING, H.CONFIGURING, "board reset (tick_backwards)"),
         (5.2, "sent", cfg, 24),
+        (30.0, "sent", cfg, 24),
         (
-            30.0,
+            40.0,
             "sent",
             "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)",
             14,
         ),
-        (31.0, "host", H.CONFIGURING, H.IDLE, "port lost"),
-        (31.0, EC_NAME, S.CONFIGURING, S.LOST, "port lost"),
+        (41.0, "host", H.CONFIGURING, H.IDLE, "port lost"),
+        (41.0, EC_NAME, S.CONFIGURING, S.LOST, "port lost"),
     ]
 
     def state(sensor: str | None, old: str | None, new: str, reason: str) -> tuple[object, ...]:
@@ -160,7 +163,7 @@ def test_every_change_says_why_in_its_event_and_its_log(caplog: pytest.LogCaptur
             {
                 "sensor": EC_NAME,
                 "none_announced": False,
-                "detail": "a cfg went unanswered: sending STOP_CALIBRATION",
+                "detail": "a second cfg unanswered: sending STOP_CALIBRATION",
             },
         ),
         state(None, "configuring", "idle", "port lost"),
@@ -571,22 +574,23 @@ def test_a_board_left_calibrating_is_sent_one_stop_per_board_session() -> None:
         (1.0, "host", H.DISCOVERY, H.CONFIGURING, "1 sensor(s) announced"),
         (1.1, "sent", cfg, 23),
         (1.1, EC_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
+        (4.1, "sent", cfg, 24),  # first_sample_timeout (3 s) after the cfg: one lost cfg?
         (
-            4.1,  # first_sample_timeout (3 s) after the cfg
+            10.1,  # twice that after the second: no NONE, but a second cfg unanswered
             "sent",
             "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)",
             14,
         ),
-        (5.2, "sent", cfg, 24),  # every cfg again after the STOP, with the backoff
-        (8.2, "sent", cfg, 24),
+        (11.2, "sent", cfg, 24),  # every cfg again after the STOP, with the backoff
         (14.2, "sent", cfg, 24),
-        (26.2, "sent", cfg, 24),
-        (50.2, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (20.2, "sent", cfg, 24),
+        (32.2, "sent", cfg, 24),
+        (56.2, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
         (61.0, "sent", "request_metadata", 13),  # the periodic refresh
-        (110.2, "sent", cfg, 24),  # failed_retry_interval (60 s) later
-        (110.2, EC_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
+        (116.2, "sent", cfg, 24),  # failed_retry_interval (60 s) later
+        (116.2, EC_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
         (121.0, "sent", "request_metadata", 13),
-        (134.2, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (140.2, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
     ]
     assert e.health(140.0).calibrations_ended == 1
 
@@ -598,7 +602,8 @@ def test_driven_only_by_next_deadline_every_timer_fires_on_time() -> None:
     # A caller that sleeps until next_deadline() and ticks then (runtime.py)
     # sees each timer fire at its deadline, and never finds the deadline it
     # just served still due (a busy loop). EC streams for 2 s, then both
-    # sensors fall silent on a board that answers nothing.
+    # sensors fall silent on a board that answers nothing: their cfg
+    # timeouts, the silence, then discovery's backoff.
     e = Engine()
     events = e.connection_made(0.0)
     requests(e)
@@ -628,26 +633,21 @@ def test_driven_only_by_next_deadline_every_timer_fires_on_time() -> None:
         (2.4, PH_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
         (4.4, EC_NAME, S.STREAMING, S.STALE, "no sample for 1.0 s"),  # stale_timeout
         (4.4, "sent", ec, 24),
-        (
-            5.5,  # PH's cfg unanswered at 5.4; the STOP waits for the pacing
-            "sent",
-            "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)",
-            14,
-        ),
-        (5.5, EC_NAME, S.STALE, S.CONFIGURING, "STOP_CALIBRATION reset every rate to 10 Hz"),
-        (6.6, "sent", ph, 24),
-        (7.7, "sent", ec, 24),
-        (9.6, "sent", ph, 24),  # 3 s, 6 s, 12 s, 24 s after each
-        (10.7, "sent", ec, 24),
-        (15.6, "sent", ph, 24),
-        (16.7, "sent", ec, 24),
-        (27.6, "sent", ph, 24),
-        (28.7, "sent", ec, 24),
-        (51.6, PH_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
-        (52.7, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
-        (61.25, "sent", "request_metadata", 13),  # metadata_refresh_interval after discovery
-        (111.6, "sent", ph, 24),  # failed_retry_interval after giving up
-        (111.6, PH_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
+        (5.5, "sent", ph, 24),  # unanswered at 5.4, once: no STOP; paced after EC's
+        (7.4, "sent", ec, 24),
+        (8.4, "host", H.CONFIGURING, H.DISCOVERY, "no valid frame for 5.0 s"),  # silence
+        (8.4, EC_NAME, S.STALE, S.LOST, "board silent"),
+        (8.4, PH_NAME, S.CONFIGURING, S.LOST, "board silent"),
+        (8.5, "sent", "request_metadata", 13),  # paced after EC's cfg
+        (9.6, "sent", "request_metadata", 13),  # discovery_backoff: 1 s, doubling to 30 s
+        (11.4, "sent", "request_metadata", 13),
+        (15.4, "sent", "request_metadata", 13),
+        (23.4, "sent", "request_metadata", 13),
+        (39.4, "sent", "request_metadata", 13),
+        (69.4, "sent", "request_metadata", 13),
+        (99.4, "sent", "request_metadata", 13),
+        (129.4, "sent", "request_metadata", 13),
+        (159.4, "sent", "request_metadata", 13),
     ]
 
 

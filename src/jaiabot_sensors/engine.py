@@ -853,15 +853,21 @@ class Engine:
         so. A healthy board answers every cfg of an announced sensor with data,
         even an empty sub-message when the read fails (§4.7), so a required
         sensor's unanswered cfg, in a board session in which we sent no
-        calibration command, is the sign (NONE announced, §4.11, confirms it;
-        it is logged). The engine then sends STOP_CALIBRATION, once per board
-        session; the board runs every sensor at 10 Hz and every cfg is re-sent.
-        Called only outside CALIBRATING (no cfg timer runs then).
+        calibration command, is the sign. One lost cfg is not enough: a
+        STOP costs every configured rate (10 Hz until each cfg is re-sent,
+        one a second). So the sign must be corroborated, by NONE in the
+        board's metadata (announced from the first calibration command on,
+        §4.11, §4.12) or, should that frame have been lost, by the sensor's
+        second unanswered cfg. The engine then sends STOP_CALIBRATION, once
+        per board session; the board runs every sensor at 10 Hz and every
+        cfg is re-sent. Called only outside CALIBRATING (no cfg timer runs
+        then).
         """
         if (
             not self.settings.for_sensor(sensor.key).required  # as configured
             or self._host_calibrated  # ours, or the STOP this sent: once per session
             or self._stop_reason is not None  # a STOP waits already
+            or (not self._board_calibrated and sensor.cfg_attempts < 2)  # not corroborated
         ):
             return
         self._calibrations_ended += 1
@@ -870,7 +876,12 @@ class Engine:
             "board_left_calibrating",
             sensor=str(sensor.key),
             none_announced=self._board_calibrated,
-            detail="a cfg went unanswered: sending STOP_CALIBRATION",
+            detail=(
+                "NONE announced and a cfg unanswered"
+                if self._board_calibrated
+                else "a second cfg unanswered"
+            )
+            + ": sending STOP_CALIBRATION",
         )
 
     def _reconfigure_all(self, now: float, reason: str, period_ms: int | None) -> None:
@@ -901,8 +912,10 @@ class Engine:
             self._sensor_fire(sensor, "lose", now, reason)
 
     def _start_discovery(self, now: float) -> None:
-        self._discovery_interval = self.settings.discovery_backoff[0]
-        self._next_discovery_at = now
+        # The first ask goes now (``_want_metadata``); the timer is for the next.
+        first, most = self.settings.discovery_backoff
+        self._next_discovery_at = now + first
+        self._discovery_interval = min(first * 2, most)
         self._last_announce_at = None
         self._next_refresh_at = None
         self._want_metadata = True
