@@ -505,6 +505,7 @@ def test_to_json_shape() -> None:
         "sensor",
         "instance",
         "mcu_time_ms",
+        "tick_latency_s",
         "host_time",
         "firmware_version",
         "calibration_confirmation",
@@ -521,6 +522,14 @@ def test_to_json_shape() -> None:
     )
     assert j["units"]["sound_speed"] == "m/s"
     assert json.loads(json.dumps(j, allow_nan=False)) == j
+    # The time the board's read takes after its tick (§4.11), per sensor type.
+    assert j["tick_latency_s"] == 0.0
+    assert bar30.process(sample(BAR30, pressure=1.0, temperature=2.0), 1.0, {}, SETTINGS).to_json()[
+        "tick_latency_s"
+    ] == pytest.approx(0.042)
+    assert tsys01.process(sample(TSYS, temperature=2.0), 1.0, {}, SETTINGS).to_json()[
+        "tick_latency_s"
+    ] == pytest.approx(0.011)
 
 
 def test_to_json_flags_a_nonfinite_value_it_nulls() -> None:

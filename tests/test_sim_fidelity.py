@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import re
+import statistics
 from collections.abc import Sequence
 
 import pytest
@@ -42,6 +43,8 @@ from test_sim import (
 )
 
 from jaiabot_sensors.messages import SensorData, SensorRequest
+from jaiabot_sensors.processing.bar30 import Bar30Reading
+from jaiabot_sensors.processing.tsys01 import TSYS01Reading
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import McuState, Profile, RejectKind, SimConfig, SimulatedBoard
 from jaiabot_sensors.wire import crc32
@@ -199,15 +202,21 @@ def test_row_bar30_time_is_taken_before_its_40_ms_read(profile: Profile) -> None
     assert len(bar30) >= 7
     assert all(42 <= age <= 47 for age in bar30), bar30
     assert all(0 <= age <= 5 for age in ec), ec
+    # What the host tags each reading with is that difference (the read, not the TX).
+    read_ms = statistics.median(bar30) - statistics.median(ec)
+    assert read_ms == pytest.approx(Bar30Reading.TICK_LATENCY * 1000, abs=2)
 
 
 def test_p3_tsys01_time_is_taken_before_its_10_ms_conversion() -> None:
     """§4.3 "TSYS01: conversion 10 ms": HAL_Delay(10) between the tick and the frame."""
-    board = configured(SimConfig(), [SensorKey(TSYS01)])
-    got = arrivals(board, 3.0, 4.0)
+    board = configured(SimConfig(), [SensorKey(TSYS01), SensorKey(EC)])
+    got = arrivals(board, 5.0, 6.0)
     ages = [at * 1000 - m.time for at, m in got if payload(m) == "tsys01"]
+    ec = [at * 1000 - m.time for at, m in got if payload(m) == "oem_ec"]
     assert len(ages) >= 9
     assert all(10 <= age <= 14 for age in ages), ages
+    read_ms = statistics.median(ages) - statistics.median(ec)
+    assert read_ms == pytest.approx(TSYS01Reading.TICK_LATENCY * 1000, abs=2)
 
 
 # --------------------------------------------------------------------------- after calibration

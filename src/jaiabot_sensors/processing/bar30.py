@@ -51,6 +51,10 @@ class Bar30Reading(Reading):
         "pressure": (-5.0, 300.0),
         "depth": (-5.0, 300.0),
     }
+    # The tick is taken before the two conversions (pressure, then
+    # temperature), HAL_Delay(20) each, which waits 21 ms: §4.11 measured the
+    # tick ≈ 44 ms older than the frame, the frame's own transmission included.
+    TICK_LATENCY: ClassVar = 0.042
 
 
 def process(

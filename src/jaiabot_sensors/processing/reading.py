@@ -95,6 +95,11 @@ class Reading:
     CHECKED: ClassVar[tuple[str, ...]] = ()
     #: Physical range of each checked quantity; one not listed is not range checked.
     RANGES: ClassVar[Mapping[str, tuple[float, float]]] = {}
+    #: Seconds the firmware spends reading the sensor after taking the tick
+    #: (``mcu_time_ms``), before the frame goes out (§4.11): the tick is that
+    #: much older than the frame, besides the transmission every frame has.
+    #: Tagged, never subtracted; 0 where the read takes no known time.
+    TICK_LATENCY: ClassVar[float] = 0.0
 
     @classmethod
     def value_names(cls) -> tuple[str, ...]:
@@ -122,9 +127,10 @@ class Reading:
         """A JSON-safe dict: non-finite numbers become null (and are flagged).
 
         ``{"event": "reading", "sensor", "instance", "mcu_time_ms",
-        "host_time", "firmware_version", "calibration_confirmation",
-        "values": {field: number | string | null}, "units": {field: unit},
-        "flags": [...]}``.
+        "tick_latency_s", "host_time", "firmware_version",
+        "calibration_confirmation", "values": {field: number | string |
+        null}, "units": {field: unit}, "flags": [...], "qc"}``;
+        ``tick_latency_s`` is :attr:`TICK_LATENCY`.
         """
         flags = list(self.flags)
         values: dict[str, Value] = {}
@@ -143,6 +149,7 @@ class Reading:
             "sensor": self.key.name,
             "instance": self.key.instance,
             "mcu_time_ms": self.mcu_time_ms,
+            "tick_latency_s": self.TICK_LATENCY,
             "host_time": host_time if math.isfinite(host_time) else None,
             "firmware_version": self.firmware_version,
             "calibration_confirmation": self.calibration_confirmation,

@@ -25,6 +25,9 @@ class TSYS01Reading(Reading):
     UNITS: ClassVar = {"temperature": "°C"}
     CHECKED: ClassVar = ("temperature",)
     RANGES: ClassVar = {"temperature": (-5.0, 45.0)}
+    # The tick is taken before its one conversion, HAL_Delay(10), which waits
+    # 11 ms (§4.3; from the P3 code, not measured on a board as the Bar30's was).
+    TICK_LATENCY: ClassVar = 0.011
 
 
 def process(
