@@ -24,6 +24,7 @@ import pytest
 from click.testing import CliRunner, Result
 from test_processing_formulas import reference_do_solubility, reference_specific_conductance
 
+from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.sim import CONSTANT_VALUES, PtyBoard, SimConfig, SimulatedBoard
 
 pytestmark = pytest.mark.pty
@@ -685,6 +686,42 @@ def test_simulate_serves_a_board_on_the_pty_it_prints(tmp_path: Path) -> None:
         _, err = finish(sim, 30)
     assert sim.returncode == 0, err
     assert not link.exists()  # the symlink goes with the board
+
+
+def test_simulate_absent_hardware_is_what_the_firmware_makes_of_it(tmp_path: Path) -> None:
+    # §4.2: a missing TSYS01 goes unannounced, a missing Bar30 fails its init,
+    # a missing Atlas chip stops the board before its main loop (a boot loop).
+    import serial
+    from test_sim_pty import METADATA, read_messages
+
+    absent = {
+        "bar30": ("BLUE_ROBOTICS__BAR30", "TSYS01__SENSOR"),
+        "do": ("ATLAS_SCIENTIFIC__OEM_DO",),
+    }
+    sims = {}
+    for name, sensors in absent.items():
+        link = tmp_path / name
+        args = [a for sensor in sensors for a in ("--absent", sensor)]
+        sims[name] = (link, popen_cli("simulate", "--link", str(link), *args, *SIM_ARGS))
+    got = {}
+    try:
+        for link, sim in sims.values():
+            assert sim.stdout is not None
+            assert sim.stdout.readline().strip() == str(link)
+        for name, (link, _) in sims.items():
+            with serial.Serial(str(link), 115200, timeout=0.05, exclusive=True) as port:
+                port.write(METADATA)
+                got[name] = read_messages(port, 7, within=4.0)
+    finally:
+        for _, sim in sims.values():
+            sim.send_signal(signal.SIGTERM)
+        errs = [finish(sim, 30)[1] for _, sim in sims.values()]
+    assert [sim.returncode for _, sim in sims.values()] == [0, 0], errs
+    announced = {(m.metadata.sensor, m.metadata.init_failed) for m in got["bar30"]}
+    assert (Sensor.Value("BLUE_ROBOTICS__BAR30"), True) in announced
+    assert Sensor.Value("TSYS01__SENSOR") not in {m.metadata.sensor for m in got["bar30"]}
+    assert len(got["bar30"]) == 7  # EC, pH, DO, Bar30, C-FLUOR x2, AML
+    assert got["do"] == []  # 4 s: the other board answered in about 1
 
 
 def test_compensate_sends_the_register_value(tmp_path: Path) -> None:

@@ -246,6 +246,28 @@ def test_row_after_any_calibration_command_none_is_announced_and_never_streams(
     assert {payload(m) for m in msgs} >= {"oem_ec", "bar30", "oem_ph", "oem_do"}
 
 
+@pytest.mark.parametrize("profile", ["p2", "p3"])
+def test_an_atlas_chip_that_does_not_answer_at_init_leaves_a_board_in_a_boot_loop(
+    profile: Profile,
+) -> None:
+    """§4.2: an Atlas I²C activation failure calls Error_Handler() (IRQs off, an
+    endless loop) before the main loop; the IWDG resets the board every ≈ 33 s."""
+    board = SimulatedBoard(SimConfig(profile=profile, missing_atlas=frozenset({PH})))
+    for at in (0.5, 2.0):
+        board.receive_data(frame(metadata_request()), at)
+    assert run(board, 32.9) == []
+    assert board.stats.resets == 0
+    assert run(board, 33.0) == []
+    assert board.stats.resets == 1  # and the init fails again
+    board.receive_data(frame(metadata_request()), 40.0)
+    assert run(board, 100.0) == []
+    assert board.stats.resets == 3
+    assert board.stats.requests_processed == 0
+    assert board.next_deadline() == float("inf")  # nothing it does is seen
+    with pytest.raises(ValueError, match="EC, pH and DO only"):
+        SimConfig(missing_atlas=frozenset({BAR30}))
+
+
 def test_p3_absent_hardware_is_announced_after_calibration_and_never_streams() -> None:
     """§4.11/§4.12: an entry whose hardware is absent (a P3 board without TSYS01)
     is announced from START on and REQUESTED by STOP, but never sends a frame."""

@@ -761,10 +761,11 @@ def _signals() -> Iterator[_StopSignal]:
     "--absent",
     multiple=True,
     metavar="SENSOR[/N]",
-    help="Hardware not fitted, e.g. TSYS01__SENSOR or TURNER__C_FLUOR/2. An absent EC, pH, "
-    "DO, Bar30 or TSYS01 is not announced until a calibration command (then announced, "
-    "never streaming); an absent C-FLUOR is still announced and reads 0 V; an absent AML "
-    "is --no-aml.",
+    help="Hardware not fitted, as the firmware sees it (§4.2): an absent TSYS01 is not "
+    "announced; an absent Bar30 fails its init (announced init_failed); an absent EC, pH "
+    "or DO chip stops the board before its main loop, and the watchdog resets it every "
+    "33 s: it never answers. An absent C-FLUOR is still announced and reads 0 V; an absent "
+    "AML is --no-aml.",
 )
 @click.option("--constant", is_flag=True, help="Constant sensor values (for derived-value checks).")
 @click.option("--duration", type=click.FloatRange(min=0), help="Exit after S seconds.")
@@ -844,11 +845,18 @@ def simulate(
         )
     if no_aml:
         missing.add(SensorKey(Sensor.Value("AML__SENSOR")))
+    # What the firmware does without the hardware (§4.2): the Bar30's init
+    # fails, an Atlas chip's stops the board; the rest goes unannounced.
+    bar30 = Sensor.Value("BLUE_ROBOTICS__BAR30")
+    atlas = {Sensor.Value(f"ATLAS_SCIENTIFIC__OEM_{chip}") for chip in ("EC", "PH", "DO")}
+    if any(k.sensor == bar30 for k in missing):
+        failed_values |= {bar30}
     try:
         config = SimConfig(
             profile=profile,  # type: ignore[arg-type]
-            sensors=tuple(k for k in fitted if k not in missing),
+            sensors=tuple(k for k in fitted if k not in missing or k.sensor == bar30),
             failed=failed_values,
+            missing_atlas=frozenset(k.sensor for k in missing if k.sensor in atlas),
             seed=seed,
             constant_values=constant,
             scenario=water,

@@ -117,6 +117,8 @@ _C_FLUOR = 6
 _AML = 7
 _TSYS01 = 8
 _ATLAS = (_EC, _PH, _DO)
+#: The IWDG resets a board stuck in Error_Handler after ≈ 33 s (§4.2).
+_IWDG_TIMEOUT_US = 33_000_000
 #: The board cannot detect these: always INITIALIZED at boot, fitted or not (§4.2, §4.5).
 _UNDETECTABLE = (_C_FLUOR, _AML)
 
@@ -251,6 +253,11 @@ class SimConfig:
             setting). The board sends an AML sample only when a new line came
             in since the last one (§4.7), so an AML asked for more than its
             probe prints under-delivers; None = a line for every sample.
+        missing_atlas: Atlas chips (EC, pH, DO ``Sensor`` values) that do not
+            answer at init. The firmware then calls ``Error_Handler()`` (IRQs
+            off, an endless loop) before its main loop, and the IWDG resets
+            it every ≈ 33 s, in a loop (§4.2): a board that never answers.
+            ``stats.resets`` counts the watchdog resets.
     """
 
     profile: Profile = "p3"
@@ -265,6 +272,7 @@ class SimConfig:
     idle_gap: float = 0.002
     loop_delay_ms: int | None = None
     aml_line_rate: float | None = None
+    missing_atlas: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:
         if self.profile not in _PROFILES:
@@ -291,6 +299,9 @@ class SimConfig:
             math.isfinite(self.aml_line_rate) and self.aml_line_rate > 0
         ):
             raise ValueError("aml_line_rate must be a positive number of lines per second")
+        for sensor in self.missing_atlas:
+            if sensor not in _ATLAS:
+                raise ValueError(f"missing_atlas takes EC, pH and DO only, got {sensor}")
 
     @property
     def fitted(self) -> tuple[SensorKey, ...]:
@@ -591,6 +602,8 @@ class SimulatedBoard:
         # Chip state that survives an MCU reset: the Atlas calibration points (chip EEPROM).
         self._cal_points: dict[int, int] = dict.fromkeys(_ATLAS, 0)
         self._bootloader = False
+        #: When the watchdog next resets a board stuck in Error_Handler (§4.2), else None.
+        self._halted_until_us: int | None = None
         #: Transmit line: (visible at µs, order, bytes, is a frame).
         self._out: list[tuple[int, int, bytes, bool]] = []
         self._out_seq = 0
@@ -630,8 +643,8 @@ class SimulatedBoard:
             ValueError: if ``now`` is earlier than a previous call's.
         """
         now_us = self._advance_to(now)
-        if not data or self._bootloader:
-            return
+        if not data or self._bootloader or self._halted_until_us is not None:
+            return  # nothing listens
         if self._rx is None:
             self._rx = bytearray()
         # The bytes arrive one after another at 115200 baud; a write that
@@ -660,7 +673,7 @@ class SimulatedBoard:
         given: bytes are then already waiting for :meth:`data_to_send`.
         """
         t = self._out[0][0] if self._out else _INF
-        if not self._bootloader:
+        if not self._bootloader and self._halted_until_us is None:
             t = min(t, self._rx_close_us(), self._next_work_us())
         return math.inf if t >= _INF else self._t0 + t / _US
 
@@ -780,7 +793,10 @@ class SimulatedBoard:
             raise ValueError(
                 f"time went backwards: {now} is before the board's {self._t0 + self._now_us / _US}"
             )
-        while not self._bootloader:
+        while self._halted_until_us is not None and self._halted_until_us <= now_us:
+            self._n.resets += 1  # the IWDG; the init fails again at once
+            self._halted_until_us += _IWDG_TIMEOUT_US
+        while not self._bootloader and self._halted_until_us is None:
             close = self._rx_close_us()
             work = self._next_work_us()
             if min(close, work) > now_us:
@@ -837,6 +853,8 @@ class SimulatedBoard:
         self._boot_id += 1
         self._boot_us = t_us
         self._boot_tick = tick_ms
+        # An Atlas chip that does not answer: Error_Handler before the main loop.
+        self._halted_until_us = t_us + _IWDG_TIMEOUT_US if self._cfg.missing_atlas else None
         self._rx = None
         self._rx_end_us = t_us
         self._queue.clear()
