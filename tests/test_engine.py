@@ -947,22 +947,40 @@ def test_one_lost_cfg_on_a_healthy_board_is_only_sent_again() -> None:
     assert e.health(40.0).calibrations_ended == 0
 
 
-def test_a_second_unanswered_cfg_without_none_sends_the_stop() -> None:
+def _left_calibrating_logs(caplog: pytest.LogCaptureFixture) -> list[tuple[object, object]]:
+    return [
+        (r.__dict__["none_announced"], r.__dict__["detail"])
+        for r in caplog.records
+        if r.getMessage() == "board_left_calibrating"
+    ]
+
+
+def test_a_second_unanswered_cfg_without_none_sends_the_stop(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     # NONE's announcement may have been lost: a sensor that ignores two cfgs
     # is taken for one the board keeps STOPPED (a board left calibrating).
     e = discovered([EC, PH])
     sent = _cfgs_until_streaming(e, PH, lost=2, t=1.0)
     assert _stops(sent) == 1
     assert e.health(40.0).calibrations_ended == 1
+    assert _left_calibrating_logs(caplog) == [
+        (False, "a second cfg unanswered: sending STOP_CALIBRATION")
+    ]
 
 
-def test_none_announced_and_one_unanswered_cfg_send_the_stop() -> None:
+def test_none_announced_and_one_unanswered_cfg_send_the_stop(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     e = discovered([NONE, EC, PH])
     sent = _cfgs_until_streaming(e, PH, lost=1, t=1.0)
     stop = next(i for i, r in enumerate(sent) if r.HasField("calibration_type"))
     ph_cfgs = [i for i, r in enumerate(sent) if r.HasField("cfg") and r.cfg.sensor == PH.sensor]
     assert ph_cfgs[0] < stop < ph_cfgs[1]  # straight after the first
     assert e.health(40.0).calibrations_ended == 1
+    assert _left_calibrating_logs(caplog) == [
+        (True, "NONE announced and a cfg unanswered: sending STOP_CALIBRATION")
+    ]
 
 
 def test_no_stop_is_sent_on_a_board_we_calibrate_ourselves() -> None:
