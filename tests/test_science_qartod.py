@@ -251,3 +251,17 @@ def test_the_flat_line_state_stays_bounded_on_a_slow_drift() -> None:
     assert run is not None
     assert len(run._lo) <= 5
     assert len(run._hi) <= 5
+
+
+def test_set_interval_recounts_the_flat_line_and_keeps_its_run() -> None:
+    cfg = VariableQc(flat_line_test=FlatLine(2.0, 4.0, 0.01))
+    q = VariableQartod(cfg, 1.0)  # suspect after 2 samples, fail after 4
+    flags = [q.update(float(t), 5.0)["flat_line_test"] for t in range(3)]
+    assert flags == [PASS, PASS, SUSPECT]
+    q.set_interval(0.5)  # now 4 and 8 samples, counted from the run's start at 0
+    flags = [q.update(3.0 + t / 2, 5.0)["flat_line_test"] for t in range(6)]
+    assert flags == [PASS, SUSPECT, SUSPECT, SUSPECT, SUSPECT, FAIL]
+    with pytest.raises(ValueError, match="interval must be > 0 s"):
+        q.set_interval(0.0)
+    with pytest.raises(ValueError, match="interval must be > 0 s"):
+        q.set_interval(math.nan)

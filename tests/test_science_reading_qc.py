@@ -123,3 +123,23 @@ def test_the_tests_see_the_tick_in_seconds() -> None:
     assert steep is not None
     assert same["temperature"]["rate_of_change_test"] == PASS
     assert steep["temperature"]["rate_of_change_test"] == SUSPECT
+
+
+def _first_flat_suspect(step_ms: int, samples: int = 140) -> int | None:
+    """Index of the first SUSPECT flat line of a stuck TSYS01 asked for 10 Hz, sent every step."""
+    qc = ReadingQc()  # suspect after 10 s of flat line
+    for i in range(samples):
+        flags = qc.annotate(TSYS, 1000 + step_ms * i, {"temperature": 12.5})
+        assert flags is not None
+        if flags["temperature"]["flat_line_test"] == SUSPECT:
+            return i
+    return None
+
+
+def test_the_flat_line_counts_in_the_spacing_the_board_delivers() -> None:
+    # Asked for 10 Hz, a P2 board sends ~7.7 a second (§4.11): 10 s of flat
+    # line is 76 steps of 130 ms, not the 100 the asked rate would count.
+    assert _first_flat_suspect(130) == 76
+    assert _first_flat_suspect(100) == 100  # as asked
+    # Within 2 % of the interval in use, the interval stays: 100 steps of 101 ms.
+    assert _first_flat_suspect(101) == 100

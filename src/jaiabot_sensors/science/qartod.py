@@ -30,7 +30,8 @@ Flags are IOOS's (:data:`PASS` 1, :data:`NOT_EVALUATED` 2, :data:`SUSPECT` 3,
 * ``flat_line_test``: the thresholds are seconds, turned into a count of
   samples with the series' sampling ``interval`` (``ioos_qc`` takes the
   median interval of the whole series, which a causal test cannot know, so
-  the interval is given: the sensor's configured period). Sample n is 3
+  the interval is given, and may be changed as the series goes on:
+  :meth:`VariableQartod.set_interval`). Sample n is 3
   (or 4) when ``max - min < tolerance`` over the ``count + 1`` samples ending
   at n (missing ones skipped), for ``count = floor(threshold / interval)``;
   the first ``count`` samples pass; missing 9.
@@ -188,15 +189,32 @@ class VariableQartod:
         self._spike = None if sp is None else (sp.suspect_threshold, sp.fail_threshold)
         r = config.rate_of_change_test
         self._rate = None if r is None else (r.threshold, r.fail_threshold)
-        flat = config.flat_line_test
-        # ioos_qc: count = int(threshold) / interval, as an int (floor).
-        self._suspect_n = int(int(flat.suspect_threshold) / interval) if flat else 0
-        self._fail_n = int(int(flat.fail_threshold) / interval) if flat else 0
+        self._suspect_n = self._fail_n = 0
+        self._counts(interval)
         self.reset()
 
     @property
     def config(self) -> VariableQc:
         return self._config
+
+    def set_interval(self, interval: float) -> None:
+        """Count the flat line test's thresholds in samples ``interval`` s apart from now on.
+
+        The flat run followed so far is kept, as far back as the old counts
+        followed it. Raises ValueError unless ``interval`` is a number > 0.
+        """
+        if not (math.isfinite(interval) and interval > 0):
+            raise ValueError(f"interval must be > 0 s, got {interval}")
+        self._counts(interval)
+        if self._flat_run is not None:
+            self._flat_run.longest = max(self._suspect_n, self._fail_n)
+
+    def _counts(self, interval: float) -> None:
+        flat = self._config.flat_line_test
+        if flat is not None:
+            # ioos_qc: count = int(threshold) / interval, as an int (floor).
+            self._suspect_n = int(int(flat.suspect_threshold) / interval)
+            self._fail_n = int(int(flat.fail_threshold) / interval)
 
     def reset(self) -> None:
         """Forget the series (a new mission, a board reset)."""

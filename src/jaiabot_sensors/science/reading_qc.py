@@ -6,12 +6,22 @@ name -> flag, plus ``aggregate`` (the IOOS flags, :mod:`.qartod`). The time of
 a sample is the board's tick (§4.7), unwrapped across its 32-bit wrap; a
 board reset restarts every series (:meth:`ReadingQc.reset`).
 
+The flat line test counts its thresholds (seconds) in samples. A series
+starts with the sensor's configured interval (``QcSettings.interval_for``)
+and then counts in the interval the board really delivers: the asked rate is
+only an upper bound (§4.11: a P2 board asked for 10 Hz on five sensors sends
+7.3 to 7.9 a second). Every ``SPACING_SAMPLES`` tick steps, the median of
+the last ``SPACING_SAMPLES`` becomes the interval when it differs from the
+one in use by more than ``SPACING_TOLERANCE``; ``ioos_qc`` takes the median
+step of the whole series.
+
 The AML's conductivity is mS/cm, not the EC's µS/cm, and has no QC here;
 every sensor's water ``temperature`` is checked against ``[qc.temperature]``.
 """
 
 from __future__ import annotations
 
+import statistics
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
@@ -51,12 +61,37 @@ FIELD_VARIABLES: Mapping[int, tuple[tuple[str, str], ...]] = MappingProxyType(
 )
 
 
-class _KeySeries:
-    __slots__ = ("tests", "unwrap")
+#: Tick steps between two looks at a series' spacing, and how many the median takes.
+SPACING_SAMPLES = 16
+#: A relative change of the median step smaller than this keeps the interval.
+SPACING_TOLERANCE = 0.02
 
-    def __init__(self, tests: tuple[tuple[str, VariableQartod], ...]) -> None:
+
+class _KeySeries:
+    __slots__ = ("interval", "last_tick", "steps", "tests", "unwrap")
+
+    def __init__(self, tests: tuple[tuple[str, VariableQartod], ...], interval: float) -> None:
         self.tests = tests
         self.unwrap = TickUnwrap()
+        self.interval = interval
+        self.last_tick: int | None = None
+        self.steps: list[int] = []
+
+    def time(self, mcu_time_ms: int) -> float:
+        """The sample's time (s, unwrapped); counts the flat line in its delivered spacing."""
+        tick = self.unwrap(mcu_time_ms)
+        last, self.last_tick = self.last_tick, tick
+        if last is not None and tick > last:
+            steps = self.steps
+            steps.append(tick - last)
+            if len(steps) == SPACING_SAMPLES:
+                interval = statistics.median(steps) / 1000.0
+                steps.clear()
+                if abs(interval - self.interval) > SPACING_TOLERANCE * self.interval:
+                    self.interval = interval
+                    for _, qc in self.tests:
+                        qc.set_interval(interval)
+        return tick / 1000.0
 
 
 class ReadingQc:
@@ -90,7 +125,7 @@ class ReadingQc:
             series = self._keys[key] = self._series(key)
         if not series.tests:
             return None
-        t = series.unwrap(mcu_time_ms) / 1000.0
+        t = series.time(mcu_time_ms)
         return {name: qc.update(t, values.get(name)) for name, qc in series.tests}
 
     def _series(self, key: SensorKey) -> _KeySeries:
@@ -101,4 +136,4 @@ class ReadingQc:
             cfg = s.get(variable)
             if cfg is not None:
                 tests.append((name, VariableQartod(cfg, interval)))
-        return _KeySeries(tuple(tests))
+        return _KeySeries(tuple(tests), interval)
