@@ -90,7 +90,9 @@ def main() -> int:
     if not status:
         raise SystemExit(f"mutmut has no results for {PACKAGE}.{module}")
     listed = {n for n in equivalent_mutants() if n.startswith(prefix)}
-    equivalent = listed & status.keys()
+    # A listed name a test kills is no longer that mutant (the code above it
+    # moved and renumbered it) or never was equivalent: it does not count.
+    equivalent = {n for n in listed & status.keys() if status[n] != "killed"}
     killed = sorted(n for n, s in status.items() if s == "killed")
     survived = sorted(n for n, s in status.items() if s != "killed" and n not in equivalent)
     counted = len(status) - len(equivalent)
@@ -100,6 +102,8 @@ def main() -> int:
     print(f"  raw:   {len(killed)} / {len(status)} = {100 * len(killed) / len(status):.1f} %")
     for name in sorted(listed - status.keys()):
         print(f"  listed as equivalent but not produced any more: {name}")
+    for name in sorted(n for n in listed & status.keys() if status[n] == "killed"):
+        print(f"  listed as equivalent but killed (renumbered? update the list): {name}")
     if survived:
         print(f"\n{len(survived)} not killed:")
         for name in survived:

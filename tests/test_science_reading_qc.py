@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import itertools
 
 from test_processing import sample
 
@@ -125,11 +126,17 @@ def test_the_tests_see_the_tick_in_seconds() -> None:
     assert steep["temperature"]["rate_of_change_test"] == SUSPECT
 
 
-def _first_flat_suspect(step_ms: int, samples: int = 140) -> int | None:
-    """Index of the first SUSPECT flat line of a stuck TSYS01 asked for 10 Hz, sent every step."""
+def _first_flat_suspect(step_ms: int | list[int], samples: int = 200) -> int | None:
+    """Index of the first SUSPECT flat line of a stuck TSYS01 asked for 10 Hz.
+
+    Its ticks are ``step_ms`` apart, or follow the steps given, over and over.
+    """
+    steps = itertools.cycle([step_ms] if isinstance(step_ms, int) else step_ms)
     qc = ReadingQc()  # suspect after 10 s of flat line
+    tick = 1000
     for i in range(samples):
-        flags = qc.annotate(TSYS, 1000 + step_ms * i, {"temperature": 12.5})
+        flags = qc.annotate(TSYS, tick, {"temperature": 12.5})
+        tick += next(steps)
         assert flags is not None
         if flags["temperature"]["flat_line_test"] == SUSPECT:
             return i
@@ -143,3 +150,8 @@ def test_the_flat_line_counts_in_the_spacing_the_board_delivers() -> None:
     assert _first_flat_suspect(100) == 100  # as asked
     # Within 2 % of the interval in use, the interval stays: 100 steps of 101 ms.
     assert _first_flat_suspect(101) == 100
+    # The median of 16 steps, not the latest: a long step now and then changes nothing.
+    assert _first_flat_suspect([100, 100, 100, 400]) == 100
+    # A repeated tick (the same sample twice) is no step: the spacing stays
+    # 130 ms (the flat run itself counts every reading it is given).
+    assert _first_flat_suspect([0, 130]) == 76
