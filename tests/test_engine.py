@@ -904,7 +904,9 @@ def test_board_left_calibrating_is_ended_and_every_sensor_configured() -> None:
                     md(tick + 5, NONE) + b"".join(md(tick + 5, k) for k in keys), t + 0.05
                 )
     assert stop_at is not None
-    assert stop_at < 6.0
+    # NONE announced: at the second required sensor unanswered (PH's cfg at
+    # 3.4 s, its 3 s timeout), not at the first (BAR30's at 5.2 s).
+    assert stop_at == pytest.approx(6.4)
     stops = [r for r in sent if r.calibration_type == CalibrationType.Value("STOP_CALIBRATION")]
     assert len(stops) == 1
     after = sent[sent.index(stops[0]) + 1 :]
@@ -965,22 +967,53 @@ def test_a_second_unanswered_cfg_without_none_sends_the_stop(
     assert _stops(sent) == 1
     assert e.health(40.0).calibrations_ended == 1
     assert _left_calibrating_logs(caplog) == [
-        (False, "a second cfg unanswered: sending STOP_CALIBRATION")
+        (False, "2 cfgs unanswered: sending STOP_CALIBRATION")
     ]
 
 
-def test_none_announced_and_one_unanswered_cfg_send_the_stop(
-    caplog: pytest.LogCaptureFixture,
-) -> None:
-    e = discovered([NONE, EC, PH])
+def test_with_a_single_cfg_attempt_the_first_unanswered_one_sends_the_stop() -> None:
+    settings = EngineSettings(default_sensor=SensorSettings(max_cfg_attempts=1))
+    e = discovered([EC, PH], settings)
     sent = _cfgs_until_streaming(e, PH, lost=1, t=1.0)
+    assert _stops(sent) == 1
+
+
+def test_none_and_one_sensor_unanswered_is_absent_hardware_after_a_finished_calibration() -> None:
+    # §4.11: after any calibration command, ended or not, a board announces
+    # NONE and its absent hardware (a P3 without TSYS01), which never
+    # answers. One silent sensor is that; no STOP, and it is optional.
+    e = discovered([NONE, EC, TSYS01])
+    sent = run(e, [EC], 1.0, 30.0)
+    assert _stops(sent) == 0
+    assert e.sensor_state(TSYS01) is SensorState.SILENT
+    assert e.health(30.0).calibrations_ended == 0
+
+
+def test_none_and_two_sensors_unanswered_send_the_stop(caplog: pytest.LogCaptureFixture) -> None:
+    # Left calibrating, the board stops every sensor but its target.
+    e = discovered([NONE, EC, PH, BAR30])
+    sent = run(e, [EC], 1.0, 12.0)
     stop = next(i for i, r in enumerate(sent) if r.HasField("calibration_type"))
-    ph_cfgs = [i for i, r in enumerate(sent) if r.HasField("cfg") and r.cfg.sensor == PH.sensor]
-    assert ph_cfgs[0] < stop < ph_cfgs[1]  # straight after the first
-    assert e.health(40.0).calibrations_ended == 1
+    cfgs = [r.cfg.sensor for r in sent[:stop] if r.HasField("cfg")]
+    # PH's first timeout alone sends its cfg again; BAR30's makes two.
+    assert cfgs == [EC.sensor, PH.sensor, BAR30.sensor, PH.sensor]
+    assert _stops(sent) == 1
+    assert e.health(12.0).calibrations_ended == 1
     assert _left_calibrating_logs(caplog) == [
-        (True, "NONE announced and a cfg unanswered: sending STOP_CALIBRATION")
+        (True, "NONE announced and 2 sensors' cfgs unanswered: sending STOP_CALIBRATION")
     ]
+
+
+def test_a_board_seen_rebooting_is_not_taken_for_one_left_calibrating() -> None:
+    # After a reset every sensor is INITIALIZED (§4.2): no calibration command
+    # but ours can have reached it, and an unanswered cfg is only that.
+    e, t = _streaming([EC, PH])
+    tick = round(t * 1000) + 5000
+    e.receive_data(sample(tick, EC), t + 0.05)
+    e.receive_data(sample(100, EC), t + 0.1)  # the tick went back: a reset
+    sent = run(e, [], t + 0.1, t + 40.0)
+    assert _stops(sent) == 0
+    assert e.health(t + 40.0).resets == 1
 
 
 def test_no_stop_is_sent_on_a_board_we_calibrate_ourselves() -> None:

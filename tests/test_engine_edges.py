@@ -105,7 +105,7 @@ def test_every_change_says_why_in_its_event_and_its_log(caplog: pytest.LogCaptur
     requests(e)
     events += e.tick(30.0)  # the cfg after the reset went unanswered: again
     requests(e)
-    events += e.tick(40.0)  # unanswered again: the board may be left calibrating
+    events += e.tick(40.0)  # unanswered again (a board seen rebooting is not left calibrating)
     events += e.connection_lost(41.0)
     cfg = f"cfg {EC_NAME} 10 Hz"
     assert _story(events) == [
@@ -127,12 +127,7 @@ def test_every_change_says_why_in_its_event_and_its_log(caplog: pytest.LogCaptur
         (4.6, "host", H.STREAMING, H.CONFIGURING, "board reset (tick_backwards)"),
         (5.2, "sent", cfg, 24),
         (30.0, "sent", cfg, 24),
-        (
-            40.0,
-            "sent",
-            "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)",
-            14,
-        ),
+        (40.0, "sent", cfg, 24),
         (41.0, "host", H.CONFIGURING, H.IDLE, "port lost"),
         (41.0, EC_NAME, S.CONFIGURING, S.LOST, "port lost"),
     ]
@@ -157,15 +152,6 @@ def test_every_change_says_why_in_its_event_and_its_log(caplog: pytest.LogCaptur
         ("WARNING", "board_reset", {"cause": "tick_backwards", "last_tick": 5000, "new_tick": 100}),
         state(EC_NAME, "streaming", "configuring", "board reset (tick_backwards)"),
         state(None, "streaming", "configuring", "board reset (tick_backwards)"),
-        (
-            "WARNING",
-            "board_left_calibrating",
-            {
-                "sensor": EC_NAME,
-                "none_announced": False,
-                "detail": "a second cfg unanswered: sending STOP_CALIBRATION",
-            },
-        ),
         state(None, "configuring", "idle", "port lost"),
         state(EC_NAME, "configuring", "lost", "port lost"),
     ]
@@ -803,3 +789,49 @@ def test_a_sensor_streaming_unannounced_is_asked_about_once_per_window() -> None
     assert len(asked) == 1
     assert 4.125 < asked[0] < 4.125 + 4.0
     assert e.health(9.0).unannounced_samples == 42
+
+
+def test_driven_only_by_next_deadline_a_board_that_never_answers() -> None:
+    # As above, on a board that announces two sensors and then sends nothing:
+    # their cfg backoff, the STOP (each sensor's second cfg unanswered), the
+    # backoff again, FAILED, the refresh and the slow retry all come on time.
+    e = Engine()
+    events = e.connection_made(0.0)
+    requests(e)
+    events += e.receive_data(md(500, EC) + md(500, PH), 0.25)
+    for _ in range(40):
+        deadline = e.next_deadline()
+        assert deadline is not None
+        t = deadline
+        events += e.tick(t)
+        requests(e)
+        later = e.next_deadline()
+        assert later is None or later > t
+    story = [tuple(round(x, 6) if isinstance(x, float) else x for x in s) for s in _story(events)]
+    ec, ph = f"cfg {EC_NAME} 10 Hz", f"cfg {PH_NAME} 10 Hz"
+    stop = "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)"
+    assert story[4:27] == [
+        (0.75, "host", H.DISCOVERY, H.CONFIGURING, "2 sensor(s) announced"),  # discovery_quiet
+        (1.1, "sent", ec, 23),  # min_send_interval after the metadata request
+        (1.1, EC_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
+        (2.2, "sent", ph, 24),
+        (2.2, PH_NAME, S.ANNOUNCED, S.CONFIGURING, "cfg sent"),
+        (4.1, "sent", ec, 24),  # first_sample_timeout: one lost cfg?
+        (5.2, "sent", ph, 24),
+        (10.1, "sent", stop, 14),  # EC's second, unanswered 6 s on
+        (11.2, "sent", ec, 24),  # every cfg again after the STOP, with the backoff
+        (12.3, "sent", ph, 24),
+        (14.2, "sent", ec, 24),
+        (15.3, "sent", ph, 24),
+        (20.2, "sent", ec, 24),
+        (21.3, "sent", ph, 24),
+        (32.2, "sent", ec, 24),
+        (33.3, "sent", ph, 24),
+        (56.2, EC_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (57.3, PH_NAME, S.CONFIGURING, S.FAILED, "no sample after 4 cfg(s)"),
+        (60.75, "sent", "request_metadata", 13),  # metadata_refresh_interval
+        (116.2, "sent", ec, 24),  # failed_retry_interval after giving up
+        (116.2, EC_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
+        (117.3, "sent", ph, 24),
+        (117.3, PH_NAME, S.FAILED, S.CONFIGURING, "cfg sent"),
+    ]

@@ -141,6 +141,9 @@ _S_SETTLED = (S.DISABLED, S.FAILED, S.LOST, S.SILENT)
 #: calibration command and never streamed (§4.11, §4.12); counted, nothing more.
 _NONE = Sensor.Value("NONE")
 
+#: States of a sensor whose cfg went unanswered and that has sent nothing since.
+_NEVER_ANSWERED = frozenset((S.CONFIGURING, S.SILENT, S.FAILED))
+
 #: Frame errors that may have been a lost announcement (discovery asks again):
 #: not an empty frame (two delimiters) nor the text before a recovered frame.
 _MAY_HIDE_A_FRAME = frozenset(
@@ -332,6 +335,10 @@ class Engine:
         # (someone's, §4.11).
         self._host_calibrated = False
         self._board_calibrated = False
+        self._board_rebooted = False
+        # Required sensors whose cfg went unanswered and that have sent
+        # nothing since, in this board session (_board_left_calibrating).
+        self._unanswered: set[SensorKey] = set()
         # board
         self._board_version: int | None = None
         self._boot_est: float | None = None
@@ -471,7 +478,7 @@ class Engine:
         self._max_tick = None
         self._wraps = 0
         self._last_frame_at = None
-        self._new_board_session()
+        self._new_board_session(rebooted=False)
         self._host_fire("connect", now, "port open")
         if self._host.state is H.DISCOVERY:
             self._start_discovery(now)
@@ -815,10 +822,16 @@ class Engine:
 
     # ------------------------------------------------------------------ internals: recovery
 
-    def _new_board_session(self) -> None:
-        """A board we know nothing about yet (port opened, or it rebooted)."""
+    def _new_board_session(self, *, rebooted: bool) -> None:
+        """A board we know nothing about yet: the port opened, or it rebooted.
+
+        ``rebooted``: it booted while we watched, so no calibration command
+        but ours can have reached it since.
+        """
         self._host_calibrated = False
         self._board_calibrated = False
+        self._board_rebooted = rebooted
+        self._unanswered.clear()
 
     def _board_reset(
         self, now: float, cause: ResetCause, last_tick: int | None, new_tick: int
@@ -828,7 +841,7 @@ class Engine:
         self._events.append(BoardReset(now, cause, last_tick, new_tick))
         _log.warning("board_reset", cause=cause.value, last_tick=last_tick, new_tick=new_tick)
         self._commands.clear()  # calibration steps are meaningless after a reset
-        self._new_board_session()
+        self._new_board_session(rebooted=True)
         if (
             self._start_sent_at is not None
             and now - self._start_sent_at <= self.settings.solicit_window
@@ -852,36 +865,52 @@ class Engine:
         their cfgs until STOP_CALIBRATION (§4.2, §4.8), and neither side says
         so. A healthy board answers every cfg of an announced sensor with data,
         even an empty sub-message when the read fails (§4.7), so a required
-        sensor's unanswered cfg, in a board session in which we sent no
-        calibration command, is the sign. One lost cfg is not enough: a
-        STOP costs every configured rate (10 Hz until each cfg is re-sent,
-        one a second). So the sign must be corroborated, by NONE in the
-        board's metadata (announced from the first calibration command on,
-        §4.11, §4.12) or, should that frame have been lost, by the sensor's
-        second unanswered cfg. The engine then sends STOP_CALIBRATION, once
-        per board session; the board runs every sensor at 10 Hz and every
-        cfg is re-sent. Called only outside CALIBRATING (no cfg timer runs
-        then).
+        sensor's unanswered cfg, in a board session that began with the port
+        opening (a board seen rebooting has every sensor INITIALIZED) and in
+        which we sent no calibration command, is the sign. One lost cfg is not
+        enough: a STOP costs every configured rate (10 Hz until each cfg is
+        re-sent, one a second). So the sign must be corroborated:
+
+        * NONE announced says a calibration command ran since the board
+          booted, not that it was left running: after a finished one the
+          board announces absent hardware too (a P3 without its TSYS01),
+          which never answers (§4.11). Left calibrating, it stops every
+          sensor but its target, so two required sensors must be unanswered.
+        * Without NONE (its frame may have been lost), the same sensor's
+          second unanswered cfg (its first, if it has only one).
+
+        The engine then sends STOP_CALIBRATION, once per board session; the
+        board runs every sensor at 10 Hz and every cfg is re-sent. Called only
+        outside CALIBRATING (no cfg timer runs then).
         """
         if (
             not self.settings.for_sensor(sensor.key).required  # as configured
             or self._host_calibrated  # ours, or the STOP this sent: once per session
+            or self._board_rebooted  # seen booting: nothing but ours since
             or self._stop_reason is not None  # a STOP waits already
-            or (not self._board_calibrated and sensor.cfg_attempts < 2)  # not corroborated
         ):
             return
+        self._unanswered.add(sensor.key)
+        # Those that have answered since (a cfg lost once) no longer count;
+        # an optional one goes SILENT at once, a required one FAILED at last.
+        self._unanswered = {
+            k for k in self._unanswered if self._sensors[k].state in _NEVER_ANSWERED
+        }
+        if self._board_calibrated:
+            if len(self._unanswered) < 2:
+                return
+            detail = f"NONE announced and {len(self._unanswered)} sensors' cfgs unanswered"
+        else:
+            if sensor.cfg_attempts < min(2, sensor.settings.max_cfg_attempts):
+                return
+            detail = f"{sensor.cfg_attempts} cfgs unanswered"
         self._calibrations_ended += 1
         self._stop_reason = "ending a calibration the board may have been left in"
         _log.warning(
             "board_left_calibrating",
             sensor=str(sensor.key),
             none_announced=self._board_calibrated,
-            detail=(
-                "NONE announced and a cfg unanswered"
-                if self._board_calibrated
-                else "a second cfg unanswered"
-            )
-            + ": sending STOP_CALIBRATION",
+            detail=f"{detail}: sending STOP_CALIBRATION",
         )
 
     def _reconfigure_all(self, now: float, reason: str, period_ms: int | None) -> None:
