@@ -893,3 +893,28 @@ def test_the_stop_handler_calls_nothing_that_could_wait_for_a_lock() -> None:
         finally:
             sys.settrace(None)
     assert calls == ["_signals.<locals>.handler"]
+
+
+def test_the_calibration_handler_once_quiet_writes_no_python_stream() -> None:
+    # Once STOP_CALIBRATION goes out a signal is only noted, with one line on
+    # stderr; written through sys.stderr it could be a reentrant write into
+    # the stream the main thread is in the middle of (a RuntimeError there).
+    from jaiabot_sensors import cli as cli_module
+
+    calls: list[str] = []
+
+    def trace(frame: Any, event: str, arg: Any) -> None:
+        if event == "call":
+            calls.append(frame.f_code.co_qualname)
+
+    with cli_module._CalibrationSignals() as signals:
+        signals.quiet()
+        handler = signal.getsignal(signal.SIGTERM)
+        assert callable(handler)
+        sys.settrace(trace)
+        try:
+            handler(signal.SIGTERM, None)
+        finally:
+            sys.settrace(None)
+    assert signals.caught == [signal.SIGTERM]
+    assert calls == ["_CalibrationSignals._handler", "_say_from_handler"]

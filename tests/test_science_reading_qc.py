@@ -73,7 +73,7 @@ def test_qc_comes_from_the_config_and_can_be_off() -> None:
     assert off.process(sample(TSYS, tick=1000, temperature=25.0), 1.0).qc is None
 
 
-def test_the_flat_line_counts_the_sensors_configured_rate() -> None:
+def test_the_flat_line_starts_with_the_sensors_configured_rate() -> None:
     config = parse_config('[sensors."TSYS01__SENSOR"]\nsample_rate = 1\n')
     qc = config.processing.qc
     assert qc is not None
@@ -155,3 +155,24 @@ def test_the_flat_line_counts_in_the_spacing_the_board_delivers() -> None:
     # A repeated tick (the same sample twice) is no step: the spacing stays
     # 130 ms (the flat run itself counts every reading it is given).
     assert _first_flat_suspect([0, 130]) == 76
+    # A late frame (its tick behind the latest) is no step, nor is the step after it.
+    assert _first_flat_suspect([100, -50, 150]) == 100
+
+
+def test_a_faster_rate_is_followed_before_the_flat_line_counts_go_wrong() -> None:
+    # 1 Hz (a calibration's target), then 10 Hz again: 5 s of a flat line
+    # at 10 Hz is no flat line of 10 s, while the median catches up.
+    config = parse_config('[sensors."TSYS01__SENSOR"]\nsample_rate = 1\n')
+    assert config.processing.qc is not None
+    qc = ReadingQc(config.processing.qc)
+    tick = 1000
+    for i in range(20):
+        qc.annotate(TSYS, tick, {"temperature": 12.0 + i})
+        tick += 1000
+    flags = []
+    for _ in range(50):
+        tick += 100
+        got = qc.annotate(TSYS, tick, {"temperature": 30.0})
+        assert got is not None
+        flags.append(got["temperature"]["flat_line_test"])
+    assert set(flags) == {PASS}

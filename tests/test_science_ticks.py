@@ -46,3 +46,15 @@ def test_each_wrap_adds_the_range_again() -> None:
     quarter = TICK_WRAP_MS // 4
     true = [quarter * i for i in range(10)]  # 2.25 times round the counter
     assert [unwrap(t % TICK_WRAP_MS) for t in true] == true
+
+
+def test_a_late_frame_from_before_the_wrap_unwraps_to_where_it_belongs() -> None:
+    unwrap = TickUnwrap()
+    w = TICK_WRAP_MS
+    ticks = [w - 200, w - 100, 0, w - 150, 100]
+    assert [unwrap(t) for t in ticks] == [w - 200, w - 100, w, w - 150, w + 100]
+
+
+def test_a_board_reset_comes_out_as_steps_back_until_it_passes_the_latest() -> None:
+    unwrap = TickUnwrap()
+    assert [unwrap(t) for t in (5000, 6000, 0, 100, 7000)] == [5000, 6000, 0, 100, 7000]

@@ -263,7 +263,8 @@ def test_an_atlas_chip_that_does_not_answer_at_init_leaves_a_board_in_a_boot_loo
     assert run(board, 100.0) == []
     assert board.stats.resets == 3
     assert board.stats.requests_processed == 0
-    assert board.next_deadline() == float("inf")  # nothing it does is seen
+    assert board.next_deadline() == pytest.approx(132.0)  # only the watchdog's next reset
+    assert board.stats.metadata_sent == 0
     with pytest.raises(ValueError, match="EC, pH and DO only"):
         SimConfig(missing_atlas=frozenset({BAR30}))
 

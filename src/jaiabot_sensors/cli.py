@@ -1022,7 +1022,20 @@ class _CalibrationSignals:
         if not self._deferring:
             raise _Interrupted(signum)
         if len(self.caught) == 2 or signum != signal.SIGINT:
-            _say("(ending the calibration first: sending STOP_CALIBRATION)", err=True)
+            _say_from_handler("(ending the calibration first: sending STOP_CALIBRATION)")
+
+
+def _say_from_handler(text: str) -> None:
+    """One line to stderr from a signal handler: a single ``os.write`` on its fd.
+
+    A handler runs between two bytecodes of the main thread, perhaps inside a
+    write to the same stream, and a buffered stream refuses a reentrant write
+    (RuntimeError, raised into the main thread wherever it was).
+    """
+    try:  # noqa: SIM105 - contextlib.suppress is Python code running in the handler
+        os.write(sys.stderr.fileno(), text.encode() + b"\n")
+    except (OSError, ValueError):  # no fd (a test's stream), or the terminal is gone
+        pass
 
 
 def _say(text: str, *, err: bool = False) -> None:

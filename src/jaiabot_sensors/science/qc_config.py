@@ -220,8 +220,9 @@ class QcSettings:
         variables: variable name -> its tests (:data:`VARIABLES` with
             :data:`DEFAULTS` unless configured).
         intervals: (sensor, instance) -> its sampling interval in seconds
-            (1 / its configured ``sample_rate``), for the flat line test's
-            sample counts; ``default_interval`` for one not listed.
+            (1 / its configured ``sample_rate``), which the flat line test
+            counts its thresholds in until the delivered spacing is known
+            (:mod:`.reading_qc`); ``default_interval`` for one not listed.
         default_interval: seconds.
     """
 

@@ -10,10 +10,12 @@ The flat line test counts its thresholds (seconds) in samples. A series
 starts with the sensor's configured interval (``QcSettings.interval_for``)
 and then counts in the interval the board really delivers: the asked rate is
 only an upper bound (§4.11: a P2 board asked for 10 Hz on five sensors sends
-7.3 to 7.9 a second). Every ``SPACING_SAMPLES`` tick steps, the median of
-the last ``SPACING_SAMPLES`` becomes the interval when it differs from the
-one in use by more than ``SPACING_TOLERANCE``; ``ioos_qc`` takes the median
-step of the whole series.
+7.3 to 7.9 a second). From its ``SPACING_SAMPLES``-th tick step on, the
+median of the last ``SPACING_SAMPLES`` becomes the interval whenever it
+differs from the one in use by more than ``SPACING_TOLERANCE``. A rolling
+median follows a change of rate within half its window, 8 samples: sooner
+than the counts of a 10 s threshold are reached unless the old rate was
+below 0.8 Hz. ``ioos_qc`` takes the median step of the whole series.
 
 The AML's conductivity is mS/cm, not the EC's µS/cm, and has no QC here;
 every sensor's water ``temperature`` is checked against ``[qc.temperature]``.
@@ -21,7 +23,7 @@ every sensor's water ``temperature`` is checked against ``[qc.temperature]``.
 
 from __future__ import annotations
 
-import statistics
+from collections import deque
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
@@ -61,7 +63,7 @@ FIELD_VARIABLES: Mapping[int, tuple[tuple[str, str], ...]] = MappingProxyType(
 )
 
 
-#: Tick steps between two looks at a series' spacing, and how many the median takes.
+#: Tick steps the median of a series' spacing takes (an even number).
 SPACING_SAMPLES = 16
 #: A relative change of the median step smaller than this keeps the interval.
 SPACING_TOLERANCE = 0.02
@@ -75,18 +77,21 @@ class _KeySeries:
         self.unwrap = TickUnwrap()
         self.interval = interval
         self.last_tick: int | None = None
-        self.steps: list[int] = []
+        self.steps: deque[int] = deque(maxlen=SPACING_SAMPLES)
 
     def time(self, mcu_time_ms: int) -> float:
         """The sample's time (s, unwrapped); counts the flat line in its delivered spacing."""
         tick = self.unwrap(mcu_time_ms)
-        last, self.last_tick = self.last_tick, tick
+        last = self.last_tick
+        if last is None or tick > last:  # a late or repeated tick is no step
+            self.last_tick = tick
         if last is not None and tick > last:
             steps = self.steps
             steps.append(tick - last)
             if len(steps) == SPACING_SAMPLES:
-                interval = statistics.median(steps) / 1000.0
-                steps.clear()
+                ordered = sorted(steps)
+                middle = SPACING_SAMPLES // 2
+                interval = (ordered[middle - 1] + ordered[middle]) / 2000.0  # median, s
                 if abs(interval - self.interval) > SPACING_TOLERANCE * self.interval:
                     self.interval = interval
                     for _, qc in self.tests:

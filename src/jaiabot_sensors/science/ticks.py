@@ -7,26 +7,33 @@ __all__ = ["TICK_WRAP_MS", "TickUnwrap"]
 #: The board's tick (``SensorData.time``, §4.7) counts milliseconds in 32 bits
 #: and wraps after about 49.7 days (§6.2 #10).
 TICK_WRAP_MS = 2**32
+_HALF = TICK_WRAP_MS // 2
 
 
 class TickUnwrap:
     """One stream's ticks, unwrapped: call it with each raw tick in arrival order.
 
-    A tick more than half the range below the previous one is the counter
-    wrapping, and from then on ``TICK_WRAP_MS`` more is added. A smaller step
-    back (a late frame, a board reset) is passed on as it is, for the caller
-    to judge.
+    Each tick is read as the shorter step from the latest tick so far,
+    modulo the range: forward (across the wrap, if it wrapped) or back (a
+    late frame, a board reset), by at most half the range (24.8 days). So a
+    late frame from before a wrap unwraps to where it belongs, and only a
+    forward step moves the latest tick on. A board reset is for the caller
+    to judge (its ticks come out as steps back until they pass the latest).
     """
 
-    __slots__ = ("_last", "_offset")
+    __slots__ = ("_last", "_unwrapped")
 
     def __init__(self) -> None:
         self._last: int | None = None
-        self._offset = 0
+        self._unwrapped = 0
 
     def __call__(self, tick: int) -> int:
         last = self._last
-        if last is not None and last - tick > TICK_WRAP_MS // 2:
-            self._offset += TICK_WRAP_MS
-        self._last = tick
-        return tick + self._offset
+        if last is None:
+            self._last = self._unwrapped = tick
+            return tick
+        step = (tick - last + _HALF) % TICK_WRAP_MS - _HALF  # in [-half, half)
+        unwrapped = self._unwrapped + step
+        if step > 0:
+            self._last, self._unwrapped = tick, unwrapped
+        return unwrapped

@@ -227,11 +227,13 @@ class SimConfig:
             left out has no hardware behind it. EC, pH, DO, Bar30 and TSYS01
             are then UNINITIALIZED at boot (not announced) and never stream,
             even once a calibration command or a cfg has made them announced
-            (§4.11; a real board would report a missing Bar30 as failed, use
-            ``failed`` for that, and reset in a loop without an Atlas chip,
-            §4.2). C-FLUOR and AML cannot be detected, so they are announced
-            whether fitted or not (§4.5, §4.12): a C-FLUOR left out reads 0 V,
-            an AML left out never sends anything.
+            (§4.11). A real board does that only without its TSYS01: it
+            reports a missing Bar30 as failed (``failed``) and resets in a
+            loop without an Atlas chip (``missing_atlas``), §4.2; leaving
+            others out is a convenience for tests. C-FLUOR and AML cannot be
+            detected, so they are announced whether fitted or not (§4.5,
+            §4.12): a C-FLUOR left out reads 0 V, an AML left out never sends
+            anything.
         failed: ``Sensor`` values whose init fails: announced with
             ``init_failed``, state FAILED; if configured they stream empty
             sub-messages (§4.2, §4.7).
@@ -667,13 +669,16 @@ class SimulatedBoard:
     def next_deadline(self) -> float:
         """The earliest time at which the board will do something; ``math.inf`` if never.
 
-        "Something" is a byte becoming visible, an idle window closing, or a
-        main-loop pass with work to do; a driver loop may sleep until then
+        "Something" is a byte becoming visible, an idle window closing, a
+        main-loop pass with work to do, or the watchdog resetting a board stuck
+        in ``Error_Handler``; a driver loop may sleep until then
         unless it has bytes to deliver. It may lie before the last ``now``
         given: bytes are then already waiting for :meth:`data_to_send`.
         """
         t = self._out[0][0] if self._out else _INF
-        if not self._bootloader and self._halted_until_us is None:
+        if self._halted_until_us is not None:
+            t = min(t, self._halted_until_us)  # the watchdog's reset, for the stats
+        elif not self._bootloader:
             t = min(t, self._rx_close_us(), self._next_work_us())
         return math.inf if t >= _INF else self._t0 + t / _US
 
@@ -794,8 +799,8 @@ class SimulatedBoard:
                 f"time went backwards: {now} is before the board's {self._t0 + self._now_us / _US}"
             )
         while self._halted_until_us is not None and self._halted_until_us <= now_us:
-            self._n.resets += 1  # the IWDG; the init fails again at once
-            self._halted_until_us += _IWDG_TIMEOUT_US
+            self._n.resets += 1  # the IWDG: the board boots, and its init fails again
+            self._boot(self._halted_until_us, 0)
         while not self._bootloader and self._halted_until_us is None:
             close = self._rx_close_us()
             work = self._next_work_us()
