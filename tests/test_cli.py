@@ -907,14 +907,22 @@ def test_the_calibration_handler_once_quiet_writes_no_python_stream() -> None:
         if event == "call":
             calls.append(frame.f_code.co_qualname)
 
+    read, write = os.pipe()
+    saved = os.dup(2)
     with cli_module._CalibrationSignals() as signals:
         signals.quiet()
         handler = signal.getsignal(signal.SIGTERM)
         assert callable(handler)
+        os.dup2(write, 2)
         sys.settrace(trace)
         try:
             handler(signal.SIGTERM, None)
         finally:
             sys.settrace(None)
+            os.dup2(saved, 2)
+            os.close(saved)
+            os.close(write)
+    with os.fdopen(read, "rb") as pipe:
+        assert pipe.read() == b"(ending the calibration first: sending STOP_CALIBRATION)\n"
     assert signals.caught == [signal.SIGTERM]
     assert calls == ["_CalibrationSignals._handler", "_say_from_handler"]

@@ -904,9 +904,7 @@ def test_board_left_calibrating_is_ended_and_every_sensor_configured() -> None:
                     md(tick + 5, NONE) + b"".join(md(tick + 5, k) for k in keys), t + 0.05
                 )
     assert stop_at is not None
-    # NONE announced: at the second required sensor unanswered (PH's cfg at
-    # 3.4 s, its 3 s timeout), not at the first (BAR30's at 5.2 s).
-    assert stop_at == pytest.approx(6.4)
+    assert stop_at < 6.0  # NONE announced: at the first unanswered cfg (BAR30's)
     stops = [r for r in sent if r.calibration_type == CalibrationType.Value("STOP_CALIBRATION")]
     assert len(stops) == 1
     after = sent[sent.index(stops[0]) + 1 :]
@@ -989,19 +987,32 @@ def test_none_and_one_sensor_unanswered_is_absent_hardware_after_a_finished_cali
     assert e.health(30.0).calibrations_ended == 0
 
 
-def test_none_and_two_sensors_unanswered_send_the_stop(caplog: pytest.LogCaptureFixture) -> None:
-    # Left calibrating, the board stops every sensor but its target.
-    e = discovered([NONE, EC, PH, BAR30])
+def test_none_and_one_unanswered_cfg_of_a_sensor_that_always_answers_send_the_stop(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # Left calibrating, the board stops every sensor but its target; fitted,
+    # a pH chip always answers (absent, the board would not run at all).
+    e = discovered([NONE, EC, PH])
     sent = run(e, [EC], 1.0, 12.0)
     stop = next(i for i, r in enumerate(sent) if r.HasField("calibration_type"))
-    cfgs = [r.cfg.sensor for r in sent[:stop] if r.HasField("cfg")]
-    # PH's first timeout alone sends its cfg again; BAR30's makes two.
-    assert cfgs == [EC.sensor, PH.sensor, BAR30.sensor, PH.sensor]
+    assert [r.cfg.sensor for r in sent[:stop] if r.HasField("cfg")] == [EC.sensor, PH.sensor]
     assert _stops(sent) == 1
     assert e.health(12.0).calibrations_ended == 1
     assert _left_calibrating_logs(caplog) == [
-        (True, "NONE announced and 2 sensors' cfgs unanswered: sending STOP_CALIBRATION")
+        (True, "NONE announced and a cfg unanswered: sending STOP_CALIBRATION")
     ]
+
+
+def test_with_none_an_absent_tsys01_beside_a_lost_cfg_sends_the_stop_for_the_other() -> None:
+    # The TSYS01 is never the sign; the pH's unanswered cfg is.
+    e = discovered([NONE, EC, TSYS01, PH])
+    sent = run(e, [EC], 1.0, 8.0)  # cfgs at 1.1, 2.2, 3.3 s; PH's times out at 6.3 s
+    stops = [i for i, r in enumerate(sent) if r.HasField("calibration_type")]
+    cfgs = [(i, r.cfg.sensor) for i, r in enumerate(sent) if r.HasField("cfg")]
+    assert len(stops) == 1
+    # TSYS01's timeout (5.2 s) only sends its cfg again.
+    before = [c for i, c in cfgs if i < stops[0]]
+    assert before == [EC.sensor, TSYS01.sensor, PH.sensor, TSYS01.sensor]
 
 
 def test_a_board_seen_rebooting_is_not_taken_for_one_left_calibrating() -> None:

@@ -1033,8 +1033,8 @@ def _say_from_handler(text: str) -> None:
     (RuntimeError, raised into the main thread wherever it was).
     """
     try:  # noqa: SIM105 - contextlib.suppress is Python code running in the handler
-        os.write(sys.stderr.fileno(), text.encode() + b"\n")
-    except (OSError, ValueError):  # no fd (a test's stream), or the terminal is gone
+        os.write(2, text.encode() + b"\n")  # fd 2, whatever sys.stderr is now (or None)
+    except OSError:  # the terminal is gone, or fd 2 was closed
         pass
 
 

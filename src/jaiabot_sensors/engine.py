@@ -140,9 +140,7 @@ _S_SETTLED = (S.DISABLED, S.FAILED, S.LOST, S.SILENT)
 #: Sensor NONE (1): announced by the firmware in every burst after a
 #: calibration command and never streamed (§4.11, §4.12); counted, nothing more.
 _NONE = Sensor.Value("NONE")
-
-#: States of a sensor whose cfg went unanswered and that has sent nothing since.
-_NEVER_ANSWERED = frozenset((S.CONFIGURING, S.SILENT, S.FAILED))
+_TSYS01 = Sensor.Value("TSYS01__SENSOR")
 
 #: Frame errors that may have been a lost announcement (discovery asks again):
 #: not an empty frame (two delimiters) nor the text before a recovered frame.
@@ -336,9 +334,6 @@ class Engine:
         self._host_calibrated = False
         self._board_calibrated = False
         self._board_rebooted = False
-        # Required sensors whose cfg went unanswered and that have sent
-        # nothing since, in this board session (_board_left_calibrating).
-        self._unanswered: set[SensorKey] = set()
         # board
         self._board_version: int | None = None
         self._boot_est: float | None = None
@@ -831,7 +826,6 @@ class Engine:
         self._host_calibrated = False
         self._board_calibrated = False
         self._board_rebooted = rebooted
-        self._unanswered.clear()
 
     def _board_reset(
         self, now: float, cause: ResetCause, last_tick: int | None, new_tick: int
@@ -871,11 +865,14 @@ class Engine:
         enough: a STOP costs every configured rate (10 Hz until each cfg is
         re-sent, one a second). So the sign must be corroborated:
 
-        * NONE announced says a calibration command ran since the board
-          booted, not that it was left running: after a finished one the
-          board announces absent hardware too (a P3 without its TSYS01),
-          which never answers (§4.11). Left calibrating, it stops every
-          sensor but its target, so two required sensors must be unanswered.
+        * NONE announced: a calibration command ran since the board booted.
+          A sensor the board then leaves silent is STOPPED, unless it is a
+          TSYS01, which may simply be absent: after any calibration command,
+          ended or not, the board announces its absent hardware too, and
+          that never answers (§4.11). Every other type answers when fitted,
+          and says so when not (§4.2, §4.5: a Bar30 init_failed, an Atlas
+          chip's absence stops the board, a C-FLUOR is read whatever is on
+          its input; the AML is optional).
         * Without NONE (its frame may have been lost), the same sensor's
           second unanswered cfg (its first, if it has only one).
 
@@ -890,16 +887,10 @@ class Engine:
             or self._stop_reason is not None  # a STOP waits already
         ):
             return
-        self._unanswered.add(sensor.key)
-        # Those that have answered since (a cfg lost once) no longer count;
-        # an optional one goes SILENT at once, a required one FAILED at last.
-        self._unanswered = {
-            k for k in self._unanswered if self._sensors[k].state in _NEVER_ANSWERED
-        }
         if self._board_calibrated:
-            if len(self._unanswered) < 2:
+            if sensor.key.sensor == _TSYS01:
                 return
-            detail = f"NONE announced and {len(self._unanswered)} sensors' cfgs unanswered"
+            detail = "NONE announced and a cfg unanswered"
         else:
             if sensor.cfg_attempts < min(2, sensor.settings.max_cfg_attempts):
                 return

@@ -67,6 +67,8 @@ FIELD_VARIABLES: Mapping[int, tuple[tuple[str, str], ...]] = MappingProxyType(
 SPACING_SAMPLES = 16
 #: A relative change of the median step smaller than this keeps the interval.
 SPACING_TOLERANCE = 0.02
+#: A tick this far (ms) behind the latest is a restarted board, not a late frame.
+SPACING_RESTART_MS = 5000
 
 
 class _KeySeries:
@@ -83,6 +85,11 @@ class _KeySeries:
         """The sample's time (s, unwrapped); counts the flat line in its delivered spacing."""
         tick = self.unwrap(mcu_time_ms)
         last = self.last_tick
+        if last is not None and last - tick > SPACING_RESTART_MS:
+            # Far behind the latest: the board restarted unseen (no BoardReset,
+            # e.g. across a reconnection): measure its spacing afresh.
+            self.steps.clear()
+            last = None
         if last is None or tick > last:  # a late or repeated tick is no step
             self.last_tick = tick
         if last is not None and tick > last:
