@@ -947,9 +947,11 @@ def test_one_lost_cfg_on_a_healthy_board_is_only_sent_again() -> None:
     assert e.health(40.0).calibrations_ended == 0
 
 
-def _left_calibrating_logs(caplog: pytest.LogCaptureFixture) -> list[tuple[object, object]]:
+def _left_calibrating_logs(
+    caplog: pytest.LogCaptureFixture,
+) -> list[tuple[object, object, object]]:
     return [
-        (r.__dict__["none_announced"], r.__dict__["detail"])
+        (r.__dict__["sensor"], r.__dict__["none_announced"], r.__dict__["detail"])
         for r in caplog.records
         if r.getMessage() == "board_left_calibrating"
     ]
@@ -965,7 +967,7 @@ def test_a_second_unanswered_cfg_without_none_sends_the_stop(
     assert _stops(sent) == 1
     assert e.health(40.0).calibrations_ended == 1
     assert _left_calibrating_logs(caplog) == [
-        (False, "2 cfgs unanswered: sending STOP_CALIBRATION")
+        (str(PH), False, "2 cfgs unanswered: sending STOP_CALIBRATION")
     ]
 
 
@@ -999,7 +1001,7 @@ def test_none_and_one_unanswered_cfg_of_a_sensor_that_always_answers_send_the_st
     assert _stops(sent) == 1
     assert e.health(12.0).calibrations_ended == 1
     assert _left_calibrating_logs(caplog) == [
-        (True, "NONE announced and a cfg unanswered: sending STOP_CALIBRATION")
+        (str(PH), True, "NONE announced and a cfg unanswered: sending STOP_CALIBRATION")
     ]
 
 

@@ -157,6 +157,23 @@ def test_the_flat_line_counts_in_the_spacing_the_board_delivers() -> None:
     assert _first_flat_suspect([0, 130]) == 76
     # A late frame (its tick behind the latest) is no step, nor is the step after it.
     assert _first_flat_suspect([100, -50, 150]) == 100
+    # The median of the 16 steps: the mean of the 8th and 9th, 130 ms here
+    # (100 ms is the 5th, 120 ms the 8th, 140 ms the 9th and 10th).
+    assert _first_flat_suspect([100] * 7 + [120] + [140] * 8) == 76
+
+
+def test_the_median_step_is_read_in_milliseconds() -> None:
+    # 1429 ms steps: 10 s of flat line is 6 steps (6.998 of them), not 7; a
+    # scale off by 1/2000 would make it 7.
+    qc = ReadingQc()
+    tick = 1000
+    flags = []
+    for i in range(40):
+        got = qc.annotate(TSYS, tick, {"temperature": 12.0 + i if i < 20 else 30.0})
+        assert got is not None
+        flags.append(got["temperature"]["flat_line_test"])
+        tick += 1429
+    assert flags.index(SUSPECT) == 20 + 6
 
 
 def test_a_faster_rate_is_followed_before_the_flat_line_counts_go_wrong() -> None:
