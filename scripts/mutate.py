@@ -35,6 +35,8 @@ PACKAGE = "jaiabot_sensors"
 
 #: A mutmut mutant name: ``jaiabot_sensors.wire.xǁFrameDecoderǁfeed__mutmut_12``.
 _NAME = re.compile(r"^\s*(?P<name>[\w.ǁ]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")
+#: mutmut statuses of a mutant the tests catch.
+_CAUGHT = frozenset(("killed", "timeout"))
 #: An equivalent mutant in the ledger: a list item that starts with its name in backquotes.
 _EQUIVALENT = re.compile(r"^- `(?P<name>[\w.ǁ]+__mutmut_\d+)`")
 
@@ -92,17 +94,20 @@ def main() -> int:
     listed = {n for n in equivalent_mutants() if n.startswith(prefix)}
     # A listed name a test kills is no longer that mutant (the code above it
     # moved and renumbered it) or never was equivalent: it does not count.
-    equivalent = {n for n in listed & status.keys() if status[n] != "killed"}
-    killed = sorted(n for n, s in status.items() if s == "killed")
-    survived = sorted(n for n, s in status.items() if s != "killed" and n not in equivalent)
+    equivalent = {n for n in listed & status.keys() if status[n] not in _CAUGHT}
+    # A mutant that makes a test hang (mutmut's "timeout") is caught too: the
+    # suite does not pass with it.
+    killed = sorted(n for n, s in status.items() if s in _CAUGHT)
+    timeouts = sum(s == "timeout" for s in status.values())
+    survived = sorted(n for n, s in status.items() if s not in _CAUGHT and n not in equivalent)
     counted = len(status) - len(equivalent)
-    print(f"{PACKAGE}.{module}: {len(status)} mutants, {len(killed)} killed")
+    print(f"{PACKAGE}.{module}: {len(status)} mutants, {len(killed)} killed ({timeouts} by a hang)")
     print(f"  equivalent (specs/mutation.md): {len(equivalent)}")
     print(f"  score: {len(killed)} / {counted} = {100 * len(killed) / counted:.1f} % killed")
     print(f"  raw:   {len(killed)} / {len(status)} = {100 * len(killed) / len(status):.1f} %")
     for name in sorted(listed - status.keys()):
         print(f"  listed as equivalent but not produced any more: {name}")
-    for name in sorted(n for n in listed & status.keys() if status[n] == "killed"):
+    for name in sorted(n for n in listed & status.keys() if status[n] in _CAUGHT):
         print(f"  listed as equivalent but killed (renumbered? update the list): {name}")
     if survived:
         print(f"\n{len(survived)} not killed:")
