@@ -15,12 +15,14 @@ from jaiabot_sensors.events import (
     Event,
     FrameRejected,
     HostState,
+    HostStateChanged,
     ResetCause,
     Sample,
     SensorAnnounced,
     SensorState,
     SensorStateChanged,
     UnknownSensor,
+    restarts_ticks,
 )
 from jaiabot_sensors.machines import ProtocolStateError
 from jaiabot_sensors.messages import (
@@ -1152,3 +1154,14 @@ def test_required_and_discovery_retries_settings_and_their_toml_keys() -> None:
         SensorSettings(required=1)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="discovery_retries"):
         EngineSettings(discovery_retries=-1)
+
+
+def test_a_reset_and_the_port_opening_restart_the_tick_series() -> None:
+    e = Engine()
+    opened = e.connection_made(0.0)
+    assert [restarts_ticks(ev) for ev in opened if isinstance(ev, HostStateChanged)] == [True]
+    reset = BoardReset(1.0, ResetCause.TICK_BACKWARDS, 5000, 100)
+    assert restarts_ticks(reset)
+    later = HostStateChanged(2.0, HostState.DISCOVERY, HostState.CONFIGURING, "announced")
+    assert not restarts_ticks(later)
+    assert not restarts_ticks(HostStateChanged(3.0, HostState.CONFIGURING, HostState.IDLE, "lost"))

@@ -25,6 +25,7 @@ from jaiabot_sensors.events import (
     SensorStateChanged,
 )
 from jaiabot_sensors.messages import CalibrationType, Sensor
+from jaiabot_sensors.processing import Processor
 from jaiabot_sensors.runtime import LinkFailure, LinkHealth, QueuePolicy, SensorLink
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import FaultConfig, PtyBoard, SimConfig, SimulatedBoard
@@ -80,8 +81,23 @@ def test_dry_run_against_the_simulated_board_passes(board: PtyBoard) -> None:
     assert report.frame_errors == {}
 
 
+class _CountingProcessor(Processor):
+    """A Processor that counts its resets."""
+
+    __slots__ = ("resets",)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.resets = 0
+
+    def reset(self) -> None:
+        self.resets += 1
+        super().reset()
+
+
 def test_unplug_and_replug_resume_streaming(board: PtyBoard) -> None:
-    with SensorLink(str(board.symlink), reconnect_backoff=(0.1, 0.5)) as link:
+    processor = _CountingProcessor()
+    with SensorLink(str(board.symlink), reconnect_backoff=(0.1, 0.5), processor=processor) as link:
         assert wait_for(lambda: link.host_state is HostState.STREAMING, 15)
         board.unplug(1.0)
         assert wait_for(lambda: link.host_state is not HostState.STREAMING, 3)
@@ -89,6 +105,10 @@ def test_unplug_and_replug_resume_streaming(board: PtyBoard) -> None:
         h = link.health()
     assert h.reconnects == 1
     assert h.engine.connections == 2
+    # The replugged board booted afresh, unseen by the engine (a new port, a
+    # new tick history): the readings' series restart with each connection.
+    assert h.engine.resets == 0
+    assert processor.resets == 2
     assert all(
         s.state.value == "streaming" for s in h.engine.sensors if s.enabled and s.required
     ), [(str(s.key), s.state) for s in h.engine.sensors]

@@ -193,21 +193,3 @@ def test_a_faster_rate_is_followed_before_the_flat_line_counts_go_wrong() -> Non
         assert got is not None
         flags.append(got["temperature"]["flat_line_test"])
     assert set(flags) == {PASS}
-
-
-def test_a_board_restarted_unseen_has_its_spacing_measured_afresh() -> None:
-    # No BoardReset (a reconnection): the ticks start again from 0, at 1 Hz
-    # now; the 130 ms spacing of before must not stay (a 10 s flat line would
-    # then take 76 samples, 76 s).
-    qc = ReadingQc()
-    tick = 3_600_000
-    for i in range(40):
-        qc.annotate(TSYS, tick, {"temperature": 12.0 + i})
-        tick += 130
-    flags = []
-    for i in range(30):
-        got = qc.annotate(TSYS, 1000 * i, {"temperature": 30.0})
-        assert got is not None
-        flags.append(got["temperature"]["flat_line_test"])
-    # From the 16th step at 1 s, 10 samples make 10 s.
-    assert flags.index(SUSPECT) == 16

@@ -35,6 +35,7 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
     SensorStateChanged,
     UnknownSensor,
+    restarts_ticks,
 )
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
@@ -244,7 +245,7 @@ class _Printer:
             return  # never printed: its reading is (one per sample)
         self._emit(item)
         if self.science is not None:
-            if isinstance(item, BoardReset):
+            if restarts_ticks(item):
                 self.science.reset()
             elif isinstance(item, Reading):
                 record = self.science.add_reading(item)
@@ -1377,7 +1378,7 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
                 offset = record.wall - record.now  # the run's wall clock beside its `now`
                 for event in replayer.feed(record):
                     printer.emit(event)
-                    if isinstance(event, BoardReset):
+                    if restarts_ticks(event):
                         processor.reset()
                     if isinstance(event, Sample):
                         printer.emit(processor.process(event, event.now + offset))

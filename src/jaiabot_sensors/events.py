@@ -27,6 +27,7 @@ __all__ = [
     "SensorState",
     "SensorStateChanged",
     "UnknownSensor",
+    "restarts_ticks",
 ]
 
 
@@ -182,3 +183,16 @@ Event = (
     | BoardReset
     | CommandSent
 )
+
+
+def restarts_ticks(event: Event) -> bool:
+    """Whether the board's tick may start afresh here: its series must be restarted.
+
+    A detected reset (:class:`BoardReset`), or the port opening: the engine
+    starts its tick history afresh then, and the board may have rebooted
+    while the port was away, unseen. What keeps series over the ticks (the
+    Processor's QA, the merged record) restarts on it.
+    """
+    if isinstance(event, BoardReset):
+        return True
+    return isinstance(event, HostStateChanged) and event.old is HostState.IDLE

@@ -68,6 +68,7 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
     SensorStateChanged,
     UnknownSensor,
+    restarts_ticks,
 )
 from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
@@ -833,7 +834,7 @@ class SensorLink:
                     # and logged with its traceback.
                     self._processing_errors += 1
                     _log.exception("processing_failed", sensor=str(event.key))
-            elif isinstance(event, BoardReset):
+            elif restarts_ticks(event):
                 processor.reset()
         if self._on_item is not None:
             for item in batch:

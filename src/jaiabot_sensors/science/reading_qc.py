@@ -67,34 +67,24 @@ FIELD_VARIABLES: Mapping[int, tuple[tuple[str, str], ...]] = MappingProxyType(
 SPACING_SAMPLES = 16
 #: A relative change of the median step smaller than this keeps the interval.
 SPACING_TOLERANCE = 0.02
-#: A tick this far (ms) behind the latest is a restarted board, not a late frame.
-SPACING_RESTART_MS = 5000
 
 
 class _KeySeries:
-    __slots__ = ("interval", "last_tick", "steps", "tests", "unwrap")
+    __slots__ = ("interval", "steps", "tests", "unwrap")
 
     def __init__(self, tests: tuple[tuple[str, VariableQartod], ...], interval: float) -> None:
         self.tests = tests
         self.unwrap = TickUnwrap()
         self.interval = interval
-        self.last_tick: int | None = None
         self.steps: deque[int] = deque(maxlen=SPACING_SAMPLES)
 
     def time(self, mcu_time_ms: int) -> float:
         """The sample's time (s, unwrapped); counts the flat line in its delivered spacing."""
+        latest = self.unwrap.latest
         tick = self.unwrap(mcu_time_ms)
-        last = self.last_tick
-        if last is not None and last - tick > SPACING_RESTART_MS:
-            # Far behind the latest: the board restarted unseen (no BoardReset,
-            # e.g. across a reconnection): measure its spacing afresh.
-            self.steps.clear()
-            last = None
-        if last is None or tick > last:  # a late or repeated tick is no step
-            self.last_tick = tick
-        if last is not None and tick > last:
+        if latest is not None and tick > latest:  # a late or repeated tick is no step
             steps = self.steps
-            steps.append(tick - last)
+            steps.append(tick - latest)
             if len(steps) == SPACING_SAMPLES:
                 ordered = sorted(steps)
                 middle = SPACING_SAMPLES // 2

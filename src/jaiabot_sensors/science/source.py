@@ -86,7 +86,7 @@ def load_records(path: Path, config: Config | None = None) -> Loaded:
 
 def _from_capture(path: Path, config: Config) -> Loaded:
     from jaiabot_sensors.capture import CaptureError, capture_files, read_capture
-    from jaiabot_sensors.events import BoardReset, Sample
+    from jaiabot_sensors.events import Sample, restarts_ticks
     from jaiabot_sensors.processing import Processor
     from jaiabot_sensors.replay import Replayer
 
@@ -100,7 +100,7 @@ def _from_capture(path: Path, config: Config) -> Loaded:
             for record in reader:
                 offset = record.wall - record.now
                 for event in replayer.feed(record):
-                    if isinstance(event, BoardReset):
+                    if restarts_ticks(event):
                         processor.reset()
                         recorder.reset()
                     elif isinstance(event, Sample):

@@ -27,6 +27,11 @@ class TickUnwrap:
         self._last: int | None = None
         self._unwrapped = 0
 
+    @property
+    def latest(self) -> int | None:
+        """The latest tick so far, unwrapped; None before the first."""
+        return None if self._last is None else self._unwrapped
+
     def __call__(self, tick: int) -> int:
         last = self._last
         if last is None:
