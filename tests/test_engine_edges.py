@@ -584,6 +584,24 @@ def test_a_board_left_calibrating_is_sent_one_stop_per_board_session() -> None:
 PH_NAME = "ATLAS_SCIENTIFIC__OEM_PH/1"
 
 
+def _tick_at_deadlines(e: Engine, count: int) -> list[Event]:
+    """Tick ``count`` times, each at the deadline ``next_deadline()`` gave, as runtime.py
+    does; the deadline just served must never be due still (a busy loop)."""
+    events: list[Event] = []
+    for _ in range(count):
+        deadline = e.next_deadline()
+        assert deadline is not None
+        events += e.tick(deadline)
+        requests(e)
+        later = e.next_deadline()
+        assert later is None or later > deadline
+    return events
+
+
+def _rounded_story(events: list[Event]) -> list[tuple[object, ...]]:
+    return [tuple(round(x, 6) if isinstance(x, float) else x for x in s) for s in _story(events)]
+
+
 def test_driven_only_by_next_deadline_every_timer_fires_on_time() -> None:
     # A caller that sleeps until next_deadline() and ticks then (runtime.py)
     # sees each timer fire at its deadline, and never finds the deadline it
@@ -600,15 +618,8 @@ def test_driven_only_by_next_deadline_every_timer_fires_on_time() -> None:
         t = 1.5 + i / 10
         events += e.receive_data(sample(round(t * 1000) + 250, EC), t)
         requests(e)
-    for _ in range(16):
-        deadline = e.next_deadline()
-        assert deadline is not None
-        t = deadline
-        events += e.tick(t)
-        requests(e)
-        later = e.next_deadline()
-        assert later is None or later > t
-    story = [tuple(round(x, 6) if isinstance(x, float) else x for x in s) for s in _story(events)]
+    events += _tick_at_deadlines(e, 16)
+    story = _rounded_story(events)
     ec, ph = f"cfg {EC_NAME} 10 Hz", f"cfg {PH_NAME} 10 Hz"
     assert story[4:] == [
         (1.25, "host", H.DISCOVERY, H.CONFIGURING, "2 sensor(s) announced"),
@@ -799,15 +810,8 @@ def test_driven_only_by_next_deadline_a_board_that_never_answers() -> None:
     events = e.connection_made(0.0)
     requests(e)
     events += e.receive_data(md(500, EC) + md(500, PH), 0.25)
-    for _ in range(40):
-        deadline = e.next_deadline()
-        assert deadline is not None
-        t = deadline
-        events += e.tick(t)
-        requests(e)
-        later = e.next_deadline()
-        assert later is None or later > t
-    story = [tuple(round(x, 6) if isinstance(x, float) else x for x in s) for s in _story(events)]
+    events += _tick_at_deadlines(e, 40)
+    story = _rounded_story(events)
     ec, ph = f"cfg {EC_NAME} 10 Hz", f"cfg {PH_NAME} 10 Hz"
     stop = "calibration STOP_CALIBRATION (ending a calibration the board may have been left in)"
     assert story[4:27] == [

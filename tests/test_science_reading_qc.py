@@ -131,16 +131,22 @@ def _first_flat_suspect(step_ms: int | list[int], samples: int = 200) -> int | N
 
     Its ticks are ``step_ms`` apart, or follow the steps given, over and over.
     """
-    steps = itertools.cycle([step_ms] if isinstance(step_ms, int) else step_ms)
-    qc = ReadingQc()  # suspect after 10 s of flat line
-    tick = 1000
-    for i in range(samples):
-        flags = qc.annotate(TSYS, tick, {"temperature": 12.5})
-        tick += next(steps)
-        assert flags is not None
-        if flags["temperature"]["flat_line_test"] == SUSPECT:
-            return i
-    return None
+    steps = itertools.accumulate(
+        itertools.cycle([step_ms] if isinstance(step_ms, int) else step_ms), initial=1000
+    )
+    ticks = list(itertools.islice(steps, samples))
+    flags = _flat_line_flags(ReadingQc(), ticks, [12.5] * samples)  # suspect after 10 s
+    return flags.index(SUSPECT) if SUSPECT in flags else None
+
+
+def _flat_line_flags(qc: ReadingQc, ticks: list[int], temperatures: list[float]) -> list[int]:
+    """The TSYS01's flat line flag for each (tick, temperature)."""
+    flags = []
+    for tick, temperature in zip(ticks, temperatures, strict=True):
+        got = qc.annotate(TSYS, tick, {"temperature": temperature})
+        assert got is not None
+        flags.append(got["temperature"]["flat_line_test"])
+    return flags
 
 
 def test_the_flat_line_counts_in_the_spacing_the_board_delivers() -> None:
@@ -165,14 +171,9 @@ def test_the_flat_line_counts_in_the_spacing_the_board_delivers() -> None:
 def test_the_median_step_is_read_in_milliseconds() -> None:
     # 1429 ms steps: 10 s of flat line is 6 steps (6.998 of them), not 7; a
     # scale off by 1/2000 would make it 7.
-    qc = ReadingQc()
-    tick = 1000
-    flags = []
-    for i in range(40):
-        got = qc.annotate(TSYS, tick, {"temperature": 12.0 + i if i < 20 else 30.0})
-        assert got is not None
-        flags.append(got["temperature"]["flat_line_test"])
-        tick += 1429
+    ticks = [1000 + 1429 * i for i in range(40)]
+    temperatures = [12.0 + i if i < 20 else 30.0 for i in range(40)]
+    flags = _flat_line_flags(ReadingQc(), ticks, temperatures)
     assert flags.index(SUSPECT) == 20 + 6
 
 
@@ -181,15 +182,7 @@ def test_a_faster_rate_is_followed_before_the_flat_line_counts_go_wrong() -> Non
     # at 10 Hz is no flat line of 10 s, while the median catches up.
     config = parse_config('[sensors."TSYS01__SENSOR"]\nsample_rate = 1\n')
     assert config.processing.qc is not None
-    qc = ReadingQc(config.processing.qc)
-    tick = 1000
-    for i in range(20):
-        qc.annotate(TSYS, tick, {"temperature": 12.0 + i})
-        tick += 1000
-    flags = []
-    for _ in range(50):
-        tick += 100
-        got = qc.annotate(TSYS, tick, {"temperature": 30.0})
-        assert got is not None
-        flags.append(got["temperature"]["flat_line_test"])
-    assert set(flags) == {PASS}
+    ticks = [1000 * i for i in range(1, 21)] + [20_000 + 100 * i for i in range(1, 51)]
+    temperatures = [12.0 + i for i in range(20)] + [30.0] * 50
+    flags = _flat_line_flags(ReadingQc(config.processing.qc), ticks, temperatures)
+    assert set(flags[20:]) == {PASS}

@@ -645,7 +645,7 @@ class SimulatedBoard:
             ValueError: if ``now`` is earlier than a previous call's.
         """
         now_us = self._advance_to(now)
-        if not data or self._bootloader or self._halted_until_us is not None:
+        if not data or not self._main_loop_runs:
             return  # nothing listens
         if self._rx is None:
             self._rx = bytearray()
@@ -792,6 +792,11 @@ class SimulatedBoard:
         # at the call ("add a freq to guarantee minimum wait", STM32 HAL).
         return self._boot_us + (self._ms(t_us) + ms + 1) * _MS
 
+    @property
+    def _main_loop_runs(self) -> bool:
+        """Not in the ROM bootloader (§4.9), nor stuck in Error_Handler (§4.2)."""
+        return not self._bootloader and self._halted_until_us is None
+
     def _advance_to(self, now: float) -> int:
         now_us = self._us(now)
         if now_us < self._now_us:
@@ -801,7 +806,7 @@ class SimulatedBoard:
         while self._halted_until_us is not None and self._halted_until_us <= now_us:
             self._n.resets += 1  # the IWDG: the board boots, and its init fails again
             self._boot(self._halted_until_us, 0)
-        while not self._bootloader and self._halted_until_us is None:
+        while self._main_loop_runs:
             close = self._rx_close_us()
             work = self._next_work_us()
             if min(close, work) > now_us:
