@@ -17,6 +17,7 @@ from jaiabot_sensors.events import (
     SensorState,
 )
 from jaiabot_sensors.messages import CalibrationType, Sensor, SensorData, SensorRequest
+from jaiabot_sensors.processing import Processor
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -284,6 +285,53 @@ def test_board_left_calibrating_by_an_earlier_session_is_recovered(profile: str)
     assert h.calibrations_ended == 1
     stops = [e for e in pair.events if isinstance(e, CommandSent) and "STOP_CALIBRATION" in e.what]
     assert len(stops) == 1
+
+
+def test_a_finished_calibration_and_an_absent_tsys01_send_no_stop() -> None:
+    # §4.11/§4.12: after START and STOP a P3 board without its TSYS01 announces
+    # NONE and the TSYS01, which never answers. That is not a board left
+    # calibrating: no STOP, every fitted sensor streams, the TSYS01 is SILENT.
+    tsys01 = SensorKey(Sensor.Value("TSYS01__SENSOR"))
+    fitted = tuple(k for k in SimConfig().fitted if k != tsys01)
+    board = SimulatedBoard(SimConfig(sensors=fitted))
+    start = SensorRequest(time=1, calibration_type="START_EC_CALIBRATION")
+    stop = SensorRequest(time=2, calibration_type="STOP_CALIBRATION")
+    board.receive_data(encode_request(start), 0.5)
+    board.receive_data(encode_request(stop), 1.8)
+    board.data_to_send(4.0)  # their bursts went to nobody
+    pair = LinkPair(Engine(), board, start=4.0)
+    pair.connect()
+    assert pair.run_until(streaming, timeout=40)
+    pair.run(10)
+    assert pair.engine.sensor_state(tsys01) is SensorState.SILENT
+    assert pair.engine.health(pair.now).calibrations_ended == 0
+    assert not [e for e in pair.events if isinstance(e, CommandSent) and "STOP" in e.what]
+
+
+def test_the_flat_line_of_a_p2_board_counts_its_delivered_rate() -> None:
+    # P2 streams below the asked rate (§4.11; here six sensors, the AML too,
+    # at 6.9 Hz each). A stuck EC (constant values) is SUSPECT after the
+    # configured 10 s of flat line counted in the delivered spacing: 68
+    # samples, not the 100 of the asked 10 Hz (14.5 s).
+    pair = LinkPair(Engine(), SimulatedBoard(SimConfig(profile="p2", constant_values=True)))
+    processor = Processor()
+    ec = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
+    pair.connect()
+    ticks: list[int] = []
+    suspect_at = None
+    while suspect_at is None and pair.now < 60:
+        for event in pair.run(0.5):
+            if isinstance(event, Sample) and event.key == ec:
+                qc = processor.process(event, pair.now).qc
+                assert qc is not None
+                ticks.append(event.mcu_time_ms)
+                if qc["conductivity_raw"]["flat_line_test"] == 3 and suspect_at is None:
+                    suspect_at = len(ticks) - 1
+    assert suspect_at is not None
+    steps = [b - a for a, b in itertools.pairwise(ticks[: suspect_at + 1])]
+    median_ms = sorted(steps[-16:])[7:9]
+    assert median_ms == [145, 145]  # six sensors streaming: 6.9 Hz, not 10
+    assert suspect_at == 68  # int(10 s / 0.145 s): 100 at the asked 10 Hz
 
 
 AML = SensorKey(Sensor.Value("AML__SENSOR"))
