@@ -5,8 +5,11 @@ and its load (two cores shared by several jobs here), so a deadline makes a
 test pass on one machine and fail on another, and a failing example saved in
 ``.hypothesis/`` then fails every run. The ``default`` profile, active when
 neither ``CI`` nor ``HYPOTHESIS_PROFILE`` is set (the README's command on a
-fresh clone), is re-registered without one; re-registering the active profile
-takes effect at once. Speed is measured in ``bench/``, not asserted here.
+fresh clone), is re-registered without one and without the ``too_slow``
+health check, which is a deadline on generating the inputs: under load it
+failed the README's command on a busy 2-core machine while CI's profile,
+which suppresses it, passed. Re-registering the active profile takes effect at
+once. Speed is measured in ``bench/``, not asserted here.
 
 With ``CI`` set, Hypothesis loads its own ``ci`` profile (derandomized, no
 database, no deadline) before this file runs; re-registering ``ci`` below
@@ -24,9 +27,14 @@ from __future__ import annotations
 import os
 
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
-settings.register_profile("default", settings.get_profile("default"), deadline=None)
+settings.register_profile(
+    "default",
+    settings.get_profile("default"),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 settings.register_profile("ci", settings.get_profile("ci"), max_examples=200)
 settings.register_profile("dev", settings.get_profile("default"), max_examples=30)
 # From "default", not from whatever is loaded: under CI=true that is "ci"
