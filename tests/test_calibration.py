@@ -197,3 +197,134 @@ def test_step_confirmed() -> None:
     assert step_confirmed(EC.step("start"), 5) is None
     assert step_confirmed(EC.step("stop"), 5) is None
     assert step_confirmed(EC.step("low"), None) is None
+
+
+# --------------------------------------------------------------------------- defaults, plan
+
+
+def test_every_default_is_the_datasheet_value_of_its_own_point() -> None:
+    from jaiabot_sensors.calibration import CalibrationSettings, procedure
+
+    def defaults(proc: object) -> dict[str, float]:
+        steps = proc.steps  # type: ignore[attr-defined]
+        return {s.name: s.value.default for s in steps if s.value is not None}
+
+    assert defaults(PH) == {"mid": 7.0, "low": 4.0, "high": 10.0}
+    assert defaults(procedure("ec")) == {"low": 12_880.0, "high": 80_000.0}
+    k01 = procedure("ec", CalibrationSettings(ec_probe_k=0.1))
+    assert defaults(k01) == {"low": 84.0, "high": 1_413.0}
+    assert [s.name for s in k01.steps] == [s.name for s in EC.steps]  # dry first, then low, high
+    # DO: atmospheric, then zero (CALIBRATE_DO_HIGH writes the atmospheric point, §4.8).
+    assert [(s.name, DO.points[s.confirms]) for s in DO.steps if s.confirms is not None] == [
+        ("high", "atmospheric"),
+        ("low", "zero"),
+    ]
+    for proc in (PH, EC, k01):
+        for step in proc.steps:
+            if step.value is not None:  # each default is accepted at its own step
+                assert validate_value(step, step.value.default) == step.value.default
+    with pytest.raises(ValueError, match="ec_probe_k"):
+        CalibrationSettings(ec_probe_k=10.0)
+
+
+@pytest.mark.parametrize(
+    ("name", "values", "key"),
+    [
+        ("ec", {"low": -5.0}, "low"),
+        ("ec", {"low": 0.0}, "low"),
+        ("ec", {"low": 80_000.0, "high": 12_880.0}, "high"),
+        ("ec", {"low": 12_880.0, "high": 12_880.0}, "high"),
+        ("ph", {"low": 7.0, "mid": 4.0, "high": 4.0}, "low"),
+        ("ph", {"mid": 7.0, "high": 6.5}, "high"),
+        ("ph", {"mid": 6.0, "low": 6.0}, "mid"),  # each alone in its window, not in order
+        ("ph", {"mid": math.nan}, "mid"),
+        ("do", {"high": 1.0}, "high"),
+        ("ph", {"dry": 1.0}, "dry"),
+    ],
+)
+def test_values_and_their_order_are_refused_naming_the_key(
+    name: str, values: dict[str, float], key: str
+) -> None:
+    from jaiabot_sensors.calibration import ValueRefused, check_values, plan_calibration
+
+    proc = PROCEDURES[name]
+    with pytest.raises(ValueRefused) as err:
+        check_values(proc, values)
+    assert err.value.key == key
+    with pytest.raises(ValueRefused):
+        plan_calibration(proc, values, interactive=True, run_optional=True)
+
+
+def test_check_values_accepts_a_rising_order_of_any_subset() -> None:
+    from jaiabot_sensors.calibration import check_values
+
+    assert check_values(PH, {"high": 10.0, "mid": 7.0, "low": 4.0}) == {
+        "high": 10.0,
+        "mid": 7.0,
+        "low": 4.0,
+    }
+    assert check_values(PH, {"low": 4.01, "high": 9.18}) == {"low": 4.01, "high": 9.18}
+    assert check_values(EC, {"high": 80_000}) == {"high": 80_000.0}
+
+
+def test_a_step_done_by_hand_waits_for_the_technician_even_with_yes() -> None:
+    from jaiabot_sensors.calibration import InputNeeded, plan_calibration
+
+    plan = {p.step.name: p for p in plan_calibration(DO, {}, interactive=True, run_optional=True)}
+    assert (plan["high"].run, plan["high"].confirm) == ("yes", True)
+    assert (plan["low"].run, plan["low"].confirm) == ("yes", True)  # the zero point: in solution
+    assert not plan["start"].confirm
+    assert not plan["clear"].confirm
+    # No terminal: the atmospheric and the zero point are not taken back to back in air.
+    with pytest.raises(InputNeeded) as err:
+        plan_calibration(DO, {}, interactive=False, run_optional=True)
+    assert [s.name for s in err.value.steps] == ["high", "low"]
+    with pytest.raises(InputNeeded) as err:
+        plan_calibration(DO, {}, interactive=False, run_optional=False)
+    assert [s.name for s in err.value.steps] == ["high"]  # the optional zero is skipped
+    ready = plan_calibration(DO, {}, {"high", "low"}, interactive=False, run_optional=False)
+    assert [(p.step.name, p.run, p.confirm) for p in ready][2:4] == [
+        ("high", "yes", False),
+        ("low", "yes", False),  # marked ready: it runs, optional or not
+    ]
+    # pH: a value given in advance is the technician's word; the others are asked.
+    ph = {
+        p.step.name: p
+        for p in plan_calibration(PH, {"mid": 7.0}, interactive=True, run_optional=False)
+    }
+    assert (ph["mid"].value, ph["mid"].ask_value) == (7.0, False)
+    assert (ph["low"].run, ph["low"].ask_value) == ("ask", True)
+    with pytest.raises(InputNeeded) as err:
+        plan_calibration(PH, {}, interactive=False, run_optional=True)
+    assert [s.name for s in err.value.steps] == ["mid", "low", "high"]
+    with pytest.raises(InputNeeded) as err:
+        plan_calibration(EC, {"low": 12_880, "high": 80_000}, interactive=False, run_optional=True)
+    assert [s.name for s in err.value.steps] == ["dry"]
+
+
+def test_ready_names_only_a_step_done_by_hand_without_a_value() -> None:
+    from jaiabot_sensors.calibration import ValueRefused, plan_calibration
+
+    for name in ("low", "start", "nope"):
+        with pytest.raises(ValueRefused) as err:
+            plan_calibration(EC, {}, {name}, interactive=True, run_optional=True)
+        assert err.value.key == name
+
+
+def test_compensation_settings_configure_nothing() -> None:
+    from jaiabot_sensors.calibration import compensation_settings
+    from jaiabot_sensors.settings import (
+        AML,
+        SECOND_FLUOROMETER,
+        EngineSettings,
+        SensorKey,
+        SensorSettings,
+    )
+
+    bar30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
+    base = EngineSettings(sensors={bar30: SensorSettings(sample_rate=5)})
+    s = compensation_settings(base)
+    for key in (bar30, AML, SECOND_FLUOROMETER, SensorKey(Sensor.Value("TSYS01__SENSOR"))):
+        assert not s.for_sensor(key).enabled
+    assert (s.discovery_retries, s.metadata_refresh_interval) == (0, 0.0)
+    assert s.min_send_interval == base.min_send_interval

@@ -144,7 +144,7 @@ def test_calibrate_runs_every_step_and_surfaces_confirmations() -> None:
     board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
     with PtyBoard(board) as pty:
         proc = cli(
-            "--port", pty.path, "calibrate", "ec", "--yes",
+            "--port", pty.path, "calibrate", "ec", "--yes", "--ready", "dry",
             "--value", "low=12880", "--value", "high=80000",
         )  # fmt: skip
         states = pty.board.sensor_states
@@ -158,7 +158,9 @@ def test_calibrate_runs_every_step_and_surfaces_confirmations() -> None:
 def test_calibrate_refuses_a_board_whose_version_is_unknown() -> None:
     master, slave = os.openpty()  # a port nobody answers on
     try:
-        proc = cli("--port", os.ttyname(slave), "calibrate", "ph", "--timeout", "2")
+        proc = cli(
+            "--port", os.ttyname(slave), "calibrate", "ph", "--value", "mid=7", "--timeout", "2"
+        )  # fmt: skip
     finally:
         os.close(master)
         os.close(slave)
@@ -512,7 +514,10 @@ def test_an_error_during_calibrate_still_sends_stop_and_is_recorded(
     with PtyBoard(board) as pty:
         result = in_process.invoke(
             main,
-            ["--port", pty.path, "calibrate", "ec", "--yes", "--record", str(capture)],
+            [
+                "--port", pty.path, "calibrate", "ec", "--yes", "--record", str(capture),
+                "--ready", "dry", "--value", "low=12880", "--value", "high=80000",
+            ],  # fmt: skip
         )
     assert result.exit_code == 1, result.output
     assert "calibration failed: decoder broke" in result.output

@@ -417,3 +417,19 @@ def test_sensor_settings_checks_name_the_field(field: str, value: object) -> Non
 def test_the_live_record_is_off_unless_asked_for() -> None:
     assert load_config(None).science.live_record is False
     assert parse_science({"live_record": True}).live_record is True
+
+
+def test_the_ec_probe_k_is_read_from_the_ec_table() -> None:
+    c = parse_config("[sensors.ATLAS_SCIENTIFIC__OEM_EC]\nprobe_k = 0.1\nsample_rate = 5\n")
+    assert c.calibration.ec_probe_k == 0.1
+    ec = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
+    assert c.engine.for_sensor(ec).sample_rate == 5
+    assert parse_config("").calibration.ec_probe_k == 1.0
+    assert load_config(EXAMPLE).calibration.ec_probe_k == 1.0
+    for bad in ("10.0", '"0.1"', "true"):
+        with pytest.raises(ConfigError) as err:
+            parse_config(f"[sensors.ATLAS_SCIENTIFIC__OEM_EC]\nprobe_k = {bad}\n")
+        assert err.value.key == "sensors.ATLAS_SCIENTIFIC__OEM_EC.probe_k"
+    with pytest.raises(ConfigError) as err:  # only the EC has a probe K
+        parse_config("[sensors.ATLAS_SCIENTIFIC__OEM_PH]\nprobe_k = 1.0\n")
+    assert "probe_k" in err.value.key

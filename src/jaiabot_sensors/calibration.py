@@ -20,31 +20,54 @@ The confirmation registers are bit fields ([I]: the Atlas OEM datasheets as
 the RIOT OS ``ec_oem``/``do_oem``/``ph_oem`` drivers document them; not yet
 checked on a board): EC bit 0 dry, 1 single point, 2 dual-point low, 3
 dual-point high; DO bit 0 atmospheric, 1 zero; pH bit 0 low, 1 mid, 2 high.
+
+A run is planned before anything is sent (:func:`plan_calibration`): every
+value given in advance is checked, alone and in order (EC low < high, pH low
+< mid < high), and every step that needs the technician (a probe dried in
+air, put in a standard or a buffer, in zero-oxygen solution) either waits
+for their confirmation at a terminal or has it given in advance. A bad or
+missing input is refused then, not after START has stopped every other
+sensor and CLEAR or DRY has wiped the chip's stored calibration. The
+procedures, their defaults and these rules are in ``specs/protocol.md`` §5.1.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
 from jaiabot_sensors.messages import CalibrationType, CompensationType, Sensor, SensorRequest
+from jaiabot_sensors.settings import EngineSettings
 
 __all__ = [
     "CALIBRATION_FIRMWARE_VERSIONS",
     "COMPENSATIONS",
+    "EC_PROBES",
     "PROCEDURES",
     "CalibrationError",
     "CalibrationProcedure",
+    "CalibrationSettings",
     "CalibrationStep",
     "Compensation",
     "Confirmation",
+    "EcProbe",
+    "InputNeeded",
+    "PlannedStep",
+    "ValueRefused",
     "ValueSpec",
     "calibration_request",
     "check_firmware",
+    "check_values",
     "compensation_request",
+    "compensation_settings",
     "decode_confirmation",
+    "describe_procedure",
+    "plan_calibration",
+    "procedure",
     "step_confirmed",
     "validate_compensation",
     "validate_value",
@@ -64,6 +87,39 @@ class CalibrationError(ValueError):
     """A calibration or compensation request the board must not be sent."""
 
 
+class ValueRefused(CalibrationError):
+    """A value given for a step is refused: alone, or in order with the others.
+
+    Attributes:
+        key: the step whose value is refused (``"low"``, ``"mid"``...).
+    """
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key = key
+        super().__init__(message)
+
+
+class InputNeeded(CalibrationError):
+    """A step needs the technician, there is no terminal to ask at, and the
+    input was not given in advance.
+
+    Attributes:
+        steps: the steps that need it, in procedure order: a step with a
+            ``value`` needs that value, one without needs the technician's
+            word that the probe is ready.
+    """
+
+    def __init__(self, steps: tuple[CalibrationStep, ...]) -> None:
+        self.steps = steps
+        needs = ", ".join(
+            f"{s.name}=VALUE" if s.value is not None else f"ready {s.name}" for s in steps
+        )
+        super().__init__(
+            f"no terminal to confirm at, and no input given in advance for: {needs} "
+            "(each needs the probe made ready by hand first)"
+        )
+
+
 @dataclass(frozen=True, slots=True)
 class ValueSpec:
     """The value a step takes.
@@ -73,14 +129,14 @@ class ValueSpec:
         scale: the board sends ``value x scale`` to the chip as uint32 (§4.8).
         low: smallest accepted value (inclusive).
         high: largest accepted value (inclusive).
-        typical: the usual standards, for the prompt.
+        default: the datasheet's standard for this point, offered at the prompt.
     """
 
     unit: str
     scale: int
     low: float
     high: float
-    typical: tuple[float, ...] = ()
+    default: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +154,9 @@ class CalibrationStep:
         confirms: the confirmation bit set once it succeeded; None when the
             register does not tell (start, stop, clear: see ``clears``).
         clears: the register reads 0 once it succeeded.
+        setup: the technician acts before it is sent (dries the probe, puts
+            it in a standard, a buffer or zero-oxygen solution): it waits for
+            their confirmation, or for its input given in advance.
     """
 
     name: str
@@ -108,6 +167,7 @@ class CalibrationStep:
     optional: bool = False
     confirms: int | None = None
     clears: bool = False
+    setup: bool = False
 
     @property
     def type_name(self) -> str:
@@ -124,12 +184,15 @@ class CalibrationProcedure:
         sensor: the ``Sensor`` value of the chip.
         steps: the steps, in order; the first is start, the last stop.
         points: the meaning of each confirmation bit, by bit number.
+        increasing: steps whose values must rise strictly in this order
+            (EC low < high, pH low < mid < high); any of them may be absent.
     """
 
     name: str
     sensor: int
     steps: tuple[CalibrationStep, ...]
     points: Mapping[int, str]
+    increasing: tuple[str, ...] = ()
 
     def step(self, name: str) -> CalibrationStep:
         """The step called ``name``.
@@ -158,55 +221,107 @@ _STOP = CalibrationStep(
     "re-sends each sensor's configured rate.",
 )
 
-# Atlas K 1.0 probe: 5-200 000 µS/cm. The board sends value x 100 as uint32.
-_EC_SOLUTION = ValueSpec("µS/cm", 100, 1.0, 500_000.0, (1413.0, 12_880.0, 80_000.0))
-_PH_BUFFER = ValueSpec("pH", 1000, 0.001, 14.0, (4.0, 7.0, 10.0))
 
-EC = CalibrationProcedure(
-    "ec",
-    Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
-    (
-        CalibrationStep(
-            "start", _c("START_EC_CALIBRATION"), f"Start EC calibration. {_START_NOTE}"
-        ),
-        CalibrationStep(
-            "clear",
-            _c("CLEAR_EC_CALIBRATION"),
-            "Clear the stored EC calibration (optional: the dry step clears it too).",
-            optional=True,
-            clears=True,
-        ),
-        CalibrationStep(
-            "dry",
-            _c("CALIBRATE_EC_DRY"),
-            "Rinse the probe, dry it completely and hold it in air. Continue once the "
-            "readings have settled.",
-            fixed_value=0.0,  # the documented procedure sends 0 (§3.5); the board writes 0
-            confirms=0,
-        ),
-        CalibrationStep(
-            "low",
-            _c("CALIBRATE_EC_LOW"),
-            "Put the probe in the low-point standard (e.g. 12 880 µS/cm) and wait for the "
-            "readings to settle. Enter the standard's conductivity at its present "
-            "temperature (from the bottle's table), in µS/cm.",
-            value=_EC_SOLUTION,
-            confirms=2,
-        ),
-        CalibrationStep(
-            "high",
-            _c("CALIBRATE_EC_HIGH"),
-            "Rinse, then put the probe in the high-point standard (e.g. 80 000 µS/cm) and "
-            "wait for the readings to settle. Enter its conductivity at its present "
-            "temperature, in µS/cm. Repeat low and high if needed; the readings should "
-            "then be within 2 % of each standard.",
-            value=_EC_SOLUTION,
-            confirms=3,
-        ),
-        _STOP,
-    ),
-    MappingProxyType({0: "dry", 1: "single", 2: "low", 3: "high"}),
+@dataclass(frozen=True, slots=True)
+class EcProbe:
+    """An Atlas conductivity probe, by its cell constant K (Atlas datasheets).
+
+    Attributes:
+        k: the cell constant, 1/cm.
+        span: the conductivity range it measures, µS/cm.
+        low: the dual-point calibration's low standard, µS/cm.
+        high: its high standard, µS/cm.
+    """
+
+    k: float
+    span: tuple[float, float]
+    low: float
+    high: float
+
+
+#: The probes whose dual-point standards are known, by K (the config's
+#: ``[sensors.ATLAS_SCIENTIFIC__OEM_EC] probe_k``): K 1.0 measures 5-200 000
+#: µS/cm and is calibrated at 12 880 and 80 000; K 0.1 measures 0.07-50 000 and
+#: is calibrated at 84 and 1 413.
+EC_PROBES: Mapping[float, EcProbe] = MappingProxyType(
+    {
+        1.0: EcProbe(1.0, (5.0, 200_000.0), 12_880.0, 80_000.0),
+        0.1: EcProbe(0.1, (0.07, 50_000.0), 84.0, 1_413.0),
+    }
 )
+
+
+def _ec_procedure(probe: EcProbe) -> CalibrationProcedure:
+    lo, hi = probe.span
+
+    def solution(default: float) -> ValueSpec:
+        # The board sends value x 100 as uint32 (§4.8); any value in the span fits.
+        return ValueSpec("µS/cm", 100, lo, hi, default)
+
+    return CalibrationProcedure(
+        "ec",
+        Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
+        (
+            CalibrationStep(
+                "start", _c("START_EC_CALIBRATION"), f"Start EC calibration. {_START_NOTE}"
+            ),
+            CalibrationStep(
+                "clear",
+                _c("CLEAR_EC_CALIBRATION"),
+                "Clear the stored EC calibration (optional: the dry step clears it too).",
+                optional=True,
+                clears=True,
+            ),
+            CalibrationStep(
+                "dry",
+                _c("CALIBRATE_EC_DRY"),
+                "Rinse the probe, dry it completely and hold it in air. Continue once the "
+                "readings have settled.",
+                fixed_value=0.0,  # the documented procedure sends 0 (§3.5); the board writes 0
+                confirms=0,
+                setup=True,
+            ),
+            CalibrationStep(
+                "low",
+                _c("CALIBRATE_EC_LOW"),
+                f"Put the probe in the low-point standard ({probe.low:,.0f} µS/cm for a "
+                f"K {probe.k:g} probe) and wait for the readings to settle. Enter the "
+                "standard's conductivity at its present temperature (from the bottle's "
+                "table), in µS/cm.",
+                value=solution(probe.low),
+                confirms=2,
+                setup=True,
+            ),
+            CalibrationStep(
+                "high",
+                _c("CALIBRATE_EC_HIGH"),
+                f"Rinse, then put the probe in the high-point standard ({probe.high:,.0f} "
+                f"µS/cm for a K {probe.k:g} probe) and wait for the readings to settle. Enter "
+                "its conductivity at its present temperature, in µS/cm. Repeat low and high "
+                "if needed; the readings should then be within 2 % of each standard.",
+                value=solution(probe.high),
+                confirms=3,
+                setup=True,
+            ),
+            _STOP,
+        ),
+        MappingProxyType({0: "dry", 1: "single", 2: "low", 3: "high"}),
+        increasing=("low", "high"),
+    )
+
+
+_EC_BY_K: Mapping[float, CalibrationProcedure] = MappingProxyType(
+    {k: _ec_procedure(p) for k, p in EC_PROBES.items()}
+)
+EC = _EC_BY_K[1.0]
+
+# pH buffers: the board sends value x 1000 as uint32 (§4.8). Each point has a
+# window around its datasheet buffer that holds the usual ones (low 1.68, 4.00,
+# 4.01; mid 6.86, 7.00, 7.01; high 9.18, 10.00, 10.01, 12.45): a value outside
+# is the wrong bottle or a typo, not a buffer.
+_PH_LOW = ValueSpec("pH", 1000, 1.0, 6.0, 4.0)
+_PH_MID = ValueSpec("pH", 1000, 6.0, 8.0, 7.0)
+_PH_HIGH = ValueSpec("pH", 1000, 8.0, 13.0, 10.0)
 
 DO = CalibrationProcedure(
     "do",
@@ -230,6 +345,7 @@ DO = CalibrationProcedure(
             "Atmospheric point: hold the probe in air, membrane dry and out of the sun, "
             "until the readings have settled.",
             confirms=0,
+            setup=True,
         ),
         CalibrationStep(
             "low",
@@ -238,6 +354,7 @@ DO = CalibrationProcedure(
             "bubbles, and wait until the readings have settled near 0.",
             optional=True,
             confirms=1,
+            setup=True,
         ),
         _STOP,
     ),
@@ -265,34 +382,69 @@ PH = CalibrationProcedure(
             _c("CALIBRATE_PH_MID"),
             "Put the probe in the mid-point buffer (usually pH 7.00) and wait for the "
             "readings to settle. Enter the buffer's pH at its present temperature.",
-            value=_PH_BUFFER,
+            value=_PH_MID,
             confirms=1,
+            setup=True,
         ),
         CalibrationStep(
             "low",
             _c("CALIBRATE_PH_LOW"),
             "Rinse, then put the probe in the low-point buffer (usually pH 4.00). Enter "
             "its pH at its present temperature.",
-            value=_PH_BUFFER,
+            value=_PH_LOW,
             optional=True,
             confirms=0,
+            setup=True,
         ),
         CalibrationStep(
             "high",
             _c("CALIBRATE_PH_HIGH"),
             "Rinse, then put the probe in the high-point buffer (usually pH 10.00). Enter "
             "its pH at its present temperature.",
-            value=_PH_BUFFER,
+            value=_PH_HIGH,
             optional=True,
             confirms=2,
+            setup=True,
         ),
         _STOP,
     ),
     MappingProxyType({0: "low", 1: "mid", 2: "high"}),
+    increasing=("low", "mid", "high"),
 )
 
-#: The procedures by name.
+#: The procedures by name, EC for a K 1.0 probe (see :func:`procedure`).
 PROCEDURES: Mapping[str, CalibrationProcedure] = MappingProxyType({"ec": EC, "do": DO, "ph": PH})
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationSettings:
+    """What the calibration needs to know of the fitted probes.
+
+    Attributes:
+        ec_probe_k: the EC probe's cell constant K, one of :data:`EC_PROBES`
+            (0.1 or 1.0): it picks the EC standards and the accepted range
+            (the config's ``[sensors.ATLAS_SCIENTIFIC__OEM_EC] probe_k``).
+    """
+
+    ec_probe_k: float = 1.0
+
+    def __post_init__(self) -> None:
+        k = self.ec_probe_k
+        if isinstance(k, bool) or not isinstance(k, int | float) or float(k) not in EC_PROBES:
+            known = " or ".join(f"{v:g}" for v in sorted(EC_PROBES))
+            raise ValueError(f"ec_probe_k must be {known} (an Atlas K {known} probe), got {k!r}")
+
+
+def procedure(name: str, settings: CalibrationSettings | None = None) -> CalibrationProcedure:
+    """The procedure ``"ec"``, ``"do"`` or ``"ph"`` for the probes ``settings`` describe.
+
+    Raises:
+        KeyError: an unknown name.
+    """
+    if name == "ec":
+        k = (settings or CalibrationSettings()).ec_probe_k
+        return _EC_BY_K[float(k)]
+    return PROCEDURES[name]
 
 
 @dataclass(frozen=True, slots=True)
@@ -423,6 +575,154 @@ def validate_value(step: CalibrationStep, value: float | None) -> float | None:
     return v
 
 
+def check_values(procedure: CalibrationProcedure, values: Mapping[str, float]) -> dict[str, float]:
+    """The values of ``values`` (step name -> value), each checked alone and all in order.
+
+    Each must name a step that takes a value and lie in its range; those of
+    the procedure's ``increasing`` steps must rise strictly in that order
+    (EC low < high; pH low < mid < high), whichever of them are present.
+
+    Raises:
+        ValueRefused: naming the first refused key.
+    """
+    checked: dict[str, float] = {}
+    for name, value in values.items():
+        try:
+            step = procedure.step(name)
+        except KeyError:
+            raise ValueRefused(name, f"{procedure.name} calibration has no step {name!r}") from None
+        if step.value is None:
+            raise ValueRefused(name, f"step {name!r} takes no value")
+        try:
+            v = validate_value(step, value)
+        except CalibrationError as exc:
+            raise ValueRefused(name, f"{name}: {exc}") from None
+        assert v is not None  # a step with a value spec
+        checked[name] = v
+    present = [n for n in procedure.increasing if n in checked]
+    for below, above in itertools.pairwise(present):
+        if not checked[below] < checked[above]:
+            order = " < ".join(procedure.increasing)
+            raise ValueRefused(
+                above,
+                f"{procedure.name} {below}={checked[below]:g} must be below "
+                f"{above}={checked[above]:g} ({procedure.name} points: {order})",
+            )
+    return checked
+
+
+@dataclass(frozen=True, slots=True)
+class PlannedStep:
+    """One step of a planned run (:func:`plan_calibration`).
+
+    Attributes:
+        step: the step.
+        run: ``"yes"``, ``"ask"`` (an optional step: ask the technician
+            whether to run it) or ``"skip"``.
+        value: the value given in advance, checked; None if it is asked for
+            (``ask_value``) or the step takes none.
+        ask_value: the value is asked for at the terminal (the prompt is the
+            technician's word that the probe is in the standard).
+        confirm: wait for the technician's confirmation at the terminal
+            before the step is sent (the probe dried, in air, in zero-oxygen
+            solution).
+    """
+
+    step: CalibrationStep
+    run: str
+    value: float | None = None
+    ask_value: bool = False
+    confirm: bool = False
+
+
+def plan_calibration(
+    procedure: CalibrationProcedure,
+    values: Mapping[str, float],
+    ready: frozenset[str] | set[str] = frozenset(),
+    *,
+    interactive: bool,
+    run_optional: bool,
+) -> tuple[PlannedStep, ...]:
+    """Plan a run before anything is sent.
+
+    Args:
+        procedure: the procedure.
+        values: values given in advance, by step name (checked by
+            :func:`check_values`): the technician's word that the probe is
+            in that standard or buffer.
+        ready: steps that take no value whose set-up (probe dried, in air,
+            in zero-oxygen solution) the technician confirmed in advance.
+        interactive: a terminal is there to ask at.
+        run_optional: run the optional steps without asking (``--yes``).
+            A step given a value or marked ready runs anyway.
+
+    A step that needs the technician (``setup``) waits for them at the
+    terminal, whatever ``run_optional`` says, unless its input was given in
+    advance; without a terminal that input is required.
+
+    Raises:
+        ValueRefused: a value, or their order, is refused; or ``ready`` names
+            a step that takes a value or needs no set-up.
+        InputNeeded: no terminal, and a step that will run needs input not
+            given.
+    """
+    checked = check_values(procedure, values)
+    for name in ready:
+        try:
+            step = procedure.step(name)
+        except KeyError:
+            raise ValueRefused(name, f"{procedure.name} calibration has no step {name!r}") from None
+        if step.value is not None:
+            raise ValueRefused(name, f"step {name!r} takes a value: give {name}=VALUE instead")
+        if not step.setup:
+            raise ValueRefused(name, f"step {name!r} needs no set-up by hand")
+    planned: list[PlannedStep] = []
+    missing: list[CalibrationStep] = []
+    for step in procedure.steps:
+        given = step.name in checked or step.name in ready
+        if not step.optional or run_optional or given:
+            run = "yes"
+        elif interactive:
+            run = "ask"
+        else:
+            run = "skip"
+        needs_hand = step.setup and not given
+        if run != "skip" and needs_hand and not interactive:
+            missing.append(step)
+        planned.append(
+            PlannedStep(
+                step,
+                run,
+                value=checked.get(step.name),
+                ask_value=step.value is not None and step.name not in checked,
+                confirm=needs_hand and step.value is None,
+            )
+        )
+    if missing:
+        raise InputNeeded(tuple(missing))
+    return tuple(planned)
+
+
+def describe_procedure(procedure: CalibrationProcedure) -> tuple[str, ...]:
+    """One line per step, in order: its key, what it takes, its default (``--help``)."""
+    lines = []
+    for step in procedure.steps:
+        notes = []
+        if step.confirms is not None and procedure.points[step.confirms] != step.name:
+            notes.append(f"{procedure.points[step.confirms]} point")
+        if step.value is not None:
+            key = f"{step.name}=VALUE"
+            notes.append(f"{step.value.unit}, default {step.value.default:g}")
+        else:
+            key = step.name
+            if step.setup:
+                notes.append(f"by hand: Enter at the terminal, or --ready {step.name}")
+        if step.optional:
+            notes.append("optional")
+        lines.append(f"{key:<12} {'; '.join(notes)}".rstrip())
+    return tuple(lines)
+
+
 def calibration_request(
     step: CalibrationStep, value: float | None = None, *, time_us: int
 ) -> SensorRequest:
@@ -476,6 +776,25 @@ def compensation_request(
         time=time_us,
         compensation_type=compensation.compensation_type,  # type: ignore[arg-type]
         compensation_value=v,
+    )
+
+
+def compensation_settings(settings: EngineSettings) -> EngineSettings:
+    """The link settings of a ``compensate`` run: learn the firmware version, send
+    the one request, configure nothing.
+
+    Every sensor is disabled, so discovery queues no cfg ahead of the
+    compensation (cfgs go first, ``specs/protocol.md`` §3) and leaves the
+    board's sensors as they were; discovery is not repeated for a sensor
+    listed in ``settings`` and not heard, and no metadata refresh is due.
+    """
+    off = dataclasses.replace(settings.default_sensor, enabled=False)
+    return dataclasses.replace(
+        settings,
+        sensors={k: dataclasses.replace(v, enabled=False) for k, v in settings.sensors.items()},
+        default_sensor=off,
+        discovery_retries=0,
+        metadata_refresh_interval=0.0,
     )
 
 

@@ -42,6 +42,7 @@ from jaiabot_sensors.output import ReadingWriter
 from jaiabot_sensors.processing import Processor, Reading
 from jaiabot_sensors.runtime import SensorLink
 from jaiabot_sensors.science.record import recorder_for
+from jaiabot_sensors.settings import EngineSettings
 
 EXIT_PASS = 0
 EXIT_FAIL = 1
@@ -934,16 +935,24 @@ def _apply_overrides(ctx: click.Context, overrides: dict[str, Any]) -> None:
             ctx.obj[name] = overrides[name]
 
 
-def _link_for_command(ctx: click.Context) -> SensorLink:
+def _link_for_command(ctx: click.Context, settings: EngineSettings | None = None) -> SensorLink:
     port = ctx.obj.get("port")
     if port is None:
         raise click.UsageError("give --port PATH")
     config: Config = ctx.obj["config"]
     recorder = _recorder(ctx.obj.get("record"), ctx.obj.get("record_max_mb") or 64, config)
-    return SensorLink(port, baudrate=ctx.obj["baud"], settings=config.engine, recorder=recorder)
+    engine = settings if settings is not None else config.engine
+    return SensorLink(port, baudrate=ctx.obj["baud"], settings=engine, recorder=recorder)
 
 
 def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
+    """The board's firmware version, None if none was announced in ``timeout``.
+
+    Raises:
+        _PortNeverOpened: the port cannot be opened: at once for a cause that
+            cannot clear by itself (no such port, not a tty...), after
+            ``timeout`` for any other.
+    """
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         link.check()
@@ -951,6 +960,13 @@ def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
             item = link.get(timeout=0.1)
             if isinstance(item, SensorAnnounced) and item.info.payload_board_version is not None:
                 return item.info.payload_board_version
+        h = link.health()
+        if h.engine.connections == 0 and h.port_error is not None and h.port_error.permanent:
+            raise _PortNeverOpened(h.port_error.message)
+    h = link.health()
+    if h.engine.connections == 0:
+        problem = h.port_error.message if h.port_error else f"{link.port} never opened"
+        raise _PortNeverOpened(problem)
     return None
 
 
@@ -1061,6 +1077,7 @@ class _CalibrationRun:
 
 
 def _value_options(proc: Any, values: tuple[str, ...]) -> dict[str, float]:
+    """``--value STEP=NUMBER`` items, parsed (checked by the calibration's plan)."""
     names = [s.name for s in proc.steps if s.value is not None]
     given: dict[str, float] = {}
     for item in values:
@@ -1084,19 +1101,61 @@ def _value_options(proc: Any, values: tuple[str, ...]) -> dict[str, float]:
             given[name] = float(text)
         except ValueError:
             raise click.BadParameter(
-                f"{item!r}: expected STEP=NUMBER, e.g. {names[0]}=12880", param_hint="--value"
+                f"{item!r}: expected STEP=NUMBER, e.g. {names[0]}={step.value.default:g}",
+                param_hint="--value",
             ) from None
     return given
 
 
-@main.command()
+def _calibrate_epilog() -> str:
+    from jaiabot_sensors.calibration import (
+        EC_PROBES,
+        PROCEDURES,
+        CalibrationSettings,
+        describe_procedure,
+        procedure,
+    )
+
+    lines = ["\b", "Steps, in order (keys of --value STEP=VALUE and --ready STEP):"]
+    for name in PROCEDURES:
+        probes = sorted(EC_PROBES, reverse=True) if name == "ec" else [None]
+        for k in probes:
+            if k is None:
+                proc, title = PROCEDURES[name], name
+            else:
+                proc = procedure(name, CalibrationSettings(ec_probe_k=k))
+                title = f"{name}, K {k:.1f} probe (probe_k = {k:.1f})"
+            lines.append(f"  {title}:")
+            lines += [f"    {line}" for line in describe_procedure(proc)]
+    lines += [
+        "",
+        "The EC probe's K is [sensors.ATLAS_SCIENTIFIC__OEM_EC] probe_k in --config (1.0 by "
+        "default). Every value and their order (EC low < high, pH low < mid < high) are "
+        "checked before anything is sent. A step done by hand (the probe dried, in a "
+        "standard, a buffer or zero-oxygen solution) waits for Enter at the terminal, even "
+        "with --yes, unless its value (or --ready) is given; with no terminal, that input "
+        "is required.",
+    ]
+    return "\n".join(lines)
+
+
+@main.command(epilog=_calibrate_epilog())
 @click.argument("procedure", type=click.Choice(["ec", "do", "ph"]))
 @click.option(
     "--value",
     "values",
     multiple=True,
     metavar="STEP=VALUE",
-    help="The value of a step (e.g. low=12880), instead of asking.",
+    help="The value of a step (e.g. low=12880), instead of asking; the probe is in that "
+    "standard when the step runs.",
+)
+@click.option(
+    "--ready",
+    "ready",
+    multiple=True,
+    metavar="STEP",
+    help="A step done by hand that takes no value (ec dry, do high, do low) needs no "
+    "confirmation: the probe is ready for it when it runs.",
 )
 @click.option("--yes", is_flag=True, help="Run the optional steps too, without asking.")
 @_board_timeout_option
@@ -1108,6 +1167,7 @@ def calibrate(
     /,
     procedure: str,
     values: tuple[str, ...],
+    ready: tuple[str, ...],
     yes: bool,
     timeout: float,
     **overrides: Any,
@@ -1120,28 +1180,38 @@ def calibrate(
     STOP_CALIBRATION, after which every sensor's rate is restored, whatever
     ends it: the last step, Ctrl-C (once or more), SIGTERM, SIGHUP (the
     terminal closed), the end of input, or an error. Exit 0 when every step
-    was confirmed; 1 on a problem; 128 + the signal's number when a signal
-    ended it.
+    was confirmed; 1 on a problem; 2 on a refused value or missing input
+    (nothing sent); 128 + the signal's number when a signal ended it.
     """
-    from jaiabot_sensors.calibration import PROCEDURES, CalibrationError, check_firmware
+    from jaiabot_sensors import calibration as cal
 
     _apply_overrides(ctx, overrides)
-    proc = PROCEDURES[procedure]
+    config: Config = ctx.obj["config"]
+    proc = cal.procedure(procedure, config.calibration)
     given = _value_options(proc, values)
+    try:
+        plan = cal.plan_calibration(
+            proc, given, set(ready), interactive=sys.stdin.isatty(), run_optional=yes
+        )
+    except cal.ValueRefused as exc:
+        hint = "--ready" if exc.key in ready else "--value"
+        raise click.BadParameter(str(exc), param_hint=hint) from None
+    except cal.InputNeeded as exc:
+        raise click.UsageError(f"{procedure} calibration: {exc}; run it at a terminal") from None
     run = _CalibrationRun()
     with _CalibrationSignals() as signals:
         link = _link_for_command(ctx)
         outcome: tuple[str, int] | None = None
         with link:
             try:
-                version = _wait_for_version(link, timeout)
                 try:
-                    check_firmware(version)
-                except CalibrationError as exc:
-                    _say(f"refused: {exc}", err=True)
+                    version = _wait_for_version(link, timeout)
+                    cal.check_firmware(version)
+                except (cal.CalibrationError, _PortNeverOpened) as exc:
+                    _say(f"refused: {_refusal(exc)}", err=True)
                     ctx.exit(EXIT_FAIL)
                 _say(f"board firmware version {version}: {procedure.upper()} calibration")
-                _calibration_steps(ctx, link, proc, given, yes, timeout, run)
+                _calibration_steps(link, proc, plan, given, timeout, run)
             except _Interrupted as exc:
                 outcome = (f"interrupted by {exc.name}", 128 + exc.signum)
             except click.exceptions.Exit:
@@ -1176,43 +1246,48 @@ def calibrate(
     ctx.exit(EXIT_PASS if run.failures == 0 and run.stopped else EXIT_FAIL)
 
 
+def _refusal(exc: Exception) -> str:
+    if isinstance(exc, _PortNeverOpened):
+        return f"cannot open the port: {exc.problem}"
+    return str(exc)
+
+
 def _calibration_steps(
-    ctx: click.Context,
     link: SensorLink,
     proc: Any,
+    plan: Any,
     given: dict[str, float],
-    yes: bool,
     timeout: float,
     run: _CalibrationRun,
 ) -> None:
     from jaiabot_sensors.calibration import (
         CalibrationError,
+        check_values,
         decode_confirmation,
         step_confirmed,
-        validate_value,
     )
 
-    for n, step in enumerate(proc.steps, 1):
-        _say(f"\n[{n}/{len(proc.steps)}] {step.name}: {step.prompt}")
-        if step.optional and not yes and not click.confirm("Run this step?", default=False):
+    known = dict(given)  # every value so far: one entered is checked in order with them
+    for n, planned in enumerate(plan, 1):
+        step = planned.step
+        _say(f"\n[{n}/{len(plan)}] {step.name}: {step.prompt}")
+        if planned.run == "skip":
+            _say("  skipped (optional: --yes runs it)")
             continue
-        value: float | None = None
-        if step.value is not None:
+        if planned.run == "ask" and not click.confirm("Run this step?", default=False):
+            continue
+        value: float | None = planned.value
+        if planned.ask_value:
             spec = step.value
             while True:
-                raw = given.get(step.name)
-                if raw is None:
-                    default = spec.typical[0] if spec.typical else None
-                    raw = click.prompt(f"value ({spec.unit})", type=float, default=default)
+                raw = click.prompt(f"value ({spec.unit})", type=float, default=spec.default)
                 try:
-                    value = validate_value(step, raw)
+                    value = check_values(proc, {**known, step.name: raw})[step.name]
                     break
                 except CalibrationError as exc:
                     _say(str(exc), err=True)
-                    if step.name in given:
-                        run.failures += 1
-                        return
-        elif step.name not in ("start", "stop") and not given and sys.stdin.isatty():
+            known[step.name] = value
+        elif planned.confirm:
             click.prompt("Press Enter when ready", default="", show_default=False)
         if step.fixed_value is not None:
             value = step.fixed_value
@@ -1275,11 +1350,15 @@ def compensate(
     """Set a compensation register of the EC, DO or pH chip (no reply from the board).
 
     Needs --port (before or after the command); --record records the session.
+    Sends only the metadata request that tells the firmware version and then
+    the compensation; no sensor is configured. Waits one request slot after
+    it left, so that the board takes it before the port closes.
     """
     from jaiabot_sensors.calibration import (
         COMPENSATIONS,
         CalibrationError,
         check_firmware,
+        compensation_settings,
         validate_compensation,
     )
 
@@ -1289,16 +1368,22 @@ def compensate(
         value = validate_compensation(comp, value)
     except CalibrationError as exc:
         raise click.BadParameter(str(exc), param_hint="VALUE") from None
-    with _link_for_command(ctx) as link:
-        version = _wait_for_version(link, timeout)
+    config: Config = ctx.obj["config"]
+    settings = compensation_settings(config.engine)
+    with _link_for_command(ctx, settings) as link:
         try:
+            version = _wait_for_version(link, timeout)
             check_firmware(version)
-        except CalibrationError as exc:
-            click.echo(f"refused: {exc}", err=True)
+        except (CalibrationError, _PortNeverOpened) as exc:
+            _say(f"refused: {_refusal(exc)}", err=True)
             ctx.exit(EXIT_FAIL)
         link.compensate(comp.compensation_type, value)
         left, _ = _await_answer(link, f"compensation {comp.type_name}", None, timeout)
-    click.echo(f"{comp.type_name} {value:g} {comp.unit}: " + ("sent" if left else "NOT sent"))
+        if left:
+            # The board takes one queued request per slot (specs/protocol.md §3):
+            # the port stays open until that slot has passed.
+            time.sleep(settings.min_send_interval)
+    _say(f"{comp.type_name} {value:g} {comp.unit}: " + ("sent" if left else "NOT sent"))
     ctx.exit(EXIT_PASS if left else EXIT_FAIL)
 
 

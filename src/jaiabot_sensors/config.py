@@ -40,6 +40,9 @@ Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
     offset = 0.0
     coefficient = 1.0
     serial_number = 0
+    [sensors.ATLAS_SCIENTIFIC__OEM_EC]
+    probe_k = 1.0                   # the EC probe's cell constant K, 1.0 or 0.1: picks the
+                                    #   `calibrate ec` standards (12 880/80 000 or 84/1 413)
 
     [processing]                    # ProcessingSettings
     temperature_sources = ["TSYS01__SENSOR", "ATLAS_SCIENTIFIC__OEM_PH",
@@ -94,6 +97,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from jaiabot_sensors.calibration import CalibrationSettings
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.science.settings import ScienceSettings
@@ -107,6 +111,7 @@ from jaiabot_sensors.settings import (
 __all__ = ["Config", "ConfigError", "load_config", "parse_config"]
 
 _C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
+_OEM_EC = Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC")
 
 #: ``analyte_name`` is published in ``TurnerCFluor.analyte_name``, nanopb
 #: max_size 32 including the terminating NUL (§1.4, §1.5).
@@ -159,12 +164,15 @@ class Config:
         engine: the protocol engine's settings.
         processing: the processing pipeline's settings.
         science: the merged record, casts and export ([science]).
+        calibration: what ``calibrate`` knows of the probes (the EC probe's
+            K: ``[sensors.ATLAS_SCIENTIFIC__OEM_EC] probe_k``).
         source: the file it was read from, or None for the defaults.
     """
 
     engine: EngineSettings = field(default_factory=EngineSettings)
     processing: ProcessingSettings = field(default_factory=ProcessingSettings)
     science: ScienceSettings = field(default_factory=ScienceSettings)
+    calibration: CalibrationSettings = field(default_factory=CalibrationSettings)
     source: Path | None = None
 
 
@@ -226,6 +234,7 @@ def _config(data: Mapping[str, Any], source: Path | None) -> Config:
     unlisted = dataclasses.replace(base, default_sensor=defaults)
     sensors: dict[SensorKey, SensorSettings] = {}
     analytes: dict[int, str] = {}
+    calibration = CalibrationSettings()
     for name, raw_table in _table(data, "sensors").items():
         where = f"sensors.{_quote(name)}"
         key = _sensor_key(name, where, name)
@@ -239,6 +248,13 @@ def _config(data: Mapping[str, Any], source: Path | None) -> Config:
                 analytes[key.instance] = _analyte(name_key, table.pop("analyte_name"))
             if "fluorometer" in table:
                 coefficients = _coefficients(f"{where}.fluorometer", table.pop("fluorometer"))
+        if key.sensor == _OEM_EC and "probe_k" in table:
+            k_key = f"{where}.probe_k"
+            k = _coerce(table.pop("probe_k"), float, k_key)
+            try:
+                calibration = CalibrationSettings(ec_probe_k=k)
+            except ValueError as exc:
+                raise ConfigError(k_key, str(exc), k, reason=str(exc)) from None
         start = unlisted.for_sensor(key)
         built = _build(SensorSettings, where, table, _sensor_fields(), start)
         if coefficients is not None:
@@ -253,7 +269,13 @@ def _config(data: Mapping[str, Any], source: Path | None) -> Config:
     processing = _processing(_table(data, "processing"), analytes)
     processing = dataclasses.replace(processing, qc=_qc(_table(data, "qc"), engine))
     science = _science(_table(data, "science"))
-    return Config(engine=engine, processing=processing, science=science, source=source)
+    return Config(
+        engine=engine,
+        processing=processing,
+        science=science,
+        calibration=calibration,
+        source=source,
+    )
 
 
 def _processing(table: Mapping[str, Any], analytes: dict[int, str]) -> ProcessingSettings:

@@ -154,6 +154,9 @@ _UINT32 = 0xFFFF_FFFF
 #: oldest bytes are lost, as on a line nobody listens to (counted).
 _MAX_UNREAD = 1 << 16
 
+#: Processed requests kept for :attr:`SimulatedBoard.requests` (the oldest go first).
+_REQUEST_LOG = 1024
+
 
 @dataclass(frozen=True, slots=True)
 class _ProfileFacts:
@@ -625,6 +628,7 @@ class SimulatedBoard:
         self._last_ms: dict[SensorKey, int] = {}
         self._fluor: dict[SensorKey, FluorometerCfg] = {}
         self._compensation: dict[int, int] = {}
+        self._requests: deque[SensorRequest] = deque(maxlen=_REQUEST_LOG)
         self._bar30_zero = 0.0
         self._boot(0, config.boot_tick_ms)
 
@@ -761,6 +765,12 @@ class SimulatedBoard:
     def compensation(self) -> Mapping[int, int]:
         """Last value written per ``CompensationType``: the uint32 register (value × 100)."""
         return MappingProxyType(dict(self._compensation))
+
+    @property
+    def requests(self) -> tuple[SensorRequest, ...]:
+        """The requests the firmware processed (decoded and dispatched), oldest
+        first, across resets; the last 1024."""
+        return tuple(self._requests)
 
     @property
     def calibration_confirmation(self) -> Mapping[int, int]:
@@ -1032,6 +1042,7 @@ class SimulatedBoard:
             self._n.rejected[req] += 1
             return t
         self._n.processed += 1
+        self._requests.append(req)
         # Dispatch order of §4.4 #3; one request may carry several of these.
         which = req.WhichOneof("request_data")
         if which == "request_metadata":
