@@ -512,13 +512,9 @@ def test_an_error_during_calibrate_still_sends_stop_and_is_recorded(
     capture = tmp_path / "cal.capture"
     board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
     with PtyBoard(board) as pty:
-        result = in_process.invoke(
-            main,
-            [
-                "--port", pty.path, "calibrate", "ec", "--yes", "--record", str(capture),
-                "--ready", "dry", "--value", "low=12880", "--value", "high=80000",
-            ],  # fmt: skip
-        )
+        args = ["--port", pty.path, "calibrate", "ec", "--yes", "--record", str(capture)]
+        values = ["--ready", "dry", "--value", "low=12880", "--value", "high=80000"]
+        result = in_process.invoke(main, args + values)
     assert result.exit_code == 1, result.output
     assert "calibration failed: decoder broke" in result.output
     assert "STOP_CALIBRATION sent" in result.output
@@ -529,6 +525,161 @@ def test_an_error_during_calibrate_still_sends_stop_and_is_recorded(
         ("calibrate", (CalibrationType.Value("START_EC_CALIBRATION"), None)),
         ("calibrate", (CalibrationType.Value("STOP_CALIBRATION"), None)),
     ]
+
+
+def calibration_requests(board: SimulatedBoard) -> list[tuple[str, float | None]]:
+    """The calibration requests the board processed: (CalibrationType name, value)."""
+    from jaiabot_sensors.messages import CalibrationType
+
+    return [
+        (
+            CalibrationType.Name(r.calibration_type),
+            r.calibration_value if r.HasField("calibration_value") else None,
+        )
+        for r in board.requests
+        if r.HasField("calibration_type")
+    ]
+
+
+@pytest.mark.parametrize(
+    ("args", "key"),
+    [
+        (["ec", "--value", "low=-5", "--yes"], "low"),
+        (["ph", "--value", "low=7", "--value", "mid=4", "--value", "high=4"], "low"),
+        (["ph", "--value", "mid=7", "--value", "high=6.5"], "high"),
+        (["ec", "--ready", "dry", "--value", "low=80000", "--value", "high=12880"], "high"),
+        (["ec", "--ready", "low", "--value", "low=12880", "--value", "high=80000"], "low"),
+        # No terminal to confirm at: the atmospheric and zero points would be taken in air.
+        (["do", "--yes"], "high"),
+        (["ec", "--yes", "--value", "low=12880", "--value", "high=80000"], "dry"),
+    ],
+)
+def test_a_refused_calibration_sends_the_board_nothing(
+    in_process: CliRunner, args: list[str], key: str
+) -> None:
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        code, output = run(in_process, "--port", pty.path, "calibrate", *args, "--timeout", "10")
+    assert code == 2, output
+    assert key in output
+    assert "Traceback" not in output
+    assert calibration_requests(pty.board) == []  # no START, no CLEAR, no DRY: nothing wiped
+    assert set(pty.board.calibration_confirmation.values()) == {0}
+
+
+_PROMPT = re.compile(r"\]: |Press Enter when ready: ")
+
+
+def answer_prompts(term: Terminal, answers: int, board: SimulatedBoard) -> list[str]:
+    """Press Enter at each of ``answers`` prompts (a value's or a confirmation's);
+    the board's calibration requests as each prompt waited."""
+    seen: list[str] = []
+    done = 0
+    for _ in range(answers):
+        end = time.monotonic() + 90
+        while (match := _PROMPT.search(term.text, done)) is None:
+            if time.monotonic() > end or (not term._read(0.2) and term.proc.poll() is not None):
+                raise AssertionError(f"no prompt: {term.text[-2000:]!r}")
+        done = match.end()
+        term.wait_until_reading_the_terminal()
+        seen.append(repr(calibration_requests(board)))
+        os.write(term.master, b"\n")
+    return seen
+
+
+def test_enter_at_each_prompt_stores_the_datasheet_value_of_each_point(tmp_path: Path) -> None:
+    cfg = tmp_path / "k01.toml"
+    cfg.write_text("[sensors.ATLAS_SCIENTIFIC__OEM_EC]\nprobe_k = 0.1\n")
+    runs = {
+        "ph": ["calibrate", "ph", "--yes"],  # mid, low, high: three values
+        "ec": ["calibrate", "ec", "--yes", "--config", str(cfg)],  # dry, low, high
+        "do": ["calibrate", "do", "--yes"],  # atmospheric, zero: two confirmations
+    }
+    with contextlib.ExitStack() as stack:
+        terms = {}
+        for name, args in runs.items():
+            board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+            pty = stack.enter_context(PtyBoard(board))
+            terms[name] = (pty, Terminal("--port", pty.path, *args))
+            stack.callback(terms[name][1].kill)
+        waits = {}
+        for name, (pty, term) in terms.items():
+            waits[name] = answer_prompts(term, 2 if name == "do" else 3, pty.board)
+        codes = {name: term.wait() for name, (_, term) in terms.items()}
+    for name, (_, term) in terms.items():
+        assert codes[name] == 0, (name, term.text[-2000:])
+        assert "calibration done" in term.text, name
+    sent = {name: calibration_requests(pty.board) for name, (pty, _) in terms.items()}
+    assert sent["ph"] == [
+        ("START_PH_CALIBRATION", None),
+        ("CLEAR_PH_CALIBRATION", None),
+        ("CALIBRATE_PH_MID", 7.0),
+        ("CALIBRATE_PH_LOW", 4.0),
+        ("CALIBRATE_PH_HIGH", 10.0),
+        ("STOP_CALIBRATION", None),
+    ]
+    assert sent["ec"] == [  # a K 0.1 probe (the config): 84 and 1413 µS/cm
+        ("START_EC_CALIBRATION", None),
+        ("CLEAR_EC_CALIBRATION", None),
+        ("CALIBRATE_EC_DRY", 0.0),
+        ("CALIBRATE_EC_LOW", 84.0),
+        ("CALIBRATE_EC_HIGH", 1413.0),
+        ("STOP_CALIBRATION", None),
+    ]
+    assert sent["do"] == [
+        ("START_DO_CALIBRATION", None),
+        ("CLEAR_DO_CALIBRATION", None),
+        ("CALIBRATE_DO_HIGH", None),
+        ("CALIBRATE_DO_LOW", None),
+        ("STOP_CALIBRATION", None),
+    ]
+    # With --yes, each point done by hand still waited: nothing of it had gone
+    # out while its prompt waited (the zero point: not taken in air).
+    assert "CALIBRATE_DO_HIGH" not in waits["do"][0]
+    assert "CALIBRATE_DO_HIGH" in waits["do"][1]
+    assert "CALIBRATE_DO_LOW" not in waits["do"][1]
+    assert "CALIBRATE_EC_DRY" not in waits["ec"][0]
+
+
+@pytest.mark.parametrize(
+    "command", [["calibrate", "ph", "--value", "mid=7"], ["compensate", "ec_temperature", "20"]]
+)
+def test_calibrate_and_compensate_name_a_missing_port(
+    in_process: CliRunner, tmp_path: Path, command: list[str]
+) -> None:
+    port = str(tmp_path / "no-such-port")
+    started = time.monotonic()
+    code, output = run(in_process, "--port", port, *command, "--timeout", "20")
+    assert code == 1, output
+    assert port in output
+    assert "does not exist" in output
+    assert "firmware version" not in output
+    assert time.monotonic() - started < 10  # refused at once, not after --timeout
+
+
+def test_compensate_sends_only_its_request_and_waits_a_slot(in_process: CliRunner) -> None:
+    from jaiabot_sensors.messages import CompensationType
+
+    ph = CompensationType.Value("SET_PH_TEMPERATURE_COMPENSATION")
+    board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
+    with PtyBoard(board) as pty:
+        started = time.monotonic()
+        code, output = run(in_process, "--port", pty.path, "compensate", "ph_temperature", "18.5")
+        took = time.monotonic() - started
+        # The CLI has closed the port: the board has already taken the request.
+        registers = pty.board.compensation
+        requests = pty.board.requests
+        states = pty.board.sensor_states
+    assert code == 0, output
+    assert output.rstrip().endswith("sent")
+    assert registers == {ph: 1850}
+    # The metadata request (for the firmware version), then the compensation: no cfg.
+    assert [r.WhichOneof("request_data") or "compensation" for r in requests] == [
+        "request_metadata",
+        "compensation",
+    ]
+    assert all(state.name != "REQUESTED" for state in states.values())
+    assert took < 6.0, took  # configuring every sensor first took 8-11 s
 
 
 # --------------------------------------------------------------------------- replay
