@@ -903,6 +903,23 @@ def test_compensate_sends_the_register_value(tmp_path: Path) -> None:
     assert calls == [("compensate", (ec, 21.5))]  # --record is honoured
 
 
+def test_calibrate_help_lists_each_chips_steps_keys_and_defaults(in_process: CliRunner) -> None:
+    code, output = run(in_process, "calibrate", "--help")
+    assert code == 0, output
+    text = " ".join(output.split())
+    for expected in (
+        "ec, K 1.0 probe (probe_k = 1.0): start clear optional dry by hand: Enter at the "
+        "terminal, or --ready dry low=VALUE µS/cm, default 12880 high=VALUE µS/cm, default 80000",
+        "ec, K 0.1 probe (probe_k = 0.1): start clear optional dry",
+        "low=VALUE µS/cm, default 84 high=VALUE µS/cm, default 1413 stop",
+        "do: start clear optional high atmospheric point; by hand",
+        "low zero point; by hand: Enter at the terminal, or --ready low; optional stop",
+        "ph: start clear optional mid=VALUE pH, default 7 low=VALUE pH, default 4; optional "
+        "high=VALUE pH, default 10; optional stop",
+    ):
+        assert expected in text, expected
+
+
 def test_a_bad_value_step_lists_the_valid_ones(in_process: CliRunner) -> None:
     code, output = run(in_process, "--port", "/dev/null", "calibrate", "ec", "--value", "mid=7")
     assert code == 2
