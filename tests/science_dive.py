@@ -53,7 +53,8 @@ def dive_readings(
 
 def records(readings: tuple[Reading, ...], config: Config | None = None) -> list[ScienceRecord]:
     rec = recorder_for(config if config is not None else Config())
-    return [r for reading in readings if (r := rec.add_reading(reading)) is not None]
+    out = [r for reading in readings for r in rec.add_reading(reading)]
+    return out + rec.finish()
 
 
 def config(text: str) -> Config:

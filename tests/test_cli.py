@@ -554,7 +554,8 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
     live_lines = [json.loads(line) for line in live.stdout.splitlines()]
     live_values = readings_by_tick(live_lines)
     assert live_values
-    # live_record = true: one merged record after each EC reading.
+    # live_record = true: one merged record for each EC reading; the first
+    # ones held while the epoch settles (specs/time.md), then one after each.
     events = [line["event"] for line in live_lines]
     science = [i for i, e in enumerate(events) if e == "science"]
     ec = [
@@ -563,7 +564,12 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
         if line["event"] == "reading" and line["sensor"] == "ATLAS_SCIENTIFIC__OEM_EC"
     ]
     assert science
-    assert [i - 1 for i in science] == ec
+    assert [live_lines[i]["mcu_time_ms"] for i in science] == [
+        live_lines[i]["mcu_time_ms"] for i in ec
+    ]
+    held = next(n for n, i in enumerate(science) if events[i - 1] != "science" and n > 0)
+    assert 1 < held < len(science)
+    assert [i - 1 for i in science[held:]] == ec[held:]
 
     # Without --config: the capture's own processing settings, the same values.
     proc = here("replay", str(cap), "--json")

@@ -80,11 +80,14 @@ def test_the_dive_passes_through_the_stratified_column() -> None:
 
 
 def _add(rec: ScienceRecorder, key: SensorKey, tick: int, **values: float) -> ScienceRecord | None:
-    return rec.add(key, tick, EPOCH + tick / 1000 + 0.05 * (tick % 3), values)
+    """The record this reading makes (recorders here stamp at once: ``settle=0``)."""
+    made = rec.add(key, tick, EPOCH + tick / 1000 + 0.05 * (tick % 3), values)
+    assert len(made) <= 1
+    return made[0] if made else None
 
 
 def test_an_input_older_than_the_limit_is_missing_never_reused() -> None:
-    rec = ScienceRecorder(science=ScienceSettings(max_input_age=1.0))
+    rec = ScienceRecorder(settle=0, science=ScienceSettings(max_input_age=1.0))
     _add(rec, TSYS01, 0, temperature=15.0)
     _add(rec, BAR30, 0, pressure=5.0)
     _add(rec, PH, 0, ph_raw=8.0)
@@ -108,24 +111,28 @@ def test_an_input_older_than_the_limit_is_missing_never_reused() -> None:
 
 
 def test_the_time_base_is_the_board_tick_and_both_clocks_are_kept() -> None:
-    rec = ScienceRecorder()
-    made = [_add(rec, EC, tick, conductivity_raw=1.0) for tick in (1000, 1100, 1200, 1300)]
-    recs = [r for r in made if r is not None]
+    rec = ScienceRecorder()  # held while the epoch settles, then stamped on one anchor
+    for tick in (1000, 1100, 1200, 1300):
+        assert (
+            rec.add(EC, tick, EPOCH + tick / 1000 + 0.05 * (tick % 3), {"conductivity_raw": 1.0})
+            == []
+        )
+    recs = rec.finish()
     # The host clock jitters by up to 0.1 s; record spacing is the tick's.
     spacing = [r.time - recs[0].time for r in recs]
     assert spacing == pytest.approx([0.0, 0.1, 0.2, 0.3], abs=1e-6)  # float64 at 1.8e9 s
     assert [r.mcu_time_ms for r in recs] == [1000, 1100, 1200, 1300]
     assert recs[1].host_time == EPOCH + 1.1 + 0.05 * (1100 % 3)
-    wrap = ScienceRecorder()
-    a = _add(wrap, EC, 2**32 - 50, conductivity_raw=1.0)
-    b = _add(wrap, EC, 50, conductivity_raw=1.0)
+    wrap = ScienceRecorder(settle=0)
+    (a,) = wrap.add(EC, 2**32 - 50, EPOCH, {"conductivity_raw": 1.0})
+    (b,) = wrap.add(EC, 50, EPOCH + 0.1, {"conductivity_raw": 1.0})
     assert a is not None
     assert b is not None
     assert b.time - a.time == pytest.approx(0.1)
 
 
 def test_a_configured_record_rate() -> None:
-    rec = ScienceRecorder(science=ScienceSettings(record_rate=1.0))
+    rec = ScienceRecorder(settle=0, science=ScienceSettings(record_rate=1.0))
     made = []
     for tick in range(0, 5000, 100):
         # Any reading at or past a slot of the record clock makes the record.
@@ -240,7 +247,7 @@ def test_dive_bins_hold_the_water_column() -> None:
 
 def test_a_record_without_a_host_time_prints_null() -> None:
     # A JSONL without host_time gives NaN (science/source.py); JSON has no NaN.
-    rec = ScienceRecorder()
+    rec = ScienceRecorder(settle=0)
     record = _add(rec, EC, 1000, conductivity_raw=45000.0)
     assert record is not None
     data = dataclasses.replace(record, host_time=math.nan).to_json()

@@ -12,6 +12,7 @@ import logging
 import math
 import os
 import queue
+import secrets
 import signal
 import sys
 import time
@@ -238,27 +239,44 @@ class _Printer:
         self.writer = writer
         # A ScienceRecorder: the merged record, emitted after the reading that completes it.
         self.science = science
+        # The board epoch each reading belongs to (+1 at each port opening and
+        # board reset, restarts_ticks) and a tag of this run: every JSON
+        # reading carries both, so that export from a JSON Lines file splits
+        # the epochs where live did (specs/time.md §3).
+        self.run = secrets.token_hex(4)
+        self.epoch = 0
 
     def emit(self, item: Any) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
         if isinstance(item, Sample):
             return  # never printed: its reading is (one per sample)
-        self._emit(item)
-        if self.science is not None:
-            if restarts_ticks(item):
-                self.science.reset()
-            elif isinstance(item, Reading):
-                record = self.science.add_reading(item)
-                if record is not None:
+        restart = restarts_ticks(item)
+        if restart:
+            if self.science is not None:
+                for record in self.science.reset():  # the ending epoch's held records
                     self._emit(record)
+            self.epoch += 1
+        self._emit(item)
+        if self.science is not None and not restart and isinstance(item, Reading):
+            for record in self.science.add_reading(item):
+                self._emit(record)
+
+    def finish(self) -> None:
+        """The end of the input: emit the merged records still held (``specs/time.md``)."""
+        if self.science is not None:
+            for record in self.science.finish():
+                self._emit(record)
 
     def _emit(self, item: Any) -> None:
+        epoch = {"run": self.run, "epoch": self.epoch} if isinstance(item, Reading) else None
         if self.writer is not None and hasattr(item, "csv_row"):
-            self.writer.write(item)
+            self.writer.write(item, extra=epoch)
         if self.as_json:
             data = _event_json(item)
             if data is None or (not self.readings and data.get("event") == "reading"):
                 return
+            if epoch is not None:
+                data.update(epoch)
             self.out.write(self._dumps(data) + "\n")
         else:
             if not self.readings and (isinstance(item, dict) or hasattr(item, "to_json")):
@@ -540,6 +558,8 @@ def _run(
             if as_json:
                 printer.emit_obj(_health_json(link, writer))
         _drain(link, printer)  # what the link said on its way down (port closed)
+        printer.finish()
+        printer.flush()
         watch.check(link)
     if writer is not None:
         _report_output(writer)
@@ -1381,12 +1401,15 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
                     if restarts_ticks(event):
                         processor.reset()
                     if isinstance(event, Sample):
-                        printer.emit(processor.process(event, event.now + offset))
+                        # The receive time live used: the read's wall clock.
+                        host = record.wall if event.now == record.now else event.now + offset
+                        printer.emit(processor.process(event, host))
             if reader.truncated is not None:
                 problems.append(f"{path}: {reader.truncated}")
         except (CaptureError, OSError) as exc:
             problems.append(str(exc))
             break
+    printer.finish()
     summary = replayer.finish()
     problems += [str(d) for d in summary.divergences]
     if as_json:

@@ -24,6 +24,7 @@ import io
 import json
 import os
 import stat
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -112,8 +113,12 @@ class ReadingWriter:
 
     # ------------------------------------------------------------------ API
 
-    def write(self, reading: _Reading) -> None:
-        """Queue one reading's row; writes the batch when it is full. Never raises OSError."""
+    def write(self, reading: _Reading, extra: Mapping[str, Any] | None = None) -> None:
+        """Queue one reading's row; writes the batch when it is full. Never raises OSError.
+
+        ``extra``: more keys for a JSON Lines row (the CLI's ``run`` and
+        ``epoch``, ``specs/time.md`` §3); a CSV row ignores them.
+        """
         if self._csv:
             line = self._line
             line.seek(0)
@@ -121,7 +126,10 @@ class ReadingWriter:
             self._rows_csv.writerow(reading.csv_row())
             self._pending.append(line.getvalue())
         else:
-            self._pending.append(json.dumps(reading.to_json(), separators=(",", ":")) + "\n")
+            data = reading.to_json()
+            if extra:
+                data.update(extra)
+            self._pending.append(json.dumps(data, separators=(",", ":")) + "\n")
         if len(self._pending) >= self._flush_every:
             self.flush()
 

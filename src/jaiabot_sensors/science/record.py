@@ -29,9 +29,14 @@ for every sensor, §4.7), not on the host's arrival times: each input's age
 is the record's tick minus the tick of the reading it came from, and an
 input older than ``max_input_age`` is **missing** (None, every flag 9),
 never reused silently. The record keeps both clocks: ``mcu_time_ms`` and
-``host_time`` of the triggering reading, and ``time`` (UTC seconds), the
-host time of the first record after a board (re)start plus the tick
-elapsed since, so record spacing is the board's.
+``host_time`` of the triggering reading, and ``time`` (UTC seconds) from
+the tick by the one rule of :mod:`jaiabot_sensors.timebase`
+(``specs/time.md``): anchored on the freshest frame of the board epoch,
+monotone within it, never after the host received the reading, so record
+spacing is the board's. The first records of an epoch are held until it
+settles: :meth:`ScienceRecorder.add` returns the records stamped so far (a
+list, empty while they are held); :meth:`ScienceRecorder.reset` and
+:meth:`ScienceRecorder.finish` return the ones they release.
 
 QC on the record is streaming QARTOD (:mod:`.qartod`) on the record's own
 series, with its interval; derived variables get ``aggregate`` only, the
@@ -40,6 +45,7 @@ worst of their inputs'.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -51,8 +57,9 @@ from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.science.qartod import AGGREGATE, MISSING, VariableQartod, aggregate
 from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.science.settings import ScienceSettings
-from jaiabot_sensors.science.ticks import TICK_WRAP_MS, TickUnwrap
+from jaiabot_sensors.science.ticks import TICK_WRAP_MS
 from jaiabot_sensors.settings import SensorKey
+from jaiabot_sensors.timebase import SETTLE_S, Timebase, TimebaseStats
 
 __all__ = [
     "DERIVED_INPUTS",
@@ -194,10 +201,11 @@ class ScienceRecorder:
         qc: QARTOD thresholds.
         ec_interval: seconds between EC samples (1 / its sample rate), the
             record interval when ``science.record_rate`` is 0.
+        settle: host seconds the first records of an epoch are held
+            (:data:`~jaiabot_sensors.timebase.SETTLE_S`; 0: none).
     """
 
     __slots__ = (
-        "_anchor",
         "_interval",
         "_latest",
         "_max_age_ms",
@@ -206,7 +214,7 @@ class ScienceRecorder:
         "_qc",
         "_qc_settings",
         "_rate_ms",
-        "_unwrap",
+        "_time",
     )
 
     def __init__(
@@ -216,6 +224,7 @@ class ScienceRecorder:
         qc: QcSettings | None = None,
         *,
         ec_interval: float = 0.1,
+        settle: float = SETTLE_S,
     ) -> None:
         self._processing = processing if processing is not None else ProcessingSettings()
         sci = science if science is not None else ScienceSettings()
@@ -223,18 +232,42 @@ class ScienceRecorder:
         self._max_age_ms = sci.max_input_age * 1000.0
         self._rate_ms = 1000.0 / sci.record_rate if sci.record_rate > 0 else None
         self._interval = 1.0 / sci.record_rate if sci.record_rate > 0 else ec_interval
-        self.reset()
+        self._time: Timebase[ScienceRecord] = Timebase(settle=settle)
+        self._clear()
 
     @property
     def interval(self) -> float:
         """Seconds between records."""
         return self._interval
 
-    def reset(self) -> None:
-        """Forget everything: call it when the board restarted (its tick restarts)."""
+    @property
+    def epoch(self) -> int:
+        """The board epoch the next reading belongs to (1 = first; +1 at each :meth:`reset`)."""
+        return self._time.epoch
+
+    def time_stats(self) -> TimebaseStats:
+        """The time base's counters (epochs, records stamped, late ones)."""
+        return self._time.stats()
+
+    def reset(self) -> list[ScienceRecord]:
+        """Forget everything: call it when the tick may restart (port opened, board reset).
+
+        Returns the records of the ending epoch that were still held.
+        """
+        self._time.restart()
+        self._clear()
+        return self._released()
+
+    def finish(self) -> list[ScienceRecord]:
+        """End of the input: the records still held, stamped."""
+        self._time.finish()
+        return self._released()
+
+    def _released(self) -> list[ScienceRecord]:
+        return [dataclasses.replace(s.item, time=s.utc) for s in self._time.take()]
+
+    def _clear(self) -> None:
         self._latest: dict[SensorKey, _Latest] = {}
-        self._anchor: tuple[int, float] | None = None  # (tick, host time)
-        self._unwrap = TickUnwrap()
         self._next_slot: float | None = None
         # The record's QC, in its order: a variable with its own tests gets
         # its stream; a derived one without, the inputs whose worst it takes
@@ -248,23 +281,23 @@ class ScienceRecorder:
                 plan.append((name, None, DERIVED_INPUTS[name]))
         self._qc = tuple(plan)
 
-    def add_reading(self, reading: Any) -> ScienceRecord | None:
-        """Add a :class:`~jaiabot_sensors.processing.Reading`; the record it completes, if any."""
+    def add_reading(self, reading: Any) -> list[ScienceRecord]:
+        """Add a :class:`~jaiabot_sensors.processing.Reading`; the records stamped now."""
         return self.add(reading.key, reading.mcu_time_ms, reading.host_time, reading.values())
 
     def add(
         self, key: SensorKey, mcu_time_ms: int, host_time: float, values: Mapping[str, Any]
-    ) -> ScienceRecord | None:
+    ) -> list[ScienceRecord]:
         """Add one reading's values (field -> value) of ``key`` at its tick.
 
-        Returns the record this reading triggers: at an EC reading (record
-        rate 0), or at the first reading at or past the next slot of the
-        record clock, made of the inputs before it. None otherwise.
+        A record is made at an EC reading (record rate 0), or at the first
+        reading at or past the next slot of the record clock, of the inputs
+        before it. Returns the records stamped now, in order: this one, or
+        none while the epoch settles, or every held one when it settles.
         """
-        tick = self._unwrap(mcu_time_ms)
-        if self._anchor is None:
-            self._anchor = (tick, host_time)
+        tick = self._time.sample(mcu_time_ms, host_time)
         record = None
+        at = (tick, host_time)
         if self._rate_ms is None:
             self._latest[key] = _Latest(tick, values)
             if key == EC:
@@ -277,9 +310,12 @@ class ScienceRecorder:
                 # A slot skipped while nothing arrived makes no record.
                 while self._next_slot <= tick:
                     self._next_slot += self._rate_ms
-                record = self._record(round(slot), host_time - (tick - slot) / 1000.0)
+                at = (round(slot), host_time - (tick - slot) / 1000.0)
+                record = self._record(*at)
             self._latest[key] = _Latest(tick, values)
-        return record
+        if record is not None:
+            self._time.place(record, *at)
+        return self._released()
 
     def _input(self, key: SensorKey, name: str, tick: int) -> tuple[float | None, float | None]:
         """(value, age s) of one input; value None when missing or too old."""
@@ -312,9 +348,6 @@ class ScienceRecorder:
         age["temperature"] = t_age
         self._derive(values)
         mcu_ms = tick % TICK_WRAP_MS
-        assert self._anchor is not None
-        a_tick, a_host = self._anchor
-        utc = a_host + (tick - a_tick) / 1000.0
         t = tick / 1000.0
         qc: dict[str, dict[str, int]] = {}
         for name, stream, inputs in self._qc:
@@ -327,7 +360,7 @@ class ScienceRecorder:
         return ScienceRecord(
             mcu_time_ms=mcu_ms,
             host_time=host_time,
-            time=utc,
+            time=math.nan,  # stamped by the time base when released
             values={name: values[name] for name in RECORD_VARIABLES},
             age={name: age[name] for name in RECORD_VARIABLES if name in age},
             qc=qc,

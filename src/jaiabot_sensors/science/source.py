@@ -5,8 +5,15 @@
   exactly as ``jaiabot-sensors replay`` does, with the run's own wall clock,
   and the readings feed a :class:`~jaiabot_sensors.science.record.ScienceRecorder`.
 * A JSON Lines file (``--json`` output or ``--output FILE.jsonl``): its
-  ``reading`` objects feed the recorder the same way (``board_reset`` objects
-  restart it). Lines that are not JSON objects are counted and skipped.
+  ``reading`` objects feed the recorder the same way, with the host receive
+  time they carry; a new ``run``/``epoch`` label on a reading restarts it
+  where the live run restarted it (``specs/time.md`` §3); in a file without
+  labels, ``board_reset`` objects and a ``host_state`` leaving ``idle`` (the
+  port opened) do. Lines that are not JSON objects are counted and skipped.
+
+Both feed the one time base (:mod:`jaiabot_sensors.timebase`) the same
+inputs, so a session gives the same records from its capture and from its
+``--output`` file.
 
 Either way the records are made with the configuration given now, so the
 same input and configuration always give the same records. The instruments'
@@ -102,23 +109,24 @@ def _from_capture(path: Path, config: Config) -> Loaded:
                 for event in replayer.feed(record):
                     if restarts_ticks(event):
                         processor.reset()
-                        recorder.reset()
+                        loaded.records += recorder.reset()
                     elif isinstance(event, Sample):
-                        reading = processor.process(event, event.now + offset)
+                        # The receive time live used: the read's wall clock.
+                        host = record.wall if event.now == record.now else event.now + offset
+                        reading = processor.process(event, host)
                         _note(
                             loaded,
                             str(reading.key),
                             reading.firmware_version,
                             reading.calibration_confirmation,
                         )
-                        made = recorder.add_reading(reading)
-                        if made is not None:
-                            loaded.records.append(made)
+                        loaded.records += recorder.add_reading(reading)
             if reader.truncated is not None:
                 loaded.problems.append(f"{part}: {reader.truncated}")
         except (CaptureError, OSError) as exc:
             loaded.problems.append(str(exc))
             break
+    loaded.records += recorder.finish()
     return loaded
 
 
@@ -133,6 +141,7 @@ def _lines(path: Path) -> Iterator[str]:
 def _from_jsonl(path: Path, config: Config) -> Loaded:
     loaded = Loaded(kind="jsonl")
     recorder = recorder_for(config)
+    label: tuple[Any, Any] | None = None  # the (run, epoch) of the readings so far
     for line in _lines(path):
         if not line.strip():
             continue
@@ -145,11 +154,16 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
             loaded.skipped_lines += 1
             continue
         event = obj.get("event")
-        if event == "board_reset":
-            recorder.reset()
+        if event == "board_reset" or (event == "host_state" and obj.get("old") == "idle"):
+            loaded.records += recorder.reset()
             continue
         if event != "reading":
             continue
+        if "epoch" in obj:
+            here = (obj.get("run"), obj["epoch"])
+            if label is not None and here != label:
+                loaded.records += recorder.reset()
+            label = here
         try:
             key = SensorKey.parse(f"{obj['sensor']}/{obj['instance']}")
             tick = int(obj["mcu_time_ms"])
@@ -162,7 +176,6 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
             loaded.skipped_lines += 1
             continue
         _note(loaded, str(key), obj.get("firmware_version"), obj.get("calibration_confirmation"))
-        made = recorder.add(key, tick, host_time, values)
-        if made is not None:
-            loaded.records.append(made)
+        loaded.records += recorder.add(key, tick, host_time, values)
+    loaded.records += recorder.finish()
     return loaded
