@@ -2,15 +2,29 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from jaiabot_sensors.config import Config, load_config
 from jaiabot_sensors.science.record import ScienceRecord, ScienceRecorder
+from jaiabot_sensors.science.series import build_series
+from jaiabot_sensors.science.source import load_records
 from jaiabot_sensors.settings import SensorKey
+from jaiabot_sensors.sim import PtyBoard, Scenario, SimConfig, SimulatedBoard
 from jaiabot_sensors.timebase import LATE_S, MAX_HELD, SETTLE_S, Stamped, Timebase
 
 T0 = 1_766_500_000.0  # host wall clock at the first frame
@@ -210,3 +224,149 @@ def test_never_after_receipt_and_monotone_within_an_epoch(
         tb.place(i, tb.sample(tick, host), host)
     tb.finish()
     check_invariants(frames, tb.take())
+
+
+# --------------------------------------------------------------------------- end to end
+
+#: Three sensors fitted, the detectable-by-nothing ones off: each epoch
+#: configures in ~3 s (the firmware takes one request a second, protocol.md §1).
+_E2E_CONFIG = """
+[sensors."TURNER__C_FLUOR/1"]
+enabled = false
+[sensors."TURNER__C_FLUOR/2"]
+enabled = false
+[sensors."AML__SENSOR"]
+enabled = false
+[science]
+live_record = true
+"""
+
+
+def _jsonl(text: str) -> list[dict[str, Any]]:
+    out = []
+    for line in text.splitlines():
+        with contextlib.suppress(ValueError):
+            obj = json.loads(line)
+            if isinstance(obj, dict):
+                out.append(obj)
+    return out
+
+
+def _wait_for(path: Path, predicate: Callable[[list[dict[str, Any]]], bool], proc: Any) -> None:
+    end = time.monotonic() + 20.0
+    while time.monotonic() < end:
+        assert proc.poll() is None, f"the run ended early ({proc.returncode})"
+        if path.exists() and predicate(_jsonl(path.read_text(errors="replace"))):
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting on {path}")
+
+
+def _products(records: list[ScienceRecord], config: Config) -> dict[str, Any]:
+    series = build_series(records, config.science)
+    return {
+        "ticks": [r.mcu_time_ms for r in records],
+        "times": [r.time for r in records],
+        "casts": [(c.number, c.direction, c.start, c.stop) for c in series.casts],
+        "bins": [(b.cast, b.direction, b.depth, b.count) for b in series.bins],
+    }
+
+
+@pytest.mark.pty
+def test_a_session_with_a_reset_and_an_unplug_gives_one_product_every_way(tmp_path: Path) -> None:
+    sensors = tuple(
+        SensorKey.parse(k)
+        for k in ("ATLAS_SCIENTIFIC__OEM_EC", "BLUE_ROBOTICS__BAR30", "TSYS01__SENSOR")
+    )
+    # 17 s into the dive scenario: it starts its descent 3 s from now.
+    board = SimulatedBoard(
+        SimConfig(profile="p3", sensors=sensors, scenario=Scenario(kind="dive")),
+        now=time.monotonic() - 17.0,
+    )
+    cfg = tmp_path / "site.toml"
+    cfg.write_text(_E2E_CONFIG)
+    config = load_config(cfg)
+    cap, out = tmp_path / "run.capture", tmp_path / "run.jsonl"
+
+    def readings(epoch: int, n: int) -> Callable[[list[dict[str, Any]]], bool]:
+        return lambda lines: sum(1 for o in lines if o.get("epoch", 0) >= epoch) >= n
+
+    stdout_path, stderr_path = tmp_path / "stdout", tmp_path / "stderr"
+    with (
+        PtyBoard(board, symlink=tmp_path / "bio-payload") as pty,
+        stdout_path.open("w") as stdout_file,
+        stderr_path.open("w") as stderr_file,
+    ):
+        # --output flushes every 50 rows: its file shows how far the run is.
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "jaiabot_sensors",
+                "--port",
+                str(pty.symlink),
+                "--json",
+                "--duration",
+                "45",
+                "--config",
+                str(cfg),
+                "--record",
+                str(cap),
+                "--output",
+                str(out),
+            ],
+            stdout=stdout_file,  # a file: a pipe nobody reads would stall the run
+            stderr=stderr_file,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        try:
+            _wait_for(out, readings(1, 100), proc)
+            pty.reset()  # the board reboots under the host: a new epoch
+            _wait_for(out, readings(2, 100), proc)
+            pty.unplug(1.0)  # the cable: the port goes, comes back, the board rebooted
+            _wait_for(out, readings(3, 100), proc)
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    stdout, stderr = stdout_path.read_text(), stderr_path.read_text()
+    assert proc.returncode == 0, stderr[-3000:]
+    live_lines = _jsonl(stdout)
+    assert any(o.get("event") == "board_reset" for o in live_lines)
+    epochs = {
+        (o["run"], o["epoch"]) for o in _jsonl(out.read_text()) if o.get("event") == "reading"
+    }
+    assert len(epochs) >= 3
+
+    live = [ScienceRecord.from_json(o) for o in live_lines if o.get("event") == "science"]
+    from_capture = load_records(cap, config)
+    from_jsonl = load_records(out, config)
+    replay = subprocess.run(
+        [sys.executable, "-m", "jaiabot_sensors", "replay", str(cap), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert replay.returncode == 0, replay.stderr[-3000:]
+    replayed = [
+        ScienceRecord.from_json(o) for o in _jsonl(replay.stdout) if o.get("event") == "science"
+    ]
+    assert not from_capture.problems
+    products = {
+        "live": _products(live, config),
+        "capture": _products(from_capture.records, config),
+        "jsonl": _products(from_jsonl.records, config),
+        "replay": _products(replayed, config),
+    }
+    first = products["capture"]
+    assert first["casts"]
+    assert first["bins"]
+    for name, p in products.items():
+        assert p == first, name
+    times = first["times"]
+    assert times == sorted(times)  # no step back, across the reset and the unplug too
+    for r in from_capture.records:
+        assert r.time <= r.host_time  # never stamped after it was received
