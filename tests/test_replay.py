@@ -39,10 +39,11 @@ from jaiabot_sensors.events import (
     HostState,
     HostStateChanged,
     Sample,
+    SensorAnnounced,
 )
 from jaiabot_sensors.messages import CalibrationType
 from jaiabot_sensors.replay import ReplayDivergence, Replayer, replay
-from jaiabot_sensors.settings import EngineSettings, SensorKey
+from jaiabot_sensors.settings import EngineSettings, SensorKey, SensorSettings
 from jaiabot_sensors.sim import FaultConfig, SimConfig, SimulatedBoard
 
 #: The runtime's read timeout: with nothing read for this long it ticks the engine.
@@ -416,3 +417,62 @@ def test_floats_replay_bit_for_bit(tmp_path: Path) -> None:
             w.record("tick", now, now)
     back = [r.now for r in read_capture(path)]
     assert [struct.pack(">d", x) for x in back] == [struct.pack(">d", x) for x in nows]
+
+
+@pytest.mark.pty
+def test_one_rotated_file_replayed_alone_reports_no_false_resets(tmp_path: Path) -> None:
+    """A file whose predecessors are gone starts mid-session (specs/capture.md §4.1):
+    the board's answers to the live engine's metadata requests must not read as
+    resets in its replay; a real reset still does. Every cut point of a real
+    session is tried, as rotation could have put it anywhere."""
+    pytest.importorskip("termios")
+    from jaiabot_sensors.runtime import SensorLink
+    from jaiabot_sensors.sim import PtyBoard
+
+    fitted = (SensorKey(2), SensorKey(3))  # EC and BAR30
+    board = SimulatedBoard(SimConfig(profile="p3", sensors=fitted), now=time.monotonic())
+    path = tmp_path / "whole.capture"
+    live: list[object] = []
+    # The engine's own metadata refresh every 5 s: a replay that starts
+    # mid-session runs its own timers, out of phase with the live ones, and
+    # sees answers to requests it never made.
+    off = SensorSettings(enabled=False)
+    settings = EngineSettings(
+        metadata_refresh_interval=5.0,
+        sensors={SensorKey(6, 1): off, SensorKey(6, 2): off, SensorKey(7): off},
+    )
+    with (
+        PtyBoard(board, symlink=tmp_path / "bio-payload") as pty,
+        SensorLink(
+            str(tmp_path / "bio-payload"),
+            settings=settings,
+            on_item=live.append,
+            queue_size=0,
+            recorder=CaptureWriter(path),
+        ),
+    ):
+        time.sleep(13.0)
+        pty.reset()
+        time.sleep(7.0)
+    real = [e.now for e in live if isinstance(e, BoardReset)]
+    assert len(real) == 1
+    records = list(read_capture(path))
+    engine_record = next(r for r in records if r.kind is RecordKind.ENGINE)
+    opened = next(i for i, r in enumerate(records) if r.kind is RecordKind.OPEN)
+    answered = 0
+    false_resets: list[tuple[int, float]] = []
+    # What a rotated file holds (capture.md §4.1): the engine record, a
+    # resume (port open) at the cut, then the records from the cut on.
+    for cut in range(opened + 1, len(records), 7):
+        head = [engine_record, Record(RecordKind.RESUME, records[cut].now, 0.0, b"\x01")]
+        replayer = Replayer(strict=False)
+        events = [e for r in head + records[cut:] for e in replayer.feed(r)]
+        assert replayer.finish().partial
+        answered += sum(isinstance(e, SensorAnnounced) and e.repeated for e in events)
+        false_resets += [
+            (cut, e.now)
+            for e in events
+            if isinstance(e, BoardReset) and not real[0] <= e.now <= real[0] + 3.0
+        ]
+    assert answered > 0  # answers to requests the replay never made were there
+    assert false_resets == []

@@ -529,6 +529,18 @@ class Engine:
         self._require_talking("request_metadata")
         self._want_metadata = True
 
+    def note_request(self, req: SensorRequest, now: float) -> None:
+        """A request that reached the board at ``now`` without this engine sending it.
+
+        For a replay that starts mid-session (a rotated capture file whose
+        predecessors are gone, specs/capture.md §4.1): the board answers the
+        live engine's requests, which this engine never made. A metadata
+        request or a calibration command opens the solicit window as if sent
+        here, so its answer is not taken for a board reset. Changes nothing else.
+        """
+        if req.request_metadata or req.HasField("calibration_type"):
+            self._solicited_until = max(self._solicited_until, now + self.settings.solicit_window)
+
     def calibrate(self, calibration_type: int, value: float | None = None) -> None:
         """Queue a calibration request (CalibrationType numbering C, §1.1, §4.8).
 

@@ -39,6 +39,7 @@ from jaiabot_sensors.capture import (
 from jaiabot_sensors.engine import CommandRefused, Engine
 from jaiabot_sensors.events import Event, HostState
 from jaiabot_sensors.machines import ProtocolStateError
+from jaiabot_sensors.messages import SensorRequest
 from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import (
     DEFAULT_MAX_FRAME_SIZE,
@@ -270,6 +271,12 @@ class Replayer:
         pending = self._pending
         self._pending = None
         if not self._compare:
+            # Mid-session: the board answers what the live engine sent, not
+            # what this one would have; tell it, or every answer to a
+            # metadata request it did not make reads as a reset.
+            if self._engine is not None:
+                for req in _decoded_requests(record.data):
+                    self._engine.note_request(req, record.now)
             return
         if pending is None:
             self._diverge(
@@ -329,6 +336,17 @@ class Replayer:
         self._divergences.append(divergence)
         if self.strict:
             raise ReplayDivergence(divergence)
+
+
+def _decoded_requests(data: bytes) -> list[SensorRequest]:
+    """The whole requests in ``data`` (anything else skipped)."""
+    out = []
+    for item in FrameDecoder().feed(data):
+        if isinstance(item, Frame):
+            req = decode_request(item.payload)
+            if not isinstance(req, MessageError):
+                out.append(req)
+    return out
 
 
 def _requests(data: bytes) -> list[bytes] | None:
