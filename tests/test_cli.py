@@ -441,6 +441,39 @@ class Terminal:
 _READ_SYSCALLS = frozenset({"0", "63", "3"})
 
 
+def test_sighup_ends_a_run_like_sigterm(constant_board: PtyBoard, tmp_path: Path) -> None:
+    # SIGHUP's default killed the run (exit 129) with the last readings printed
+    # but not yet in --output, and no final health line. Now it stops the run
+    # as SIGTERM does: every printed reading is in the file, health is last.
+    out = tmp_path / "readings.jsonl"
+    term = Terminal("--port", constant_board.path, "--json", "--output", str(out))
+    try:
+        # readings printed, some still in the writer's buffer (50 rows a write)
+        end = time.monotonic() + 90
+        while term.read_until('"event":"reading"').count('"event":"reading"') < 75:
+            assert time.monotonic() < end, term.text[-2000:]
+            term._read(0.2)
+        term.proc.send_signal(signal.SIGHUP)
+        code = term.wait()
+    finally:
+        term.kill()
+    assert code == 0, term.text[-2000:]
+    printed = [json.loads(line) for line in term.text.splitlines() if line.startswith("{")]
+    readings = [p for p in printed if p["event"] == "reading"]
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    rows = [r for r in rows if r.get("event", "reading") == "reading"]
+    assert len(readings) >= 75
+    assert len(rows) == len(readings)
+    assert [(r["sensor"], r["mcu_time_ms"]) for r in rows] == [
+        (p["sensor"], p["mcu_time_ms"]) for p in readings
+    ]
+    # the final health line, after the last reading (then only the link's way down)
+    kinds = [p["event"] for p in printed]
+    last_health = len(kinds) - 1 - kinds[::-1].index("health")
+    assert "reading" not in kinds[last_health:]
+    assert "Traceback" not in term.text
+
+
 def stopped(board: SimulatedBoard) -> list[str]:
     return [str(k) for k, state in board.sensor_states.items() if state.name == "STOPPED"]
 

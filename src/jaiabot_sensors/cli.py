@@ -259,20 +259,30 @@ class _Printer:
             data = _event_json(item)
             if data is None or (not self.readings and data.get("event") == "reading"):
                 return
-            self.out.write(self._dumps(data) + "\n")
+            self._write(self._dumps(data) + "\n")
         else:
             if not self.readings and (isinstance(item, dict) or hasattr(item, "to_json")):
                 return
             line = _human(item)
             if line is not None:
-                self.out.write(line + "\n")
+                self._write(line + "\n")
+
+    def _write(self, text: str, *, flush: bool = False) -> None:
+        # A terminal that hung up (EIO) or a closed pipe: nobody reads this
+        # stream any more, but --output still gets every reading (written
+        # first, in _emit) and the run still ends cleanly.
+        try:
+            self.out.write(text)
+            if flush:
+                self.out.flush()
+        except OSError:
+            self.out = open(os.devnull, "w")  # noqa: SIM115 - replaces the stream for good
 
     def flush(self) -> None:
-        self.out.flush()
+        self._write("", flush=True)
 
     def emit_obj(self, data: dict[str, Any]) -> None:
-        self.out.write(self._dumps(data) + "\n")
-        self.out.flush()
+        self._write(self._dumps(data) + "\n", flush=True)
 
 
 def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
@@ -688,7 +698,7 @@ def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[
 
 
 class _StopSignal:
-    """Whether SIGINT or SIGTERM asked the command to stop; the main loop polls it.
+    """Whether SIGINT, SIGTERM or SIGHUP asked the command to stop; the main loop polls it.
 
     A plain attribute, not a ``threading.Event``: a handler runs in the main
     thread between two of its bytecodes, possibly inside ``Event.wait`` while
@@ -713,7 +723,11 @@ def _signals() -> Iterator[_StopSignal]:
     def handler(signum: int, frame: object) -> None:
         stop.signum = signum
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    # SIGHUP too (the terminal closed, or a supervisor's "stop"): its default
+    # kills the process before the readings printed are in --output and the
+    # final health line is written.
+    signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    old = {s: signal.signal(s, handler) for s in signals}
     try:
         yield stop
     finally:
