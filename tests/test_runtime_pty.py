@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import queue
 import subprocess
 import sys
@@ -336,3 +337,88 @@ def test_items_ends_after_stop_with_everything_delivered(board: PtyBoard) -> Non
     last = _host_changes(got)[-1]
     assert (last.new, last.reason) == (HostState.IDLE, "closed by host")
     assert any(isinstance(i, Sample) for i in got)
+
+
+# ----------------------------------------------------------------------------- a line at full rate
+
+
+#: Bytes a second at 115200 baud, 10 bits a byte (specs/protocol.md §2.1).
+LINE_RATE = 11_520
+
+
+def feed_at_line_rate(master: int, stop: threading.Event, t0: float) -> None:
+    """Write TSYS01 samples to ``master`` at the line's full rate until ``stop``.
+
+    Each frame's tick is the time its last byte would leave a board whose
+    UART never rests (booted at ``t0``), not the time the write happens: a
+    host that falls behind sees ever older ticks, as from a real board (whose
+    UART never waits for the host).
+    """
+    from jaiabot_sensors.messages import SensorData
+    from jaiabot_sensors.wire import encode_sensor_data
+
+    sent = 0
+    while not stop.is_set():
+        due = t0 + sent / LINE_RATE  # when the line would carry byte `sent`
+        wait = due - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        chunk = bytearray()
+        while len(chunk) < 256:  # a few frames at a time (~22 ms of line)
+            tick = round((sent + len(chunk)) / LINE_RATE * 1000) + 40
+            msg = SensorData(time=tick)
+            msg.tsys01.temperature = 12.5
+            chunk += encode_sensor_data(msg)
+        try:
+            os.write(master, chunk)
+        except OSError:  # the test closed the pty
+            return
+        sent += len(chunk)
+
+
+def run_at_line_rate(duration: float) -> tuple[list[BoardReset], LinkHealth, float]:
+    """The CLI's link (0.5 s batches) on a pty fed at full line rate for ``duration``.
+
+    The resets it reported, its health, and the age (s) of the last sample it
+    read when the feed stopped.
+    """
+    master, slave = os.openpty()
+    resets: list[BoardReset] = []
+    last_tick = [0]
+
+    def on_item(item: object) -> None:
+        if isinstance(item, BoardReset):
+            resets.append(item)
+        elif isinstance(item, Sample):
+            last_tick[0] = max(last_tick[0], item.mcu_time_ms)
+
+    stop = threading.Event()
+    t0 = time.monotonic()
+    feeder = threading.Thread(target=feed_at_line_rate, args=(master, stop, t0), daemon=True)
+    try:
+        with SensorLink(os.ttyname(slave), batch_window=0.5, queue_size=0, on_item=on_item) as link:
+            feeder.start()
+            time.sleep(duration)
+            stop.set()
+            feeder.join(5)
+            board_ms = (time.monotonic() - t0) * 1000
+            time.sleep(0.1)
+            health = link.health()
+    finally:
+        stop.set()
+        os.close(master)
+        os.close(slave)
+    return resets, health, (board_ms - last_tick[0]) / 1000
+
+
+def test_a_line_at_full_rate_is_read_in_time_and_gives_no_false_reset() -> None:
+    # The reader took at most the tty's 4 kB per 0.5 s batch, 8 kB/s under
+    # the line's 11.5: the backlog grew, the ticks read aged past
+    # reset_tolerance and the board "reset" every few seconds. 20 s here
+    # (the minute is bench/line_rate.py); 12 s were enough to show it.
+    resets, health, age = run_at_line_rate(20.0)
+    assert resets == []
+    assert health.engine.resets == 0
+    # it kept up: what it read last left the "board" well under a second before
+    assert age < 1.0, age
+    assert health.engine.bytes_in > 0.9 * LINE_RATE * 20.0

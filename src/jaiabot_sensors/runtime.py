@@ -98,6 +98,15 @@ _TIMEOUT_STEPS = (READ_TIMEOUT, 0.25, 0.5, 1.0)
 #: uses about two thirds of a minimal host's CPU, at 0.1 s as much as it
 #: (bench/cpu_table.py; README). The engine's timers are in seconds.
 BATCH_WINDOW = 0.2
+#: Bytes one read takes at most (the rest waits for the next one): a bound,
+#: far above the ~6 kB the line carries in a 0.5 s batch window.
+_MAX_READ = 65_536
+#: A read at least this large probably left bytes behind: a tty's line
+#: discipline holds 4 kB and refills from the driver only after it is read,
+#: so ``in_waiting`` says at most that much. The reader then reads again at
+#: once instead of pausing, or a line at full rate (11.5 kB/s, §2.1) fills
+#: faster than reads of 4 kB a batch window empty it.
+_FULL_READ = 4000
 
 #: The reasons the engine's events give for a closed port.
 CLOSED_BY_HOST = "closed by host"
@@ -697,26 +706,30 @@ class SensorLink:
             self._dispatch(events, wall)  # before the close: what was read is delivered
             if not written:
                 self._close(PORT_LOST)
-            elif data and self._batch_window > 0:
+            elif data and self._batch_window > 0 and len(data) < _FULL_READ:
                 # Let the rest of the burst arrive: the next read takes it all.
                 self._wakeup.wait(self._batch_window)
                 self._wakeup.clear()
 
     def _read(self, port: serial.Serial) -> bytes:
-        """What the port has; if nothing, block until a byte, a deadline or a wake."""
+        """What the port has (up to _MAX_READ); if nothing, block until a byte,
+        a deadline or a wake."""
         waiting = port.in_waiting
-        if waiting:
-            data: bytes = port.read(waiting)
-            return data
-        timeout = self._read_timeout()
-        if port.timeout != timeout:
-            port.timeout = timeout
-        data = port.read(1)
-        if data:
+        data = bytearray()
+        if not waiting:
+            timeout = self._read_timeout()
+            if port.timeout != timeout:
+                port.timeout = timeout
+            data += port.read(1)
+            if not data:
+                return b""
             waiting = port.in_waiting
-            if waiting:
-                data += port.read(waiting)
-        return data
+        # Until the port says it has no more: a tty hands over at most its
+        # line discipline's 4 kB at a time (see _FULL_READ).
+        while waiting and len(data) < _MAX_READ:
+            data += port.read(min(waiting, _MAX_READ - len(data)))
+            waiting = port.in_waiting
+        return bytes(data)
 
     def _write(self, port: serial.Serial, out: bytes) -> bool:
         """Write ``out`` (if any); False if the port is gone (the caller closes it)."""
