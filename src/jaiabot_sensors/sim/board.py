@@ -88,7 +88,14 @@ from jaiabot_sensors.messages import (
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim.states import TRANSITIONS, McuState, Trigger
 from jaiabot_sensors.sim.values import PAYLOAD_FIELD, Environment, Scenario
-from jaiabot_sensors.wire import CRC_SIZE, MessageError, crc32, decode_request, encode_sensor_data
+from jaiabot_sensors.wire import (
+    CRC_SIZE,
+    MessageError,
+    crc32,
+    decode_request,
+    encode_frame,
+    encode_sensor_data,
+)
 
 __all__ = [
     "QUEUE_FULL_TEXT",
@@ -116,6 +123,8 @@ _DO = 5
 _C_FLUOR = 6
 _AML = 7
 _TSYS01 = 8
+#: The SensorData field of the TSYS01's payload in this schema.
+_TSYS01_TAG = 18
 _ATLAS = (_EC, _PH, _DO)
 #: The IWDG resets a board stuck in Error_Handler after ≈ 33 s (§4.2).
 _IWDG_TIMEOUT_US = 33_000_000
@@ -260,6 +269,10 @@ class SimConfig:
             off, an endless loop) before its main loop, and the IWDG resets
             it every ≈ 33 s, in a loop (§4.2): a board that never answers.
             ``stats.resets`` counts the watchdog resets.
+        tsys01_tag: the ``SensorData`` field number the firmware sends the
+            TSYS01's payload under (the schema's is 18). Another number is a
+            firmware whose tag differs from the host's: the payload arrives
+            as an unknown field of a valid message (§4.12).
     """
 
     profile: Profile = "p3"
@@ -275,8 +288,11 @@ class SimConfig:
     loop_delay_ms: int | None = None
     aml_line_rate: float | None = None
     missing_atlas: frozenset[int] = frozenset()
+    tsys01_tag: int = _TSYS01_TAG
 
     def __post_init__(self) -> None:
+        if not 1 <= self.tsys01_tag < 2**29:
+            raise ValueError(f"tsys01_tag must be a protobuf field number, got {self.tsys01_tag}")
         if self.profile not in _PROFILES:
             raise ValueError(f"profile must be 'p2' or 'p3', got {self.profile!r}")
         facts = _PROFILES[self.profile]
@@ -456,6 +472,23 @@ def _atof(text: str) -> float:
         value = float.fromhex(body)
         return -value if num.startswith("-") else value
     return float(num)
+
+
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, value = value & 0x7F, value >> 7
+        out.append(byte | (0x80 if value else 0))
+        if not value:
+            return bytes(out)
+
+
+def _under_tag(data: SensorData, field_name: str, tag: int) -> bytes:
+    """``data`` framed with its payload field moved to field number ``tag``."""
+    payload = getattr(data, field_name).SerializeToString()
+    data.ClearField(field_name)
+    raw = data.SerializeToString() + _varint(tag << 3 | 2) + _varint(len(payload)) + payload
+    return encode_frame(raw)
 
 
 def _hz_to_ms(cfg: Configuration) -> int:
@@ -1194,7 +1227,11 @@ class SimulatedBoard:
                 sub.sensor = AML.CONDUCTIVITY
         if key.sensor == _C_FLUOR and self._facts.cfluor_keyed:
             sub.instance = key.instance
-        t, sent = self._send_frame(encode_sensor_data(data), t)
+        if key.sensor == _TSYS01 and self._cfg.tsys01_tag != _TSYS01_TAG:
+            frame = _under_tag(data, PAYLOAD_FIELD[key.sensor], self._cfg.tsys01_tag)
+        else:
+            frame = encode_sensor_data(data)
+        t, sent = self._send_frame(frame, t)
         self._n.samples[key] += sent
         return t
 

@@ -78,6 +78,22 @@ class LinkPair:
     def silence_board(self, duration: float) -> None:
         self.board.silence(self.now, duration)
 
+    def pause_host(self, duration: float) -> list[Event]:
+        """The host is not scheduled for ``duration`` (a SIGSTOP, a suspend).
+
+        The board runs on; what it sends queues in the host's buffer, and the
+        host reads it all in one go when it runs again. The events of that read.
+        """
+        queued = bytearray()
+        end = self.now + duration
+        while self.now < end:
+            self.now = min(max(self.board.next_deadline(), self.now + 1e-6), end)
+            queued += self.board.data_to_send(self.now)
+        if not self.connected or not queued:
+            return []
+        self.bytes_to_host += len(queued)
+        return self._take(self.engine.receive_data(bytes(queued), self.now))
+
     # ------------------------------------------------------------------ time
 
     def run(self, duration: float) -> list[Event]:
