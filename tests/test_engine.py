@@ -381,6 +381,8 @@ def test_reboot_while_silent_is_detected_from_the_boot_time() -> None:
     # Board up for only a few seconds, reboots, and is configured again 3 s later:
     # its tick is higher than before, yet it restarted.
     # (the tick of the last sample was round(t * 1000) + 5000)
+    for i in range(1, 8):  # the host runs meanwhile (its own gap would excuse the jump)
+        e.tick(t + i / 2)
     events = e.receive_data(sample(round(t * 1000) + 6000, EC), t + 4.0)
     assert of(events, BoardReset)
 
@@ -395,6 +397,8 @@ def test_tick_wrap_is_not_a_reset() -> None:
     events = e.receive_data(md((top + 2000) % 2**32, PH), 2.5)
     assert not of(events, BoardReset)
     # a real reset after the wrap is still seen
+    for t in range(3, 13):  # the host runs meanwhile (its own gap would excuse the jump)
+        e.tick(t)
     events = e.receive_data(md(300, PH), 12.5)
     assert of(events, BoardReset)
 

@@ -147,6 +147,12 @@ def test_every_change_says_why_in_its_event_and_its_log(caplog: pytest.LogCaptur
         state(None, "configuring", "streaming", "1 sensor(s) streaming"),
         state(EC_NAME, "streaming", "stale", "no sample for 2.4 s"),
         state(None, "streaming", "configuring", f"not streaming: {EC_NAME}"),
+        # 3 s of the board's ticks at the asked 100 ms (no delta measured yet)
+        (
+            "INFO",
+            "samples_lost",
+            {"sensor": EC_NAME, "lost": 29, "gap_s": 3.0, "basis": "board ticks"},
+        ),
         state(EC_NAME, "stale", "streaming", "first sample"),
         state(None, "configuring", "streaming", "1 sensor(s) streaming"),
         ("WARNING", "board_reset", {"cause": "tick_backwards", "last_tick": 5000, "new_tick": 100}),
@@ -448,6 +454,8 @@ def test_an_announcement_within_solicit_window_of_our_request_is_its_answer(
     e.tick(10.0)
     (req,) = requests(e)
     assert req.request_metadata
+    # The host read the port 0.2 s before, and found nothing: the answer came after that.
+    e.tick(10.0 + after - 0.2)
     events = e.receive_data(md(round((10.0 + after) * 1000) + 1000, EC), 10.0 + after)
     causes = [x.cause for x in events if isinstance(x, BoardReset)]
     assert causes == ([ResetCause.UNSOLICITED_METADATA] if reset else [])
@@ -460,6 +468,7 @@ def test_a_tick_late_by_up_to_reset_tolerance_is_latency_not_a_reset(
     e = Engine()
     e.connection_made(0.0)
     e.receive_data(md(1000, EC), 1.0)  # the board booted at 0.0
+    e.tick(1.9 + jump)  # the host runs (a longer gap of its own excuses more, below)
     events = e.receive_data(md(2000, PH), 2.0 + jump)  # as if it booted at `jump`
     assert [x.last_tick_ms for x in events if isinstance(x, BoardReset)] == (
         [1000] if reset else []

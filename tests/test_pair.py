@@ -15,6 +15,7 @@ from jaiabot_sensors.events import (
     Sample,
     SensorAnnounced,
     SensorState,
+    SensorStateChanged,
 )
 from jaiabot_sensors.messages import CalibrationType, Sensor, SensorData, SensorRequest
 from jaiabot_sensors.processing import Processor
@@ -422,3 +423,129 @@ def test_p3_board_without_an_aml_streams_and_stops_asking() -> None:
     assert pair.engine.sensor_state(AML) is SensorState.SILENT
     cfgs = [e for e in pair.events if isinstance(e, CommandSent) and e.what.startswith("cfg AML")]
     assert len(cfgs) == pair.engine.settings.for_sensor(AML).max_cfg_attempts
+
+
+# ----------------------------------------------------------------------------- host pauses, gaps
+
+
+def _changes(pair: LinkPair, since: int) -> list[object]:
+    return [
+        e
+        for e in pair.events[since:]
+        if isinstance(e, BoardReset | SensorStateChanged)
+        or (isinstance(e, CommandSent) and e.what.startswith("cfg"))
+    ]
+
+
+def test_a_paused_host_is_no_board_reset_and_reconfigures_nothing() -> None:
+    # A SIGSTOP of the host for 5 s: the board streams on, its frames wait in
+    # the host's buffer and are read late, in one go. Nothing about the board
+    # changed: no reset, no state change, no cfg, nothing lost.
+    pair = make()
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(3)
+    n0 = len(pair.events)
+    read = pair.pause_host(5.0)
+    assert sum(isinstance(e, Sample) for e in read) > 5 * 9 * len(active_keys(pair))
+    pair.run(3)
+    assert _changes(pair, n0) == []
+    h = pair.engine.health(pair.now)
+    assert h.resets == 0
+    assert [s.samples_lost for s in h.sensors] == [0] * len(h.sensors)
+    assert_converged(pair)
+
+
+def test_a_pause_while_the_board_answers_a_request_is_no_unsolicited_metadata() -> None:
+    # The answer to a metadata request comes during the pause and is read
+    # more than solicit_window (4 s) after the request left: still its answer.
+    pair = make()
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(3)
+    pair.engine.request_metadata()
+    n0 = len(pair.events)
+    assert pair.run_until(
+        lambda p: any(isinstance(e, CommandSent) for e in p.events[n0:]), timeout=3
+    )
+    read = pair.pause_host(5.0)
+    assert any(isinstance(e, SensorAnnounced) for e in read)
+    pair.run(3)
+    assert _changes(pair, n0) == []
+    assert pair.engine.health(pair.now).resets == 0
+
+
+def _lost(pair: LinkPair) -> dict[SensorKey, tuple[int, float | None]]:
+    h = pair.engine.health(pair.now)
+    return {s.key: (s.samples_lost, s.longest_gap) for s in h.sensors if s.key in active_keys(pair)}
+
+
+def _host_gaps(pair: LinkPair, since: int) -> dict[SensorKey, float]:
+    times: dict[SensorKey, list[float]] = {}
+    for e in pair.events[since:]:
+        if isinstance(e, Sample):
+            times.setdefault(e.key, []).append(e.now)
+    return {k: max(b - a for a, b in itertools.pairwise(t)) for k, t in times.items()}
+
+
+def test_an_unplug_counts_the_samples_it_cost_from_the_board_ticks() -> None:
+    # The board streams on while the port is away (3 s): what the host got plus
+    # what it counts lost is what the board sent, and longest_gap is the gap.
+    pair = make()
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(3)
+    sent0 = dict(pair.board.stats.samples_sent)
+    got0 = {k: s.samples for k, s in ((s.key, s) for s in pair.engine.health(pair.now).sensors)}
+    pair.disconnect()
+    pair.run(3)
+    pair.connect()
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(2)
+    h = {s.key: s for s in pair.engine.health(pair.now).sensors}
+    for key in active_keys(pair):
+        sent = pair.board.stats.samples_sent[key] - sent0[key]
+        got = h[key].samples - got0[key]
+        # (a frame may still be on the line; the delivered period varies by a few ms)
+        assert abs(sent - (got + h[key].samples_lost)) <= 2, key
+        assert h[key].samples_lost > 25, key
+        gap = h[key].longest_gap
+        assert gap is not None, key
+        assert gap > 3.0, key
+
+
+def test_a_reset_counts_the_samples_it_cost_from_the_host_clock() -> None:
+    # After a reset the tick starts again and the board sends nothing until
+    # each cfg is re-sent: the gap is taken from the host's clock, at the rate
+    # the sensor delivered before.
+    pair = make()
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(3)
+    n0 = len(pair.events)
+    pair.reset_board()
+    assert pair.run_until(
+        lambda p: any(isinstance(e, BoardReset) for e in p.events[n0:]) and streaming(p), timeout=30
+    )
+    pair.run(2)
+    gaps = _host_gaps(pair, n0 - 200)
+    lost = _lost(pair)
+    for key in active_keys(pair):
+        n, longest = lost[key]
+        assert longest is not None, key
+        assert longest == pytest.approx(gaps[key], abs=0.01), key
+        # at the ~9.9 Hz the P3 board delivers (§4.12)
+        assert n == pytest.approx(gaps[key] / 0.101 - 1, abs=2), key
+        assert n > 5, key
+
+
+def test_data_on_an_unknown_tag_is_no_board_left_calibrating() -> None:
+    # A freshly booted board whose TSYS01 payload comes under a tag this host
+    # does not know: the TSYS01's cfgs look unanswered, but the board streams
+    # (§4.12). No STOP_CALIBRATION: every other sensor keeps its rate.
+    tsys01 = SensorKey(Sensor.Value("TSYS01__SENSOR"))
+    pair = make(SimConfig(profile="p3", tsys01_tag=19))
+    pair.run(40)
+    h = pair.engine.health(pair.now)
+    assert h.unknown_fields.get("19", 0) > 100
+    assert h.calibrations_ended == 0
+    assert not [e for e in pair.events if isinstance(e, CommandSent) and "STOP" in e.what]
+    for key in active_keys(pair):
+        if key != tsys01:
+            assert pair.engine.sensor_state(key) is SensorState.STREAMING, key

@@ -120,6 +120,10 @@ BOOTLOADER_CONFIRMATION: Final = "erase-application"
 _MIN_COMMAND_VERSION = 4
 
 _WRAP_S = 2**32 / 1000.0  # the board's 32-bit ms tick wraps after this many seconds
+#: Bytes a second the board's line carries at most: 115200 baud, 10 bits a
+#: byte (specs/protocol.md §2.1). N bytes read at once took at least N / this
+#: to arrive, so the first of them is at least that old.
+_LINE_BYTES_PER_S = 115_200 / 10
 _CALIBRATION_PERIOD_MS = 1000  # START_x puts the target at 1 Hz (§4.8)
 _BOARD_DEFAULT_PERIOD_MS = 100  # STOP_CALIBRATION puts every sensor at 10 Hz (§4.8)
 
@@ -186,8 +190,13 @@ class _Sensor(SensorModel):
         # The board's own tick deltas: the period it really delivers (§4.11:
         # a P2 board delivers less than asked) decides what counts as a loss.
         self.deltas: deque[int] = deque(maxlen=_RATE_WINDOW)
-        # Longest tick delta (ms) since the sensor last became STREAMING.
+        # Longest interval (ms) between two samples, gaps of unplugs and resets included.
         self.longest_gap_ms: int | None = None
+        # An interruption it did not ask for (stale, unplug, silence, reset)
+        # began after this sample: (its tick, its host time, the period the
+        # board delivered then, the engine's reset count). Closed by the next
+        # sample, which counts what the gap cost.
+        self.gap_from: tuple[int | None, float, float, int] | None = None
 
     def restart_rate(self) -> None:
         """The board's period changes (a cfg, a calibration, a reset): measure afresh."""
@@ -221,8 +230,9 @@ class SensorHealth:
     firmware_version: int | None
     calibration_confirmation: int | None
     required: bool = True
-    #: Longest interval between two samples by the board's ticks (s), since
-    #: the sensor last became STREAMING; None before two samples.
+    #: Longest interval between two samples (s), the gaps of unplugs, stale
+    #: spells and resets included (specs/protocol.md §4, "Rate and loss");
+    #: None before two samples.
     longest_gap: float | None = None
 
 
@@ -334,6 +344,8 @@ class Engine:
         self._host_calibrated = False
         self._board_calibrated = False
         self._board_rebooted = False
+        # and did data come under a tag this schema lacks (the board streams).
+        self._board_streams_unknown = False
         # board
         self._board_version: int | None = None
         self._boot_est: float | None = None
@@ -342,6 +354,11 @@ class Engine:
         self._last_reset_at = -math.inf
         self._last_frame_at: float | None = None
         self._connected_at: float | None = None
+        # The previous input's time, and how long before this input it was:
+        # the bytes given now may have waited in the host that long (a host
+        # paused or not scheduled, not a board that restarted).
+        self._last_input_at: float | None = None
+        self._host_gap = 0.0
         # counters
         self._message_errors = dict.fromkeys((k.value for k in MessageErrorKind), 0)
         self._resets = 0
@@ -477,7 +494,7 @@ class Engine:
         self._host_fire("connect", now, "port open")
         if self._host.state is H.DISCOVERY:
             self._start_discovery(now)
-        return self._run(now)
+        return self._input(now)
 
     def connection_lost(self, now: float, *, reason: str = "port lost") -> list[Event]:
         """The port closed or vanished. Everything becomes unknown.
@@ -496,6 +513,12 @@ class Engine:
         """Bytes read from the port (any chunking), at ``now``."""
         if self._host.state is H.IDLE:
             raise ProtocolStateError("host", self._host.state, "receive_data")
+        last = self._last_input_at
+        gap = max(0.0, now - last) if last is not None else 0.0
+        # How long the oldest of these bytes may have waited in the host: since
+        # its previous input (a host paused, not scheduled), or as long as the
+        # line needs to carry them (a backlog read in one go), if longer.
+        self._host_gap = max(gap, len(data) / _LINE_BYTES_PER_S)
         bootloader = self._host.state is H.BOOTLOADER
         for item in self._decoder.feed(data):
             if bootloader:
@@ -510,10 +533,15 @@ class Engine:
                 if item.kind in _MAY_HIDE_A_FRAME:
                     self._discovery_errors += 1
                 self._events.append(FrameRejected(now, item))
-        return self._run(now)
+        return self._input(now)
 
     def tick(self, now: float) -> list[Event]:
         """Run the timers due at ``now`` and the send scheduler."""
+        return self._input(now)
+
+    def _input(self, now: float) -> list[Event]:
+        self._last_input_at = now
+        self._host_gap = 0.0
         return self._run(now)
 
     def data_to_send(self) -> bytes:
@@ -610,6 +638,9 @@ class Engine:
         self._check_unknown_fields(msg, field)
         if field is None:
             # Only `time`: a payload under a tag this schema lacks (counted by tag above).
+            # A board left calibrating streams only its target, an Atlas chip
+            # on a known tag: this one streams (§4.12).
+            self._board_streams_unknown = True
             self._unknown_sensors += 1
             self._events.append(UnknownSensor(now, None, "SensorData with no known payload"))
             return
@@ -658,15 +689,25 @@ class Engine:
             return
         jump = est - self._boot_est
         tolerance = self.settings.reset_tolerance
-        if jump > tolerance and abs(jump - _WRAP_S) <= tolerance:
+        wrapped = jump > tolerance and abs(jump - _WRAP_S) <= tolerance
+        if wrapped:
             self._wraps += 1
             est -= _WRAP_S
             jump -= _WRAP_S
-        if jump > tolerance:
-            last = self._max_tick
+        last = self._max_tick
+        # A tick that fell is a reset whatever the host did meanwhile (frames
+        # come in order; the Bar30's is 44 ms older than its frame, §4.11).
+        fell = not wrapped and last is not None and last - tick > tolerance * 1000
+        # A later boot time with a tick that went on is a reset only beyond
+        # what the host's own gap explains: bytes read after the host was not
+        # running (a SIGSTOP, a suspend, a starved reader) waited that long in
+        # its buffer, on top of the latency the tolerance is for
+        # (specs/protocol.md §4).
+        if fell or jump > tolerance + self._host_gap:
             self._boot_est = est
             self._max_tick = tick
-            self._board_reset(now, ResetCause.TICK_BACKWARDS, last, tick)
+            cause = ResetCause.TICK_BACKWARDS if fell else ResetCause.TICK_RESTARTED
+            self._board_reset(now, cause, last, tick)
             return
         self._boot_est = min(self._boot_est, est)
         self._max_tick = tick
@@ -696,7 +737,8 @@ class Engine:
             self._board_version = info.payload_board_version
         self._heard.add(key)
         sensor = self._sensors.get(key)
-        solicited = now <= self._solicited_until
+        # It may have arrived as early as the host's previous input (_check_tick).
+        solicited = now - self._host_gap <= self._solicited_until
         if (
             sensor is not None
             and sensor.state is not S.LOST
@@ -772,6 +814,8 @@ class Engine:
         if state is S.STREAMING:
             self._measure(sensor, tick)
         else:
+            if sensor.gap_from is not None:
+                self._close_gap(sensor, tick, now)
             sensor.last_tick = tick
         sensor.last_sample_at = now
         sensor.samples += 1
@@ -782,7 +826,6 @@ class Engine:
             sensor.retry_at = None
             sensor.ewma_period_ms = None
             sensor.deltas.clear()
-            sensor.longest_gap_ms = None
             self._cancel_cfg(sensor)
         self._events.append(Sample(now, key, tick, msg, sensor.info))
 
@@ -815,6 +858,51 @@ class Engine:
         ewma = sensor.ewma_period_ms
         sensor.ewma_period_ms = period if ewma is None else ewma + 0.2 * (period - ewma)
 
+    def _open_gap(self, sensor: _Sensor) -> None:
+        """The sensor's data stops without our asking: remember where, to count the loss."""
+        if sensor.gap_from is not None or sensor.last_sample_at is None:
+            return
+        if sensor.state not in (S.STREAMING, S.STALE, S.CONFIGURING):
+            return
+        deltas = sensor.deltas
+        # The period the board delivered (not the asked one, §4.11), else the asked one.
+        period = float(sorted(deltas)[len(deltas) // 2]) if deltas else float(sensor.period_ms)
+        sensor.gap_from = (sensor.last_tick, sensor.last_sample_at, period, self._resets)
+
+    def _close_gap(self, sensor: _Sensor, tick: int, now: float) -> None:
+        """The first sample after an interruption: count the samples it cost.
+
+        By the board's ticks when they run on across the gap (an unplug, a
+        stale stream, a host pause); by the host's clock when the board
+        restarted in between (a reset was seen, or the tick advanced less than
+        the host's clock allows), the tick having started again.
+        """
+        assert sensor.gap_from is not None
+        last_tick, last_at, period, resets = sensor.gap_from
+        sensor.gap_from = None
+        host_ms = (now - last_at) * 1000.0
+        delta = (tick - last_tick) & 0xFFFF_FFFF if last_tick is not None else None
+        by_ticks = (
+            delta is not None
+            and resets == self._resets
+            and 0 < delta < 2**31
+            and delta <= host_ms + self.settings.reset_tolerance * 1000.0
+        )
+        gap_ms = float(delta) if by_ticks and delta is not None else max(0.0, host_ms)
+        missed = max(0, round(gap_ms / period) - 1) if period > 0 else 0
+        sensor.samples_lost += missed
+        gap = round(gap_ms)
+        if sensor.longest_gap_ms is None or gap > sensor.longest_gap_ms:
+            sensor.longest_gap_ms = gap
+        if missed:
+            _log.info(
+                "samples_lost",
+                sensor=str(sensor.key),
+                lost=missed,
+                gap_s=round(gap_ms / 1000.0, 3),
+                basis="board ticks" if by_ticks else "host clock (the board restarted)",
+            )
+
     # ------------------------------------------------------------------ internals: recovery
 
     def _new_board_session(self, *, rebooted: bool) -> None:
@@ -826,6 +914,7 @@ class Engine:
         self._host_calibrated = False
         self._board_calibrated = False
         self._board_rebooted = rebooted
+        self._board_streams_unknown = False
 
     def _board_reset(
         self, now: float, cause: ResetCause, last_tick: int | None, new_tick: int
@@ -876,6 +965,11 @@ class Engine:
         * Without NONE (its frame may have been lost), the same sensor's
           second unanswered cfg (its first, if it has only one).
 
+        Data under a tag this schema lacks rules it out: a board left
+        calibrating streams only its target, an Atlas chip on a known tag, so
+        the unanswered sensor is probably the one whose payload comes on that
+        tag (§4.12).
+
         The engine then sends STOP_CALIBRATION, once per board session; the
         board runs every sensor at 10 Hz and every cfg is re-sent. Called only
         outside CALIBRATING (no cfg timer runs then).
@@ -884,6 +978,7 @@ class Engine:
             not self.settings.for_sensor(sensor.key).required  # as configured
             or self._host_calibrated  # ours, or the STOP this sent: once per session
             or self._board_rebooted  # seen booting: nothing but ours since
+            or self._board_streams_unknown  # data on an unknown tag: not calibrating
             or self._stop_reason is not None  # a STOP waits already
         ):
             return
@@ -911,6 +1006,8 @@ class Engine:
         arrives (10 Hz after STOP_CALIBRATION), or None for "nothing" (reset).
         """
         for sensor in self._sensors.values():
+            if period_ms is None:
+                self._open_gap(sensor)  # a reset: its data stopped without our asking
             sensor.restart_rate()
             sensor.period_ms = period_ms or sensor.settings.period_ms
             if sensor.state in (S.DISABLED, S.LOST):
@@ -927,6 +1024,7 @@ class Engine:
         # Its cfg attempts and retry start afresh when it is announced again;
         # the caller clears the send queue (_clear_schedule).
         for sensor in self._sensors.values():
+            self._open_gap(sensor)
             sensor.restart_rate()
             sensor.period_ms = sensor.settings.period_ms
             self._sensor_fire(sensor, "lose", now, reason)
@@ -1050,6 +1148,7 @@ class Engine:
                     s.last_sample_at is not None
                     and now >= s.last_sample_at + s.settings.stale_timeout(s.period_ms)
                 ):
+                    self._open_gap(s)
                     self._sensor_fire(
                         s, "stale", now, f"no sample for {now - s.last_sample_at:.1f} s"
                     )
@@ -1251,6 +1350,7 @@ class Engine:
         if target is not None:
             self._host_fire("start_calibration", now, CalibrationType.Name(ctype))
             for s in self._sensors.values():
+                s.gap_from = None  # stopped, or slowed to 1 Hz, as we asked: no loss
                 if s.key.sensor == target:
                     s.period_ms = _CALIBRATION_PERIOD_MS
                     s.restart_rate()

@@ -150,7 +150,11 @@ class FrameRejected:
 
 
 class ResetCause(enum.Enum):
+    #: The tick fell (by more than ``reset_tolerance``).
     TICK_BACKWARDS = "tick_backwards"
+    #: The tick went on, but less than the host's clock: the board restarted
+    #: while silent (its boot time, ``now - tick``, moved later).
+    TICK_RESTARTED = "tick_restarted"
     UNSOLICITED_METADATA = "unsolicited_metadata"
 
 
