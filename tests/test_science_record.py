@@ -246,3 +246,82 @@ def test_a_record_without_a_host_time_prints_null() -> None:
     data = dataclasses.replace(record, host_time=math.nan).to_json()
     assert data["host_time"] is None
     assert dataclasses.replace(record, host_time=5.0).to_json()["host_time"] == 5.0
+
+
+def _dive_with_resets(reset_at: tuple[float, ...], until: float) -> list[tuple[int, ScienceRecord]]:
+    """The records of a simulated dive whose board resets at each time of
+    ``reset_at``, each with the number of resets the host had seen by then."""
+    from jaiabot_sensors.engine import Engine
+    from jaiabot_sensors.events import BoardReset, HostState, Sample, restarts_ticks
+    from jaiabot_sensors.processing import Processor
+    from jaiabot_sensors.sim import Scenario, SimConfig, SimulatedBoard
+    from jaiabot_sensors.sim.pair import LinkPair
+
+    board = SimulatedBoard(SimConfig(profile="p3", scenario=Scenario(kind="dive"), seed=3))
+    pair = LinkPair(Engine(), board)
+    pair.connect()
+    assert pair.run_until(lambda p: p.engine.host_state is HostState.STREAMING, timeout=60)
+    for when in reset_at:
+        pair.run(when - pair.now)
+        pair.reset_board()
+    pair.run(until - pair.now)
+    processor = Processor()
+    recorder = ScienceRecorder()
+    out = []
+    seen = 0
+    for event in pair.events:
+        if restarts_ticks(event):
+            processor.reset()
+            recorder.reset(rebooted=isinstance(event, BoardReset))
+            seen += isinstance(event, BoardReset)
+        elif isinstance(event, Sample):
+            made = recorder.add_reading(processor.process(event, EPOCH + event.now))
+            if made is not None:
+                out.append((seen, made))
+    assert seen == len(reset_at)
+    return out
+
+
+def test_a_reset_at_depth_flags_pressure_and_depth_until_a_reset_at_the_surface() -> None:
+    # The dive holds at 20 m from 59 to 79 s, is back at the surface at 119 s.
+    # A reset at 65 s tares the Bar30 at 20 m: on the way up the sea reads
+    # 0 ... -20 dbar, inside every QC span. Every record after it is suspect
+    # for pressure and depth until the reset at the surface (128 s) tares it
+    # afresh (specs/science.md §2, "Pressure datum").
+    timed = _dive_with_resets((65.0, 128.0), until=150.0)
+    before = [r for n, r in timed if n == 0 and r.time > EPOCH + 30.0]
+    moved = [r for n, r in timed if n == 1 and r.values["pressure"] is not None]
+    after = [r for n, r in timed if n == 2 and r.values["pressure"] is not None]
+    p_moved = [r.values["pressure"] or 0.0 for r in moved]
+    p_after = [r.values["pressure"] or 0.0 for r in after]
+    assert before
+    assert moved
+    assert after
+    assert all(r.qc["pressure"]["aggregate"] == PASS for r in before)
+    # the symptom: records read above the surface after the reset
+    assert sum(p < -1.0 for p in p_moved) > 100
+    for r in moved:
+        for name in ("pressure", "depth", "sigma0", "sound_speed"):
+            assert r.qc[name]["aggregate"] in (SUSPECT, FAIL), (name, r)
+    # a fresh tare at the surface: pressure reads the sea again, and passes
+    assert all(r.qc["pressure"]["aggregate"] == PASS for r in after[5:])
+    assert all(p > -1.0 for p in p_after)
+
+
+def test_a_reset_at_the_surface_or_a_reconnection_flags_nothing() -> None:
+    recorder = ScienceRecorder()
+    bar30 = SensorKey.parse("BLUE_ROBOTICS__BAR30")
+    recorder.add(bar30, 1000, EPOCH, {"pressure": 0.4})
+    recorder.reset(rebooted=True)  # at the surface: a fresh tare
+    assert recorder.datum_dbar is None
+    recorder.add(bar30, 1000, EPOCH, {"pressure": 20.0})
+    recorder.reset()  # the port reopened: the board did not restart, nothing re-tared
+    assert recorder.datum_dbar is None
+    recorder.add(bar30, 1000, EPOCH, {"pressure": 20.0})
+    recorder.reset(rebooted=True)  # at 20 m
+    assert recorder.datum_dbar == pytest.approx(20.0)
+    recorder.reset(rebooted=True)  # no Bar30 reading since: where it was is unknown
+    assert recorder.datum_dbar == pytest.approx(20.0)
+    recorder.add(bar30, 1000, EPOCH, {"pressure": -19.7})  # back at the surface, on the old datum
+    recorder.reset(rebooted=True)
+    assert recorder.datum_dbar is None

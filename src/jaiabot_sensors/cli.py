@@ -246,7 +246,7 @@ class _Printer:
         self._emit(item)
         if self.science is not None:
             if restarts_ticks(item):
-                self.science.reset()
+                self.science.reset(rebooted=isinstance(item, BoardReset))
             elif isinstance(item, Reading):
                 record = self.science.add_reading(item)
                 if record is not None:

@@ -36,6 +36,12 @@ elapsed since, so record spacing is the board's.
 QC on the record is streaming QARTOD (:mod:`.qartod`) on the record's own
 series, with its interval; derived variables get ``aggregate`` only, the
 worst of their inputs'.
+
+A board reset below the surface moves the pressure datum: the Bar30 reads
+relative to its first reading after boot (§1.5), so after a reset at 20 m
+the sea reads 20 dbar less. Every record's pressure and depth (and what is
+derived from pressure) is then at least suspect (3) until a reset at the
+surface gives a fresh tare (specs/science.md §2, "Pressure datum").
 """
 
 from __future__ import annotations
@@ -48,7 +54,13 @@ from typing import Any
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
 from jaiabot_sensors.processing.settings import ProcessingSettings
-from jaiabot_sensors.science.qartod import AGGREGATE, MISSING, VariableQartod, aggregate
+from jaiabot_sensors.science.qartod import (
+    AGGREGATE,
+    MISSING,
+    SUSPECT,
+    VariableQartod,
+    aggregate,
+)
 from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.science.ticks import TICK_WRAP_MS, TickUnwrap
@@ -107,6 +119,13 @@ DERIVED_INPUTS: Mapping[str, tuple[str, ...]] = {
     "sound_speed": ("conductivity", "temperature", "pressure"),
     "oxygen_saturation": ("dissolved_oxygen",),
 }
+
+#: Sea pressure (dbar) at or below which a reset re-tares the Bar30 at the
+#: surface: about its own noise and the swell at the surface, under the
+#: suspect span's -1 dbar (specs/science.md §2, "Pressure datum").
+SURFACE_DBAR = 1.0
+#: The record variables whose values rest on the Bar30's datum.
+_ON_THE_DATUM = ("pressure", "depth")
 
 #: Variables with their own QARTOD tests (the rest: aggregate of their inputs).
 _QC_OWN = (
@@ -198,6 +217,7 @@ class ScienceRecorder:
 
     __slots__ = (
         "_anchor",
+        "_datum_dbar",
         "_interval",
         "_latest",
         "_max_age_ms",
@@ -223,6 +243,10 @@ class ScienceRecorder:
         self._max_age_ms = sci.max_input_age * 1000.0
         self._rate_ms = 1000.0 / sci.record_rate if sci.record_rate > 0 else None
         self._interval = 1.0 / sci.record_rate if sci.record_rate > 0 else ec_interval
+        # The sea pressure (dbar) at which the Bar30 was last tared, as far as
+        # known, if that was below the surface; None: at the surface, or unknown.
+        self._datum_dbar: float | None = None
+        self._latest: dict[SensorKey, _Latest] = {}
         self.reset()
 
     @property
@@ -230,9 +254,21 @@ class ScienceRecorder:
         """Seconds between records."""
         return self._interval
 
-    def reset(self) -> None:
-        """Forget everything: call it when the board restarted (its tick restarts)."""
-        self._latest: dict[SensorKey, _Latest] = {}
+    @property
+    def datum_dbar(self) -> float | None:
+        """The sea pressure the Bar30 was tared at if below the surface (its
+        records flagged suspect), else None."""
+        return self._datum_dbar
+
+    def reset(self, *, rebooted: bool = False) -> None:
+        """Forget everything: call it when the tick may restart (a port opened).
+
+        ``rebooted``: the board was seen to reset (a ``BoardReset``): its
+        Bar30 tared again where it was then, known from the last pressure.
+        """
+        if rebooted:
+            self._retare()
+        self._latest = {}
         self._anchor: tuple[int, float] | None = None  # (tick, host time)
         self._unwrap = TickUnwrap()
         self._next_slot: float | None = None
@@ -247,6 +283,14 @@ class ScienceRecorder:
             elif name in DERIVED_INPUTS:
                 plan.append((name, None, DERIVED_INPUTS[name]))
         self._qc = tuple(plan)
+
+    def _retare(self) -> None:
+        latest = self._latest.get(BAR30)
+        p = _finite(latest.values.get("pressure")) if latest is not None else None
+        if p is None:
+            return  # where it was is unknown: the datum stays as it was
+        sea = p + (self._datum_dbar or 0.0)  # on the datum the readings had
+        self._datum_dbar = sea if sea > SURFACE_DBAR else None
 
     def add_reading(self, reading: Any) -> ScienceRecord | None:
         """Add a :class:`~jaiabot_sensors.processing.Reading`; the record it completes, if any."""
@@ -324,6 +368,10 @@ class ScienceRecorder:
                 qc[name] = {AGGREGATE: MISSING}
             else:
                 qc[name] = {AGGREGATE: aggregate([qc[i][AGGREGATE] for i in inputs if i in qc])}
+            if self._datum_dbar is not None and name in _ON_THE_DATUM and values[name] is not None:
+                # A tare below the surface (module docstring): suspect at best.
+                flags = qc[name]
+                qc[name] = {**flags, AGGREGATE: aggregate([flags[AGGREGATE], SUSPECT])}
         return ScienceRecord(
             mcu_time_ms=mcu_ms,
             host_time=host_time,

@@ -86,7 +86,7 @@ def load_records(path: Path, config: Config | None = None) -> Loaded:
 
 def _from_capture(path: Path, config: Config) -> Loaded:
     from jaiabot_sensors.capture import CaptureError, capture_files, read_capture
-    from jaiabot_sensors.events import Sample, restarts_ticks
+    from jaiabot_sensors.events import BoardReset, Sample, restarts_ticks
     from jaiabot_sensors.processing import Processor
     from jaiabot_sensors.replay import Replayer
 
@@ -102,7 +102,7 @@ def _from_capture(path: Path, config: Config) -> Loaded:
                 for event in replayer.feed(record):
                     if restarts_ticks(event):
                         processor.reset()
-                        recorder.reset()
+                        recorder.reset(rebooted=isinstance(event, BoardReset))
                     elif isinstance(event, Sample):
                         reading = processor.process(event, event.now + offset)
                         _note(
@@ -146,7 +146,7 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
             continue
         event = obj.get("event")
         if event == "board_reset":
-            recorder.reset()
+            recorder.reset(rebooted=True)
             continue
         if event != "reading":
             continue
