@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import queue
@@ -422,3 +423,47 @@ def test_a_line_at_full_rate_is_read_in_time_and_gives_no_false_reset() -> None:
     # it kept up: what it read last left the "board" well under a second before
     assert age < 1.0, age
     assert health.engine.bytes_in > 0.9 * LINE_RATE * 20.0
+
+
+# ----------------------------------------------------------------------------- loss across unplugs
+
+
+def test_two_unplugs_count_the_samples_they_cost_and_the_longest_gap(board: PtyBoard) -> None:
+    # Two 3 s unplugs (the simulated board power-cycles, then waits for its
+    # cfgs): health said samples_lost 0, longest_gap 0.101. Now each sensor's
+    # loss is what its gaps cost at the rate it delivered, and longest_gap is
+    # the longest of them, as the samples the host got show.
+    samples: dict[SensorKey, list[tuple[float, int]]] = {}
+
+    def on_item(item: object) -> None:
+        if isinstance(item, Sample):
+            samples.setdefault(item.key, []).append((item.now, item.mcu_time_ms))
+
+    streaming = (EC, BAR30)
+    with SensorLink(str(board.symlink), batch_window=0.5, queue_size=0, on_item=on_item) as link:
+
+        def all_streaming() -> bool:
+            h = {s.key: s.state for s in link.health().engine.sensors}
+            return all(h.get(k) is SensorState.STREAMING for k in streaming)
+
+        assert wait_for(all_streaming, 60)
+        for _ in range(2):
+            time.sleep(2.0)
+            board.unplug(3.0)
+            assert wait_for(lambda: not board.plugged, 5)
+            assert wait_for(lambda: board.plugged, 10)
+            assert wait_for(all_streaming, 60)
+        time.sleep(2.0)
+        health = {s.key: s for s in link.health().engine.sensors}
+    for key in streaming:
+        pairs = list(itertools.pairwise(samples[key]))
+        big = [b[0] - a[0] for a, b in pairs if b[0] - a[0] > 1.0]
+        assert len(big) == 2, (key, big)  # one a replug: the 3 s and the reconfiguration
+        steps = sorted(b[1] - a[1] for a, b in pairs if 0 < b[1] - a[1] < 1000)
+        period = steps[len(steps) // 2] / 1000.0  # the rate it delivered, by its ticks
+        expected = sum(round(g / period) - 1 for g in big)
+        h = health[key]
+        assert h.samples_lost == pytest.approx(expected, abs=6), (key, big, period)
+        assert h.samples_lost > 2 * 25, key
+        assert h.longest_gap is not None
+        assert h.longest_gap == pytest.approx(max(big), abs=0.002), key

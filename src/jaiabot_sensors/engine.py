@@ -882,11 +882,15 @@ class Engine:
         sensor.gap_from = None
         host_ms = (now - last_at) * 1000.0
         delta = (tick - last_tick) & 0xFFFF_FFFF if last_tick is not None else None
+        # The tick ran on if it advanced as the host's clock did, give or take
+        # the latency reset_tolerance allows and what the host's own gap hid
+        # (a board that power-cycled while unplugged restarts it: less).
+        slack_ms = (self.settings.reset_tolerance + self._host_gap) * 1000.0
         by_ticks = (
             delta is not None
             and resets == self._resets
             and 0 < delta < 2**31
-            and delta <= host_ms + self.settings.reset_tolerance * 1000.0
+            and host_ms - slack_ms <= delta <= host_ms + slack_ms
         )
         gap_ms = float(delta) if by_ticks and delta is not None else max(0.0, host_ms)
         missed = max(0, round(gap_ms / period) - 1) if period > 0 else 0
