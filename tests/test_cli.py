@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import termios
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -439,6 +440,54 @@ class Terminal:
 
 #: read(2)'s number on x86-64, on arm64 (and riscv), and on 32-bit arm and x86.
 _READ_SYSCALLS = frozenset({"0", "63", "3"})
+
+
+def test_a_host_stopped_for_5_s_sees_no_reset_and_reconfigures_nothing(
+    constant_board: PtyBoard,
+) -> None:
+    # SIGSTOP of the host for 5 s, then SIGCONT: the board streamed on, its
+    # frames waited in the pty, the host read them late and called it a reset
+    # (tick_backwards, unsolicited_metadata) and sent every cfg again.
+    proc = popen_cli("--port", constant_board.path, "--json", "--duration", "40")
+    lines: list[str] = []
+    assert proc.stdout is not None
+    stdout = proc.stdout
+
+    def read() -> None:
+        lines.extend(stdout)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        end = time.monotonic() + 60
+        while not any('"new":"streaming"' in line and "host_state" in line for line in lines):
+            assert time.monotonic() < end, "never streaming"
+            assert proc.poll() is None, "exited before streaming"
+            time.sleep(0.1)
+        time.sleep(3.0)  # every sensor's cfg answered (they stream by then)
+        stopped_at = len(lines)
+        proc.send_signal(signal.SIGSTOP)
+        time.sleep(5.0)
+        proc.send_signal(signal.SIGCONT)
+        time.sleep(6.0)
+        proc.send_signal(signal.SIGTERM)
+        _, err = finish(proc, 60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(10)
+    assert proc.returncode == 0, err[-2000:]
+    events = [json.loads(line) for line in lines[stopped_at:] if line.startswith("{")]
+    kinds = [e["event"] for e in events]
+    assert "board_reset" not in kinds
+    # until SIGTERM's "closed by host": no state change, no cfg sent again
+    changes = [e for e in events if e["event"] in ("sensor_state", "host_state")]
+    assert all(e["reason"] == "closed by host" for e in changes), changes
+    assert not [e for e in events if e["event"] == "request" and e["what"].startswith("cfg")]
+    health = [e for e in events if e["event"] == "health"][-1]
+    assert health["resets"] == 0
+    assert kinds.count("reading") > 100
 
 
 def test_sighup_ends_a_run_like_sigterm(constant_board: PtyBoard, tmp_path: Path) -> None:
