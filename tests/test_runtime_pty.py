@@ -467,3 +467,37 @@ def test_two_unplugs_count_the_samples_they_cost_and_the_longest_gap(board: PtyB
         assert h.samples_lost > 2 * 25, key
         assert h.longest_gap is not None
         assert h.longest_gap == pytest.approx(max(big), abs=0.002), key
+
+
+# ----------------------------------------------------------------------------- an unknown tag
+
+
+def test_data_on_an_unknown_tag_is_no_board_left_calibrating() -> None:
+    # A freshly booted board whose TSYS01 payload comes under tag 19, which
+    # this schema lacks: the TSYS01's cfgs look unanswered, and the engine
+    # took it for a board left calibrating and sent STOP_CALIBRATION. Data on
+    # any tag shows the board streams (specs/protocol.md §4): no STOP.
+    from jaiabot_sensors.events import CommandSent
+
+    tsys01 = SensorKey(Sensor.Value("TSYS01__SENSOR"))
+    sent: list[str] = []
+
+    def on_item(item: object) -> None:
+        if isinstance(item, CommandSent):
+            sent.append(item.what)
+
+    board = SimulatedBoard(SimConfig(profile="p3", tsys01_tag=19), now=time.monotonic())
+    with (
+        PtyBoard(board) as pty,
+        SensorLink(pty.path, batch_window=0.5, queue_size=0, on_item=on_item) as link,
+    ):
+        # two unanswered TSYS01 cfgs: 3 s + 6 s after the first, the cfgs paced ahead of it
+        time.sleep(25.0)
+        h = link.health().engine
+    assert h.unknown_fields.get("19", 0) > 100
+    assert h.calibrations_ended == 0
+    assert not [w for w in sent if "STOP" in w], sent
+    states = {s.key: s.state for s in h.sensors if s.enabled}
+    streaming = [k for k, st in states.items() if st is SensorState.STREAMING]
+    assert len(streaming) >= 6, states
+    assert states[tsys01] is not SensorState.STREAMING
