@@ -480,7 +480,7 @@ def test_a_host_stopped_for_5_s_sees_no_reset_and_reconfigures_nothing(
     assert proc.returncode == 0, err[-2000:]
     events = [json.loads(line) for line in lines[stopped_at:] if line.startswith("{")]
     kinds = [e["event"] for e in events]
-    assert "board_reset" not in kinds
+    assert "board_reset" not in kinds, [e for e in events if e["event"] == "board_reset"]
     # until SIGTERM's "closed by host": no state change, no cfg sent again
     changes = [e for e in events if e["event"] in ("sensor_state", "host_state")]
     assert all(e["reason"] == "closed by host" for e in changes), changes

@@ -455,6 +455,22 @@ def test_a_paused_host_is_no_board_reset_and_reconfigures_nothing() -> None:
     assert_converged(pair)
 
 
+def test_a_backlog_read_in_pieces_after_a_pause_is_no_board_reset() -> None:
+    # A tty hands over 4 kB a read: after the pause the backlog comes in
+    # several reads close together, the later ones as old as the first. The
+    # host's gap counts from its last read that left nothing behind.
+    pair = make()
+    assert pair.run_until(streaming, timeout=20)
+    pair.run(3)
+    n0 = len(pair.events)
+    read = pair.pause_host(5.0, read_size=4095)
+    assert sum(isinstance(e, Sample) for e in read) > 5 * 9 * len(active_keys(pair))
+    assert pair.bytes_to_host > 3 * 4095  # several reads
+    pair.run(3)
+    assert _changes(pair, n0) == []
+    assert pair.engine.health(pair.now).resets == 0
+
+
 def test_a_pause_while_the_board_answers_a_request_is_no_unsolicited_metadata() -> None:
     # The answer to a metadata request comes during the pause and is read
     # more than solicit_window (4 s) after the request left: still its answer.

@@ -124,6 +124,11 @@ _WRAP_S = 2**32 / 1000.0  # the board's 32-bit ms tick wraps after this many sec
 #: byte (specs/protocol.md §2.1). N bytes read at once took at least N / this
 #: to arrive, so the first of them is at least that old.
 _LINE_BYTES_PER_S = 115_200 / 10
+#: Bytes given to one :meth:`Engine.receive_data` at or above which the host
+#: may have left more waiting: a tty hands over at most its line discipline's
+#: 4 kB per read. The bytes of the next input may then be as old as those of
+#: the last input that found the port drained (specs/protocol.md §4).
+FULL_READ = 4000
 _CALIBRATION_PERIOD_MS = 1000  # START_x puts the target at 1 Hz (§4.8)
 _BOARD_DEFAULT_PERIOD_MS = 100  # STOP_CALIBRATION puts every sensor at 10 Hz (§4.8)
 
@@ -354,10 +359,12 @@ class Engine:
         self._last_reset_at = -math.inf
         self._last_frame_at: float | None = None
         self._connected_at: float | None = None
-        # The previous input's time, and how long before this input it was:
-        # the bytes given now may have waited in the host that long (a host
-        # paused or not scheduled, not a board that restarted).
-        self._last_input_at: float | None = None
+        # The last input after which nothing was left waiting in the host (a
+        # tick, or bytes fewer than FULL_READ), and how long before this input
+        # it was: the bytes given now may have waited in the host that long (a
+        # host paused or not scheduled, a backlog read in several pieces, not
+        # a board that restarted).
+        self._drained_at: float | None = None
         self._host_gap = 0.0
         # counters
         self._message_errors = dict.fromkeys((k.value for k in MessageErrorKind), 0)
@@ -513,11 +520,11 @@ class Engine:
         """Bytes read from the port (any chunking), at ``now``."""
         if self._host.state is H.IDLE:
             raise ProtocolStateError("host", self._host.state, "receive_data")
-        last = self._last_input_at
+        last = self._drained_at
         gap = max(0.0, now - last) if last is not None else 0.0
         # How long the oldest of these bytes may have waited in the host: since
-        # its previous input (a host paused, not scheduled), or as long as the
-        # line needs to carry them (a backlog read in one go), if longer.
+        # it last had nothing waiting (a host paused, not scheduled, still
+        # reading a backlog), or as long as the line needs to carry them, if longer.
         self._host_gap = max(gap, len(data) / _LINE_BYTES_PER_S)
         bootloader = self._host.state is H.BOOTLOADER
         for item in self._decoder.feed(data):
@@ -533,14 +540,16 @@ class Engine:
                 if item.kind in _MAY_HIDE_A_FRAME:
                     self._discovery_errors += 1
                 self._events.append(FrameRejected(now, item))
-        return self._input(now)
+        # A read this large may have left bytes behind: the backlog goes on.
+        return self._input(now, drained=len(data) < FULL_READ)
 
     def tick(self, now: float) -> list[Event]:
         """Run the timers due at ``now`` and the send scheduler."""
         return self._input(now)
 
-    def _input(self, now: float) -> list[Event]:
-        self._last_input_at = now
+    def _input(self, now: float, *, drained: bool = True) -> list[Event]:
+        if drained:
+            self._drained_at = now
         self._host_gap = 0.0
         return self._run(now)
 
@@ -737,7 +746,7 @@ class Engine:
             self._board_version = info.payload_board_version
         self._heard.add(key)
         sensor = self._sensors.get(key)
-        # It may have arrived as early as the host's previous input (_check_tick).
+        # It may have waited in the host as long as its gap (_check_tick).
         solicited = now - self._host_gap <= self._solicited_until
         if (
             sensor is not None

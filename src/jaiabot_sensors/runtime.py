@@ -58,7 +58,7 @@ from typing import Any, Literal, Protocol
 import serial
 
 from jaiabot_sensors._log import get_logger
-from jaiabot_sensors.engine import Engine, EngineHealth
+from jaiabot_sensors.engine import FULL_READ, Engine, EngineHealth
 from jaiabot_sensors.events import (
     BoardReset,
     Event,
@@ -101,12 +101,12 @@ BATCH_WINDOW = 0.2
 #: Bytes one read takes at most (the rest waits for the next one): a bound,
 #: far above the ~6 kB the line carries in a 0.5 s batch window.
 _MAX_READ = 65_536
-#: A read at least this large probably left bytes behind: a tty's line
-#: discipline holds 4 kB and refills from the driver only after it is read,
-#: so ``in_waiting`` says at most that much. The reader then reads again at
-#: once instead of pausing, or a line at full rate (11.5 kB/s, §2.1) fills
-#: faster than reads of 4 kB a batch window empty it.
-_FULL_READ = 4000
+#: A read at least FULL_READ large (engine.py) probably left bytes behind: a
+#: tty's line discipline holds 4 kB and refills from the driver only after it
+#: is read, so ``in_waiting`` says at most that much. The reader then reads
+#: again at once instead of pausing, or a line at full rate (11.5 kB/s, §2.1)
+#: fills faster than reads of 4 kB a batch window empty it.
+_FULL_READ = FULL_READ
 
 #: The reasons the engine's events give for a closed port.
 CLOSED_BY_HOST = "closed by host"

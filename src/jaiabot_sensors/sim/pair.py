@@ -78,11 +78,13 @@ class LinkPair:
     def silence_board(self, duration: float) -> None:
         self.board.silence(self.now, duration)
 
-    def pause_host(self, duration: float) -> list[Event]:
+    def pause_host(self, duration: float, *, read_size: int | None = None) -> list[Event]:
         """The host is not scheduled for ``duration`` (a SIGSTOP, a suspend).
 
         The board runs on; what it sends queues in the host's buffer, and the
-        host reads it all in one go when it runs again. The events of that read.
+        host reads it all when it runs again: in one go, or in reads of at
+        most ``read_size`` bytes 1 ms apart (a tty hands over 4 kB at a time).
+        The events of those reads.
         """
         queued = bytearray()
         end = self.now + duration
@@ -92,7 +94,14 @@ class LinkPair:
         if not self.connected or not queued:
             return []
         self.bytes_to_host += len(queued)
-        return self._take(self.engine.receive_data(bytes(queued), self.now))
+        size = read_size or len(queued)
+        events: list[Event] = []
+        for i in range(0, len(queued), size):
+            if i:
+                self.now += 0.001
+            piece = bytes(queued[i : i + size])
+            events += self._take(self.engine.receive_data(piece, self.now))
+        return events
 
     # ------------------------------------------------------------------ time
 
