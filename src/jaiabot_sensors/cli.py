@@ -246,6 +246,9 @@ class _Printer:
         # the epochs where live did (specs/time.md §3).
         self.run = secrets.token_hex(4)
         self.epoch = 0
+        # Board resets seen in this run: an epoch that a reset began (not a
+        # port opening) re-tared the Bar30 wherever it was (specs/time.md §3).
+        self.reboots = 0
 
     def emit(self, item: Any) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
@@ -254,9 +257,11 @@ class _Printer:
         restart = restarts_ticks(item)
         if restart:
             if self.science is not None:
-                for record in self.science.reset():  # the ending epoch's held records
+                # The ending epoch's held records; a board seen rebooting tared its Bar30 again.
+                for record in self.science.reset(rebooted=isinstance(item, BoardReset)):
                     self._emit(record)
             self.epoch += 1
+            self.reboots += isinstance(item, BoardReset)
         self._emit(item)
         if self.science is not None and not restart and isinstance(item, Reading):
             for record in self.science.add_reading(item):
@@ -269,7 +274,11 @@ class _Printer:
                 self._emit(record)
 
     def _emit(self, item: Any) -> None:
-        epoch = {"run": self.run, "epoch": self.epoch} if isinstance(item, Reading) else None
+        epoch = (
+            {"run": self.run, "epoch": self.epoch, "reboots": self.reboots}
+            if isinstance(item, Reading)
+            else None
+        )
         if self.writer is not None and hasattr(item, "csv_row"):
             self.writer.write(item, extra=epoch)
         if self.as_json:
@@ -278,20 +287,30 @@ class _Printer:
                 return
             if epoch is not None:
                 data.update(epoch)
-            self.out.write(self._dumps(data) + "\n")
+            self._write(self._dumps(data) + "\n")
         else:
             if not self.readings and (isinstance(item, dict) or hasattr(item, "to_json")):
                 return
             line = _human(item)
             if line is not None:
-                self.out.write(line + "\n")
+                self._write(line + "\n")
+
+    def _write(self, text: str, *, flush: bool = False) -> None:
+        # A terminal that hung up (EIO) or a closed pipe: nobody reads this
+        # stream any more, but --output still gets every reading (written
+        # first, in _emit) and the run still ends cleanly.
+        try:
+            self.out.write(text)
+            if flush:
+                self.out.flush()
+        except OSError:
+            self.out = open(os.devnull, "w")  # noqa: SIM115 - replaces the stream for good
 
     def flush(self) -> None:
-        self.out.flush()
+        self._write("", flush=True)
 
     def emit_obj(self, data: dict[str, Any]) -> None:
-        self.out.write(self._dumps(data) + "\n")
-        self.out.flush()
+        self._write(self._dumps(data) + "\n", flush=True)
 
 
 def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
@@ -709,7 +728,7 @@ def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[
 
 
 class _StopSignal:
-    """Whether SIGINT or SIGTERM asked the command to stop; the main loop polls it.
+    """Whether SIGINT, SIGTERM or SIGHUP asked the command to stop; the main loop polls it.
 
     A plain attribute, not a ``threading.Event``: a handler runs in the main
     thread between two of its bytecodes, possibly inside ``Event.wait`` while
@@ -734,7 +753,11 @@ def _signals() -> Iterator[_StopSignal]:
     def handler(signum: int, frame: object) -> None:
         stop.signum = signum
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    # SIGHUP too (the terminal closed, or a supervisor's "stop"): its default
+    # kills the process before the readings printed are in --output and the
+    # final health line is written.
+    signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    old = {s: signal.signal(s, handler) for s in signals}
     try:
         yield stop
     finally:

@@ -93,7 +93,7 @@ def load_records(path: Path, config: Config | None = None) -> Loaded:
 
 def _from_capture(path: Path, config: Config) -> Loaded:
     from jaiabot_sensors.capture import CaptureError, capture_files, read_capture
-    from jaiabot_sensors.events import Sample, restarts_ticks
+    from jaiabot_sensors.events import BoardReset, Sample, restarts_ticks
     from jaiabot_sensors.processing import Processor
     from jaiabot_sensors.replay import Replayer
 
@@ -109,7 +109,7 @@ def _from_capture(path: Path, config: Config) -> Loaded:
                 for event in replayer.feed(record):
                     if restarts_ticks(event):
                         processor.reset()
-                        loaded.records += recorder.reset()
+                        loaded.records += recorder.reset(rebooted=isinstance(event, BoardReset))
                     elif isinstance(event, Sample):
                         # The receive time live used: the read's wall clock.
                         host = record.wall if event.now == record.now else event.now + offset
@@ -142,6 +142,7 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
     loaded = Loaded(kind="jsonl")
     recorder = recorder_for(config)
     label: tuple[Any, Any] | None = None  # the (run, epoch) of the readings so far
+    label_reboots: Any = None  # and the run's count of board resets then
     for line in _lines(path):
         if not line.strip():
             continue
@@ -155,15 +156,23 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
             continue
         event = obj.get("event")
         if event == "board_reset" or (event == "host_state" and obj.get("old") == "idle"):
-            loaded.records += recorder.reset()
+            loaded.records += recorder.reset(rebooted=event == "board_reset")
             continue
         if event != "reading":
             continue
         if "epoch" in obj:
             here = (obj.get("run"), obj["epoch"])
+            reboots = obj.get("reboots")
             if label is not None and here != label:
-                loaded.records += recorder.reset()
-            label = here
+                # A board reset began this epoch if the run's count of them rose.
+                rebooted = (
+                    here[0] == label[0]
+                    and isinstance(reboots, int)
+                    and isinstance(label_reboots, int)
+                    and reboots > label_reboots
+                )
+                loaded.records += recorder.reset(rebooted=rebooted)
+            label, label_reboots = here, reboots
         try:
             key = SensorKey.parse(f"{obj['sensor']}/{obj['instance']}")
             tick = int(obj["mcu_time_ms"])

@@ -78,6 +78,31 @@ class LinkPair:
     def silence_board(self, duration: float) -> None:
         self.board.silence(self.now, duration)
 
+    def pause_host(self, duration: float, *, read_size: int | None = None) -> list[Event]:
+        """The host is not scheduled for ``duration`` (a SIGSTOP, a suspend).
+
+        The board runs on; what it sends queues in the host's buffer, and the
+        host reads it all when it runs again: in one go, or in reads of at
+        most ``read_size`` bytes 1 ms apart (a tty hands over 4 kB at a time).
+        The events of those reads.
+        """
+        queued = bytearray()
+        end = self.now + duration
+        while self.now < end:
+            self.now = min(max(self.board.next_deadline(), self.now + 1e-6), end)
+            queued += self.board.data_to_send(self.now)
+        if not self.connected or not queued:
+            return []
+        self.bytes_to_host += len(queued)
+        size = read_size or len(queued)
+        events: list[Event] = []
+        for i in range(0, len(queued), size):
+            if i:
+                self.now += 0.001
+            piece = bytes(queued[i : i + size])
+            events += self._take(self.engine.receive_data(piece, self.now))
+        return events
+
     # ------------------------------------------------------------------ time
 
     def run(self, duration: float) -> list[Event]:
