@@ -417,3 +417,112 @@ def test_sensor_settings_checks_name_the_field(field: str, value: object) -> Non
 def test_the_live_record_is_off_unless_asked_for() -> None:
     assert load_config(None).science.live_record is False
     assert parse_science({"live_record": True}).live_record is True
+
+
+# Issue 15.4 and 15.10: values that used to raise RecursionError or ValueError
+# out of the loader, QC thresholds that were accepted although they flag every
+# sample or nothing, and strings echoed whole.
+REFUSED_15: list[tuple[str, str, str]] = [
+    ("x = " + "[" * 5000 + "]" * 5000, "", "nested too deeply"),
+    ("x = " + "{a = " * 3000 + "1" + "}" * 3000, "", "nested too deeply"),
+    ("x = " + "9" * 5000, "", "cannot be read"),
+    (
+        "[qc.salinity.qartod.rate_of_change_test]\nthreshold = -1",
+        "qc.salinity.qartod.rate_of_change_test.threshold",
+        "> 0",
+    ),
+    (
+        "[qc.salinity.qartod.rate_of_change_test]\nthreshold = 2\nfail_threshold = 1",
+        "qc.salinity.qartod.rate_of_change_test.threshold",
+        "must not exceed fail_threshold",
+    ),
+    (
+        "[qc.salinity.qartod.gross_range_test]\nfail_span = [40, 0]",
+        "qc.salinity.qartod.gross_range_test.fail_span",
+        "low <= high",
+    ),
+    (
+        "[qc.salinity.qartod.gross_range_test]\nfail_span = [0, 40]\nsuspect_span = [-1, 50]",
+        "qc.salinity.qartod.gross_range_test.suspect_span",
+        "within fail_span",
+    ),
+    (
+        "[qc.salinity.qartod.spike_test]\nsuspect_threshold = 5\nfail_threshold = 1",
+        "qc.salinity.qartod.spike_test.suspect_threshold",
+        "must not exceed fail_threshold",
+    ),
+    (
+        "[qc.salinity.qartod.spike_test]\nfail_threshold = -3",
+        "qc.salinity.qartod.spike_test.fail_threshold",
+        "> 0",
+    ),
+    (
+        "[qc.salinity.qartod.flat_line_test]\nsuspect_threshold = 10\nfail_threshold = 5",
+        "qc.salinity.qartod.flat_line_test.suspect_threshold",
+        "must not exceed fail_threshold",
+    ),
+    (
+        "[qc.salinity.qartod.flat_line_test]\n"
+        "suspect_threshold = 5\nfail_threshold = 10\ntolerance = -0.1",
+        "qc.salinity.qartod.flat_line_test.tolerance",
+        ">= 0",
+    ),
+    (
+        '[sensors."TURNER__C_FLUOR/1"]\nanalyte_name = "chl\\u0000a"',
+        'sensors."TURNER__C_FLUOR/1".analyte_name',
+        "printable",
+    ),
+    (
+        '[sensors."TURNER__C_FLUOR/1"]\nanalyte_name = "chl\\u001b[2Ja"',
+        'sensors."TURNER__C_FLUOR/1".analyte_name',
+        "printable",
+    ),
+    ('[science.attributes]\ntitle = "a\\u0000b"', "science.attributes.title", "printable"),
+]
+
+
+@pytest.mark.parametrize(("text", "key", "expected"), REFUSED_15)
+def test_unusable_values_are_config_errors_naming_the_key(
+    text: str, key: str, expected: str
+) -> None:
+    err = _error(text)
+    assert err.key == key
+    assert expected in str(err)
+    assert "expected expected" not in str(err)
+    assert len(str(err)) < 400  # whatever the value, the message stays short
+
+
+def test_a_qc_value_of_the_wrong_kind_is_said_once() -> None:
+    # Was "expected expected a finite number, got nan".
+    err = _error("[qc.salinity.qartod.spike_test]\nsuspect_threshold = nan")
+    assert str(err) == (
+        "qc.salinity.qartod.spike_test.suspect_threshold: expected a finite number, got nan"
+    )
+
+
+def test_a_long_value_is_quoted_bounded() -> None:
+    # Was the whole 100 KB string in the message.
+    err = _error(f'[sensors."TURNER__C_FLUOR/1"]\nanalyte_name = "{"a" * 100_000}"')
+    assert err.key == 'sensors."TURNER__C_FLUOR/1".analyte_name'
+    assert "31 UTF-8 bytes" in str(err)
+    assert len(str(err)) < 200
+    err = _error(f"[qc.{'x' * 10_000}]")
+    assert len(str(err)) < 300
+
+
+def test_library_users_get_the_qc_and_analyte_checks() -> None:
+    from jaiabot_sensors.science.qc_config import FlatLine, GrossRange, RateOfChange, Spike
+
+    for build in (
+        lambda: RateOfChange(threshold=-1.0),
+        lambda: RateOfChange(threshold=float("nan")),
+        lambda: GrossRange(fail_span=(10.0, 0.0)),
+        lambda: GrossRange(fail_span=(0.0, 10.0), suspect_span=(-1.0, 5.0)),
+        lambda: Spike(suspect_threshold=2.0, fail_threshold=1.0),
+        lambda: FlatLine(suspect_threshold=-1.0, fail_threshold=5.0),
+        lambda: ProcessingSettings(analyte_names={1: "a\x00b"}),
+        lambda: ProcessingSettings(analyte_names={1: "x" * 32}),
+        lambda: ProcessingSettings(analyte_names={3: "x"}),
+    ):
+        with pytest.raises(ValueError, match="must"):
+            build()

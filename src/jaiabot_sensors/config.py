@@ -94,8 +94,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from jaiabot_sensors._text import MAX_SHOWN, shown
 from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.processing.settings import ProcessingSettings
+from jaiabot_sensors.processing.settings import MAX_ANALYTE_BYTES, ProcessingSettings, check_analyte
 from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.settings import (
     EngineSettings,
@@ -107,10 +108,6 @@ from jaiabot_sensors.settings import (
 __all__ = ["Config", "ConfigError", "load_config", "parse_config"]
 
 _C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
-
-#: ``analyte_name`` is published in ``TurnerCFluor.analyte_name``, nanopb
-#: max_size 32 including the terminating NUL (§1.4, §1.5).
-MAX_ANALYTE_BYTES = 31
 
 _UNSET = object()
 
@@ -147,7 +144,9 @@ class ConfigError(ValueError):
             # message already says what was expected and what was found.
             text = reason
         else:
-            text = f"expected {expected}" + ("" if got is _UNSET else f", got {got!r}")
+            # The value is quoted bounded: a 100 KB string or an array nested
+            # hundreds deep must not bury (or break) the message.
+            text = f"expected {expected}" + ("" if got is _UNSET else f", got {shown(got)}")
         super().__init__(f"{where}{what}{text}")
 
 
@@ -194,6 +193,16 @@ def parse_config(text: str, *, source: Path | None = None) -> Config:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("", "valid TOML", str(exc), path=source) from None
+    except ValueError as exc:
+        # tomllib's own, for an integer beyond int()'s digit limit (4300).
+        raise ConfigError("", "valid TOML", reason=f"cannot be read: {exc}", path=source) from None
+    except RecursionError:
+        # tomllib parses nested arrays and inline tables recursively: a value
+        # nested some hundreds deep exhausts the stack. No key of ours takes
+        # more than two levels.
+        raise ConfigError(
+            "", "valid TOML", reason="cannot be read: a value nested too deeply", path=source
+        ) from None
     try:
         return _config(data, source)
     except ConfigError as exc:
@@ -288,7 +297,7 @@ def _qc(table: Mapping[str, Any], engine: EngineSettings) -> Any:
             table, intervals=intervals, default_interval=1.0 / engine.default_sensor.sample_rate
         )
     except QcConfigError as exc:
-        raise ConfigError(exc.key, exc.message) from None
+        raise ConfigError(exc.key, exc.message, reason=exc.message) from None
 
 
 def _science(table: Mapping[str, Any]) -> ScienceSettings:
@@ -298,7 +307,7 @@ def _science(table: Mapping[str, Any]) -> ScienceSettings:
     try:
         return parse_science(table)
     except ScienceConfigError as exc:
-        raise ConfigError(exc.key, exc.message) from None
+        raise ConfigError(exc.key, exc.message, reason=exc.message) from None
 
 
 def _ranges(
@@ -333,9 +342,12 @@ def _coefficients(where: str, table: object) -> FluorometerCoefficients:
 def _analyte(where: str, value: object) -> str:
     if not isinstance(value, str):
         raise ConfigError(where, "a string", value)
-    if len(value.encode("utf-8")) > MAX_ANALYTE_BYTES:
-        raise ConfigError(where, f"at most {MAX_ANALYTE_BYTES} UTF-8 bytes", value)
-    return value
+    try:
+        return check_analyte(value)
+    except ValueError:
+        raise ConfigError(
+            where, f"printable text of at most {MAX_ANALYTE_BYTES} UTF-8 bytes", value
+        ) from None
 
 
 # --------------------------------------------------------------------------- helpers
@@ -438,7 +450,11 @@ def _only(table: Mapping[str, Any], where: str, allowed: tuple[str, ...]) -> Non
 
 def _quote(name: str) -> str:
     bare = name.replace("_", "").replace("-", "").isalnum()
-    return name if bare else f'"{name}"'
+    if bare and name.isascii() and len(name) <= MAX_SHOWN:
+        return name
+    if name.isprintable() and len(name) <= MAX_SHOWN:
+        return f'"{name}"'
+    return shown(name)  # bounded, control characters escaped
 
 
 def _hints(cls: type) -> dict[str, Any]:

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from jaiabot_sensors._text import check_text
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.qa import DEFAULT_THRESHOLD, DEFAULT_WINDOW
 from jaiabot_sensors.science.qc_config import QcSettings
@@ -19,9 +20,11 @@ from jaiabot_sensors.settings import SensorKey
 
 __all__ = [
     "DEFAULT_TEMPERATURE_SOURCES",
+    "MAX_ANALYTE_BYTES",
     "STANDARD_ATMOSPHERE_HPA",
     "TEMPERATURE_SENSORS",
     "ProcessingSettings",
+    "check_analyte",
 ]
 
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
@@ -43,6 +46,29 @@ DEFAULT_TEMPERATURE_SOURCES: tuple[SensorKey, ...] = (TSYS01, PH, DO, BAR30)
 #: Samples; a bound on each outlier window's buffer (STYLE.md §5), far above
 #: any window that still flags what it should (the default is DEFAULT_WINDOW, 21).
 MAX_HAMPEL_WINDOW = 1000
+
+#: ``analyte_name`` is published in ``TurnerCFluor.analyte_name``, nanopb
+#: max_size 32 including the terminating NUL (§1.4, §1.5).
+MAX_ANALYTE_BYTES = 31
+
+
+def check_analyte(name: str) -> str:
+    """``name`` if it can be an ``analyte_name``: printable (a NUL would cut it
+    short in the NetCDF ``long_name``, a C string) and at most
+    :data:`MAX_ANALYTE_BYTES` UTF-8 bytes.
+
+    Raises:
+        TypeError: not a string.
+        ValueError: too long or not printable (the message quotes it bounded).
+    """
+    check_text("analyte_name", name, max_chars=MAX_ANALYTE_BYTES)
+    size = len(name.encode("utf-8"))
+    if size > MAX_ANALYTE_BYTES:
+        raise ValueError(
+            f"analyte_name must be at most {MAX_ANALYTE_BYTES} UTF-8 bytes, got {size}"
+        )
+    return name
+
 
 #: hPa (= mbar); the pressure Weiss (1970) solubilities refer to.
 STANDARD_ATMOSPHERE_HPA = 1013.25
@@ -104,6 +130,10 @@ class ProcessingSettings:
     )
 
     def __post_init__(self) -> None:
+        for instance, name in self.analyte_names.items():
+            if instance not in (1, 2):
+                raise ValueError(f"analyte_names: instance must be 1 or 2, got {instance!r}")
+            check_analyte(name)
         for key in self.temperature_sources:
             if key.sensor not in TEMPERATURE_SENSORS:
                 raise ValueError(f"{key} has no water temperature to use")

@@ -50,6 +50,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from jaiabot_sensors._text import shown
+
 __all__ = [
     "DEFAULTS",
     "DEFAULT_INTERVAL",
@@ -86,9 +88,39 @@ class QcConfigError(ValueError):
         super().__init__(f"{key}: {message}")
 
 
-def _span(v: tuple[float, float]) -> tuple[float, float]:
-    lo, hi = sorted(v)  # ioos_qc sorts the span too
-    return (float(lo), float(hi))
+# Every threshold is range-checked where it is built, so that a library user
+# gets the same errors as the configuration file: a negative threshold flags
+# every sample (|x| > -1 always holds), a reversed span or a suspect range
+# wider than the fail range is a typo, not a configuration. Each message
+# starts with the argument's name (parse_qc appends it to the key).
+
+
+def _finite(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {shown(value)}")
+    return float(value)
+
+
+def _span(name: str, v: tuple[float, float]) -> tuple[float, float]:
+    if not isinstance(v, tuple | list) or len(v) != 2:
+        raise ValueError(f"{name} must be [low, high], got {shown(v)}")
+    lo, hi = _finite(name, v[0]), _finite(name, v[1])
+    if lo > hi:
+        raise ValueError(f"{name} must be [low, high] with low <= high, got [{lo:g}, {hi:g}]")
+    return (lo, hi)
+
+
+def _threshold(name: str, value: float | None, *, zero: bool = False) -> None:
+    if value is None:
+        return
+    v = _finite(name, value)
+    if v < 0 or (v == 0 and not zero):
+        raise ValueError(f"{name} must be {'>= 0' if zero else '> 0'}, got {v:g}")
+
+
+def _ordered(suspect: str, s: float | None, fail: str, f: float | None) -> None:
+    if s is not None and f is not None and s > f:
+        raise ValueError(f"{suspect} ({s:g}) must not exceed {fail} ({f:g})")
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,11 +131,11 @@ class GrossRange:
     suspect_span: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "fail_span", _span(self.fail_span))
+        f = _span("fail_span", self.fail_span)
+        object.__setattr__(self, "fail_span", f)
         if self.suspect_span is not None:
-            s = _span(self.suspect_span)
+            s = _span("suspect_span", self.suspect_span)
             object.__setattr__(self, "suspect_span", s)
-            f = self.fail_span
             if s[0] < f[0] or s[1] > f[1]:
                 raise ValueError(f"suspect_span {s} must fall within fail_span {f}")
 
@@ -115,6 +147,11 @@ class Spike:
     suspect_threshold: float | None = None
     fail_threshold: float | None = None
 
+    def __post_init__(self) -> None:
+        _threshold("suspect_threshold", self.suspect_threshold)
+        _threshold("fail_threshold", self.fail_threshold)
+        _ordered("suspect_threshold", self.suspect_threshold, "fail_threshold", self.fail_threshold)
+
 
 @dataclass(frozen=True, slots=True)
 class RateOfChange:
@@ -122,6 +159,11 @@ class RateOfChange:
 
     threshold: float
     fail_threshold: float | None = None
+
+    def __post_init__(self) -> None:
+        _threshold("threshold", self.threshold)
+        _threshold("fail_threshold", self.fail_threshold)
+        _ordered("threshold", self.threshold, "fail_threshold", self.fail_threshold)
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,8 +175,11 @@ class FlatLine:
     tolerance: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (self.suspect_threshold >= 0 and self.fail_threshold >= 0):
-            raise ValueError("flat_line_test thresholds are seconds, >= 0")
+        # Seconds, >= 0 (0 flags nothing); the tolerance is in the variable's unit.
+        _threshold("suspect_threshold", self.suspect_threshold, zero=True)
+        _threshold("fail_threshold", self.fail_threshold, zero=True)
+        _threshold("tolerance", self.tolerance, zero=True)
+        _ordered("suspect_threshold", self.suspect_threshold, "fail_threshold", self.fail_threshold)
 
 
 @dataclass(frozen=True, slots=True)
@@ -249,27 +294,32 @@ _TESTS: dict[str, tuple[type, dict[str, str]]] = {
 }
 
 
+def _name(name: str) -> str:
+    """A key name from the file as it goes into an error's key: bounded."""
+    return name if name.isprintable() and len(name) <= 60 else shown(name)
+
+
 def _number(key: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise QcConfigError(key, f"expected a finite number, got {value!r}")
+        raise QcConfigError(key, f"expected a finite number, got {shown(value)}")
     return float(value)
 
 
 def _test(key: str, name: str, table: object) -> Any:
     cls, args = _TESTS[name]
     if not isinstance(table, dict):
-        raise QcConfigError(key, f"expected a table of {', '.join(args)}, got {table!r}")
+        raise QcConfigError(key, f"expected a table of {', '.join(args)}, got {shown(table)}")
     kwargs: dict[str, Any] = {}
     for arg, value in table.items():
         kind = args.get(arg)
-        where = f"{key}.{arg}"
+        where = f"{key}.{_name(arg)}"
         if kind is None:
             if name == "spike_test" and arg == "method" and value == "average":
                 continue  # ioos_qc's default method, the one implemented here
             raise QcConfigError(where, f"unknown argument; {name} takes {', '.join(args)}")
         if kind.startswith("span"):
             if not isinstance(value, list) or len(value) != 2:
-                raise QcConfigError(where, f"expected [low, high], got {value!r}")
+                raise QcConfigError(where, f"expected [low, high], got {shown(value)}")
             kwargs[arg] = (_number(where, value[0]), _number(where, value[1]))
         else:
             kwargs[arg] = _number(where, value)
@@ -279,7 +329,8 @@ def _test(key: str, name: str, table: object) -> Any:
     try:
         return cls(**kwargs)
     except ValueError as exc:
-        raise QcConfigError(key, str(exc)) from None
+        arg = str(exc).partition(" ")[0]  # the checks name the argument first
+        raise QcConfigError(f"{key}.{arg}" if arg in args else key, str(exc)) from None
 
 
 def parse_qc(
@@ -299,7 +350,7 @@ def parse_qc(
     """
     variables = dict(DEFAULTS)
     for name, sub in (table or {}).items():
-        where = f"qc.{name}"
+        where = f"qc.{_name(name)}"
         if name not in VARIABLES:
             raise QcConfigError(where, f"unknown variable; one of {', '.join(VARIABLES)}")
         if not isinstance(sub, dict) or set(sub) - {"qartod"}:
@@ -311,7 +362,7 @@ def parse_qc(
         for test, args in tests.items():
             if test not in _TESTS:
                 raise QcConfigError(
-                    f"{where}.qartod.{test}", f"unknown test; one of {', '.join(_TESTS)}"
+                    f"{where}.qartod.{_name(test)}", f"unknown test; one of {', '.join(_TESTS)}"
                 )
             built[test] = _test(f"{where}.qartod.{test}", test, args)
         variables[name] = VariableQc(**built)

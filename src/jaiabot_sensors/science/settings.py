@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from jaiabot_sensors._text import check_text, shown
+
 __all__ = ["DEFAULT_ATTRIBUTES", "ScienceConfigError", "ScienceSettings", "parse_science"]
 
 #: ACDD-1.3 attributes the export writes unless ``[science.attributes]`` says otherwise.
@@ -61,6 +63,12 @@ DEFAULT_ATTRIBUTES: Mapping[str, str] = MappingProxyType(
         "standard_name_vocabulary": "CF Standard Name Table v79",
     }
 )
+
+
+#: Characters of a global attribute's name and value: far above any ACDD
+#: attribute (a summary is a paragraph), and a bound on what the export writes.
+MAX_ATTRIBUTE_NAME = 64
+MAX_ATTRIBUTE_VALUE = 4096
 
 
 class ScienceConfigError(ValueError):
@@ -109,6 +117,13 @@ class ScienceSettings:
             raise ValueError(f"cast_min_span must be >= 0, got {self.cast_min_span}")
         if not (math.isfinite(self.cast_window) and self.cast_window > 0):
             raise ValueError(f"cast_window must be > 0, got {self.cast_window}")
+        for name, value in self.attributes.items():
+            # Printable: a NUL would cut the attribute short in the NetCDF
+            # library (a C string); a newline is fine in a summary.
+            check_text("attribute name", name, max_chars=MAX_ATTRIBUTE_NAME)
+            if not name or " " in name:
+                raise ValueError(f"attribute name must be one word, got {shown(name)}")
+            check_text(f"attribute {name}", value, max_chars=MAX_ATTRIBUTE_VALUE, multiline=True)
 
     def global_attributes(self) -> dict[str, str]:
         return {**DEFAULT_ATTRIBUTES, **self.attributes}
@@ -129,14 +144,23 @@ def parse_science(table: Mapping[str, Any] | None) -> ScienceSettings:
         if name == "attributes":
             if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
                 raise ScienceConfigError(where, "expected a table of strings")
+            for attr, text in value.items():
+                try:
+                    ScienceSettings(attributes={attr: ""})
+                except ValueError as exc:  # the name itself: not echoed in the key
+                    raise ScienceConfigError(where, str(exc)) from None
+                try:
+                    ScienceSettings(attributes={attr: text})
+                except ValueError as exc:
+                    raise ScienceConfigError(f"{where}.{attr}", str(exc)) from None
             kwargs[name] = dict(value)
         elif name == "live_record":
             if not isinstance(value, bool):
-                raise ScienceConfigError(where, f"expected true or false, got {value!r}")
+                raise ScienceConfigError(where, f"expected true or false, got {shown(value)}")
             kwargs[name] = value
         elif name in (*_NUMBERS, "cast_window"):
             if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ScienceConfigError(where, f"expected a number, got {value!r}")
+                raise ScienceConfigError(where, f"expected a number, got {shown(value)}")
             kwargs[name] = float(value)
         else:
             raise ScienceConfigError(where, "unknown key")
