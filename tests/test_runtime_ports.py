@@ -187,3 +187,31 @@ def test_a_port_lost_at_its_first_write_is_retried(
     assert h.reader_alive
     assert h.reconnects == 1
     assert h.engine.connections == 2
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"port": None}, TypeError, "port"),
+        ({"port": ""}, ValueError, "port"),
+        ({"port": "/dev/x\0y"}, ValueError, "port"),
+        ({"baudrate": 1_000_000_000_000}, ValueError, "baudrate"),  # OverflowError in the reader
+        ({"baudrate": 0}, ValueError, "baudrate"),
+        ({"baudrate": 115200.0}, TypeError, "baudrate"),
+        ({"baudrate": True}, TypeError, "baudrate"),
+        ({"reconnect_backoff": (0, 0)}, ValueError, "reconnect_backoff"),  # a busy loop
+        ({"reconnect_backoff": (5.0, 1.0)}, ValueError, "reconnect_backoff"),
+        ({"reconnect_backoff": (0.5, float("nan"))}, TypeError, "reconnect_backoff"),
+        ({"reconnect_backoff": (0.5,)}, TypeError, "reconnect_backoff"),
+        ({"reconnect_backoff": None}, TypeError, "reconnect_backoff"),
+    ],
+)
+def test_bad_link_arguments_are_refused_before_anything_runs(
+    kwargs: dict[str, object], error: type[Exception], match: str
+) -> None:
+    # Issue 15.4/15.10: SensorLink(None) and a baud rate beyond a C int killed
+    # the reader thread at its first open; reconnect_backoff=(0, 0) retried a
+    # missing port at 100 % CPU.
+    args: dict[str, object] = {"port": "/dev/bio-payload", **kwargs}
+    with pytest.raises(error, match=match):
+        SensorLink(**args)  # type: ignore[arg-type]

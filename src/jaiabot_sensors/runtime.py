@@ -45,6 +45,7 @@ from __future__ import annotations
 import contextlib
 import enum
 import errno
+import math
 import queue
 import termios
 import threading
@@ -74,6 +75,8 @@ from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
 
 __all__ = [
+    "MAX_BAUDRATE",
+    "MIN_RECONNECT_DELAY",
     "LinkFailure",
     "LinkHealth",
     "PortError",
@@ -98,6 +101,13 @@ _TIMEOUT_STEPS = (READ_TIMEOUT, 0.25, 0.5, 1.0)
 #: uses about two thirds of a minimal host's CPU, at 0.1 s as much as it
 #: (bench/cpu_table.py; README). The engine's timers are in seconds.
 BATCH_WINDOW = 0.2
+#: The highest baud rate a link accepts: Linux's highest standard rate
+#: (B4000000). The board runs at 115200 (§2.1); a rate beyond a C int made
+#: pyserial's termios call raise OverflowError in the reader thread.
+MAX_BAUDRATE = 4_000_000
+#: The shortest first delay between two open attempts (s): a zero delay
+#: retried a missing port in a busy loop (100 % CPU, 233 k opens in 5 s).
+MIN_RECONNECT_DELAY = 0.01
 
 #: The reasons the engine's events give for a closed port.
 CLOSED_BY_HOST = "closed by host"
@@ -367,6 +377,28 @@ class _ItemQueue:
             return len(self._head) + len(self._items)
 
 
+def _check_port(port: object) -> None:
+    if not isinstance(port, str):
+        raise TypeError(f"port must be a device path (str): {port!r}")
+    if not port or "\0" in port:
+        raise ValueError(f"port must be a non-empty device path without NUL: {port!r}")
+
+
+def _check_backoff(backoff: object) -> tuple[float, float]:
+    if not isinstance(backoff, tuple | list) or len(backoff) != 2:
+        raise TypeError(f"reconnect_backoff must be (first, max) seconds: {backoff!r}")
+    first, most = backoff
+    for v in (first, most):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise TypeError(f"reconnect_backoff must be two finite numbers: {backoff!r}")
+    if not MIN_RECONNECT_DELAY <= first <= most:
+        raise ValueError(
+            f"reconnect_backoff must be (first, max) with {MIN_RECONNECT_DELAY} <= first <= max: "
+            f"{backoff!r}"
+        )
+    return (float(first), float(most))
+
+
 class SensorLink:
     """The board link for a supervisor: start, stop, read events, send commands.
 
@@ -376,7 +408,7 @@ class SensorLink:
 
     Args:
         port: serial device path (e.g. ``/dev/bio-payload``).
-        baudrate: 115200 on the real board (§2.1).
+        baudrate: 115200 on the real board (§2.1); 1..:data:`MAX_BAUDRATE`.
         settings: engine settings.
         processor: turns each :class:`Sample` into a reading delivered beside
             (after) the sample event; None delivers samples only.
@@ -397,11 +429,16 @@ class SensorLink:
             long more, and its ``now``/``host_time`` is that of the read;
             0 reads each frame as it comes (lowest latency, most CPU).
         reconnect_backoff: first and maximum delay between open attempts
-            (a permanent :class:`PortError` waits the maximum).
+            (a permanent :class:`PortError` waits the maximum); finite, with
+            :data:`MIN_RECONNECT_DELAY` <= first <= max.
         recorder: receives every byte read and written (capture/replay).
         clock, wall_clock: time sources (monotonic for the engine, wall time
             for readings' ``host_time``).
         max_frame_size: bound of the frame decoder (see ``wire.FrameDecoder``).
+
+    Raises:
+        TypeError: an argument of the wrong type (a port that is not a str).
+        ValueError: an argument out of range; nothing is opened or started.
     """
 
     def __init__(
@@ -429,6 +466,12 @@ class SensorLink:
             raise ValueError(f"batch_window must be between 0 and 1 s: {batch_window!r}")
         if queue_size < 0:
             raise ValueError(f"queue_size must be >= 0: {queue_size!r}")
+        _check_port(port)
+        if isinstance(baudrate, bool) or not isinstance(baudrate, int):
+            raise TypeError(f"baudrate must be an integer: {baudrate!r}")
+        if not 1 <= baudrate <= MAX_BAUDRATE:
+            raise ValueError(f"baudrate must be 1..{MAX_BAUDRATE}: {baudrate!r}")
+        reconnect_backoff = _check_backoff(reconnect_backoff)
         self.port = port
         self.baudrate = baudrate
         self._clock = clock
