@@ -16,7 +16,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -40,7 +40,7 @@ from jaiabot_sensors.events import (
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
 from jaiabot_sensors.processing import Processor, Reading
-from jaiabot_sensors.runtime import SensorLink
+from jaiabot_sensors.runtime import MAX_BAUDRATE, SensorLink
 from jaiabot_sensors.science.record import recorder_for
 
 EXIT_PASS = 0
@@ -65,6 +65,9 @@ class _Seconds(click.FloatRange):
 
 #: Seconds >= 0 (a duration), and > 0 (a timeout to wait for something).
 _DURATION = _Seconds(min=0)
+#: The longest simulated unplug (s): a day, far beyond any test; inf
+#: overflowed the pty thread's deadline, a negative value raised in it.
+_MAX_UNPLUG = 86_400.0
 
 #: The run's batch window (s): its lines go to a terminal or a log, which a
 #: reading up to half a second late does not hurt, while each hand-over costs
@@ -104,6 +107,17 @@ def _configure_logging(log_format: str, verbose: int) -> None:
 
 
 # --------------------------------------------------------------------------- output
+
+
+def _tolerant_streams() -> None:
+    """A file name that is not UTF-8 (its bytes decoded as surrogates, PEP 383)
+    prints escaped (``\\udcff``) instead of raising UnicodeEncodeError from a
+    message that names it: a strict UTF-8 stdout refuses surrogates."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if callable(reconfigure):
+            with contextlib.suppress(ValueError, OSError):
+                reconfigure(errors="backslashreplace")
 
 
 def _event_json(item: Any) -> dict[str, Any] | None:
@@ -310,7 +324,9 @@ class _Main(click.Group):
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 @click.option("--port", metavar="PATH", help="Serial device of the board (e.g. /dev/bio-payload).")
-@click.option("--baud", default=115200, show_default=True, type=click.IntRange(min=1))
+@click.option(
+    "--baud", default=115200, show_default=True, type=click.IntRange(min=1, max=MAX_BAUDRATE)
+)
 @click.option("--duration", type=_DURATION, help="Stop after S seconds.")
 @click.option("--dry-run", is_flag=True, help="Check the protocol end to end and exit 0/1.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
@@ -389,7 +405,10 @@ def main(
     prints readings and state changes. With --dry-run, runs the whole protocol
     against the built-in simulated board (or the board at --port) and reports.
     """
+    _tolerant_streams()
     _configure_logging(log_format, verbose)
+    if ctx.invoked_subcommand is not None:
+        _refuse_ignored(ctx, ctx.invoked_subcommand)
     config = _load(config_path)
     ctx.ensure_object(dict)
     ctx.obj.update(
@@ -404,12 +423,40 @@ def main(
         return
     if output is not None and output.suffix.lower() not in (".csv", ".jsonl"):
         raise click.BadParameter("must end in .csv or .jsonl", param_hint="--output")
+    if port is None and not dry_run:
+        # Before --record makes its file: a usage error leaves nothing behind.
+        raise click.UsageError("give --port PATH (or --dry-run to check against a simulated board)")
     recorder = _recorder(record, record_max_mb, config)
     if dry_run:
         ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder, verbose))
-    if port is None:
-        raise click.UsageError("give --port PATH (or --dry-run to check against a simulated board)")
+    assert port is not None
     ctx.exit(_run(port, baud, duration, as_json, config, output, recorder, batch_window))
+
+
+#: Options of the run and the dry run (no command): a command never reads them.
+_RUN_ONLY = ("dry_run", "duration", "profile", "timeout", "output", "batch_window")
+#: And those `simulate` has no use for: it serves a board, it talks to none.
+_NOT_FOR_SIMULATE = ("port", "baud", "as_json", "config_path", "record", "record_max_mb")
+
+
+def _refuse_ignored(ctx: click.Context, command: str) -> None:
+    """A usage error for a global option given with a command that would ignore
+    it (``--dry-run simulate``, ``--port X simulate``, ``--duration 5 replay``)."""
+    ignored = _RUN_ONLY + (_NOT_FOR_SIMULATE if command == "simulate" else ())
+    for param in ctx.command.params:
+        if param.name not in ignored:
+            continue
+        source = ctx.get_parameter_source(param.name)
+        if source is not None and source is not click.core.ParameterSource.DEFAULT:
+            own = any(param.opts[0] in p.opts for p in _command_params(ctx, command))
+            hint = f" (give it after the command: {command} {param.opts[0]})" if own else ""
+            raise click.UsageError(f"{param.opts[0]} does not apply to {command}{hint}")
+
+
+def _command_params(ctx: click.Context, command: str) -> list[click.Parameter]:
+    group = ctx.command
+    sub = group.get_command(ctx, command) if isinstance(group, click.Group) else None
+    return list(sub.params) if sub is not None else []
 
 
 def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> Any:
@@ -432,6 +479,12 @@ def _load(path: Path | None) -> Config:
         return load_config(path)
     except ConfigError as exc:
         raise click.BadParameter(str(exc), param_hint="--config") from None
+
+
+#: Seconds a full board takes from the first request to streaming: the
+#: metadata answer (about 1 s) and one paced cfg per sensor, 7 x 1.1 s
+#: (specs/protocol.md §3). A dry run given less cannot see it stream.
+_MIN_STREAMING = 9.0
 
 
 def _dry_run(
@@ -468,6 +521,12 @@ def _dry_run(
             except _PortNeverOpened as exc:
                 return _port_failure(as_json, printer, exc.problem)
         _drain(link, printer)
+    if not report.passed and report.time_to_streaming is None and timeout < _MIN_STREAMING:
+        report = replace(
+            report,
+            reason=f"--timeout {timeout:g} s is too short: a board takes about "
+            f"{_MIN_STREAMING:g} s to stream ({report.reason})",
+        )
     if as_json:
         printer.emit_obj(report.to_json())
     else:
@@ -543,6 +602,8 @@ def _run(
         watch.check(link)
     if writer is not None:
         _report_output(writer)
+    if not as_json and watch.connected:
+        _say(_summary(link))  # --json ends with its health line instead
     if not watch.connected:
         # A run that never had a port did nothing it was asked to (issue 9.6).
         problem = watch.problem or f"{port} never opened"
@@ -623,6 +684,20 @@ def _report_output(writer: ReadingWriter) -> None:
             f"({stats.errors} failed write(s); last: {stats.last_error})",
             err=True,
         )
+
+
+def _summary(link: SensorLink) -> str:
+    """The human run's last line: what it got and what it lost."""
+    h = link.health()
+    e = h.engine
+    sensors = e.sensors
+    streaming = sum(1 for s in sensors if s.samples)
+    return (
+        f"summary: {sum(s.samples for s in sensors)} readings from {streaming} of "
+        f"{len(sensors)} sensor(s), {sum(s.samples_lost for s in sensors)} samples lost, "
+        f"{e.resets} board reset(s), {h.reconnects} reconnect(s), "
+        f"{e.frame_errors_total} bad frame(s), {h.items_dropped} dropped by the queue"
+    )
 
 
 def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[str, Any]:
@@ -747,10 +822,16 @@ def _signals() -> Iterator[_StopSignal]:
     help="Text on the data line before frames.",
 )
 @click.option(
-    "--reset-at", multiple=True, type=float, help="Reset the board S seconds after start."
+    "--reset-at", multiple=True, type=_DURATION, help="Reset the board S seconds after start."
 )
-@click.option("--unplug-at", multiple=True, type=float, help="Unplug S seconds after start.")
-@click.option("--unplug-for", default=2.0, show_default=True, help="Seconds an unplug lasts.")
+@click.option("--unplug-at", multiple=True, type=_DURATION, help="Unplug S seconds after start.")
+@click.option(
+    "--unplug-for",
+    default=2.0,
+    show_default=True,
+    type=_Seconds(min=0, max=_MAX_UNPLUG),
+    help="Seconds an unplug lasts.",
+)
 @click.option("--failed", multiple=True, help="Sensor whose init fails, e.g. BLUE_ROBOTICS__BAR30.")
 @click.option(
     "--no-aml",
@@ -769,7 +850,7 @@ def _signals() -> Iterator[_StopSignal]:
     "AML is --no-aml.",
 )
 @click.option("--constant", is_flag=True, help="Constant sensor values (for derived-value checks).")
-@click.option("--duration", type=click.FloatRange(min=0), help="Exit after S seconds.")
+@click.option("--duration", type=_DURATION, help="Exit after S seconds.")
 @click.option(
     "--scenario",
     type=click.Choice(["drift", "dive"]),
@@ -783,8 +864,20 @@ def _signals() -> Iterator[_StopSignal]:
 @click.option(
     "--flatline", multiple=True, metavar="SENSOR[/N]", help="Sensor that sticks (repeats)."
 )
-@click.option("--flatline-at", default=60.0, show_default=True, help="S after start it sticks.")
-@click.option("--flatline-for", default=40.0, show_default=True, help="Seconds it stays stuck.")
+@click.option(
+    "--flatline-at",
+    default=60.0,
+    show_default=True,
+    type=_DURATION,
+    help="S after start it sticks.",
+)
+@click.option(
+    "--flatline-for",
+    default=40.0,
+    show_default=True,
+    type=_DURATION,
+    help="Seconds it stays stuck.",
+)
 def simulate(
     profile: str,
     symlink: Path | None,
@@ -830,10 +923,13 @@ def simulate(
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--flatline") from None
 
-    try:
-        failed_values = frozenset(Sensor.Value(name) for name in failed)
-    except ValueError as exc:
-        raise click.BadParameter(str(exc), param_hint="--failed") from None
+    names = [n for n in Sensor.keys() if n != "NONE"]  # noqa: SIM118 - an enum wrapper, not a dict
+    bad = [name for name in failed if name not in names]
+    if bad:
+        raise click.BadParameter(
+            f"{bad[0][:60]!r} is not a sensor; one of {', '.join(names)}", param_hint="--failed"
+        )
+    failed_values = frozenset(Sensor.Value(name) for name in failed)
     fitted = SimConfig(profile=profile).fitted  # type: ignore[arg-type]
     try:
         missing = {SensorKey.parse(text) for text in absent}
@@ -868,10 +964,21 @@ def simulate(
         corrupt=corrupt, drop=drop, duplicate=duplicate, delay=delay, garbage_text=garbage
     )
     schedule = sorted([(t, "reset") for t in reset_at] + [(t, "unplug") for t in unplug_at])
-    with (
-        _signals() as stop,
-        PtyBoard(SimulatedBoard(config, faults, now=time.monotonic()), symlink=symlink) as board,
-    ):
+    if symlink is not None:
+        _check_link(symlink)
+    with contextlib.ExitStack() as stack:
+        stop = stack.enter_context(_signals())
+        # The terminal closing ends it like SIGTERM: the symlink goes with the board.
+        hup = signal.signal(signal.SIGHUP, lambda signum, frame: setattr(stop, "signum", signum))
+        stack.callback(signal.signal, signal.SIGHUP, hup)
+        try:
+            board = stack.enter_context(
+                PtyBoard(SimulatedBoard(config, faults, now=time.monotonic()), symlink=symlink)
+            )
+        except OSError as exc:
+            raise click.BadParameter(
+                f"{symlink}: {exc.strerror or exc}", param_hint="--link"
+            ) from None
         click.echo(str(symlink) if symlink is not None else board.path)
         start = time.monotonic()
         end = start + duration if duration is not None else math.inf
@@ -883,6 +990,26 @@ def simulate(
                 else:
                     board.unplug(unplug_for)
             time.sleep(0.05)  # a signal is seen within 50 ms
+
+
+def _check_link(link: Path) -> None:
+    """``simulate --link`` makes and removes ``link``: refuse a path it would
+    clobber (a file, a directory, a symlink to something that is not a pty
+    left by an earlier run) or cannot make (no such directory)."""
+    parent = link.parent
+    if not parent.is_dir():
+        raise click.BadParameter(f"{link}: no directory {parent}", param_hint="--link")
+    if link.is_symlink():
+        target = os.readlink(link)
+        if link.exists() and not target.startswith("/dev/pts/"):
+            raise click.BadParameter(
+                f"{link} is a symlink to {target}, not to a simulated board's pty: not replaced",
+                param_hint="--link",
+            )
+    elif link.exists():
+        raise click.BadParameter(
+            f"{link} exists and is not a symlink: not replaced", param_hint="--link"
+        )
 
 
 # --------------------------------------------------------------------------- calibration

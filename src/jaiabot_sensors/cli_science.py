@@ -24,6 +24,18 @@ _INPUT = click.Path(exists=True, dir_okay=False, path_type=Path)
 _OUTPUT = click.Path(dir_okay=False, path_type=Path)
 
 
+def _text(path: Path | str) -> str:
+    """``path`` as text a product can hold (a NetCDF attribute, a plot
+    title): a name that is not UTF-8 (its bytes decoded as
+    surrogates, PEP 383) with those bytes escaped (``\\xff``); UTF-8 encoding,
+    netCDF4's, refuses the surrogates."""
+    text = str(path)
+    try:
+        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    except UnicodeEncodeError:  # a surrogate that no byte decoded to
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
 def _require(ctx: click.Context, what: str, *modules: str) -> None:
     missing = [m for m in modules if importlib.util.find_spec(m) is None]
     if missing:
@@ -72,6 +84,11 @@ def export(ctx: click.Context, source: Path, output: Path) -> None:
     if suffix not in (".nc", ".csv"):
         raise click.BadParameter("must end in .nc or .csv", param_hint="-o/--output")
     if suffix == ".nc":
+        if _text(output) != str(output):
+            # The NetCDF library opens its file by a UTF-8 name.
+            raise click.BadParameter(
+                f"{_text(output)}: a NetCDF file name must be UTF-8", param_hint="-o/--output"
+            )
         _require(ctx, "NetCDF export", "xarray", "netCDF4")
     series, loaded = _series(ctx, source)
     from jaiabot_sensors.science import export as writer
@@ -83,7 +100,7 @@ def export(ctx: click.Context, source: Path, output: Path) -> None:
                 output,
                 ctx.obj["config"],
                 instruments=loaded.instruments,
-                source=str(source),
+                source=_text(source),
             )
         else:
             writer.write_csv(series, output)
@@ -110,7 +127,7 @@ def plot(ctx: click.Context, source: Path, output: Path) -> None:
     from jaiabot_sensors.science.plot import plot_series
 
     try:
-        plot_series(series, output, title=str(source.name))
+        plot_series(series, output, title=_text(Path(source.name)))
     except (OSError, ValueError) as exc:
         click.echo(f"cannot write {output}: {exc}", err=True)
         ctx.exit(EXIT_FAIL)
