@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -317,6 +318,10 @@ def test_end_to_end_fail_a_port_where_nothing_answers() -> None:
     assert last["board_answered"] is False
 
 
+def _prompted(seen: bytes) -> bool:
+    return b"Run this step?" in seen or b"when ready" in seen
+
+
 @pytest.mark.pty
 def test_dry_run_passes_after_a_calibration_killed_at_its_prompt(tmp_path: Path) -> None:
     # `calibrate ec` killed with SIGKILL at a prompt leaves the board
@@ -325,26 +330,36 @@ def test_dry_run_passes_after_a_calibration_killed_at_its_prompt(tmp_path: Path)
     board = SimulatedBoard(SimConfig(profile="p3"), now=time.monotonic())
     with PtyBoard(board, symlink=tmp_path / "bio-payload") as pty:
         command = ["--port", str(pty.symlink), "calibrate", "ec"]
+        # At a terminal, as a user runs it: with no terminal calibrate refuses
+        # to take a hand step unconfirmed, before it sends anything.
+        master, slave = os.openpty()
         with subprocess.Popen(
             [sys.executable, "-m", "jaiabot_sensors", *command],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
+            stdin=slave,
+            stdout=slave,
+            stderr=slave,  # all three on the terminal, as a user has them
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
         ) as proc:
-            assert proc.stdout is not None
+            os.close(slave)
             seen = b""
             deadline = time.monotonic() + 60
             try:
-                while b"Run this step?" not in seen and time.monotonic() < deadline:
-                    chunk = os.read(proc.stdout.fileno(), 4096)
+                # The first prompt after START: the board is calibrating.
+                while not _prompted(seen) and time.monotonic() < deadline:
+                    if not select.select([master], [], [], 0.5)[0]:
+                        continue
+                    try:
+                        chunk = os.read(master, 4096)
+                    except OSError:  # EIO: the child closed the terminal
+                        break
                     if not chunk:
                         break
                     seen += chunk
             finally:
                 proc.send_signal(signal.SIGKILL)
                 proc.wait(timeout=10)
-        assert b"Run this step?" in seen, seen.decode(errors="replace")
+                os.close(master)
+        assert _prompted(seen), seen.decode(errors="replace")
         with SensorLink(str(pty.symlink)) as link:
             report = run_dry(link, timeout=60)
     assert report.passed, format_report(report, "pty")
@@ -420,7 +435,7 @@ def test_dry_run_passes_on_a_board_after_a_completed_calibration(tmp_path: Path)
     with PtyBoard(board, symlink=tmp_path / "bio-payload") as pty:
         calibration = _cli(
             "--port", str(pty.symlink), "calibrate", "ec", "--yes",
-            "--value", "low=12880", "--value", "high=80000",
+            "--value", "low=12880", "--value", "high=80000", "--ready", "dry",
         )  # fmt: skip
         assert calibration.returncode == 0, calibration.stdout + calibration.stderr[-2000:]
         dry = _cli("--port", str(pty.symlink), "--dry-run", "--json")

@@ -267,6 +267,8 @@ def _products(records: list[ScienceRecord], config: Config) -> dict[str, Any]:
     return {
         "ticks": [r.mcu_time_ms for r in records],
         "times": [r.time for r in records],
+        # the moved Bar30 datum after a reset below the surface (specs/science.md §2)
+        "pressure_flags": [r.qc.get("pressure", {}).get("aggregate") for r in records],
         "casts": [(c.number, c.direction, c.start, c.stop) for c in series.casts],
         "bins": [(b.cast, b.direction, b.depth, b.count) for b in series.bins],
     }
@@ -325,6 +327,12 @@ def test_a_session_with_a_reset_and_an_unplug_gives_one_product_every_way(tmp_pa
             _wait_for(out, readings(2, 100), proc)
             pty.unplug(1.0)  # the cable: the port goes, comes back, the board rebooted
             _wait_for(out, readings(3, 100), proc)
+            # The host stops 4 s while the board streams on: the frames wait in
+            # the pty and come in a burst, a backlog inside the epoch.
+            proc.send_signal(signal.SIGSTOP)
+            time.sleep(4.0)
+            proc.send_signal(signal.SIGCONT)
+            _wait_for(out, readings(3, 250), proc)
             proc.send_signal(signal.SIGINT)
             proc.wait(timeout=20)
         finally:
@@ -370,3 +378,11 @@ def test_a_session_with_a_reset_and_an_unplug_gives_one_product_every_way(tmp_pa
     assert times == sorted(times)  # no step back, across the reset and the unplug too
     for r in from_capture.records:
         assert r.time <= r.host_time  # never stamped after it was received
+    # The reset came below the surface: its epoch's pressure is flagged, in every product.
+    assert any(f is not None and f >= 3 for f in first["pressure_flags"])
+    # The pause: the frames it held are dated when the board measured them,
+    # seconds before they were read, and the host saw no reset in it.
+    ages = [r.host_time - r.time for r in from_capture.records]
+    assert max(ages) > 3.0
+    assert ages[-1] < 1.0
+    assert len(epochs) == 3
