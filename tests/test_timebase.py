@@ -25,7 +25,14 @@ from jaiabot_sensors.science.series import build_series
 from jaiabot_sensors.science.source import load_records
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import PtyBoard, Scenario, SimConfig, SimulatedBoard
-from jaiabot_sensors.timebase import LATE_S, MAX_HELD, SETTLE_S, Stamped, Timebase
+from jaiabot_sensors.timebase import (
+    LATE_S,
+    MAX_HELD,
+    SETTLE_S,
+    Stamped,
+    Timebase,
+    TimebaseStats,
+)
 
 T0 = 1_766_500_000.0  # host wall clock at the first frame
 EC = SensorKey.parse("ATLAS_SCIENTIFIC__OEM_EC")
@@ -187,6 +194,24 @@ def test_records_are_held_while_the_epoch_settles_and_the_hold_is_bounded() -> N
     assert [s.item for s in bounded.take()] == [0, 1, 2]
     assert bounded.stats().forced == 1
     assert MAX_HELD >= 2 * SETTLE_S * 70  # two seconds of a P3 board's every frame
+
+
+def test_the_counters_count_every_stamp_every_late_one_and_every_forced_release() -> None:
+    tb: Timebase[int] = Timebase(settle=0, max_held=1)  # a hold of one is allowed
+    tb.place(0, tb.sample(0, T0), T0)
+    tb.place(1, tb.sample(100, T0 + 0.1), T0 + 0.1)
+    # received exactly LATE_S after the board measured it: not late (> LATE_S is)
+    tb.place(2, tb.sample(200, T0 + 0.2 + LATE_S), T0 + 0.2 + LATE_S)
+    tb.place(3, tb.sample(300, T0 + 0.3 + LATE_S + 0.01), T0 + 0.3 + LATE_S + 0.01)
+    assert len(tb.take()) == 4
+    assert tb.stats() == TimebaseStats(epochs=1, stamped=4, late=1, forced=0)
+    bounded: Timebase[int] = Timebase(max_held=2)
+    for i in range(4):  # two epochs' worth of a full hold
+        bounded.place(i, bounded.sample(i, T0), T0)
+        if i == 1:
+            bounded.restart()
+    assert bounded.stats().forced == 2
+    assert bounded.stats().epochs == 2
 
 
 def test_no_host_time_anchors_nothing() -> None:

@@ -74,6 +74,7 @@ from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.timebase import SETTLE_S, Timebase, TimebaseStats
 
 __all__ = [
+    "DATUM_TEST",
     "DERIVED_INPUTS",
     "RECORD_UNITS",
     "RECORD_VARIABLES",
@@ -133,6 +134,9 @@ DERIVED_INPUTS: Mapping[str, tuple[str, ...]] = {
 SURFACE_DBAR = 1.0
 #: The record variables whose values rest on the Bar30's datum.
 _ON_THE_DATUM = ("pressure", "depth")
+#: The flag a record on a moved datum carries beside its QARTOD tests (3, suspect;
+#: absent otherwise). A record whose depth has it is placed in no cast and no bin.
+DATUM_TEST = "datum_test"
 
 #: Variables with their own QARTOD tests (the rest: aggregate of their inputs).
 _QC_OWN = (
@@ -399,9 +403,15 @@ class ScienceRecorder:
             else:
                 qc[name] = {AGGREGATE: aggregate([qc[i][AGGREGATE] for i in inputs if i in qc])}
             if self._datum_dbar is not None and name in _ON_THE_DATUM and values[name] is not None:
-                # A tare below the surface (module docstring): suspect at best.
+                # A tare below the surface (module docstring): suspect at best, as
+                # a test of its own, so that an aggregate recomputed from the
+                # tests (build_series) keeps it.
                 flags = qc[name]
-                qc[name] = {**flags, AGGREGATE: aggregate([flags[AGGREGATE], SUSPECT])}
+                qc[name] = {
+                    **flags,
+                    DATUM_TEST: SUSPECT,
+                    AGGREGATE: aggregate([flags[AGGREGATE], SUSPECT]),
+                }
         return ScienceRecord(
             mcu_time_ms=mcu_ms,
             host_time=host_time,
