@@ -246,9 +246,14 @@ def test_rotation_bounds_the_files_and_each_stands_alone(tmp_path: Path) -> None
     recs += [("rx", 0.01 * i, 100 + 0.01 * i, bytes([i % 255 + 1]) * 50) for i in range(1000)]
     w = write(path, recs, max_bytes=4096, backups=3)
     files = capture_files(path)
-    assert files == [path.with_name(f"c.capture.{n}") for n in (3, 2, 1)] + [path]
-    assert not path.with_name("c.capture.4").exists()
-    assert w.stats().rotations > 3
+    last = w.stats().rotations
+    assert last > 3
+    # Rotated files carry the session and their index: only this run's are ever named.
+    assert files == [
+        *(path.with_name(f"c.capture.{w.session}.{n}") for n in range(last - 3, last)),
+        path,
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in files)
     kept: list[Record] = []
     for f in files:
         assert f.stat().st_size <= 4096
@@ -265,9 +270,10 @@ def test_rotation_bounds_the_files_and_each_stands_alone(tmp_path: Path) -> None
 
 def test_an_existing_capture_is_rotated_away_not_overwritten(tmp_path: Path) -> None:
     path = tmp_path / "c.capture"
-    write(path, [("tick", 1.0, 1.0, b"")])
+    first = write(path, [("tick", 1.0, 1.0, b"")])
     write(path, [("tick", 2.0, 2.0, b"")])
-    assert [r.now for r in read_capture(path.with_name("c.capture.1"))] == [1.0]
+    # Moved to the name its own header gives it, as if its writer had rotated it.
+    assert [r.now for r in read_capture(path.with_name(f"c.capture.{first.session}.0"))] == [1.0]
     assert [r.now for r in read_capture(path)] == [2.0]
 
 
@@ -460,8 +466,8 @@ def test_every_file_of_a_rotated_capture_names_its_session_and_index(tmp_path: P
 def test_files_of_an_earlier_session_are_told_apart(tmp_path: Path) -> None:
     path = tmp_path / "c.capture"
     recs = [("rx", 0.01 * i, 0.0, b"\x01" * 100) for i in range(100)]
-    old = write(path, recs, max_bytes=4096, backups=4)  # c.capture.1 and c.capture
-    new = write(path, recs[:3], max_bytes=4096, backups=4)  # shifts both away
+    old = write(path, recs, max_bytes=4096, backups=4)  # c.capture.<old>.0 and c.capture
+    new = write(path, recs[:3], max_bytes=4096, backups=4)  # moves c.capture aside
     mine, others = session_files(path)
     assert mine == [path]
     assert len(others) >= 2
@@ -494,3 +500,98 @@ def test_processing_settings_ride_in_the_header_bit_for_bit(tmp_path: Path) -> N
     assert decode_processing(meta.processing) == ps
     with pytest.raises(ValueError, match="processing"):
         decode_processing({"latitude": 91.0})
+
+
+# --------------------------------------------------------------------------- files it does not own
+
+
+def _not_a_capture(path: Path) -> Path:
+    path.write_text("the user's own notes\n")
+    return path
+
+
+def test_rotation_never_renames_or_deletes_a_file_it_did_not_make(tmp_path: Path) -> None:
+    """Issue 15.1: rotation shifted path.1 -> path.2 ... and deleted path.4, whoever made them."""
+    path = tmp_path / "notes.txt"
+    neighbours = [_not_a_capture(tmp_path / f"notes.txt.{n}") for n in (1, 2, 3, 4)]
+    recs = [("rx", 0.01 * i, 0.0, b"\x01" * 100) for i in range(400)]
+    w = write(path, recs, max_bytes=4096, backups=2)
+    assert w.stats().rotations > 4
+    for f in neighbours:
+        assert f.read_text() == "the user's own notes\n"
+    mine = [p for p in tmp_path.iterdir() if p not in neighbours]
+    assert sorted(mine) == sorted(capture_files(path))
+    assert len(mine) == 3  # path and its 2 backups: the oldest of this run were dropped
+
+
+@pytest.mark.parametrize("kind", ["fifo", "symlink", "dangling symlink", "directory", "foreign"])
+def test_a_path_that_is_not_an_earlier_capture_is_refused_and_left_alone(
+    tmp_path: Path, kind: str
+) -> None:
+    import os
+    import stat
+
+    path = tmp_path / "c.capture"
+    target = _not_a_capture(tmp_path / "target")
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "symlink":
+        path.symlink_to(target)
+    elif kind == "dangling symlink":
+        path.symlink_to(tmp_path / "nowhere")
+    elif kind == "directory":
+        path.mkdir()
+    else:
+        _not_a_capture(path)
+    before = os.lstat(path)
+    with pytest.raises(FileExistsError, match=r"c\.capture"):
+        CaptureWriter(path)
+    after = os.lstat(path)
+    assert (after.st_ino, stat.S_IFMT(after.st_mode)) == (
+        before.st_ino,
+        stat.S_IFMT(before.st_mode),
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.capture", "target"]
+    assert target.read_text() == "the user's own notes\n"
+
+
+def test_a_device_at_path_is_refused_and_left_a_device(tmp_path: Path) -> None:
+    """`--record /dev/full` as root replaced the device with a regular file (issue 15.1)."""
+    import os
+    import stat
+
+    path = tmp_path / "full"
+    try:
+        os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, 7))  # a /dev/full of our own
+    except PermissionError:
+        pytest.skip("mknod needs root")
+    with pytest.raises(FileExistsError, match="character device"):
+        CaptureWriter(path)
+    assert stat.S_ISCHR(os.lstat(path).st_mode)
+    assert list(tmp_path.iterdir()) == [path]
+
+
+def test_a_capture_being_written_is_not_moved_by_a_second_writer(tmp_path: Path) -> None:
+    path = tmp_path / "c.capture"
+    with CaptureWriter(path) as first:
+        first.record("tick", 1.0, 1.0)
+        with pytest.raises(FileExistsError, match="another run"):
+            CaptureWriter(path)
+        first.record("tick", 2.0, 2.0)
+    assert [r.now for r in read_capture(path)] == [1.0, 2.0]
+    assert capture_files(path) == [path]
+
+
+def test_a_file_swapped_in_at_path_stops_the_capture_untouched(tmp_path: Path) -> None:
+    path = tmp_path / "c.capture"
+    w = CaptureWriter(path, max_bytes=4096)
+    w.record("tick", 0.0, 0.0)
+    path.unlink()
+    _not_a_capture(path)  # someone else's file now, while the writer still writes its own
+    for i in range(300):
+        w.record("rx", float(i), 0.0, b"\x01" * 100)
+    w.close()
+    assert path.read_text() == "the user's own notes\n"
+    error = w.stats().error
+    assert error is not None
+    assert "replaced" in error

@@ -335,6 +335,35 @@ def test_an_unwritable_output_is_a_usage_error(
     assert "--output" in output
 
 
+@pytest.mark.parametrize("option", ["--record", "--output"])
+@pytest.mark.parametrize("what", ["foreign file", "symlink", "fifo"])
+def test_a_path_the_run_did_not_make_is_refused_and_left_alone(
+    in_process: CliRunner, tmp_path: Path, option: str, what: str
+) -> None:
+    """Issue 15.1: --record renamed whatever was at PATH (a device too) and deleted PATH.4."""
+    path = tmp_path / ("notes.csv" if option == "--output" else "notes.txt")
+    mine = tmp_path / "mine.txt"
+    mine.write_text("the user's own notes\n")
+    if what == "foreign file":
+        path.write_text("the user's own notes\n")
+    elif what == "symlink":
+        path.symlink_to(mine)
+    else:
+        os.mkfifo(path)
+    before = os.lstat(path)
+    code, output = run(in_process, "--port", "/dev/null", "--duration", "1", option, str(path))
+    assert code == 2, output
+    assert option in output
+    after = os.lstat(path)
+    assert (after.st_ino, after.st_mode, after.st_size) == (
+        before.st_ino,
+        before.st_mode,
+        before.st_size,
+    )
+    assert mine.read_text() == "the user's own notes\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["mine.txt", path.name])
+
+
 # --------------------------------------------------------------------------- calibration exits
 
 
@@ -585,18 +614,23 @@ def test_replay_uses_the_live_runs_settings_and_only_its_own_files(
     assert any("differ" in note for note in summary["notes"])
     assert "differ from the live run's" in proc.stderr
 
-    # A later run recording to the same path shifts this one to run.capture.1:
-    # replaying run.capture is that later run alone.
+    # A later run recording to the same path moves this one aside, to the name
+    # its own header gives it: replaying run.capture is that later run alone.
+    from jaiabot_sensors.capture import read_capture
+
+    with read_capture(cap) as first:
+        assert first.meta is not None
+        moved = tmp_path / f"run.capture.{first.meta.session}.0"
     again = here("--port", port, "--duration", "2", "--record", str(cap))
     assert again.exit_code == 0, again.output[-2000:]
     proc = here("replay", str(cap), "--json")
     summary = json.loads(proc.stdout.splitlines()[-1])
     assert summary["files"] == [str(cap)]
-    assert summary["skipped"] == [str(tmp_path / "run.capture.1")]
+    assert summary["skipped"] == [str(moved)]
     assert "another session" in proc.stderr
 
     # The human form: the events as lines, and the verdict in the exit code.
-    text = here("replay", str(tmp_path / "run.capture.1"))
+    text = here("replay", str(moved))
     assert text.exit_code == 0, text.stderr[-2000:]
     assert "host_state idle -> discovery" in text.stdout
     assert "reading BLUE_ROBOTICS__BAR30/1 t=" in text.stdout

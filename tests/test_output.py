@@ -212,3 +212,38 @@ def test_an_unwritable_path_raises_at_start(tmp_path: Path, where: str) -> None:
         path.mkdir()
     with pytest.raises((FileNotFoundError, PermissionError, IsADirectoryError)):
         ReadingWriter(path)
+
+
+# --------------------------------------------------------------------------- files it does not own
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".jsonl"])
+def test_another_programs_file_is_refused_and_left_alone(tmp_path: Path, suffix: str) -> None:
+    """Issue 15.1: --output appended its rows to whatever file was at the path."""
+    path = tmp_path / f"theirs{suffix}"
+    path.write_text("name,age\nada,36\n")
+    with pytest.raises(FileExistsError, match="appends only to a file of readings"):
+        ReadingWriter(path)
+    assert path.read_text() == "name,age\nada,36\n"
+
+
+def test_a_named_pipe_is_refused_at_once_not_waited_on(tmp_path: Path) -> None:
+    path = tmp_path / "pipe.csv"
+    os.mkfifo(path)  # opening it to write would block until someone reads
+    with pytest.raises(FileExistsError, match="named pipe"):
+        ReadingWriter(path)
+
+
+def test_a_second_run_on_one_output_is_refused_not_interleaved(tmp_path: Path) -> None:
+    """Issue 15 (low): two runs on one --output interleaved a second CSV header."""
+    path = tmp_path / "readings.csv"
+    with ReadingWriter(path, flush_every=1) as first:
+        with pytest.raises(FileExistsError, match="another run"):
+            ReadingWriter(path, flush_every=1)
+        first.write(FakeReading(0))
+        first.write(FakeReading(1))
+    with ReadingWriter(path, flush_every=1) as later:  # after it: appended, one header
+        later.write(FakeReading(2))
+    text = path.read_text()
+    assert text.count("host_time,sensor,") == 1
+    assert [r["sensor"] for r in read_rows(path)] == ["0-sensor", "1-sensor", "2-sensor"]

@@ -23,11 +23,13 @@ The CRC covers the record from its kind byte to the end of its data, so a
 torn or corrupted record is told apart from a good one.
 
 :class:`CaptureWriter` implements the runtime's ``Recorder``: it is bounded
-(rotation by size into ``path``, ``path.1`` ... ``path.N``, the oldest
-dropped), each file self-contained (its own header, the engine configuration
-again, and a ``resume`` marker saying whether the port was open), and it never
-lets a disk problem reach the link: a write error stops the capture, is logged
-once and counted. :func:`read_capture` reads one file; a last record cut short
+(rotation by size: ``path`` is moved to ``path.<session>.<n>``, only this
+run's files are ever renamed or deleted, the oldest of them dropped; a path
+that holds anything but an earlier capture is refused), each file
+self-contained (its own header, the engine configuration again, and a
+``resume`` marker saying whether the port was open), and it never lets a
+disk problem reach the link: a write error stops the capture, is logged once
+and counted. :func:`read_capture` reads one file; a last record cut short
 by a crash is reported (:attr:`CaptureReader.truncated`), not raised.
 """
 
@@ -36,12 +38,16 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import enum
+import fcntl
 import json
 import os
+import re
+import stat
 import struct
 import threading
 import uuid
 import zlib
+from collections import deque
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -541,11 +547,15 @@ class CaptureStats:
 class CaptureWriter:
     """Writes a capture, rotating by size; a ``Recorder`` for :class:`SensorLink`.
 
-    Files are ``path`` (the newest), ``path.1`` ... ``path.{backups}`` (the
-    oldest); each starts with its own header. A rotated file starts with the
+    Files are ``path`` (the newest) and ``path.<session>.<n>`` (file ``n`` of
+    this writer's session, at most ``backups`` of them; specs/capture.md §4);
+    each starts with its own header. A rotated file starts with the
     last ``engine`` record again and a ``resume`` record, so that it can be read
     and replayed alone (replay then knows it starts mid-session). A capture
-    already at ``path`` when the writer opens is rotated away, not overwritten.
+    already at ``path`` when the writer opens is moved to its own rotated name,
+    not overwritten; anything else at ``path`` (a device, a symbolic link, a
+    directory, a file that is not a capture, a capture another writer holds)
+    is refused with :class:`FileExistsError` and left untouched.
 
     Records reach the OS at least every ``flush_interval`` seconds of record
     time, and at once for ``open``, ``close``, ``call`` and ``engine``; files are
@@ -566,7 +576,9 @@ class CaptureWriter:
         session: the id in every file's header; a random one by default.
 
     Raises:
-        ValueError: for ``max_bytes`` below 4096 or a negative ``backups``.
+        ValueError: for ``max_bytes`` below 4096, a negative ``backups`` or a
+            ``session`` that cannot be part of a file name.
+        FileExistsError: ``path`` holds something that is not an earlier capture.
         OSError: if the file cannot be created.
     """
 
@@ -589,6 +601,10 @@ class CaptureWriter:
         self._backups = backups
         self._interval = flush_interval
         self._session = session if session is not None else uuid.uuid4().hex
+        if not _SESSION_ID.fullmatch(self._session):
+            raise ValueError(
+                f"session must be 1-64 of [0-9A-Za-z_-] (it names files), got {session!r}"
+            )
         self._processing = encode_processing(processing) if processing is not None else None
         self._lock = threading.Lock()
         self._file: IO[bytes] | None = None
@@ -603,8 +619,12 @@ class CaptureWriter:
         self._dropped = 0
         self._error: str | None = None
         self._closed = False
-        if self._path.exists():
-            self._shift()
+        #: (dev, inode) of the file open at ``path``; the rotated files this
+        #: writer made, oldest first, with theirs: the only files it ever
+        #: renames or deletes.
+        self._ident: tuple[int, int] | None = None
+        self._owned: deque[tuple[Path, tuple[int, int]]] = deque()
+        self._move_aside()
         self._open(resume=None)
 
     @property
@@ -700,7 +720,12 @@ class CaptureWriter:
     # ------------------------------------------------------------------ internals
 
     def _open(self, resume: tuple[float, float] | None) -> None:
+        # "x": never opened through a link or onto a file someone else made.
         f = open(self._path, "xb", buffering=64 * 1024)  # noqa: SIM115 - kept open across calls
+        info = os.fstat(f.fileno())
+        self._ident = (info.st_dev, info.st_ino)
+        with contextlib.suppress(OSError):  # a second writer on this path sees it in use
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         meta = CaptureMeta(self._session, self._rotations, __version__, self._processing)
         prologue = _header(meta.to_json())
         if resume is not None:
@@ -728,27 +753,77 @@ class CaptureWriter:
             with contextlib.suppress(OSError):
                 f.close()
 
-    def _shift(self) -> None:
-        # path.{N-1} -> path.N, ..., path -> path.1; the oldest is dropped.
-        if self._backups == 0:
-            self._path.unlink(missing_ok=True)
-            return
-        oldest = self._numbered(self._backups)
-        oldest.unlink(missing_ok=True)
-        for n in range(self._backups - 1, 0, -1):
-            src = self._numbered(n)
-            if src.exists():
-                os.replace(src, self._numbered(n + 1))
-        os.replace(self._path, self._numbered(1))
+    def _move_aside(self) -> None:
+        """Move an earlier run's capture at ``path`` to its rotated name; refuse anything else.
 
-    def _numbered(self, n: int) -> Path:
-        return self._path.with_name(f"{self._path.name}.{n}")
+        Only a regular file whose version-2 header names a session is moved
+        (to ``path.<its session>.<its index>``, the name it would have had if
+        its writer had rotated it), and only if no writer holds it. Nothing is
+        ever deleted here, and a device, a symbolic link, a directory or a
+        file that is not a capture is left as it is: the writer refuses it.
+        """
+        path = self._path
+        try:
+            info = os.lstat(path)
+        except FileNotFoundError:
+            return
+        if not stat.S_ISREG(info.st_mode):  # never opened: a device may act on an open
+            raise FileExistsError(_refusal(path, f"is {_file_kind(info.st_mode)}"))
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+        with os.fdopen(fd, "rb"):
+            now = os.fstat(fd)
+            if (now.st_dev, now.st_ino) != (info.st_dev, info.st_ino):
+                raise FileExistsError(_refusal(path, "changed while it was checked"))
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise FileExistsError(
+                    f"{path}: another run is writing this capture; give another path"
+                ) from None
+            except OSError:
+                pass  # no locks here (some network file systems): go on without
+            meta = _session_of(path)
+            if meta is None:
+                raise FileExistsError(_refusal(path, "is not a capture file with a session"))
+            target = _rotated_name(path, meta.session, meta.file)
+            if os.path.lexists(target):
+                raise FileExistsError(
+                    f"{path}: an earlier capture is there and {target.name} exists too; "
+                    "move one of them away"
+                )
+            os.rename(path, target)
+
+    def _rotate_name(self) -> None:
+        """Move the file just closed out of ``path``, then drop the oldest of this session."""
+        path = self._path
+        ident = self._ident
+        self._ident = None
+        try:
+            info = os.lstat(path)
+        except FileNotFoundError:
+            return  # removed under us: nothing of ours to move
+        if ident is None or (info.st_dev, info.st_ino) != ident:
+            raise FileExistsError(_refusal(path, "was replaced by another file while recording"))
+        if self._backups == 0:
+            path.unlink()
+            return
+        target = _rotated_name(path, self._session, self._rotations)
+        if os.path.lexists(target):
+            raise FileExistsError(f"{target}: exists; the capture does not overwrite it")
+        os.rename(path, target)
+        self._owned.append((target, ident))
+        while len(self._owned) > self._backups:
+            old, old_ident = self._owned.popleft()
+            with contextlib.suppress(OSError):
+                got = os.lstat(old)
+                if (got.st_dev, got.st_ino) == old_ident:  # still the file this writer made
+                    old.unlink()
 
     def _rotate(self, now: float, wall: float) -> None:
         self._close_file()
         if self._error is not None:
             return
-        self._shift()
+        self._rotate_name()
         self._rotations += 1
         self._open(resume=(float(now), float(wall)))
 
@@ -761,6 +836,45 @@ class CaptureWriter:
         if f is not None:
             with contextlib.suppress(OSError):
                 f.close()
+
+
+#: What a session id may hold: it is part of the rotated files' names.
+_SESSION_ID: Final = re.compile(r"[0-9A-Za-z_-]{1,64}")
+
+
+def _rotated_name(path: Path, session: str, index: int) -> Path:
+    """``path.<session>.<index>``: file ``index`` of ``session`` once it left ``path``."""
+    return path.with_name(f"{path.name}.{session}.{index}")
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in (
+        (stat.S_ISLNK, "a symbolic link"),
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a named pipe"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def _refusal(path: Path, what: str) -> str:
+    return (
+        f"{path} {what}; a capture is written only to a new file or over an earlier "
+        "capture (which it moves aside, never deletes)"
+    )
+
+
+def _session_of(path: Path) -> CaptureMeta | None:
+    """The header meta of a version-2 capture at ``path``; None if it is none."""
+    try:
+        with CaptureReader(path) as reader:
+            return reader.meta
+    except (CaptureError, OSError):
+        return None
 
 
 # --------------------------------------------------------------------------- reader
@@ -953,18 +1067,38 @@ def read_capture(path: str | os.PathLike[str], *, strict: bool = False) -> Captu
 
 
 def capture_files(path: str | os.PathLike[str]) -> list[Path]:
-    """The files of a rotated capture, oldest first: ``path.N`` ... ``path.1``, ``path``.
+    """The files of a rotated capture, oldest first: ``path.<session>.<n>`` ..., ``path``.
 
-    Only files that exist are listed, numbered ones up to the first gap.
-    Replaying them in this order replays the whole capture that is left.
+    Every rotated file left beside ``path`` (named ``path.<session>.<n>``,
+    specs/capture.md §4), of any session: each session's in the order of
+    ``n``, the sessions in the order they were written (the oldest
+    modification time of their files first), ``path``'s own session last, and
+    then ``path`` itself if it exists. Replaying them in this order replays
+    the whole capture that is left; :func:`session_files` keeps ``path``'s.
     """
     base = Path(path)
-    numbered = []
-    n = 1
-    while (p := base.with_name(f"{base.name}.{n}")).exists():
-        numbered.append(p)
-        n += 1
-    files = list(reversed(numbered))
+    name = re.compile(re.escape(base.name) + r"\.([0-9A-Za-z_-]{1,64})\.([0-9]{1,9})")
+    sessions: dict[str, list[tuple[int, Path]]] = {}
+    try:
+        entries = list(os.scandir(base.parent))
+    except OSError:
+        entries = []
+    for entry in entries:
+        m = name.fullmatch(entry.name)
+        if m is not None and entry.is_file(follow_symlinks=False):
+            sessions.setdefault(m.group(1), []).append((int(m.group(2)), base.parent / entry.name))
+    own = _session_of(base) if base.exists() else None
+
+    def order(session: str) -> tuple[int, float, str]:
+        if own is not None and session == own.session:
+            return (1, 0.0, session)
+        times = []
+        for _, p in sessions[session]:
+            with contextlib.suppress(OSError):
+                times.append(p.stat().st_mtime)
+        return (0, min(times, default=0.0), session)
+
+    files = [p for s in sorted(sessions, key=order) for _, p in sorted(sessions[s])]
     if base.exists():
         files.append(base)
     return files

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import errno
+import fcntl
 import io
 import json
 import os
@@ -35,6 +36,8 @@ from jaiabot_sensors.processing import csv_header
 __all__ = ["OutputStats", "ReadingWriter"]
 
 _log = get_logger("jaiabot_sensors.output")
+
+_KINDS = {stat.S_IFIFO: "a named pipe", stat.S_IFSOCK: "a socket", stat.S_IFBLK: "a block device"}
 
 
 class _Reading(Protocol):
@@ -73,15 +76,20 @@ class ReadingWriter:
     """Append readings to ``path`` (``.csv`` or ``.jsonl``).
 
     Args:
-        path: the file; created if missing, appended to if not (a CSV header
-            is written only to an empty file).
+        path: the file; created if missing, appended to if it is a file of
+            readings (a CSV header is written only to an empty file); a
+            character device is written as a stream; anything else is refused
+            (specs/capture.md §9).
         flush_every: rows per write to the file.
 
     Raises:
         ValueError: for another suffix.
         OSError: if the file cannot be opened for writing (a missing or
-            read-only directory, a directory at ``path``): the caller's usage
-            error, told at start. Later write errors never raise.
+            read-only directory, a directory at ``path``), or
+            :class:`FileExistsError` if ``path`` is not a file it may append to
+            (another program's file, a pipe, a block device, a file another
+            run is writing): the caller's usage error, told at start. Later
+            write errors never raise.
     """
 
     def __init__(self, path: Path, *, flush_every: int = 50) -> None:
@@ -198,9 +206,35 @@ class ReadingWriter:
     # ------------------------------------------------------------------ internals
 
     def _open(self) -> int:
+        # What is at the path decides whether it may be written (specs/capture.md §9):
+        # the target of a link, since that is what gets written.
+        try:
+            kind = _KINDS.get(stat.S_IFMT(os.stat(self.path).st_mode))
+        except OSError:
+            kind = None  # nothing there (or not reachable): open() says what is wrong
+        if kind is not None:  # a pipe would block the run; a disk would be overwritten
+            raise self._refuse(f"is {kind}")
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC, 0o644)
         try:
             info = os.fstat(fd)
+            if stat.S_ISREG(info.st_mode):
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    raise self._refuse("is being written by another run") from None
+                except OSError:
+                    pass  # no locks here (some network file systems): go on without
+                if info.st_size and not self._is_ours():
+                    raise self._refuse(
+                        "is not "
+                        + (
+                            "a CSV of readings (its first line is not the header)"
+                            if self._csv
+                            else "JSON Lines of readings"
+                        )
+                    )
+            elif not stat.S_ISCHR(info.st_mode):
+                raise self._refuse("is not a regular file")
             size = info.st_size if stat.S_ISREG(info.st_mode) else 0
             if size and self._ends_mid_line(size):
                 self._torn = True  # an earlier run was cut short: keep its rows apart
@@ -209,6 +243,28 @@ class ReadingWriter:
             os.close(fd)
             raise
         return fd
+
+    def _refuse(self, why: str) -> FileExistsError:
+        return FileExistsError(
+            errno.EEXIST,
+            f"{why}; --output appends only to a file of readings it wrote, never to another",
+            str(self.path),
+        )
+
+    def _is_ours(self) -> bool:
+        """Whether the non-empty file starts as this writer's files do."""
+        try:
+            with open(self.path, "rb") as f:
+                first = f.readline(64 * 1024)
+        except OSError:
+            return False
+        if self._csv:
+            return first == self._header
+        try:
+            obj = json.loads(first)
+        except ValueError:
+            return False
+        return isinstance(obj, dict) and "event" in obj
 
     def _ends_mid_line(self, size: int) -> bool:
         try:
