@@ -158,10 +158,10 @@ def test_record_qc_equals_ioos_qc_on_the_recorded_series() -> None:
             timed = test in ("rate_of_change_test", "flat_line_test")
             ref = fn(inp=xs, tinp=times, **kwargs) if timed else fn(inp=xs, **kwargs)
             ref_flags = [int(f) for f in np.ma.filled(ref, 0)]
-            assert series.flags[name][test] == ref_flags, (name, test)
+            assert list(series.flags[name][test]) == ref_flags, (name, test)
             seen.update(ref_flags)
         agg = qartod.qartod_compare([np.array(series.flags[name][t]) for t in TESTS])
-        assert series.flags[name]["aggregate"] == [int(f) for f in agg]
+        assert list(series.flags[name]["aggregate"]) == [int(f) for f in agg]
     assert {PASS, SUSPECT, FAIL, MISSING} <= seen
     stuck = series.flags["dissolved_oxygen"]["flat_line_test"]
     assert FAIL in stuck

@@ -25,7 +25,8 @@ from typing import Any
 
 from jaiabot_sensors.capture import MAGIC
 from jaiabot_sensors.config import Config
-from jaiabot_sensors.science.record import ScienceRecord, recorder_for
+from jaiabot_sensors.science.record import recorder_for
+from jaiabot_sensors.science.series import SeriesBuilder
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["Instrument", "Loaded", "SourceError", "load_records"]
@@ -47,9 +48,13 @@ class Instrument:
 
 @dataclass(slots=True)
 class Loaded:
-    """The records of an input, and what was learnt on the way."""
+    """The records of an input, and what was learnt on the way.
 
-    records: list[ScienceRecord] = field(default_factory=list)
+    ``records`` takes each record into compact columns as it is made: the
+    input is streamed, never held (issue 15.12).
+    """
+
+    records: SeriesBuilder = field(default_factory=SeriesBuilder)
     instruments: dict[str, Instrument] = field(default_factory=dict)
     skipped_lines: int = 0
     problems: list[str] = field(default_factory=list)
