@@ -217,6 +217,34 @@ def test_a_damaged_byte_is_never_a_wrong_record(
     assert len(got) < len(RECS)
 
 
+@given(st.data())
+def test_resync_skips_only_the_damaged_record(
+    tmp_path_factory: pytest.TempPathFactory, data: st.DataObject
+) -> None:
+    """Issue 15.10: one flipped bit mid-capture lost every record after it."""
+    path = tmp_path_factory.mktemp("resync") / "c.capture"
+    write(path, RECS)
+    raw = bytearray(path.read_bytes())
+    ends = _record_ends(bytes(raw))
+    at = data.draw(st.integers(HEADER, len(raw) - 1))
+    raw[at] ^= data.draw(st.integers(1, 255))
+    path.write_bytes(bytes(raw))
+    hit = next(i for i, end in enumerate(ends) if at < end)
+    reader = read_capture(path, resync=True)
+    got = list(reader)
+    assert [_key(r) for r in got] == [_key(r) for i, r in enumerate(RECS) if i != hit]
+    if hit == len(RECS) - 1 and reader.truncated is not None:
+        assert reader.damaged == 0  # the last record ran past the end: a truncation
+    else:
+        start = ([HEADER, *ends])[hit]
+        assert reader.damaged == 1
+        assert reader.skips[0].offset == start
+        assert reader.skips[0].size == ends[hit] - start
+        assert reader.skips[0].records == hit
+    with pytest.raises((CorruptCapture, TruncatedCapture)):  # strict: no resync
+        list(read_capture(path, strict=True, resync=True))
+
+
 def test_a_zero_filled_tail_is_a_truncation(tmp_path: Path) -> None:
     # After a power cut, ext4 can leave the file grown but its last blocks zero.
     path = tmp_path / "c.capture"

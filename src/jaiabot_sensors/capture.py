@@ -71,6 +71,7 @@ __all__ = [
     "DEFAULT_MAX_BYTES",
     "MAGIC",
     "MAX_RECORD_DATA",
+    "MAX_SKIPS_KEPT",
     "READABLE_VERSIONS",
     "VERSION",
     "BadMagic",
@@ -83,6 +84,7 @@ __all__ = [
     "EngineConfig",
     "Record",
     "RecordKind",
+    "Skip",
     "TruncatedCapture",
     "Truncation",
     "UnsupportedVersion",
@@ -227,6 +229,30 @@ class TruncatedCapture(CaptureError):
     def __init__(self, path: Path, truncation: Truncation) -> None:
         super().__init__(f"{path}: {truncation}")
         self.truncation = truncation
+
+
+#: How many :class:`Skip` a reader keeps (it counts them all).
+MAX_SKIPS_KEPT: Final = 32
+
+
+@dataclass(frozen=True, slots=True)
+class Skip:
+    """A damaged stretch a resyncing reader skipped: ``size`` bytes at ``offset``.
+
+    ``records`` good records came before it; ``reason`` is what was wrong
+    with the record that started there.
+    """
+
+    offset: int
+    size: int
+    records: int
+    reason: str
+
+    def __str__(self) -> str:
+        return (
+            f"damaged: skipped {self.size} byte(s) at offset {self.offset}, after "
+            f"{self.records} good record(s) ({self.reason})"
+        )
 
 
 class CorruptCapture(CaptureError):
@@ -888,13 +914,21 @@ class CaptureReader(Iterator[Record]):
     :meth:`close` / leaving a ``with`` block).
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, strict: bool = False) -> None:
+    def __init__(
+        self, path: str | os.PathLike[str], *, strict: bool = False, resync: bool = False
+    ) -> None:
         self.path = Path(path)
         self.strict = strict
+        self.resync = resync and not strict
         #: Complete records read so far.
         self.records = 0
         #: Set when the file ended inside a record (non-strict mode).
         self.truncated: Truncation | None = None
+        #: With ``resync``: the damaged stretches skipped (each held at least
+        #: one record), and their bytes; the first few are kept in :attr:`skips`.
+        self.damaged = 0
+        self.skipped_bytes = 0
+        self.skips: list[Skip] = []
         #: The file's format version (None if its header is cut short).
         self.version: int | None = None
         #: The header's session and settings (None in a version-1 file).
@@ -956,50 +990,36 @@ class CaptureReader(Iterator[Record]):
         self.close()
 
     def _read(self, f: IO[bytes]) -> Record | None:
-        start = self._offset
-        head = f.read(_HEAD.size)
-        if not head:
-            return None
-        got = bytearray(head)
-        if len(head) < _HEAD.size:
-            self._truncate(len(got))
-            return None
-        length = 0
-        for shift in range(0, 7 * _MAX_VARINT, 7):
-            b = f.read(1)
-            if not b:
-                self._truncate(len(got))
+        while True:
+            start = self._offset
+            status, record, got, reason = _parse(f)
+            if status is _Parsed.OK:
+                assert record is not None
+                self._offset += len(got)
+                self.records += 1
+                return record
+            if status is _Parsed.END:
                 return None
-            got += b
-            length |= (b[0] & 0x7F) << shift
-            if not b[0] & 0x80:
-                break
-        else:
-            raise CorruptCapture(self.path, start, self.records, "record length is not a varint")
-        if length > MAX_RECORD_DATA:
-            raise CorruptCapture(
-                self.path, start, self.records, f"record length {length} > {MAX_RECORD_DATA}"
-            )
-        rest = f.read(length + _CRC.size)
-        got += rest
-        if len(rest) < length + _CRC.size:
-            self._truncate(len(got))
-            return None
-        body = bytes(got[: -_CRC.size])
-        (crc,) = _CRC.unpack_from(got, len(got) - _CRC.size)
-        code, now, wall = _HEAD.unpack_from(body)
-        kind = _KIND.get(code)
-        if zlib.crc32(body) != crc or kind is None:
-            if not any(got) and _rest_is_zero(f):
+            if status is _Parsed.BAD and not any(got) and _rest_is_zero(f):
                 # A power cut after the file grew but before its data reached
                 # the disk leaves zeros (ext4 delayed allocation): a crash tail.
+                status = _Parsed.SHORT
+            elif self.resync and (found := _next_record(f, start + 1)) is not None:
+                # Damage, not the end: go on at the next whole record (§6).
+                self._skip(Skip(start, found - start, self.records, reason or "record cut short"))
+                f.seek(found)
+                self._offset = found
+                continue
+            if status is _Parsed.SHORT:
                 self._truncate(len(got))
                 return None
-            reason = "CRC mismatch" if zlib.crc32(body) != crc else f"unknown record kind {code}"
             raise CorruptCapture(self.path, start, self.records, reason)
-        self._offset += len(got)
-        self.records += 1
-        return Record(kind, now, wall, body[len(body) - length :])
+
+    def _skip(self, skip: Skip) -> None:
+        self.damaged += 1
+        self.skipped_bytes += skip.size
+        if len(self.skips) < MAX_SKIPS_KEPT:
+            self.skips.append(skip)
 
     def _read_meta(self, f: IO[bytes]) -> bool:
         """Read the header's meta; False if the file ends inside it (a truncation)."""
@@ -1043,6 +1063,69 @@ class CaptureReader(Iterator[Record]):
         self.close()
 
 
+class _Parsed(enum.Enum):
+    OK = "ok"
+    END = "end"  # the file ends here, between records
+    SHORT = "short"  # the file ends inside this record
+    BAD = "bad"  # a complete record that is not valid
+
+
+def _parse(f: IO[bytes]) -> tuple[_Parsed, Record | None, bytes, str]:
+    """The record at ``f``'s position: (status, record, its bytes read, why it is bad)."""
+    head = f.read(_HEAD.size)
+    if not head:
+        return _Parsed.END, None, b"", ""
+    got = bytearray(head)
+    if len(head) < _HEAD.size:
+        return _Parsed.SHORT, None, bytes(got), ""
+    length = 0
+    for shift in range(0, 7 * _MAX_VARINT, 7):
+        b = f.read(1)
+        if not b:
+            return _Parsed.SHORT, None, bytes(got), ""
+        got += b
+        length |= (b[0] & 0x7F) << shift
+        if not b[0] & 0x80:
+            break
+    else:
+        return _Parsed.BAD, None, bytes(got), "record length is not a varint"
+    if length > MAX_RECORD_DATA:
+        return _Parsed.BAD, None, bytes(got), f"record length {length} > {MAX_RECORD_DATA}"
+    rest = f.read(length + _CRC.size)
+    got += rest
+    if len(rest) < length + _CRC.size:
+        return _Parsed.SHORT, None, bytes(got), ""
+    body = bytes(got[: -_CRC.size])
+    (crc,) = _CRC.unpack_from(got, len(got) - _CRC.size)
+    code, now, wall = _HEAD.unpack_from(body)
+    kind = _KIND.get(code)
+    if zlib.crc32(body) != crc:
+        return _Parsed.BAD, None, bytes(got), "CRC mismatch"
+    if kind is None:
+        return _Parsed.BAD, None, bytes(got), f"unknown record kind {code}"
+    return _Parsed.OK, Record(kind, now, wall, body[len(body) - length :]), bytes(got), ""
+
+
+def _next_record(f: IO[bytes], offset: int) -> int | None:
+    """The offset of the first whole, valid record at or after ``offset``; None if none.
+
+    A candidate starts with a known kind byte; it is taken only if its CRC
+    holds (a false match is a 1 in 2**32 chance per candidate).
+    """
+    pos = offset
+    while True:
+        f.seek(pos)
+        chunk = f.read(64 * 1024)
+        if not chunk:
+            return None
+        for i, b in enumerate(chunk):
+            if b in _KIND:
+                f.seek(pos + i)
+                if _parse(f)[0] is _Parsed.OK:
+                    return pos + i
+        pos += len(chunk)
+
+
 def _rest_is_zero(f: IO[bytes]) -> bool:
     while chunk := f.read(64 * 1024):
         if any(chunk):
@@ -1050,12 +1133,20 @@ def _rest_is_zero(f: IO[bytes]) -> bool:
     return True
 
 
-def read_capture(path: str | os.PathLike[str], *, strict: bool = False) -> CaptureReader:
+def read_capture(
+    path: str | os.PathLike[str], *, strict: bool = False, resync: bool = False
+) -> CaptureReader:
     """Open one capture file and check its header; iterate it for its records.
 
     A file that ends inside a record (the writer was killed) yields every
     complete record, then sets :attr:`CaptureReader.truncated` (or, with
     ``strict=True``, raises :class:`TruncatedCapture`).
+
+    With ``resync=True`` (and not ``strict``) a damaged record does not end
+    the file: the reader skips to the next whole record whose CRC holds and
+    goes on, counting what it skipped (:attr:`CaptureReader.damaged`,
+    ``skipped_bytes``, ``skips``); without it, it raises
+    :class:`CorruptCapture` there, as replay wants.
 
     Raises:
         BadMagic: the file is not a capture.
@@ -1063,7 +1154,7 @@ def read_capture(path: str | os.PathLike[str], *, strict: bool = False) -> Captu
         CorruptCapture: (while iterating) a complete record is not valid.
         OSError: the file cannot be read.
     """
-    return CaptureReader(path, strict=strict)
+    return CaptureReader(path, strict=strict, resync=resync)
 
 
 def capture_files(path: str | os.PathLike[str]) -> list[Path]:

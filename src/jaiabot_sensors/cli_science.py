@@ -35,7 +35,7 @@ def _require(ctx: click.Context, what: str, *modules: str) -> None:
         ctx.exit(EXIT_USAGE)
 
 
-def _series(ctx: click.Context, source: Path) -> tuple[Any, Any]:
+def _series(ctx: click.Context, source: Path, *, strict: bool = False) -> tuple[Any, Any]:
     from jaiabot_sensors.science.series import build_series
     from jaiabot_sensors.science.source import SourceError, load_records
 
@@ -45,12 +45,31 @@ def _series(ctx: click.Context, source: Path) -> tuple[Any, Any]:
     except SourceError as exc:
         click.echo(f"cannot read {source}: {exc}", err=True)
         ctx.exit(EXIT_FAIL)
+    if loaded.kind == "jsonl" and not loaded.json_objects:
+        click.echo(
+            f"{source}: not a capture (it does not start with the capture magic) "
+            "nor JSON Lines of readings (no line is a JSON object)",
+            err=True,
+        )
+        ctx.exit(EXIT_FAIL)
     for problem in loaded.problems:
         click.echo(f"{source}: {problem}", err=True)
     if loaded.skipped_lines:
         click.echo(f"{source}: {loaded.skipped_lines} lines skipped (not readings)", err=True)
+    if loaded.damaged_records:
+        click.echo(
+            f"{source}: {loaded.damaged_records} damaged record(s) skipped"
+            + ("; --strict: nothing written" if strict else ""),
+            err=True,
+        )
+    if strict and (loaded.damaged_records or loaded.skipped_lines):
+        ctx.exit(EXIT_FAIL)
     if not loaded.records:
-        click.echo(f"{source}: no merged records (no EC readings in it?)", err=True)
+        click.echo(
+            f"{source}: no merged records: the {loaded.kind} holds no EC (conductivity) "
+            "readings, and a record is made at each",
+            err=True,
+        )
         ctx.exit(EXIT_FAIL)
     return build_series(loaded.records, config.science), loaded
 
@@ -58,8 +77,14 @@ def _series(ctx: click.Context, source: Path) -> tuple[Any, Any]:
 @click.command()
 @click.argument("source", metavar="INPUT", type=_INPUT)
 @click.option("-o", "--output", required=True, type=_OUTPUT, help="OUT.nc or OUT.csv")
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="Exit 1 and write nothing if INPUT has damaged records or unreadable lines "
+    "(by default they are skipped, counted and reported).",
+)
 @click.pass_context
-def export(ctx: click.Context, source: Path, output: Path) -> None:
+def export(ctx: click.Context, source: Path, output: Path, strict: bool) -> None:
     """Export the merged science record of INPUT as CF/ACDD NetCDF or a tidy CSV.
 
     INPUT is a capture (from --record; replayed through the engine and the
@@ -73,7 +98,7 @@ def export(ctx: click.Context, source: Path, output: Path) -> None:
         raise click.BadParameter("must end in .nc or .csv", param_hint="-o/--output")
     if suffix == ".nc":
         _require(ctx, "NetCDF export", "xarray", "netCDF4")
-    series, loaded = _series(ctx, source)
+    series, loaded = _series(ctx, source, strict=strict)
     from jaiabot_sensors.science import export as writer
 
     try:
@@ -90,8 +115,10 @@ def export(ctx: click.Context, source: Path, output: Path) -> None:
     except OSError as exc:
         click.echo(f"cannot write {output}: {exc}", err=True)
         ctx.exit(EXIT_FAIL)
+    skipped = f", {loaded.damaged_records} damaged skipped" if loaded.damaged_records else ""
     click.echo(
-        f"{output}: {len(series)} records, {len(series.casts)} casts, {len(series.bins)} depth bins"
+        f"{output}: {len(series)} records, {len(series.casts)} casts, "
+        f"{len(series.bins)} depth bins{skipped}"
     )
     ctx.exit(EXIT_PASS)
 

@@ -57,6 +57,11 @@ class Loaded:
     records: SeriesBuilder = field(default_factory=SeriesBuilder)
     instruments: dict[str, Instrument] = field(default_factory=dict)
     skipped_lines: int = 0
+    #: Damaged stretches of a capture skipped (each held at least one
+    #: record), a truncated last record and an unreadable file counted too.
+    damaged_records: int = 0
+    #: JSON objects among the lines of a JSON Lines input (0: it is none).
+    json_objects: int = 0
     problems: list[str] = field(default_factory=list)
     kind: str = ""
 
@@ -101,7 +106,7 @@ def _from_capture(path: Path, config: Config) -> Loaded:
     replayer = Replayer(strict=False)
     for part in capture_files(path):
         try:
-            reader = read_capture(part)
+            reader = read_capture(part, resync=True)  # a damaged record is skipped, counted
             for record in reader:
                 offset = record.wall - record.now
                 for event in replayer.feed(record):
@@ -121,8 +126,16 @@ def _from_capture(path: Path, config: Config) -> Loaded:
                             loaded.records.append(made)
             if reader.truncated is not None:
                 loaded.problems.append(f"{part}: {reader.truncated}")
+                loaded.damaged_records += 1
+            loaded.damaged_records += reader.damaged
+            loaded.problems += [f"{part}: {skip}" for skip in reader.skips]
+            if reader.damaged > len(reader.skips):
+                loaded.problems.append(
+                    f"{part}: {reader.damaged - len(reader.skips)} more damaged stretch(es)"
+                )
         except (CaptureError, OSError) as exc:
             loaded.problems.append(str(exc))
+            loaded.damaged_records += 1
             break
     return loaded
 
@@ -149,6 +162,7 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
         if not isinstance(obj, dict):
             loaded.skipped_lines += 1
             continue
+        loaded.json_objects += 1
         event = obj.get("event")
         if event == "board_reset":
             recorder.reset()
