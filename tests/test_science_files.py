@@ -6,7 +6,10 @@ Issue 15.10, 15.12 and the low items about export's messages and plot's legend.
 from __future__ import annotations
 
 import csv
+import errno
 import gc
+import os
+import stat
 import tracemalloc
 from pathlib import Path
 
@@ -94,3 +97,202 @@ def test_a_file_that_is_no_capture_is_named_as_such(tmp_path: Path) -> None:
     assert result.exit_code == 1
     assert "not a capture" in result.stderr
     assert "EC readings" not in result.stderr
+
+
+# --------------------------------------------------------------------------- atomic writes
+
+
+class _FullDiskWriter:
+    """A csv writer on a disk that fills after a few rows: ENOSPC."""
+
+    def __init__(self, f: object, rows: int = 5) -> None:
+        self._real = REAL_CSV_WRITER(f)  # type: ignore[arg-type]
+        self._left = rows
+
+    def writerow(self, row: object) -> object:
+        if self._left <= 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self._left -= 1
+        return self._real.writerow(row)  # type: ignore[arg-type]
+
+
+REAL_CSV_WRITER = csv.writer
+
+
+def _keep_only(path: Path, before: bytes) -> None:
+    assert path.read_bytes() == before
+    assert [p.name for p in path.parent.iterdir()] == [path.name]  # no temporary file left
+
+
+def test_a_csv_export_that_fails_keeps_the_old_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 15.10: export over a file on a full disk destroyed the old one."""
+    (tmp_path / "in").mkdir()
+    jsonl = write_jsonl(dive_readings(), tmp_path / "in" / "dive.jsonl")
+    out = tmp_path / "out" / "dive.csv"
+    out.parent.mkdir()
+    out.write_text("the export of yesterday\n")
+    monkeypatch.setattr(csv, "writer", _FullDiskWriter)
+    result = CliRunner().invoke(main, ["export", str(jsonl), "-o", str(out)])
+    assert result.exit_code == 1
+    assert "no space left on device (ENOSPC)" in result.stderr
+    _keep_only(out, b"the export of yesterday\n")
+
+
+def test_a_netcdf_export_on_a_full_disk_says_so_and_keeps_the_old_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 15.10: ENOSPC on .nc was "Permission denied" (here: netCDF4's "HDF error")."""
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("netCDF4")
+    (tmp_path / "in").mkdir()
+    jsonl = write_jsonl(dive_readings(), tmp_path / "in" / "dive.jsonl")
+    out = tmp_path / "out" / "dive.nc"
+    out.parent.mkdir()
+    out.write_bytes(b"CDF yesterday")
+
+    def full_disk(self: object, path: object, **kw: object) -> None:
+        Path(str(path)).write_bytes(b"\x89HDF half")  # what it got out before the disk filled
+        raise RuntimeError("NetCDF: HDF error")
+
+    real_statvfs = os.statvfs
+
+    def no_space(p: object) -> os.statvfs_result:
+        st = real_statvfs(p)  # type: ignore[arg-type]
+        return os.statvfs_result((st.f_bsize, st.f_frsize, st.f_blocks, 0, 0, *st[5:]))
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", full_disk)
+    monkeypatch.setattr(os, "statvfs", no_space)
+    result = CliRunner().invoke(main, ["export", str(jsonl), "-o", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "no space left on device (ENOSPC)" in result.stderr
+    assert "Permission denied" not in result.stderr
+    _keep_only(out, b"CDF yesterday")
+
+
+def test_an_export_replaces_the_old_file_whole(tmp_path: Path) -> None:
+    jsonl = write_jsonl(dive_readings(), tmp_path / "dive.jsonl")
+    out = tmp_path / "dive.csv"
+    out.write_text("old\n")
+    result = CliRunner().invoke(main, ["export", str(jsonl), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert out.read_text().startswith("time,")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dive.csv", "dive.jsonl"]
+
+
+@pytest.mark.parametrize(
+    ("what", "said"),
+    [
+        ("fifo", "is a pipe (FIFO)"),
+        ("symlink", "is a symbolic link"),
+        ("directory", "is a directory"),  # click's dir_okay=False says it first
+        ("device", "is a device"),
+    ],
+)
+def test_an_output_that_is_not_a_regular_file_is_refused(
+    tmp_path: Path, what: str, said: str
+) -> None:
+    """Issue 15.10: -o at a device, a FIFO, a link or a directory is refused, left as it was."""
+    jsonl = write_jsonl(dive_readings(), tmp_path / "dive.jsonl")
+    mine = tmp_path / "mine.txt"
+    mine.write_text("mine\n")
+
+    def make(target: Path) -> None:
+        if what == "fifo":
+            os.mkfifo(target)
+        elif what == "symlink":
+            target.symlink_to(mine)
+        elif what == "directory":
+            target.mkdir()
+        else:  # a null device of its own (root only): replacing it would harm nothing
+            try:
+                os.mknod(target, 0o600 | stat.S_IFCHR, os.makedev(1, 3))
+            except PermissionError:
+                pytest.skip("mknod needs root")
+
+    for command, name in (("export", "dive.csv"), ("plot", "dive.png")):
+        target = tmp_path / name
+        make(target)
+        before = os.lstat(target)
+        result = CliRunner().invoke(main, [command, str(jsonl), "-o", str(target)])
+        assert result.exit_code == 2, result.output
+        assert "--output" in result.output
+        assert said in " ".join(result.output.split())
+        after = os.lstat(target)
+        assert (after.st_ino, after.st_mode, after.st_rdev) == (
+            before.st_ino,
+            before.st_mode,
+            before.st_rdev,
+        )
+    assert mine.read_text() == "mine\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "dive.csv",
+        "dive.jsonl",
+        "dive.png",
+        "mine.txt",
+    ]
+
+
+def test_a_replaced_export_keeps_the_old_files_permissions(tmp_path: Path) -> None:
+    """open("w") kept the mode of the file it truncated; the rename must too."""
+    jsonl = write_jsonl(dive_readings(), tmp_path / "dive.jsonl")
+    out = tmp_path / "dive.csv"
+    out.write_text("old\n")
+    out.chmod(0o600)
+    umask = os.umask(0o022)  # a new file would be 0o644
+    try:
+        result = CliRunner().invoke(main, ["export", str(jsonl), "-o", str(out)])
+    finally:
+        os.umask(umask)
+    assert result.exit_code == 0, result.output
+    assert out.read_text().startswith("time,")
+    assert oct(out.stat().st_mode & 0o777) == oct(0o600)
+
+
+def test_a_plot_that_fails_keeps_the_old_plot(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 15.10: savefig over the old plot lost it when the disk filled."""
+    pytest.importorskip("matplotlib")
+    from matplotlib.figure import Figure
+
+    (tmp_path / "in").mkdir()
+    jsonl = write_jsonl(dive_readings(), tmp_path / "in" / "dive.jsonl")
+    out = tmp_path / "out" / "dive.png"
+    out.parent.mkdir()
+    out.write_bytes(b"\x89PNG yesterday")
+
+    def full_disk(self: object, fname: object, **kw: object) -> None:
+        Path(str(fname)).write_bytes(b"\x89PNG half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", full_disk)
+    result = CliRunner().invoke(main, ["plot", str(jsonl), "-o", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "no space left on device (ENOSPC); nothing was replaced" in result.stderr
+    _keep_only(out, b"\x89PNG yesterday")
+
+
+def test_a_full_disk_found_only_at_fsync_keeps_the_old_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Delayed allocation: write() succeeds, the disk says full at fsync."""
+    (tmp_path / "in").mkdir()
+    jsonl = write_jsonl(dive_readings(), tmp_path / "in" / "dive.jsonl")
+    out = tmp_path / "out" / "dive.csv"
+    out.parent.mkdir()
+    out.write_text("the export of yesterday\n")
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:
+        if os.path.isdir(f"/proc/self/fd/{fd}"):
+            real_fsync(fd)
+            return
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    result = CliRunner().invoke(main, ["export", str(jsonl), "-o", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "no space left on device (ENOSPC)" in result.stderr
+    _keep_only(out, b"the export of yesterday\n")

@@ -35,6 +35,23 @@ def _require(ctx: click.Context, what: str, *modules: str) -> None:
         ctx.exit(EXIT_USAGE)
 
 
+def _replaceable(output: Path) -> None:
+    """A device, a directory or a link at -o is a usage error, found before any work."""
+    from jaiabot_sensors.science._files import check_replaceable
+
+    try:
+        check_replaceable(output)
+    except FileExistsError as exc:
+        raise click.BadParameter(f"{output} {exc.strerror}", param_hint="-o/--output") from None
+
+
+def _cannot_write(ctx: click.Context, output: Path, exc: OSError) -> None:
+    from jaiabot_sensors.science._files import describe
+
+    click.echo(f"cannot write {output}: {describe(exc)}; nothing was replaced", err=True)
+    ctx.exit(EXIT_FAIL)
+
+
 def _series(ctx: click.Context, source: Path, *, strict: bool = False) -> tuple[Any, Any]:
     from jaiabot_sensors.science.series import build_series
     from jaiabot_sensors.science.source import SourceError, load_records
@@ -98,6 +115,7 @@ def export(ctx: click.Context, source: Path, output: Path, strict: bool) -> None
         raise click.BadParameter("must end in .nc or .csv", param_hint="-o/--output")
     if suffix == ".nc":
         _require(ctx, "NetCDF export", "xarray", "netCDF4")
+    _replaceable(output)
     series, loaded = _series(ctx, source, strict=strict)
     from jaiabot_sensors.science import export as writer
 
@@ -113,8 +131,7 @@ def export(ctx: click.Context, source: Path, output: Path, strict: bool) -> None
         else:
             writer.write_csv(series, output)
     except OSError as exc:
-        click.echo(f"cannot write {output}: {exc}", err=True)
-        ctx.exit(EXIT_FAIL)
+        _cannot_write(ctx, output, exc)
     skipped = f", {loaded.damaged_records} damaged skipped" if loaded.damaged_records else ""
     click.echo(
         f"{output}: {len(series)} records, {len(series.casts)} casts, "
@@ -133,12 +150,15 @@ def plot(ctx: click.Context, source: Path, output: Path) -> None:
     INPUT as for `export`. Needs the science extra (matplotlib).
     """
     _require(ctx, "plot", "matplotlib")
+    _replaceable(output)
     series, _ = _series(ctx, source)
     from jaiabot_sensors.science.plot import plot_series
 
     try:
         plot_series(series, output, title=str(source.name))
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
+        _cannot_write(ctx, output, exc)
+    except ValueError as exc:  # a format matplotlib does not know
         click.echo(f"cannot write {output}: {exc}", err=True)
         ctx.exit(EXIT_FAIL)
     click.echo(f"{output}: {len(series)} records, {len(series.casts)} casts")

@@ -38,6 +38,7 @@ from typing import Any
 
 from jaiabot_sensors.calibration import PROCEDURES, decode_confirmation
 from jaiabot_sensors.config import Config
+from jaiabot_sensors.science._files import named_error, replacing
 from jaiabot_sensors.science.casts import ASCENT, DESCENT
 from jaiabot_sensors.science.qartod import FLAG_MEANINGS, TESTS
 from jaiabot_sensors.science.record import RECORD_UNITS, RECORD_VARIABLES
@@ -240,6 +241,12 @@ def write_netcdf(
     """Write ``series`` as CF-1.8 / ACDD-1.3 NetCDF-4 (module docstring).
 
     ``now`` (UTC s) stamps ``date_created``; the current time if None.
+    ``path`` is replaced atomically: a failure keeps the old file.
+
+    Raises:
+        FileExistsError: ``path`` is a device, a directory or a link.
+        OSError: the file cannot be written; a full disk is ``ENOSPC``, even
+            where the NetCDF library says "HDF error" or "Permission denied".
     """
     import numpy as np
     import xarray as xr
@@ -476,11 +483,23 @@ def write_netcdf(
             encoding[key] = {"_FillValue": np.nan}
         else:
             encoding[key] = {"_FillValue": None}
-    ds.to_netcdf(path, engine="netcdf4", format="NETCDF4", encoding=encoding)
+    try:
+        with replacing(path) as tmp:  # the old file survives a failure
+            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+    except FileExistsError:
+        raise
+    except (OSError, RuntimeError) as exc:  # netCDF4: a full disk is "NetCDF: HDF error"
+        raise named_error(exc, path) from exc
 
 
 def write_csv(series: Series, path: Path) -> None:
-    """Write ``series`` as a tidy CSV (module docstring)."""
+    """Write ``series`` as a tidy CSV (module docstring), replacing ``path`` atomically.
+
+    Raises:
+        FileExistsError: ``path`` is a device, a directory or a link.
+        OSError: the file cannot be written (the old one is kept); a full
+            disk is ``ENOSPC``.
+    """
     ages = [name for name in RECORD_VARIABLES if name in series.age]
     qc = [name for name in RECORD_VARIABLES if "aggregate" in series.flags.get(name, {})]
     names = [
@@ -505,24 +524,36 @@ def write_csv(series: Series, path: Path) -> None:
         *("IOOS QARTOD flag" for _ in qc),
         *("s" for _ in ages),
     ]
-    with path.open("w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        w.writerow(names)
-        w.writerow(units)
-        for i in range(len(series)):
-            w.writerow(
-                [
-                    iso(series.time[i]),
-                    series.mcu_time_ms[i],
-                    iso(series.host_time[i]),
-                    series.cast[i],
-                    series.direction[i],
-                    series.temperature_source[i] or "",
-                    *(_cell(series.values[v][i]) for v in RECORD_VARIABLES),
-                    *(series.flags[v]["aggregate"][i] for v in qc),
-                    *(_cell(series.age[v][i]) for v in ages),
-                ]
-            )
+    try:
+        with replacing(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
+            _csv_rows(series, f, names=names, units=units, qc=qc, ages=ages)
+    except FileExistsError:
+        raise
+    except OSError as exc:
+        raise named_error(exc, path) from exc
+
+
+def _csv_rows(
+    series: Series, f: Any, *, names: list[str], units: list[str], qc: list[str], ages: list[str]
+) -> None:
+    """The rows of the CSV, to ``f``."""
+    w = csv.writer(f)
+    w.writerow(names)
+    w.writerow(units)
+    for i in range(len(series)):
+        w.writerow(
+            [
+                iso(series.time[i]),
+                series.mcu_time_ms[i],
+                iso(series.host_time[i]),
+                series.cast[i],
+                series.direction[i],
+                series.temperature_source[i] or "",
+                *(_cell(series.values[v][i]) for v in RECORD_VARIABLES),
+                *(series.flags[v]["aggregate"][i] for v in qc),
+                *(_cell(series.age[v][i]) for v in ages),
+            ]
+        )
 
 
 def _cell(v: float | None) -> str:

@@ -26,6 +26,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from jaiabot_sensors.science._files import named_error, replacing
 from jaiabot_sensors.science.casts import DESCENT
 from jaiabot_sensors.science.qartod import FAIL, SUSPECT
 from jaiabot_sensors.science.record import RECORD_UNITS
@@ -168,5 +169,12 @@ def plot_series(series: Series, path: Path | None = None, *, title: str = "") ->
     ts.set_ylabel("Conservative temperature [°C]", fontsize=8)
     ts.set_title("T–S, σ₀ contours [kg/m³]")
     if path is not None:
-        fig.savefig(path, dpi=100)
+        fmt = path.suffix.lstrip(".").lower() or "png"
+        try:
+            with replacing(path) as tmp:  # the old plot survives a failure
+                fig.savefig(tmp, dpi=100, format=fmt)
+        except FileExistsError:
+            raise
+        except OSError as exc:
+            raise named_error(exc, path) from exc
     return fig
