@@ -12,6 +12,7 @@ import os
 import stat
 import tracemalloc
 from pathlib import Path
+from typing import Any
 
 import pytest
 from click.testing import CliRunner
@@ -20,6 +21,7 @@ from test_replay import RecordedSession
 
 from jaiabot_sensors.capture import CaptureWriter
 from jaiabot_sensors.cli import main
+from jaiabot_sensors.science.series import Series, build_series
 from jaiabot_sensors.science.source import load_records
 from jaiabot_sensors.sim import Scenario, SimConfig, SimulatedBoard
 
@@ -296,3 +298,113 @@ def test_a_full_disk_found_only_at_fsync_keeps_the_old_file(
     assert result.exit_code == 1, result.output
     assert "no space left on device (ENOSPC)" in result.stderr
     _keep_only(out, b"the export of yesterday\n")
+
+
+# --------------------------------------------------------------------------- plot legend, notes
+
+
+@pytest.fixture(scope="module")
+def dive_series(tmp_path_factory: pytest.TempPathFactory) -> Series:
+    pytest.importorskip("matplotlib")
+    path = write_jsonl(dive_readings(), tmp_path_factory.mktemp("plot") / "dive.jsonl")
+    return build_series(load_records(path).records)
+
+
+def _with_casts(series: Series, n: int, *, ph: bool = True) -> Series:
+    """``series`` with ``n`` made-up casts of 20 bins each, descent and ascent in turn."""
+    import dataclasses
+
+    from jaiabot_sensors.science.casts import ASCENT, DESCENT, BinAverage
+
+    bins = [
+        BinAverage(
+            cast=c,
+            direction=DESCENT if c % 2 else ASCENT,
+            depth=0.25 + 0.5 * k,
+            count=3,
+            values={
+                "temperature": 18.0 - k / 4 + c / 100,
+                "salinity": 33.0 + k / 20,
+                "dissolved_oxygen": 8.0 - k / 10,
+                "ph": 8.1 if ph else None,
+                "fluorescence": 0.5 + k / 10,
+            },
+        )
+        for c in range(1, n + 1)
+        for k in range(20)
+    ]
+    return dataclasses.replace(series, bins=bins)
+
+
+def _legend_texts(ax: Any) -> list[str]:
+    legend = ax.get_legend()
+    return [] if legend is None else [t.get_text() for t in legend.get_texts()]
+
+
+def _notes(ax: Any) -> list[str]:
+    from jaiabot_sensors.science.plot import NOTE_GID
+
+    return [t.get_text() for t in ax.texts if t.get_gid() == NOTE_GID]
+
+
+def test_a_plot_of_364_casts_has_a_bounded_legend_and_a_cast_colourbar(
+    dive_series: Series,
+) -> None:
+    """Issue 15 (low): `plot` of 364 casts overflowed its legend (one entry a cast)."""
+    from jaiabot_sensors.science.plot import (
+        LEGEND_CASTS,
+        PROFILE_VARIABLES,
+        TIME_SERIES_VARIABLES,
+        plot_series,
+    )
+
+    n_t, n_p = len(TIME_SERIES_VARIABLES), len(PROFILE_VARIABLES)
+    fig = plot_series(_with_casts(dive_series, 364))
+    axes = fig.get_axes()
+    profiles = axes[n_t : n_t + n_p]
+    for ax in profiles:
+        assert len(ax.get_lines()) == 364  # every cast drawn
+        assert _notes(ax) == []
+    texts = [t for ax in profiles for t in _legend_texts(ax)]
+    assert len(texts) <= 2, texts  # the line styles, not the casts
+    assert any("1–364" in t for t in texts)
+    assert "Cast number" in [ax.get_xlabel() for ax in axes[n_t + n_p + 1 :]]  # its colourbar
+    assert "364 casts" in profiles[0].get_title(loc="left")
+
+    # Up to LEGEND_CASTS casts, each has its entry; no cast colourbar.
+    fig = plot_series(_with_casts(dive_series, LEGEND_CASTS))
+    axes = fig.get_axes()
+    assert _legend_texts(axes[n_t]) == [
+        f"cast {c} {'↓' if c % 2 else '↑'}" for c in range(1, LEGEND_CASTS + 1)
+    ]
+    assert "Cast number" not in [ax.get_xlabel() for ax in axes]
+
+
+def test_an_empty_profile_panel_says_why(dive_series: Series) -> None:
+    """Issue 15 (low): an empty profile panel had no note."""
+    import dataclasses
+
+    from jaiabot_sensors.science.plot import PROFILE_VARIABLES, TIME_SERIES_VARIABLES, plot_series
+
+    n_t, n_p = len(TIME_SERIES_VARIABLES), len(PROFILE_VARIABLES)
+    no_casts = dataclasses.replace(dive_series, bins=[])
+    profiles = plot_series(no_casts).get_axes()[n_t : n_t + n_p]
+    assert [_notes(ax) for ax in profiles] == [["no casts: no descent or ascent found"]] * n_p
+
+    no_ph = _with_casts(dive_series, 3, ph=False)
+    profiles = plot_series(no_ph).get_axes()[n_t : n_t + n_p]
+    assert {name: _notes(ax) for name, ax in zip(PROFILE_VARIABLES, profiles, strict=True)} == {
+        "temperature": [],
+        "salinity": [],
+        "dissolved_oxygen": [],
+        "ph": ["no pH in the 3 cast(s)"],
+        "fluorescence": [],
+    }
+
+    # Nothing to draw in a time-series panel or the T-S diagram: said too.
+    blank: Any = [None] * len(dive_series)
+    values = {**dive_series.values, "ph": blank, "absolute_salinity": blank}
+    axes = plot_series(dataclasses.replace(dive_series, values=values)).get_axes()
+    assert _notes(axes[TIME_SERIES_VARIABLES.index("ph")]) == ["no pH readings"]
+    assert _notes(axes[n_t + n_p]) == ["no records with salinity and temperature"]
+    assert [_notes(ax) for ax in axes[: n_t + n_p] if _notes(ax)] == [["no pH readings"]]

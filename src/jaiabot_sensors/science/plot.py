@@ -6,10 +6,14 @@ One figure, three parts:
   dissolved oxygen, pH, fluorescence), with the QARTOD aggregate's suspect
   (orange) and failed (red) records marked;
 * profiles against depth (increasing downward) of the depth-bin averages of
-  each cast, one line per cast, for T, S, DO, pH and fluorescence;
+  each cast, one line per cast, for T, S, DO, pH and fluorescence (more
+  than :data:`LEGEND_CASTS` casts: coloured by cast number, a colourbar
+  instead of a legend entry each);
 * a T-S diagram (absolute salinity, conservative temperature) coloured by
   depth, over contours of sigma0 (TEOS-10); records whose salinity or
   temperature QC is suspect or fail are grey crosses.
+
+A panel with nothing to draw says so in its middle ("no casts ...").
 
 Needs the ``science`` extra (matplotlib); imported only by the ``plot`` command.
 """
@@ -23,16 +27,20 @@ from typing import Any
 
 import gsw
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from jaiabot_sensors.science._files import named_error, replacing
-from jaiabot_sensors.science.casts import DESCENT
+from jaiabot_sensors.science.casts import DESCENT, BinAverage
 from jaiabot_sensors.science.qartod import FAIL, SUSPECT
 from jaiabot_sensors.science.record import RECORD_UNITS
 from jaiabot_sensors.science.series import Series
 
-__all__ = ["PROFILE_VARIABLES", "TIME_SERIES_VARIABLES", "plot_series"]
+__all__ = ["LEGEND_CASTS", "NOTE_GID", "PROFILE_VARIABLES", "TIME_SERIES_VARIABLES", "plot_series"]
 
 #: The time-series panels, top to bottom.
 TIME_SERIES_VARIABLES = (
@@ -45,6 +53,12 @@ TIME_SERIES_VARIABLES = (
 )
 #: The profile panels, left to right.
 PROFILE_VARIABLES = ("temperature", "salinity", "dissolved_oxygen", "ph", "fluorescence")
+#: Up to this many casts each has a colour of its own and a legend entry;
+#: beyond it (a 6 h capture has hundreds) they are coloured by cast number,
+#: with a colourbar, and the legend says only which line style is which.
+LEGEND_CASTS = 10
+#: The ``gid`` of the note an empty panel gets ("no casts ...").
+NOTE_GID = "empty-panel-note"
 
 _LABELS = {
     "temperature": "Temperature",
@@ -58,6 +72,27 @@ _LABELS = {
 
 def _label(name: str) -> str:
     return f"{_LABELS.get(name, name)} [{RECORD_UNITS[name]}]"
+
+
+def _noun(name: str) -> str:
+    """``dissolved O₂``: the label, in a sentence."""
+    label = _LABELS.get(name, name)
+    return label[0].lower() + label[1:]
+
+
+def _note(ax: Any, text: str) -> None:
+    """``text`` in the middle of an axes that has nothing to show."""
+    ax.text(
+        0.5,
+        0.5,
+        text,
+        transform=ax.transAxes,
+        ha="center",
+        va="center",
+        fontsize=9,
+        color="0.4",
+        gid=NOTE_GID,
+    )
 
 
 def _column(series: Series, name: str) -> Any:
@@ -100,6 +135,8 @@ def plot_series(series: Series, path: Path | None = None, *, title: str = "") ->
                     )
             if any(f in (SUSPECT, FAIL) for f in agg):
                 ax.legend(loc="upper right", fontsize=7)
+        if not np.isfinite(y).any():
+            _note(ax, f"no {_noun(name)} readings")
         ax.set_ylabel(_label(name), fontsize=8)
         if name == "depth":
             ax.invert_yaxis()
@@ -108,22 +145,70 @@ def plot_series(series: Series, path: Path | None = None, *, title: str = "") ->
     t_axes[0].set_title("Time series (QARTOD aggregate: suspect ▲, fail ✕)")
 
     p_axes = bottom.subplots(1, len(PROFILE_VARIABLES) + 1, sharey=False)
-    casts = sorted({b.cast for b in series.bins})
-    colours = {c: f"C{i % 10}" for i, c in enumerate(casts)}
+    by_cast: dict[int, list[BinAverage]] = {}
+    for b in series.bins:
+        by_cast.setdefault(b.cast, []).append(b)
+    casts = sorted(by_cast)
+    many = len(casts) > LEGEND_CASTS
+    colours: dict[int, Any]
+    if many:  # colour by cast number, a colourbar for it; the legend only says ↓ / ↑
+        norm = Normalize(vmin=casts[0], vmax=casts[-1])
+        cmap = colormaps["viridis"]
+        colours = {c: cmap(norm(c)) for c in casts}
+    else:
+        colours = {c: f"C{i % 10}" for i, c in enumerate(casts)}
+    deepest = max((b.depth for b in series.bins), default=1.0)
     for ax, name in zip(p_axes, PROFILE_VARIABLES, strict=False):
+        drawn = 0
         for c in casts:
-            bins = [b for b in series.bins if b.cast == c]
+            bins = by_cast[c]
             xs = [b.values.get(name) for b in bins]
             x = np.array([math.nan if v is None else v for v in xs], dtype=float)
             z = np.array([b.depth for b in bins], dtype=float)
-            arrow = "↓" if bins and bins[0].direction == DESCENT else "↑"
-            ax.plot(x, z, marker=".", ms=3, lw=1, color=colours[c], label=f"cast {c} {arrow}")
+            down = bins[0].direction == DESCENT
+            drawn += int(np.isfinite(x).any())
+            if many:
+                ax.plot(x, z, lw=0.6, alpha=0.7, color=colours[c], ls="-" if down else ":")
+            else:
+                arrow = "↓" if down else "↑"
+                ax.plot(x, z, marker=".", ms=3, lw=1, color=colours[c], label=f"cast {c} {arrow}")
+        if not drawn:
+            _note(
+                ax,
+                f"no {_noun(name)} in the {len(casts)} cast(s)"
+                if casts
+                else "no casts: no descent or ascent found",
+            )
         ax.set_xlabel(_label(name), fontsize=8)
         ax.set_ylabel("Depth [m]" if name == PROFILE_VARIABLES[0] else "")
-        ax.set_ylim(bottom=max((b.depth for b in series.bins), default=1.0) + 0.5, top=0.0)
+        ax.set_ylim(bottom=deepest + 0.5, top=0.0)
         ax.grid(alpha=0.3)
-    p_axes[0].set_title(f"Profiles ({series.bin_size:g} m bins)", loc="left")
-    if casts:
+    p_axes[0].set_title(f"Profiles ({series.bin_size:g} m bins, {len(casts)} casts)", loc="left")
+    if many:
+        bottom.colorbar(
+            ScalarMappable(norm=norm, cmap=cmap),
+            ax=list(p_axes[: len(PROFILE_VARIABLES)]),
+            location="bottom",
+            shrink=0.6,
+            aspect=60,
+            label="Cast number",
+        )
+        p_axes[0].legend(
+            handles=[
+                Line2D(
+                    [],
+                    [],
+                    color="0.3",
+                    lw=1,
+                    ls="-",
+                    label=f"descent ↓ (colour: cast {casts[0]}–{casts[-1]})",
+                ),
+                Line2D([], [], color="0.3", lw=1, ls=":", label="ascent ↑"),
+            ],
+            fontsize=7,
+            loc="lower left",
+        )
+    elif casts:
         p_axes[0].legend(fontsize=7, loc="lower left")
 
     ts = p_axes[-1]
@@ -165,6 +250,13 @@ def plot_series(series: Series, path: Path | None = None, *, title: str = "") ->
         # beyond it are clipped, their count is in the legend.
         ts.set_xlim(s_grid[0], s_grid[-1])
         ts.set_ylim(t_grid[0], t_grid[-1])
+    else:
+        _note(
+            ts,
+            "no salinity and temperature that pass QC"
+            if finite.any()
+            else "no records with salinity and temperature",
+        )
     ts.set_xlabel("Absolute salinity [g/kg]", fontsize=8)
     ts.set_ylabel("Conservative temperature [°C]", fontsize=8)
     ts.set_title("T–S, σ₀ contours [kg/m³]")
