@@ -101,6 +101,53 @@ def test_a_file_that_is_no_capture_is_named_as_such(tmp_path: Path) -> None:
     assert "EC readings" not in result.stderr
 
 
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("", "it is empty"),
+        ("1\n[2]\n", "no line is a JSON object"),
+        ('{"lat": 41.5}\n{"lat": 41.6}\n', "none of its 2 JSON objects is an event"),
+    ],
+)
+@pytest.mark.parametrize("command", ["export", "plot"])
+def test_a_jsonl_of_no_readings_is_named_as_such(
+    tmp_path: Path, command: str, text: str, why: str
+) -> None:
+    """Issue 15 (low): such a file got "no EC readings in it?" (or "no line is a JSON object")."""
+    if command == "plot":
+        pytest.importorskip("matplotlib")
+    src = tmp_path / "positions.jsonl"
+    src.write_text(text)
+    out = tmp_path / ("x.csv" if command == "export" else "x.png")
+    result = CliRunner().invoke(main, [command, str(src), "-o", str(out)])
+    assert result.exit_code == 1
+    said = " ".join(result.stderr.split())
+    assert "not a capture (it does not start with the capture magic)" in said
+    assert f"nor JSON Lines of readings: {why}" in said
+    assert "EC" not in said
+    assert not out.exists()
+
+
+def test_an_output_of_events_but_no_reading_says_so(tmp_path: Path) -> None:
+    src = tmp_path / "session.jsonl"
+    src.write_text('{"event": "health", "ok": true}\n{"event": "board_reset"}\n')
+    result = CliRunner().invoke(main, ["export", str(src), "-o", str(tmp_path / "x.csv")])
+    assert result.exit_code == 1
+    assert "no merged records: the jsonl holds 2 events but no reading" in result.stderr
+    assert "not a capture" not in result.stderr
+
+
+def test_an_output_of_readings_but_no_ec_says_a_record_is_made_at_each(tmp_path: Path) -> None:
+    dive = write_jsonl(dive_readings(), tmp_path / "dive.jsonl")
+    src = tmp_path / "no-ec.jsonl"
+    src.write_text(
+        "".join(line for line in dive.read_text().splitlines(True) if "OEM_EC" not in line)
+    )
+    result = CliRunner().invoke(main, ["export", str(src), "-o", str(tmp_path / "x.csv")])
+    assert result.exit_code == 1
+    assert "no merged records: the jsonl holds no EC (conductivity) readings" in result.stderr
+
+
 # --------------------------------------------------------------------------- atomic writes
 
 

@@ -62,10 +62,19 @@ def _series(ctx: click.Context, source: Path, *, strict: bool = False) -> tuple[
     except SourceError as exc:
         click.echo(f"cannot read {source}: {exc}", err=True)
         ctx.exit(EXIT_FAIL)
-    if loaded.kind == "jsonl" and not loaded.json_objects:
+    if loaded.kind == "jsonl" and not loaded.events:
+        if loaded.json_objects:
+            why = (
+                f"none of its {loaded.json_objects} JSON objects is an event "
+                "of --json or --output FILE.jsonl"
+            )
+        elif loaded.skipped_lines:
+            why = "no line is a JSON object"
+        else:
+            why = "it is empty"
         click.echo(
             f"{source}: not a capture (it does not start with the capture magic) "
-            "nor JSON Lines of readings (no line is a JSON object)",
+            f"nor JSON Lines of readings: {why}",
             err=True,
         )
         ctx.exit(EXIT_FAIL)
@@ -82,11 +91,12 @@ def _series(ctx: click.Context, source: Path, *, strict: bool = False) -> tuple[
     if strict and (loaded.damaged_records or loaded.skipped_lines):
         ctx.exit(EXIT_FAIL)
     if not loaded.records:
-        click.echo(
-            f"{source}: no merged records: the {loaded.kind} holds no EC (conductivity) "
-            "readings, and a record is made at each",
-            err=True,
+        held = (
+            f"{loaded.events} events but no reading"
+            if loaded.kind == "jsonl" and not loaded.readings
+            else "no EC (conductivity) readings, and a record is made at each"
         )
+        click.echo(f"{source}: no merged records: the {loaded.kind} holds {held}", err=True)
         ctx.exit(EXIT_FAIL)
     return build_series(loaded.records, config.science), loaded
 

@@ -62,6 +62,10 @@ class Loaded:
     damaged_records: int = 0
     #: JSON objects among the lines of a JSON Lines input (0: it is none).
     json_objects: int = 0
+    #: Those of them that are events (an ``"event"`` key: an output of ours).
+    events: int = 0
+    #: Readings (``"event": "reading"``) among them.
+    readings: int = 0
     problems: list[str] = field(default_factory=list)
     kind: str = ""
 
@@ -164,6 +168,8 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
             continue
         loaded.json_objects += 1
         event = obj.get("event")
+        if isinstance(event, str):
+            loaded.events += 1
         if event == "board_reset":
             recorder.reset()
             continue
@@ -180,6 +186,7 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
         except (KeyError, TypeError, ValueError):
             loaded.skipped_lines += 1
             continue
+        loaded.readings += 1
         _note(loaded, str(key), obj.get("firmware_version"), obj.get("calibration_confirmation"))
         made = recorder.add(key, tick, host_time, values)
         if made is not None:
