@@ -18,7 +18,12 @@ from jaiabot_sensors.science.casts import (
     detect_casts,
 )
 from jaiabot_sensors.science.qartod import FAIL, MISSING, PASS, SUSPECT, TESTS
-from jaiabot_sensors.science.record import RECORD_VARIABLES, ScienceRecord, ScienceRecorder
+from jaiabot_sensors.science.record import (
+    DATUM_TEST,
+    RECORD_VARIABLES,
+    ScienceRecord,
+    ScienceRecorder,
+)
 from jaiabot_sensors.science.series import build_series
 from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.settings import SensorKey
@@ -165,10 +170,10 @@ def test_record_qc_equals_ioos_qc_on_the_recorded_series() -> None:
             timed = test in ("rate_of_change_test", "flat_line_test")
             ref = fn(inp=xs, tinp=times, **kwargs) if timed else fn(inp=xs, **kwargs)
             ref_flags = [int(f) for f in np.ma.filled(ref, 0)]
-            assert series.flags[name][test] == ref_flags, (name, test)
+            assert list(series.flags[name][test]) == ref_flags, (name, test)
             seen.update(ref_flags)
         agg = qartod.qartod_compare([np.array(series.flags[name][t]) for t in TESTS])
-        assert series.flags[name]["aggregate"] == [int(f) for f in agg]
+        assert list(series.flags[name]["aggregate"]) == [int(f) for f in agg]
     assert {PASS, SUSPECT, FAIL, MISSING} <= seen
     stuck = series.flags["dissolved_oxygen"]["flat_line_test"]
     assert FAIL in stuck
@@ -313,6 +318,23 @@ def test_a_reset_at_depth_flags_pressure_and_depth_until_a_reset_at_the_surface(
     # a fresh tare at the surface: pressure reads the sea again, and passes
     assert all(r.qc["pressure"]["aggregate"] == PASS for r in after[5:])
     assert all(p > -1.0 for p in p_after)
+
+
+def test_the_moved_datum_reaches_the_exported_flags_and_places_nothing_in_casts_or_bins() -> None:
+    # The reviewer's case: the records carried the flag, but build_series
+    # recomputed each aggregate from the QARTOD tests and lost it, so CSV,
+    # NetCDF and bins showed the ascent after a reset at 20 m as good data.
+    timed = _dive_with_resets((65.0, 128.0), until=150.0)
+    recs = [r for _, r in timed]
+    moved = [i for i, (n, r) in enumerate(timed) if n == 1 and r.values["pressure"] is not None]
+    series = build_series(recs)
+    for name in ("pressure", "depth", "sigma0", "sound_speed"):
+        assert all(series.flags[name]["aggregate"][i] in (SUSPECT, FAIL) for i in moved), name
+    assert all(series.flags["pressure"][DATUM_TEST][i] == SUSPECT for i in moved)
+    placed = {i for c in series.casts for i in range(c.start, c.stop)}
+    assert not placed & set(moved)  # no cast runs through the records on the moved datum
+    assert series.casts  # the dive before the reset is still one
+    assert sum(b.count for b in series.bins) <= len(recs) - len(moved)
 
 
 def test_a_reset_at_the_surface_or_a_reconnection_flags_nothing() -> None:

@@ -11,7 +11,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from jaiabot_sensors.config import Config, load_config
 from jaiabot_sensors.science.record import ScienceRecord, ScienceRecorder
-from jaiabot_sensors.science.series import build_series
+from jaiabot_sensors.science.series import SeriesBuilder, build_series
 from jaiabot_sensors.science.source import load_records
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import PtyBoard, Scenario, SimConfig, SimulatedBoard
@@ -287,13 +287,17 @@ def _wait_for(path: Path, predicate: Callable[[list[dict[str, Any]]], bool], pro
     raise AssertionError(f"timed out waiting on {path}")
 
 
-def _products(records: list[ScienceRecord], config: Config) -> dict[str, Any]:
+def _products(records: Iterable[ScienceRecord] | SeriesBuilder, config: Config) -> dict[str, Any]:
+    # What export writes: the series' columns (its flags recomputed from the
+    # tests, as the CSV and the NetCDF get them), its casts and its bins.
     series = build_series(records, config.science)
     return {
-        "ticks": [r.mcu_time_ms for r in records],
-        "times": [r.time for r in records],
+        "ticks": list(series.mcu_time_ms),
+        "times": list(series.time),
+        "host_times": list(series.host_time),
         # the moved Bar30 datum after a reset below the surface (specs/science.md §2)
-        "pressure_flags": [r.qc.get("pressure", {}).get("aggregate") for r in records],
+        "pressure_flags": list(series.flags["pressure"]["aggregate"]),
+        "depth_flags": list(series.flags["depth"]["aggregate"]),
         "casts": [(c.number, c.direction, c.start, c.stop) for c in series.casts],
         "bins": [(b.cast, b.direction, b.depth, b.count) for b in series.bins],
     }
@@ -401,13 +405,14 @@ def test_a_session_with_a_reset_and_an_unplug_gives_one_product_every_way(tmp_pa
         assert p == first, name
     times = first["times"]
     assert times == sorted(times)  # no step back, across the reset and the unplug too
-    for r in from_capture.records:
-        assert r.time <= r.host_time  # never stamped after it was received
-    # The reset came below the surface: its epoch's pressure is flagged, in every product.
-    assert any(f is not None and f >= 3 for f in first["pressure_flags"])
+    ages = [h - t for h, t in zip(first["host_times"], times, strict=True)]
+    assert min(ages) >= 0.0  # never stamped after it was received
+    # The reset came below the surface: its epoch's pressure and depth are
+    # flagged suspect in every product, the exported columns included.
+    assert sum(f == 3 for f in first["pressure_flags"]) > 50
+    assert sum(f == 3 for f in first["depth_flags"]) > 50
     # The pause: the frames it held are dated when the board measured them,
     # seconds before they were read, and the host saw no reset in it.
-    ages = [r.host_time - r.time for r in from_capture.records]
     assert max(ages) > 3.0
     assert ages[-1] < 1.0
     assert len(epochs) == 3

@@ -47,7 +47,24 @@ def _require(ctx: click.Context, what: str, *modules: str) -> None:
         ctx.exit(EXIT_USAGE)
 
 
-def _series(ctx: click.Context, source: Path) -> tuple[Any, Any]:
+def _replaceable(output: Path) -> None:
+    """A device, a directory or a link at -o is a usage error, found before any work."""
+    from jaiabot_sensors.science._files import check_replaceable
+
+    try:
+        check_replaceable(output)
+    except FileExistsError as exc:
+        raise click.BadParameter(f"{output} {exc.strerror}", param_hint="-o/--output") from None
+
+
+def _cannot_write(ctx: click.Context, output: Path, exc: OSError) -> None:
+    from jaiabot_sensors.science._files import describe
+
+    click.echo(f"cannot write {output}: {describe(exc)}; nothing was replaced", err=True)
+    ctx.exit(EXIT_FAIL)
+
+
+def _series(ctx: click.Context, source: Path, *, strict: bool = False) -> tuple[Any, Any]:
     from jaiabot_sensors.science.series import build_series
     from jaiabot_sensors.science.source import SourceError, load_records
 
@@ -57,12 +74,41 @@ def _series(ctx: click.Context, source: Path) -> tuple[Any, Any]:
     except SourceError as exc:
         click.echo(f"cannot read {source}: {exc}", err=True)
         ctx.exit(EXIT_FAIL)
+    if loaded.kind == "jsonl" and not loaded.events:
+        if loaded.json_objects:
+            why = (
+                f"none of its {loaded.json_objects} JSON objects is an event "
+                "of --json or --output FILE.jsonl"
+            )
+        elif loaded.skipped_lines:
+            why = "no line is a JSON object"
+        else:
+            why = "it is empty"
+        click.echo(
+            f"{source}: not a capture (it does not start with the capture magic) "
+            f"nor JSON Lines of readings: {why}",
+            err=True,
+        )
+        ctx.exit(EXIT_FAIL)
     for problem in loaded.problems:
         click.echo(f"{source}: {problem}", err=True)
     if loaded.skipped_lines:
         click.echo(f"{source}: {loaded.skipped_lines} lines skipped (not readings)", err=True)
+    if loaded.damaged_records:
+        click.echo(
+            f"{source}: {loaded.damaged_records} damaged record(s) skipped"
+            + ("; --strict: nothing written" if strict else ""),
+            err=True,
+        )
+    if strict and (loaded.damaged_records or loaded.skipped_lines):
+        ctx.exit(EXIT_FAIL)
     if not loaded.records:
-        click.echo(f"{source}: no merged records (no EC readings in it?)", err=True)
+        held = (
+            f"{loaded.events} events but no reading"
+            if loaded.kind == "jsonl" and not loaded.readings
+            else "no EC (conductivity) readings, and a record is made at each"
+        )
+        click.echo(f"{source}: no merged records: the {loaded.kind} holds {held}", err=True)
         ctx.exit(EXIT_FAIL)
     return build_series(loaded.records, config.science), loaded
 
@@ -70,8 +116,14 @@ def _series(ctx: click.Context, source: Path) -> tuple[Any, Any]:
 @click.command()
 @click.argument("source", metavar="INPUT", type=_INPUT)
 @click.option("-o", "--output", required=True, type=_OUTPUT, help="OUT.nc or OUT.csv")
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="Exit 1 and write nothing if INPUT has damaged records or unreadable lines "
+    "(by default they are skipped, counted and reported).",
+)
 @click.pass_context
-def export(ctx: click.Context, source: Path, output: Path) -> None:
+def export(ctx: click.Context, source: Path, output: Path, strict: bool) -> None:
     """Export the merged science record of INPUT as CF/ACDD NetCDF or a tidy CSV.
 
     INPUT is a capture (from --record; replayed through the engine and the
@@ -90,7 +142,8 @@ def export(ctx: click.Context, source: Path, output: Path) -> None:
                 f"{_text(output)}: a NetCDF file name must be UTF-8", param_hint="-o/--output"
             )
         _require(ctx, "NetCDF export", "xarray", "netCDF4")
-    series, loaded = _series(ctx, source)
+    _replaceable(output)
+    series, loaded = _series(ctx, source, strict=strict)
     from jaiabot_sensors.science import export as writer
 
     try:
@@ -105,10 +158,11 @@ def export(ctx: click.Context, source: Path, output: Path) -> None:
         else:
             writer.write_csv(series, output)
     except OSError as exc:
-        click.echo(f"cannot write {output}: {exc}", err=True)
-        ctx.exit(EXIT_FAIL)
+        _cannot_write(ctx, output, exc)
+    skipped = f", {loaded.damaged_records} damaged skipped" if loaded.damaged_records else ""
     click.echo(
-        f"{output}: {len(series)} records, {len(series.casts)} casts, {len(series.bins)} depth bins"
+        f"{output}: {len(series)} records, {len(series.casts)} casts, "
+        f"{len(series.bins)} depth bins{skipped}"
     )
     ctx.exit(EXIT_PASS)
 
@@ -123,12 +177,15 @@ def plot(ctx: click.Context, source: Path, output: Path) -> None:
     INPUT as for `export`. Needs the science extra (matplotlib).
     """
     _require(ctx, "plot", "matplotlib")
+    _replaceable(output)
     series, _ = _series(ctx, source)
     from jaiabot_sensors.science.plot import plot_series
 
     try:
         plot_series(series, output, title=_text(Path(source.name)))
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
+        _cannot_write(ctx, output, exc)
+    except ValueError as exc:  # a format matplotlib does not know
         click.echo(f"cannot write {output}: {exc}", err=True)
         ctx.exit(EXIT_FAIL)
     click.echo(f"{output}: {len(series)} records, {len(series.casts)} casts")

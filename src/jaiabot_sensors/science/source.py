@@ -32,7 +32,8 @@ from typing import Any
 
 from jaiabot_sensors.capture import MAGIC
 from jaiabot_sensors.config import Config
-from jaiabot_sensors.science.record import ScienceRecord, recorder_for
+from jaiabot_sensors.science.record import recorder_for
+from jaiabot_sensors.science.series import SeriesBuilder
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["Instrument", "Loaded", "SourceError", "load_records"]
@@ -54,11 +55,24 @@ class Instrument:
 
 @dataclass(slots=True)
 class Loaded:
-    """The records of an input, and what was learnt on the way."""
+    """The records of an input, and what was learnt on the way.
 
-    records: list[ScienceRecord] = field(default_factory=list)
+    ``records`` takes each record into compact columns as it is made: the
+    input is streamed, never held (issue 15.12).
+    """
+
+    records: SeriesBuilder = field(default_factory=SeriesBuilder)
     instruments: dict[str, Instrument] = field(default_factory=dict)
     skipped_lines: int = 0
+    #: Damaged stretches of a capture skipped (each held at least one
+    #: record), a truncated last record and an unreadable file counted too.
+    damaged_records: int = 0
+    #: JSON objects among the lines of a JSON Lines input (0: it is none).
+    json_objects: int = 0
+    #: Those of them that are events (an ``"event"`` key: an output of ours).
+    events: int = 0
+    #: Readings (``"event": "reading"``) among them.
+    readings: int = 0
     problems: list[str] = field(default_factory=list)
     kind: str = ""
 
@@ -103,13 +117,15 @@ def _from_capture(path: Path, config: Config) -> Loaded:
     replayer = Replayer(strict=False)
     for part in capture_files(path):
         try:
-            reader = read_capture(part)
+            reader = read_capture(part, resync=True)  # a damaged record is skipped, counted
             for record in reader:
                 offset = record.wall - record.now
                 for event in replayer.feed(record):
                     if restarts_ticks(event):
                         processor.reset()
-                        loaded.records += recorder.reset(rebooted=isinstance(event, BoardReset))
+                        loaded.records.extend(
+                            recorder.reset(rebooted=isinstance(event, BoardReset))
+                        )
                     elif isinstance(event, Sample):
                         # The receive time live used: the read's wall clock.
                         host = record.wall if event.now == record.now else event.now + offset
@@ -120,13 +136,21 @@ def _from_capture(path: Path, config: Config) -> Loaded:
                             reading.firmware_version,
                             reading.calibration_confirmation,
                         )
-                        loaded.records += recorder.add_reading(reading)
+                        loaded.records.extend(recorder.add_reading(reading))
             if reader.truncated is not None:
                 loaded.problems.append(f"{part}: {reader.truncated}")
+                loaded.damaged_records += 1
+            loaded.damaged_records += reader.damaged
+            loaded.problems += [f"{part}: {skip}" for skip in reader.skips]
+            if reader.damaged > len(reader.skips):
+                loaded.problems.append(
+                    f"{part}: {reader.damaged - len(reader.skips)} more damaged stretch(es)"
+                )
         except (CaptureError, OSError) as exc:
             loaded.problems.append(str(exc))
+            loaded.damaged_records += 1
             break
-    loaded.records += recorder.finish()
+    loaded.records.extend(recorder.finish())
     return loaded
 
 
@@ -154,9 +178,12 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
         if not isinstance(obj, dict):
             loaded.skipped_lines += 1
             continue
+        loaded.json_objects += 1
         event = obj.get("event")
+        if isinstance(event, str):
+            loaded.events += 1
         if event == "board_reset" or (event == "host_state" and obj.get("old") == "idle"):
-            loaded.records += recorder.reset(rebooted=event == "board_reset")
+            loaded.records.extend(recorder.reset(rebooted=event == "board_reset"))
             continue
         if event != "reading":
             continue
@@ -171,7 +198,7 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
                     and isinstance(label_reboots, int)
                     and reboots > label_reboots
                 )
-                loaded.records += recorder.reset(rebooted=rebooted)
+                loaded.records.extend(recorder.reset(rebooted=rebooted))
             label, label_reboots = here, reboots
         try:
             key = SensorKey.parse(f"{obj['sensor']}/{obj['instance']}")
@@ -184,7 +211,8 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
         except (KeyError, TypeError, ValueError):
             loaded.skipped_lines += 1
             continue
+        loaded.readings += 1
         _note(loaded, str(key), obj.get("firmware_version"), obj.get("calibration_confirmation"))
-        loaded.records += recorder.add(key, tick, host_time, values)
-    loaded.records += recorder.finish()
+        loaded.records.extend(recorder.add(key, tick, host_time, values))
+    loaded.records.extend(recorder.finish())
     return loaded
