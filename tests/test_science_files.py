@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import errno
 import gc
+import json
 import os
 import stat
 import tracemalloc
@@ -455,3 +456,76 @@ def test_an_empty_profile_panel_says_why(dive_series: Series) -> None:
     assert _notes(axes[TIME_SERIES_VARIABLES.index("ph")]) == ["no pH readings"]
     assert _notes(axes[n_t + n_p]) == ["no records with salinity and temperature"]
     assert [_notes(ax) for ax in axes[: n_t + n_p] if _notes(ax)] == [["no pH readings"]]
+
+
+def _reading_line(run: str, epoch: int, reboots: int, sensor: str, tick: int, host: float,
+                  values: dict[str, Any]) -> str:  # fmt: skip
+    obj = {"event": "reading", "sensor": sensor, "instance": 1, "mcu_time_ms": tick,
+           "host_time": host, "values": values, "run": run, "epoch": epoch,
+           "reboots": reboots}  # fmt: skip
+    return json.dumps(obj)
+
+
+def _runs_jsonl(path: Path, runs: list[tuple[str, int, int, float]]) -> None:
+    lines, t = [], 1_700_000_000.0
+    for run, epoch, reboots, pressure in runs:
+        for i in range(30):
+            bar30 = {"pressure": pressure, "temperature": 10.0}
+            ec = {"conductivity": 40000.0}
+            lines.append(_reading_line(run, epoch, reboots, "BLUE_ROBOTICS__BAR30", 1000 + i * 100,
+                                       t, bar30))  # fmt: skip
+            lines.append(_reading_line(run, epoch, reboots, "ATLAS_SCIENTIFIC__OEM_EC",
+                                       1005 + i * 100, t + 0.005, ec))  # fmt: skip
+            t += 0.1
+        t += 5.0
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_a_run_appended_to_a_jsonl_file_starts_with_no_datum_of_the_run_before(
+    tmp_path: Path,
+) -> None:
+    # Run "a": a board reset at 20 dbar moves the datum (its next epoch is
+    # suspect). Run "b", appended to the same --output file, is a new program
+    # start: its live run and its capture knew no datum, nor may its export.
+    jsonl = tmp_path / "two-runs.jsonl"
+    _runs_jsonl(jsonl, [("a", 1, 0, 20.0), ("a", 2, 1, 0.0), ("b", 1, 0, 0.0)])
+    flags = build_series(load_records(jsonl).records).flags["pressure"]["aggregate"]
+    assert len(flags) == 90
+    assert set(flags[30:60]) == {3}  # after the reset at 20 dbar
+    assert set(flags[60:]) == {1}  # the next run: nothing carried over
+
+
+#: A reading line with raw JSON text for its tick, host time and pressure.
+_ODD_LINE = (
+    '{"event": "reading", "sensor": "BLUE_ROBOTICS__BAR30", "instance": 1, "mcu_time_ms": %s, '
+    '"host_time": %s, "values": {"pressure": %s}, "run": "a", "epoch": 1, "reboots": 0}'
+)
+_HUGE = "1" + "0" * 400
+
+
+@pytest.mark.parametrize(
+    ("tick", "host", "pressure"),
+    [("1e999", "1700000100.0", "1.0"), ("Infinity", "1700000100.0", "1.0"),
+     ("-5", "1700000100.0", "1.0"), ("4294967296", "1700000100.0", "1.0"),
+     ("99000", _HUGE, "1.0"), ("99000", "1700000100.0", _HUGE)],
+)  # fmt: skip
+def test_a_reading_line_with_numbers_out_of_range_is_skipped_or_emptied_not_a_traceback(
+    tmp_path: Path, tick: str, host: str, pressure: str
+) -> None:
+    # Each of these raised OverflowError out of export (or, for the ticks
+    # beyond 32 bits, was taken as a record).
+    jsonl = tmp_path / "odd.jsonl"
+    _runs_jsonl(jsonl, [("a", 1, 0, 0.5)])
+    ec = _reading_line("a", 1, 0, "ATLAS_SCIENTIFIC__OEM_EC", 99005, 1700000100.005,
+                       {"conductivity": 40000.0})  # fmt: skip
+    # the odd line, then an EC reading that makes a record of what came before
+    jsonl.write_text(jsonl.read_text() + _ODD_LINE % (tick, host, pressure) + "\n" + ec + "\n")
+    loaded = load_records(jsonl)
+    assert loaded.readings + loaded.skipped_lines == 62
+    if pressure == _HUGE:
+        assert loaded.readings == 62  # kept, its pressure no value
+    else:
+        assert loaded.skipped_lines == 1
+    result = CliRunner().invoke(main, ["export", str(jsonl), "-o", str(tmp_path / "x.csv")])
+    assert result.exit_code == 0, result.output
+    assert "records" in result.output

@@ -162,6 +162,17 @@ def _lines(path: Path) -> Iterator[str]:
         raise SourceError(str(exc)) from None
 
 
+def _number(v: Any) -> Any:
+    """A JSON value as the recorder takes it: a number beyond a float (a
+    400-digit integer) is no value (None), not an OverflowError."""
+    if isinstance(v, int) and not isinstance(v, bool):
+        try:
+            float(v)
+        except OverflowError:
+            return None
+    return v
+
+
 def _from_jsonl(path: Path, config: Config) -> Loaded:
     loaded = Loaded(kind="jsonl")
     recorder = recorder_for(config)
@@ -190,11 +201,15 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
         if "epoch" in obj:
             here = (obj.get("run"), obj["epoch"])
             reboots = obj.get("reboots")
-            if label is not None and here != label:
+            if label is not None and here[0] != label[0]:
+                # Another run appended to the file: it began with nothing known,
+                # as its live run and its capture did (no datum carried over).
+                loaded.records.extend(recorder.finish())
+                recorder = recorder_for(config)
+            elif label is not None and here != label:
                 # A board reset began this epoch if the run's count of them rose.
                 rebooted = (
-                    here[0] == label[0]
-                    and isinstance(reboots, int)
+                    isinstance(reboots, int)
                     and isinstance(label_reboots, int)
                     and reboots > label_reboots
                 )
@@ -202,13 +217,16 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
             label, label_reboots = here, reboots
         try:
             key = SensorKey.parse(f"{obj['sensor']}/{obj['instance']}")
-            tick = int(obj["mcu_time_ms"])
+            tick = obj["mcu_time_ms"]
+            if not isinstance(tick, int) or isinstance(tick, bool) or not 0 <= tick < 1 << 32:
+                raise ValueError("mcu_time_ms: not a 32-bit tick")
             host = obj.get("host_time")
             host_time = float(host) if isinstance(host, int | float) else math.nan
             values = obj.get("values") or {}
             if not isinstance(values, dict):
                 raise TypeError("values")
-        except (KeyError, TypeError, ValueError):
+            values = {name: _number(v) for name, v in values.items()}
+        except (KeyError, TypeError, ValueError, OverflowError):
             loaded.skipped_lines += 1
             continue
         loaded.readings += 1
