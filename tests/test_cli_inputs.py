@@ -347,6 +347,12 @@ def test_any_text_gives_a_config_or_a_config_error(text: str) -> None:
         parse_config(text)
 
 
+def _escape(c: str) -> str:
+    # \\uXXXX holds four hex digits; a character beyond U+FFFF needs \\UXXXXXXXX
+    # (U+D8000 as \\ud8000 read back as the surrogate U+D800, then a "0").
+    return f"\\u{ord(c):04x}" if ord(c) <= 0xFFFF else f"\\U{ord(c):08x}"
+
+
 def _toml(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -357,7 +363,7 @@ def _toml(value: Any) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, str):
-        escaped = (c if c.isalnum() or c in " _/-." else f"\\u{ord(c):04x}" for c in value)
+        escaped = (c if c.isalnum() or c in " _/-." else _escape(c) for c in value)
         return '"' + "".join(escaped) + '"'
     if isinstance(value, list):
         return "[" + ", ".join(_toml(v) for v in value) + "]"

@@ -1010,6 +1010,13 @@ class CaptureReader(Iterator[Record]):
                 f.seek(found)
                 self._offset = found
                 continue
+            elif self.resync and status is _Parsed.BAD:
+                # The last record is whole but damaged (its CRC fails): skipped
+                # like any other, the damage running to the end of the file.
+                end = f.seek(0, os.SEEK_END)
+                self._skip(Skip(start, end - start, self.records, reason or "damaged record"))
+                self._offset = end
+                return None
             if status is _Parsed.SHORT:
                 self._truncate(len(got))
                 return None
