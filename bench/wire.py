@@ -8,7 +8,7 @@ floor: a bare loop over the same frames, already split at 0x00:
        cobs.decode + zlib.crc32 + SensorData.FromString
 
 Both are the best of --repeat runs. The frames are ~40-byte oem_ec SensorData,
-the board's commonest message (bio-payload-protocol.md §2.4). A benchmark, not
+the board's commonest message (specs/reference.md §2.4). A benchmark, not
 a test: nothing asserts on time.
 """
 

@@ -3,7 +3,7 @@
     python -m fuzz.atheris_decoder [libFuzzer flags] [CORPUS_DIR ... | CRASH_FILE]
 
 Each input is a frame *payload*: the CRC gate stops blind mutation long
-before the protobuf parser (libraries.md §6), so this harness starts behind
+before the protobuf parser (specs/libraries.md §6), so this harness starts behind
 it. ``decode_sensor_data`` and ``decode_request`` must never raise and must
 return either a :class:`MessageError` holding the input or an initialised
 message that serialises again; then the payload, framed, goes to an engine

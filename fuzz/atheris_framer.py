@@ -10,10 +10,10 @@ within its bound, every frame must carry a payload that frames again to
 itself, every dropped byte must be counted.
 
 atheris sees only Python bytecode, and the ``cobs`` C extension hides the
-COBS decoder from it (libraries.md §6), so the decoder is routed through the
+COBS decoder from it (specs/libraries.md §6), so the decoder is routed through the
 package's pure-Python fallback, instrumented; and every stretch between two
 delimiters is also decoded by the C extension, which must agree with the
-fallback (a Raspberry Pi without a compiler silently gets the fallback, §1).
+fallback (a Raspberry Pi without a compiler silently gets the fallback, specs/libraries.md §1).
 Run by ``fuzz/run``; a crashing input lands in ``fuzz/crashes/``.
 """
 

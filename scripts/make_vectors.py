@@ -10,7 +10,7 @@ fails the tests. Every case is written here as protobuf text (the same text the
 JSON carries), never as bytes built by hand.
 
 specs/vectors/worked_examples.json is *not* written here: it is copied by hand
-from bio-payload-protocol.md §2.5, so that it stays independent of this code.
+from specs/reference.md §2.5, so that it stays independent of this code.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ T_HOST = 1_767_225_600_000_000
 
 
 def hexs(data: bytes) -> str:
-    """Space-separated lowercase hex pairs, as bio-payload-protocol.md §2.5 writes them."""
+    """Space-separated lowercase hex pairs, as specs/reference.md §2.5 writes them."""
     return data.hex(" ")
 
 

@@ -1,4 +1,4 @@
-"""Hypothesis profiles for the whole suite (libraries.md §6).
+"""Hypothesis profiles for the whole suite (specs/libraries.md §6).
 
 No profile has a deadline: how long an example takes depends on the machine
 and its load (two cores shared by several jobs here), so a deadline makes a

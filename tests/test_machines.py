@@ -285,7 +285,7 @@ def test_a_refused_trigger_names_the_sensor_it_was_fired_on() -> None:
 
 
 def test_the_machines_have_the_tables_triggers_and_no_others() -> None:
-    # auto_transitions=False (libraries.md): no to_<STATE> triggers that would
+    # auto_transitions=False (specs/libraries.md §0): no to_<STATE> triggers that would
     # let a caller jump to any state past the table.
     host = host_machine(HostModel())
     assert set(host.events) == {row["trigger"] for row in HOST_TRANSITIONS}

@@ -1,7 +1,7 @@
 """The schema (jaiabot_sensors.messages) and the message layer of jaiabot_sensors.wire.
 
 The field numbers and enum values are the wire contract with the board
-(bio-payload-protocol.md §1): they are asserted here one by one, so that a
+(specs/reference.md §1): they are asserted here one by one, so that a
 renumbering shows up as a failing line that names the field, not only as a
 golden-vector diff.
 """

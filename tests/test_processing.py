@@ -224,7 +224,7 @@ def test_bar30_pressure_in_dbar_and_depth() -> None:
     assert isinstance(r, Bar30Reading)
     assert (r.pressure_raw, r.pressure, r.temperature) == (1000.0, 10.0, 19.5)
     assert r.depth == pytest.approx(-float(gsw.z_from_p(10.0, 41.5)), rel=1e-9)
-    assert r.depth == pytest.approx(9.9218, abs=1e-4)  # libraries.md §8
+    assert r.depth == pytest.approx(9.9218, abs=1e-4)  # specs/libraries.md §8
 
 
 def test_bar30_depth_uses_the_configured_latitude() -> None:

@@ -2,7 +2,7 @@
 
 Two kinds of test: check values published with a standard (to the precision
 the standard states), and equality with a reference computation written here
-directly from the formula in bio-payload-protocol.md §3.6 (to 1e-9).
+directly from the formula in specs/reference.md §3.6 (to 1e-9).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ C_35_15_0 = 42.914
 
 
 def test_sp_from_c_reference_conductivity_is_35() -> None:
-    # libraries.md §8: 15 °C on IPTS-68 is 14.9964 °C on ITS-90.
+    # specs/libraries.md §8: 15 °C on IPTS-68 is 14.9964 °C on ITS-90.
     assert seawater.practical_salinity(C_35_15_0, 14.9964, 0.0) == pytest.approx(35.0, abs=1e-4)
     assert seawater.practical_salinity(C_35_15_0, 15 / T68_PER_T90, 0.0) == pytest.approx(
         35.0, abs=1e-6
@@ -59,7 +59,7 @@ def test_salinity_round_trips_through_c_from_sp(sp: float, t: float, p: float) -
 
 
 def test_teos10_chain_check_values() -> None:
-    # libraries.md §8: C = 45 mS/cm, t = 18 °C, p = 10 dbar, 41.5 N 70.7 W.
+    # specs/libraries.md §8: C = 45 mS/cm, t = 18 °C, p = 10 dbar, 41.5 N 70.7 W.
     sp = seawater.practical_salinity(45.0, 18.0, 10.0)
     assert sp == pytest.approx(34.2297, abs=1e-4)
     assert sp is not None

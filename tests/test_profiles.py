@@ -1,6 +1,6 @@
 """The Hypothesis profile in force is the one asked for (see conftest.py).
 
-Guards the pitfall of libraries.md §6: a conftest that loads a default
+Guards the pitfall of specs/libraries.md §6: a conftest that loads a default
 profile unconditionally silently replaces Hypothesis's own ``ci`` profile
 (derandomized, no database) when CI=true.
 """

@@ -3,7 +3,7 @@
 Requests are made with wire.encode_request and sent at chosen board times;
 what comes back is decoded with FrameDecoder + decode_sensor_data. Time is
 simulated: a test covers seconds or minutes of board time without sleeping.
-Each firmware quirk under test cites bio-payload-protocol.md.
+Each firmware quirk under test cites specs/reference.md.
 """
 
 from __future__ import annotations

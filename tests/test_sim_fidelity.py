@@ -1,4 +1,4 @@
-"""The simulated board against §4.11 and §4.12 of bio-payload-protocol.md, row by row.
+"""The simulated board against §4.11 and §4.12 of specs/reference.md, row by row.
 
 §4.11 (P2, SW v4) and §4.12 (P3, SW v5) are what the firmware's own code did
 when it was compiled for a PC and driven over a pty. Each test here is named

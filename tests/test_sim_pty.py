@@ -115,7 +115,7 @@ def test_unplug_fails_the_host_then_the_symlink_works_again(tmp_path: Path) -> N
         port.write(_cfg_ec())
         assert read_messages(port, 3)
         pty.unplug(0.3)
-        # pyserial raises SerialException or a bare OSError (libraries.md §3).
+        # pyserial raises SerialException or a bare OSError (specs/libraries.md §3).
         with pytest.raises(OSError):  # noqa: PT011, PT012 - the failing read is in the loop
             end = time.monotonic() + 2.0
             while time.monotonic() < end:

@@ -1,6 +1,6 @@
 """Every golden vector in specs/vectors/, in both directions.
 
-worked_examples.json is copied by hand from bio-payload-protocol.md §2.5: it is
+worked_examples.json is copied by hand from specs/reference.md §2.5: it is
 the independent check that our schema, CRC byte order and COBS match the board.
 The other files were produced once by scripts/make_vectors.py and reviewed;
 from then on they are data, and the code is checked against them.
@@ -35,7 +35,7 @@ def test_every_vector_file_is_tested() -> None:
         "crc_lsb_nudge.json",
         "bad_input.json",
     }
-    assert load("worked_examples.json")["source"] == "bio-payload-protocol.md §2.5"
+    assert load("worked_examples.json")["source"] == "specs/reference.md §2.5"
 
 
 def test_vectors_cover_both_directions_and_every_oneof_member() -> None:

@@ -4,7 +4,7 @@ Properties, each under any chunking of the input (one byte at a time, all at
 once, or cut anywhere): payloads round-trip; garbage never makes a frame and
 never costs a frame it did not touch; the buffer stays within its bound; every
 byte fed is accounted for exactly once. Strategies lean on the sizes where
-COBS and the bounds change behaviour (libraries.md §6: a plain st.binary() does
+COBS and the bounds change behaviour (specs/libraries.md §6: a plain st.binary() does
 not find a bug at 254).
 """
 

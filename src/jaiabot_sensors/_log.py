@@ -1,6 +1,6 @@
 """The library's logger: stdlib logging wrapped by structlog, silent by default.
 
-The library never configures logging (STYLE.md §6): it logs key/values through
+The library never configures logging (specs/libraries.md §7): it logs key/values through
 ``logging.getLogger("jaiabot_sensors...")`` with a NullHandler, and the
 application (our CLI, or the supervisor) decides where records go and how they
 are rendered. Log per frame or per event, never per byte.

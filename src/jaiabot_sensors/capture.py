@@ -1005,7 +1005,7 @@ class CaptureReader(Iterator[Record]):
                 # the disk leaves zeros (ext4 delayed allocation): a crash tail.
                 status = _Parsed.SHORT
             elif self.resync and (found := _next_record(f, start + 1)) is not None:
-                # Damage, not the end: go on at the next whole record (§6).
+                # Damage, not the end: go on at the next whole record (specs/capture.md §6).
                 self._skip(Skip(start, found - start, self.records, reason or "record cut short"))
                 f.seek(found)
                 self._offset = found

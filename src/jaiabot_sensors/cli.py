@@ -948,7 +948,7 @@ def simulate(
     """Run the simulated board on a pty and print its device path.
 
     The board behaves like the firmware of the chosen profile, timing included
-    (bio-payload-protocol.md §4.11, §4.12): a P2 board streams five sensors asked
+    (§4.11, §4.12): a P2 board streams five sensors asked
     for 10 Hz at about 7.6 Hz each, a P3 board six at about 9.9 Hz.
     """
     from jaiabot_sensors.messages import Sensor

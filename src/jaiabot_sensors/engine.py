@@ -1,6 +1,6 @@
 """The protocol engine: discovery, configuration, streaming and recovery. Sans-I/O.
 
-Bytes and time go in, events and bytes come out (STYLE.md §1)::
+Bytes and time go in, events and bytes come out; the engine does no I/O and reads no clock::
 
     engine = Engine(settings)
     events = engine.connection_made(now)
@@ -335,7 +335,7 @@ class Engine:
         self._next_refresh_at: float | None = None
         self._solicited_until = -math.inf
         # Keys announced since the current discovery began, frame errors seen
-        # then, and the metadata requests it may still repeat (§9.4 of issue 9).
+        # then, and the metadata requests it may still repeat (specs/protocol.md §4).
         self._heard: set[SensorKey] = set()
         self._heard_before: set[SensorKey] = set()
         self._discovery_errors = 0

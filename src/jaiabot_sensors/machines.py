@@ -3,7 +3,7 @@
 Theory of operation
 ===================
 
-The board does nothing until asked (bio-payload-protocol.md §3.2): the host
+The board does nothing until asked (§3.2): the host
 asks for metadata, the board announces each attached sensor, the host sends a
 ``cfg`` per (sensor, instance), and the board then streams that sensor at its
 period until it resets. The board never acknowledges anything (§6.2 #6), so the
@@ -275,7 +275,7 @@ def _bound_by_transitions(*_args: object, **_kwargs: object) -> bool:
 
 
 def _declare(model: type, table: list[dict[str, Any]], states: type[enum.Enum]) -> None:
-    # model_override=True (libraries.md decisions) binds only the names the
+    # model_override=True (specs/libraries.md §0) binds only the names the
     # model declares, and logs a warning for every other one; declare them all
     # here, from the table, so no name is missed and nothing is logged. The
     # engine fires triggers through Machine.events (see fire), never through

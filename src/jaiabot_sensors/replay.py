@@ -1,6 +1,6 @@
 """Replay a capture through a fresh engine: the same inputs at the same times.
 
-The engine is sans-I/O and reads no clock (STYLE.md §1), so given the inputs
+The engine is sans-I/O and reads no clock, so given the inputs
 a live run gave it, with the same float ``now`` values, it gives the same
 events. A capture (:mod:`jaiabot_sensors.capture`) holds exactly those
 inputs; :class:`Replayer` feeds them back::

@@ -31,7 +31,7 @@ classified as a :class:`PortError`, logged once per cause, kept in
 permanent one (it may still be fixed by hand: a udev rule, a chmod).
 
 On an unplug pyserial raises ``SerialException`` or a bare ``OSError``
-(``in_waiting``, libraries.md §3); both end the connection, the engine is told,
+(``in_waiting``, specs/libraries.md §3); both end the connection, the engine is told,
 and the reader reopens the path with backoff until it comes back. A framing
 glitch never closes the port (the original host did, §6.2 #4).
 

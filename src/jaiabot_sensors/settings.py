@@ -2,7 +2,7 @@
 
 Plain frozen values with defaults that work with no configuration file
 (``jaiabot_sensors.config`` reads them from TOML). The defaults follow the
-original host (10 Hz, bio-payload-protocol.md §1.8, §3.4) where that was sound,
+original host (10 Hz, §1.8, §3.4) where that was sound,
 and are tighter where it was not (its 20 s cfg resend, §6.2 #17).
 """
 

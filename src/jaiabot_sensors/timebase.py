@@ -1,7 +1,7 @@
 """The one rule that maps the board's tick to UTC (``specs/time.md``).
 
 The board stamps every sample with its own millisecond tick (``SensorData.time``,
-protocol.md §4.7): a good clock *within* one run of the firmware, but with no
+§1.1, §4.7): a good clock *within* one run of the firmware, but with no
 date, restarting at every reset and wrapping after 49.7 days. The host knows
 UTC only as the wall-clock time it *received* a frame, which is late by the
 line, the USB adapter, the reader's batching and, worst, by whatever sat in a
@@ -49,7 +49,7 @@ T = TypeVar("T")
 #: kernel's buffers, drained at USB speed in well under a second) to be
 #: followed by fresh frames.
 SETTLE_S = 2.0
-#: Records held at most while an epoch settles (a bound, §5 of STYLE); past
+#: Records held at most while an epoch settles (a bound, as every buffer); past
 #: it the epoch is taken as settled on what it has.
 MAX_HELD = 4096
 #: A record stamped more than this before its host receive time counts as

@@ -4,7 +4,7 @@ A frame on the line, in both directions, is::
 
     COBS( protobuf bytes || CRC32(protobuf bytes) big-endian ) 0x00
 
-(``specs/wire.md`` is the normative text; facts in bio-payload-protocol.md §2).
+(``specs/wire.md`` is the normative text; facts in specs/reference.md §2).
 Nothing here reads a port, a clock or starts a thread: bytes go in, typed frames
 and errors come out.
 

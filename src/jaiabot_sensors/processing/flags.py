@@ -2,7 +2,7 @@
 
 A flag is ``"<kind>:<name>"`` (``name`` a value field or an input) or a bare
 ``"<kind>"`` for the whole reading. Flags annotate; they never alter a value
-(the raw numbers are kept exactly as the board sent them, §3.6, §8 9.2).
+(the raw numbers are kept exactly as the board sent them, §3.6, §9.2).
 
 ==================  =======================================================
 kind                meaning

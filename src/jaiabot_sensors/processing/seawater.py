@@ -19,7 +19,7 @@ Per-call cost: a sample is one value, and batching would hold readings back,
 so the calls are scalar. gsw's public functions wrap each ufunc in
 ``match_args_return``, which inspects every argument for arrays, masked
 arrays and duck arrays, and costs more than the computation (2 µs against
-0.9 µs for ``SP_from_C``, libraries.md §8). Plain floats need none of it, so
+0.9 µs for ``SP_from_C``, specs/libraries.md §8). Plain floats need none of it, so
 the EC chain calls the function it wraps, reached through ``__wrapped__``
 (the ``functools.wraps`` convention gsw's decorator follows), which is the
 same ufunc on the same numbers; if a gsw release drops the attribute, the

@@ -43,7 +43,7 @@ TEMPERATURE_SENSORS: frozenset[int] = frozenset(k.sensor for k in (TSYS01, PH, D
 #: the pressure housing, so it lags the water most.
 DEFAULT_TEMPERATURE_SOURCES: tuple[SensorKey, ...] = (TSYS01, PH, DO, BAR30)
 
-#: Samples; a bound on each outlier window's buffer (STYLE.md §5), far above
+#: Samples; a bound on each outlier window's buffer, far above
 #: any window that still flags what it should (the default is DEFAULT_WINDOW, 21).
 MAX_HAMPEL_WINDOW = 1000
 

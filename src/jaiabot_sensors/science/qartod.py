@@ -3,7 +3,7 @@
 The tests are ``ioos_qc.qartod``'s (the reference implementation, 3.0.0),
 rewritten for one sample at a time in plain Python: ``ioos_qc`` costs about a
 millisecond per call however short the series (numpy masked arrays,
-libraries.md), which on the bot would be half a core for seven variables at
+specs/libraries.md §10), which on the bot would be half a core for seven variables at
 10 Hz. ``tests/test_science_qartod.py`` checks that the flags of a recorded
 series equal ``ioos_qc``'s on the same series with the same configuration.
 

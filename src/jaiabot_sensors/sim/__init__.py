@@ -1,4 +1,4 @@
-"""A simulated BIO payload board: the firmware of bio-payload-protocol.md §4, sans I/O.
+"""A simulated BIO payload board: the firmware of specs/reference.md §4, sans I/O.
 
 :class:`SimulatedBoard` is the pure model (bytes and time in, bytes out);
 :class:`PtyBoard` runs one on a real pseudo-terminal so that pyserial, or any

@@ -1,4 +1,4 @@
-"""A sans-I/O model of the BIO payload board's firmware (bio-payload-protocol.md §4).
+"""A sans-I/O model of the BIO payload board's firmware (specs/reference.md §4).
 
 Bytes from the host go in with :meth:`SimulatedBoard.receive_data`, the bytes
 the board transmitted come out of :meth:`SimulatedBoard.data_to_send`, and time

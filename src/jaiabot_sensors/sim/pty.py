@@ -6,7 +6,7 @@ feeds what the host wrote to ``board.receive_data(data, time.monotonic())``
 and writes what ``board.data_to_send(now)`` returns. Other threads talk to it
 only through a command queue, woken by a self-pipe.
 
-pty facts this relies on (libraries.md §3): the pair is put in raw mode right
+pty facts this relies on (specs/libraries.md §3): the pair is put in raw mode right
 after ``openpty``, before a byte is written, or the line discipline mangles
 NUL and CR/LF; the slave fd stays open for the pty's whole life, because
 reading the master while no slave fd is open raises EIO; and an unplug is
@@ -330,7 +330,7 @@ class PtyBoard:
         master, slave = os.openpty()
         try:
             # Raw at once: before this, the line discipline would echo and
-            # translate bytes (libraries.md §3).
+            # translate bytes (specs/libraries.md §3).
             tty.setraw(master)
             os.set_blocking(master, False)
             path = os.ttyname(slave)

@@ -1,6 +1,6 @@
 """The firmware's per-sensor state machine, as one table.
 
-Theory of operation (bio-payload-protocol.md §4.2, §4.6, §4.8). The board keeps
+Theory of operation (§4.2, §4.6, §4.8). The board keeps
 one state per ``Sensor`` enum value in an array; this model keeps one per
 (sensor, instance), which is observably the same: the P3 firmware has a single
 C-FLUOR state but a period per instance, and an instance with period 0 is
