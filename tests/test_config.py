@@ -11,11 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jaiabot_sensors import binding
 from jaiabot_sensors import config as config_module
 from jaiabot_sensors.config import Config, ConfigError, load_config, parse_config
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import ProcessingSettings
-from jaiabot_sensors.science.settings import parse_science
+from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -278,8 +279,8 @@ toml_values = st.recursive(
 )
 
 known = {
-    "link": list(config_module._engine_fields()),
-    "sensor_defaults": list(config_module._sensor_fields()),
+    "link": list(binding.fields(EngineSettings)),
+    "sensor_defaults": list(binding.fields(SensorSettings)),
     "processing": [*ProcessingSettings.__dataclass_fields__, "ranges"],
 }
 
@@ -302,7 +303,7 @@ def documents(draw: st.DrawFn) -> dict[str, Any]:
 @given(doc=documents())
 def test_any_document_gives_a_config_or_a_config_error(doc: dict[str, Any]) -> None:
     try:
-        c = config_module._config(doc, None)
+        c = config_module.config_from(doc, None)
     except ConfigError:
         return  # any other exception fails the test
     assert isinstance(c.engine, EngineSettings)
@@ -368,11 +369,9 @@ def test_every_numeric_setting_has_an_invalid_case() -> None:
     covered = {(t.split(".")[0], line.partition(" = ")[0]) for t, line, _ in INVALID_SETTINGS}
     numeric = (int, float, tuple[float, float], float | None)
     tables = {
-        "link": config_module._engine_fields(),
-        "sensor_defaults": config_module._sensor_fields(),
-        "processing": {
-            k: v for k, v in config_module._hints(ProcessingSettings).items() if k != "_checks"
-        },
+        "link": binding.fields(EngineSettings),
+        "sensor_defaults": binding.fields(SensorSettings),
+        "processing": binding.fields(ProcessingSettings),
     }
     for table, fields in tables.items():
         for name, hint in fields.items():
@@ -416,7 +415,7 @@ def test_sensor_settings_checks_name_the_field(field: str, value: object) -> Non
 
 def test_the_live_record_is_off_unless_asked_for() -> None:
     assert load_config(None).science.live_record is False
-    assert parse_science({"live_record": True}).live_record is True
+    assert binding.bind(ScienceSettings, {"live_record": True}).live_record is True
 
 
 def test_the_ec_probe_k_is_read_from_the_ec_table() -> None:

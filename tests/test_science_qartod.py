@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from jaiabot_sensors.binding import SettingsError
 from jaiabot_sensors.science.qartod import (
     FAIL,
     MISSING,
@@ -27,7 +28,6 @@ from jaiabot_sensors.science.qc_config import (
     VARIABLES,
     FlatLine,
     GrossRange,
-    QcConfigError,
     RateOfChange,
     Spike,
     VariableQc,
@@ -229,7 +229,7 @@ def test_a_configured_variable_is_exactly_its_table() -> None:
     ],
 )
 def test_bad_qc_tables_name_the_key(text: str, key: str) -> None:
-    with pytest.raises(QcConfigError) as err:
+    with pytest.raises(SettingsError) as err:
         parse_qc(tomllib.loads(text)["qc"])
     assert err.value.key.startswith(key)
 

@@ -36,7 +36,6 @@ by a crash is reported (:attr:`CaptureReader.truncated`), not raised.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import enum
 import fcntl
 import json
@@ -56,13 +55,9 @@ from typing import IO, Any, Final, Self
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors._version import __version__
+from jaiabot_sensors.binding import SettingsError, bind, unbind
 from jaiabot_sensors.processing.settings import ProcessingSettings
-from jaiabot_sensors.settings import (
-    EngineSettings,
-    FluorometerCoefficients,
-    SensorKey,
-    SensorSettings,
-)
+from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
 
 __all__ = [
@@ -331,54 +326,27 @@ class CaptureMeta:
             raise ValueError(f"bad header meta: {exc}") from exc
 
 
-def _key_json(key: SensorKey) -> list[int]:
-    return [key.sensor, key.instance]
-
-
 def encode_processing(settings: ProcessingSettings) -> dict[str, Any]:
-    """Processing settings as JSON values (floats read back bit for bit)."""
-    return {
-        "temperature_sources": [_key_json(k) for k in settings.temperature_sources],
-        "pressure_source": _key_json(settings.pressure_source),
-        "salinity_source": _key_json(settings.salinity_source),
-        "latitude": settings.latitude,
-        "longitude": settings.longitude,
-        "stale_age": settings.stale_age,
-        "analyte_names": {str(k): v for k, v in sorted(settings.analyte_names.items())},
-        "barometric_pressure": settings.barometric_pressure,
-        "assumed_salinity": settings.assumed_salinity,
-        "hampel_window": settings.hampel_window,
-        "hampel_threshold": settings.hampel_threshold,
-        "ranges": [
-            [sensor, name, *(limits if limits is not None else (None, None))]
-            for (sensor, name), limits in sorted(settings.ranges.items())
-        ],
-    }
+    """Processing settings as JSON values (floats read back bit for bit).
+
+    The settings binder's JSON spelling (:func:`jaiabot_sensors.binding.unbind`):
+    a sensor is ``[sensor, instance]``, the ranges are ``[sensor, field, low,
+    high]`` rows (``null, null`` for no check). The QC is not written.
+    """
+    return unbind(settings, form="json")
 
 
 def decode_processing(doc: Mapping[str, Any]) -> ProcessingSettings:
-    """The inverse of :func:`encode_processing`.
+    """The inverse of :func:`encode_processing`; a field left out takes its default.
 
     Raises:
-        ValueError: for a document that is not valid processing settings.
+        ValueError: for a document that is not valid processing settings
+            (a :class:`~jaiabot_sensors.binding.SettingsError` naming the key).
     """
     try:
-        ranges: dict[tuple[int, str], tuple[float, float] | None] = {}
-        for sensor, name, lo, hi in doc.get("ranges", []):
-            ranges[int(sensor), str(name)] = None if lo is None else (float(lo), float(hi))
-        kwargs: dict[str, Any] = {k: v for k, v in doc.items() if k != "ranges"}
-        for name in ("pressure_source", "salinity_source"):
-            if name in kwargs:
-                kwargs[name] = SensorKey(*kwargs[name])
-        if "temperature_sources" in kwargs:
-            kwargs["temperature_sources"] = tuple(
-                SensorKey(*k) for k in kwargs["temperature_sources"]
-            )
-        if "analyte_names" in kwargs:
-            kwargs["analyte_names"] = {int(k): v for k, v in kwargs["analyte_names"].items()}
-        return ProcessingSettings(**kwargs, ranges=ranges)
-    except (ValueError, TypeError, KeyError, AttributeError) as exc:
-        raise ValueError(f"bad processing settings: {exc}") from exc
+        return bind(ProcessingSettings, doc, key="processing", form="json")
+    except SettingsError as exc:
+        raise SettingsError(exc.key, f"bad processing settings: {exc.message}") from None
 
 
 def _encode_record(kind: RecordKind, now: float, wall: float, data: bytes) -> bytes:
@@ -418,62 +386,6 @@ class EngineConfig:
     library_version: str = __version__
 
 
-def _sensor_settings_to_json(s: SensorSettings) -> dict[str, Any]:
-    return dataclasses.asdict(s)
-
-
-def _sensor_settings_from_json(d: Mapping[str, Any]) -> SensorSettings:
-    d = dict(d)
-    fluor = d.pop("fluorometer", None)
-    return SensorSettings(
-        **d, fluorometer=FluorometerCoefficients(**fluor) if fluor is not None else None
-    )
-
-
-def _settings_to_json(s: EngineSettings) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(s):
-        value = getattr(s, f.name)
-        if f.name == "sensors":
-            value = [
-                {"sensor": k.sensor, "instance": k.instance, **_sensor_settings_to_json(v)}
-                for k, v in sorted(value.items())
-            ]
-        elif f.name == "default_sensor":
-            value = _sensor_settings_to_json(value)
-        elif isinstance(value, tuple):
-            value = list(value)
-        elif not isinstance(value, bool | int | float | str):
-            # A new compound field in EngineSettings: teach this function (a
-            # test walks every field, so this is found before a capture is lost).
-            raise TypeError(f"EngineSettings.{f.name}: no capture encoding for {value!r}")
-        out[f.name] = value
-    return out
-
-
-def _settings_from_json(d: Mapping[str, Any]) -> EngineSettings:
-    known = {f.name for f in dataclasses.fields(EngineSettings)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(f"unknown EngineSettings field(s) {', '.join(unknown)}")
-    kwargs: dict[str, Any] = {}
-    for name, value in d.items():
-        if name == "sensors":
-            sensors = {}
-            for raw in value:
-                entry = dict(raw)
-                key = SensorKey(entry.pop("sensor"), entry.pop("instance"))
-                sensors[key] = _sensor_settings_from_json(entry)
-            kwargs[name] = sensors
-        elif name == "default_sensor":
-            kwargs[name] = _sensor_settings_from_json(value)
-        elif isinstance(value, list):
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = value
-    return EngineSettings(**kwargs)
-
-
 def encode_engine_config(
     settings: EngineSettings | None = None,
     *,
@@ -489,7 +401,7 @@ def encode_engine_config(
     """
     doc = {
         "library_version": __version__,
-        "settings": _settings_to_json(settings if settings is not None else EngineSettings()),
+        "settings": unbind(settings if settings is not None else EngineSettings(), form="json"),
         "epoch_offset": float(epoch_offset),
         "max_frame_size": int(max_frame_size),
     }
@@ -505,7 +417,7 @@ def decode_engine_config(data: bytes) -> EngineConfig:
     try:
         doc = json.loads(bytes(data))
         return EngineConfig(
-            settings=_settings_from_json(doc["settings"]),
+            settings=bind(EngineSettings, doc["settings"], key="settings", form="json"),
             epoch_offset=float(doc["epoch_offset"]),
             max_frame_size=int(doc["max_frame_size"]),
             library_version=str(doc.get("library_version", "")),

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
+from jaiabot_sensors._text import shown
 from jaiabot_sensors.messages import Sensor, SensorInstance
 
 __all__ = [
@@ -65,6 +66,44 @@ class SensorKey(NamedTuple):
         if instance not in SensorInstance.values():
             raise ValueError(f"instance must be 1 or 2, got {instance}")
         return cls(sensor, instance)
+
+    @classmethod
+    def from_setting(cls, value: object, form: str) -> SensorKey:
+        """A key as a settings document spells it (:mod:`jaiabot_sensors.binding`).
+
+        The configuration file names a sensor (``"TURNER__C_FLUOR/2"``; only
+        the C-FLUOR has a second instance); a capture writes ``[sensor,
+        instance]``, the numbers the engine saw, known to this library or not.
+
+        Raises:
+            ValueError: anything else (the message says what was expected).
+        """
+        if form == "json":
+            if (
+                isinstance(value, list | tuple)
+                and len(value) == 2
+                and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+            ):
+                return cls(value[0], value[1])
+            raise ValueError(f"expected [sensor, instance], got {shown(value)}")
+        named = 'a sensor name such as "TSYS01__SENSOR" or "TURNER__C_FLUOR/2"'
+        if not isinstance(value, str):
+            raise ValueError(f"expected {named}, got {shown(value)}")
+        try:
+            parsed = cls.parse(value)
+        except ValueError:
+            raise ValueError(f"expected {named}, got {shown(value)}") from None
+        if parsed.sensor == Sensor.Value("NONE"):
+            raise ValueError(f"expected {named}, got {shown(value)}")
+        if parsed.instance != 1 and parsed.sensor != C_FLUOR:
+            raise ValueError(f"expected instance 1 (only the C-FLUOR has two), got {shown(value)}")
+        return parsed
+
+    def to_setting(self, form: str) -> object:
+        """The inverse of :meth:`from_setting`."""
+        if form == "json":
+            return [self.sensor, self.instance]
+        return self.name if self.instance == 1 else str(self)
 
 
 C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
@@ -176,7 +215,8 @@ class SensorSettings:
     failed_retry_interval: float = 60.0
     stale_periods: float = 5.0
     min_stale_timeout: float = 1.0
-    fluorometer: FluorometerCoefficients | None = None
+    # The file sets it in a C-FLUOR's own table only ([sensors."TURNER__C_FLUOR/2".fluorometer]).
+    fluorometer: FluorometerCoefficients | None = field(default=None, metadata={"table": False})
     required: bool = True
 
     def __post_init__(self) -> None:
@@ -253,8 +293,13 @@ class EngineSettings:
             with a frame lost to corruption during the burst; 0 off.
     """
 
-    sensors: Mapping[SensorKey, SensorSettings] = field(default_factory=dict)
-    default_sensor: SensorSettings = field(default_factory=SensorSettings)
+    # The file's [sensors.<name>] and [sensor_defaults] tables, not keys of [link].
+    sensors: Mapping[SensorKey, SensorSettings] = field(
+        default_factory=dict, metadata={"table": False}
+    )
+    default_sensor: SensorSettings = field(
+        default_factory=SensorSettings, metadata={"table": False}
+    )
     min_send_interval: float = 1.1
     discovery_backoff: tuple[float, float] = (1.0, 30.0)
     discovery_quiet: float = 0.5

@@ -117,13 +117,21 @@ class ProcessingSettings:
     latitude: float = 45.0
     longitude: float = -30.0
     stale_age: float = 5.0
-    analyte_names: Mapping[int, str] = field(default_factory=dict)
+    # The file sets these in other tables: a C-FLUOR's analyte_name in its
+    # [sensors] table, the ranges as [processing.ranges.<sensor>] tables of
+    # their own shape, the QC as [qc]; the QC is not in a capture (replay
+    # runs the QC of its --config or the defaults).
+    analyte_names: Mapping[int, str] = field(default_factory=dict, metadata={"table": False})
     barometric_pressure: float = STANDARD_ATMOSPHERE_HPA
     assumed_salinity: float | None = None
     hampel_window: int = DEFAULT_WINDOW
     hampel_threshold: float = DEFAULT_THRESHOLD
-    ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(default_factory=dict)
-    qc: QcSettings | None = field(default_factory=QcSettings)
+    ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(
+        default_factory=dict, metadata={"table": False}
+    )
+    qc: QcSettings | None = field(
+        default_factory=QcSettings, metadata={"table": False, "capture": False}
+    )
     # Memo of checks(); derived from the fields above, never compared or shown.
     _checks: dict[tuple[type, int], tuple[tuple[str, float, float], ...]] = field(
         default_factory=dict, init=False, repr=False, compare=False

@@ -51,6 +51,7 @@ from types import MappingProxyType
 from typing import Any
 
 from jaiabot_sensors._text import shown
+from jaiabot_sensors.binding import SettingsError, bind, quote_key
 
 __all__ = [
     "DEFAULTS",
@@ -58,7 +59,6 @@ __all__ = [
     "VARIABLES",
     "FlatLine",
     "GrossRange",
-    "QcConfigError",
     "QcSettings",
     "RateOfChange",
     "Spike",
@@ -79,20 +79,11 @@ VARIABLES: tuple[str, ...] = (
 )
 
 
-class QcConfigError(ValueError):
-    """A ``[qc]`` table that cannot be used; ``key`` is the dotted key."""
-
-    def __init__(self, key: str, message: str) -> None:
-        self.key = key
-        self.message = message
-        super().__init__(f"{key}: {message}")
-
-
 # Every threshold is range-checked where it is built, so that a library user
 # gets the same errors as the configuration file: a negative threshold flags
 # every sample (|x| > -1 always holds), a reversed span or a suspect range
 # wider than the fail range is a typo, not a configuration. Each message
-# starts with the argument's name (parse_qc appends it to the key).
+# starts with the argument's name (the binder appends it to the key).
 
 
 def _finite(name: str, value: object) -> float:
@@ -282,57 +273,6 @@ class QcSettings:
         return self.intervals.get(key, self.default_interval)
 
 
-_TESTS: dict[str, tuple[type, dict[str, str]]] = {
-    # test name -> (class, argument -> kind); kind "span", "number" or "number?"
-    "gross_range_test": (GrossRange, {"fail_span": "span", "suspect_span": "span?"}),
-    "spike_test": (Spike, {"suspect_threshold": "number?", "fail_threshold": "number?"}),
-    "rate_of_change_test": (RateOfChange, {"threshold": "number", "fail_threshold": "number?"}),
-    "flat_line_test": (
-        FlatLine,
-        {"suspect_threshold": "number", "fail_threshold": "number", "tolerance": "number?"},
-    ),
-}
-
-
-def _name(name: str) -> str:
-    """A key name from the file as it goes into an error's key: bounded."""
-    return name if name.isprintable() and len(name) <= 60 else shown(name)
-
-
-def _number(key: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise QcConfigError(key, f"expected a finite number, got {shown(value)}")
-    return float(value)
-
-
-def _test(key: str, name: str, table: object) -> Any:
-    cls, args = _TESTS[name]
-    if not isinstance(table, dict):
-        raise QcConfigError(key, f"expected a table of {', '.join(args)}, got {shown(table)}")
-    kwargs: dict[str, Any] = {}
-    for arg, value in table.items():
-        kind = args.get(arg)
-        where = f"{key}.{_name(arg)}"
-        if kind is None:
-            if name == "spike_test" and arg == "method" and value == "average":
-                continue  # ioos_qc's default method, the one implemented here
-            raise QcConfigError(where, f"unknown argument; {name} takes {', '.join(args)}")
-        if kind.startswith("span"):
-            if not isinstance(value, list) or len(value) != 2:
-                raise QcConfigError(where, f"expected [low, high], got {shown(value)}")
-            kwargs[arg] = (_number(where, value[0]), _number(where, value[1]))
-        else:
-            kwargs[arg] = _number(where, value)
-    for arg, kind in args.items():
-        if not kind.endswith("?") and arg not in kwargs:
-            raise QcConfigError(f"{key}.{arg}", "missing")
-    try:
-        return cls(**kwargs)
-    except ValueError as exc:
-        arg = str(exc).partition(" ")[0]  # the checks name the argument first
-        raise QcConfigError(f"{key}.{arg}" if arg in args else key, str(exc)) from None
-
-
 def parse_qc(
     table: Mapping[str, Any] | None,
     *,
@@ -341,29 +281,30 @@ def parse_qc(
 ) -> QcSettings:
     """The ``[qc]`` table of the configuration file as :class:`QcSettings`.
 
-    ``intervals`` and ``default_interval`` are the sensors' sampling
-    intervals (from their configured rates), passed through.
+    Each ``[qc.<variable>.qartod]`` table is bound onto :class:`VariableQc`
+    (:func:`jaiabot_sensors.binding.bind`: its test names and argument names
+    are the dataclasses' fields). ``intervals`` and ``default_interval`` are
+    the sensors' sampling intervals (from their configured rates), passed
+    through.
 
     Raises:
-        QcConfigError: an unknown variable, test or argument, or a bad value
-            (the error names the dotted key).
+        SettingsError: an unknown variable, test or argument, a missing
+            argument, or a bad value (the error names the dotted key).
     """
     variables = dict(DEFAULTS)
     for name, sub in (table or {}).items():
-        where = f"qc.{_name(name)}"
+        where = f"qc.{quote_key(name)}"
         if name not in VARIABLES:
-            raise QcConfigError(where, f"unknown variable; one of {', '.join(VARIABLES)}")
+            raise SettingsError(where, f"unknown variable; one of {', '.join(VARIABLES)}")
         if not isinstance(sub, dict) or set(sub) - {"qartod"}:
-            raise QcConfigError(where, "expected one table, [qc.<variable>.qartod]")
+            raise SettingsError(where, "expected one table, [qc.<variable>.qartod]")
         tests = sub.get("qartod", {})
         if not isinstance(tests, dict):
-            raise QcConfigError(f"{where}.qartod", "expected a table of tests")
-        built: dict[str, Any] = {}
-        for test, args in tests.items():
-            if test not in _TESTS:
-                raise QcConfigError(
-                    f"{where}.qartod.{_name(test)}", f"unknown test; one of {', '.join(_TESTS)}"
-                )
-            built[test] = _test(f"{where}.qartod.{test}", test, args)
-        variables[name] = VariableQc(**built)
+            raise SettingsError(f"{where}.qartod", "expected a table of tests")
+        spike = tests.get("spike_test")
+        if isinstance(spike, dict) and spike.get("method") == "average":
+            # ioos_qc's default method, the one implemented here.
+            tests = {**tests, "spike_test": {k: v for k, v in spike.items() if k != "method"}}
+        # Bound from nothing: a table given is the variable's whole configuration.
+        variables[name] = bind(VariableQc, tests, key=f"{where}.qartod")
     return QcSettings(variables, dict(intervals or {}), default_interval)

@@ -26,11 +26,10 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
 
 from jaiabot_sensors._text import check_text, shown
 
-__all__ = ["DEFAULT_ATTRIBUTES", "ScienceConfigError", "ScienceSettings", "parse_science"]
+__all__ = ["DEFAULT_ATTRIBUTES", "ScienceSettings"]
 
 #: ACDD-1.3 attributes the export writes unless ``[science.attributes]`` says otherwise.
 DEFAULT_ATTRIBUTES: Mapping[str, str] = MappingProxyType(
@@ -69,13 +68,6 @@ DEFAULT_ATTRIBUTES: Mapping[str, str] = MappingProxyType(
 #: attribute (a summary is a paragraph), and a bound on what the export writes.
 MAX_ATTRIBUTE_NAME = 64
 MAX_ATTRIBUTE_VALUE = 4096
-
-
-class ScienceConfigError(ValueError):
-    def __init__(self, key: str, message: str) -> None:
-        self.key = key
-        self.message = message
-        super().__init__(f"{key}: {message}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,44 +119,3 @@ class ScienceSettings:
 
     def global_attributes(self) -> dict[str, str]:
         return {**DEFAULT_ATTRIBUTES, **self.attributes}
-
-
-_NUMBERS = ("record_rate", "max_input_age", "bin_size", "cast_min_speed", "cast_min_span")
-
-
-def parse_science(table: Mapping[str, Any] | None) -> ScienceSettings:
-    """The ``[science]`` table as :class:`ScienceSettings`.
-
-    Raises:
-        ScienceConfigError: an unknown key or a bad value.
-    """
-    kwargs: dict[str, Any] = {}
-    for name, value in (table or {}).items():
-        where = f"science.{name}"
-        if name == "attributes":
-            if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
-                raise ScienceConfigError(where, "expected a table of strings")
-            for attr, text in value.items():
-                try:
-                    ScienceSettings(attributes={attr: ""})
-                except ValueError as exc:  # the name itself: not echoed in the key
-                    raise ScienceConfigError(where, str(exc)) from None
-                try:
-                    ScienceSettings(attributes={attr: text})
-                except ValueError as exc:
-                    raise ScienceConfigError(f"{where}.{attr}", str(exc)) from None
-            kwargs[name] = dict(value)
-        elif name == "live_record":
-            if not isinstance(value, bool):
-                raise ScienceConfigError(where, f"expected true or false, got {shown(value)}")
-            kwargs[name] = value
-        elif name in (*_NUMBERS, "cast_window"):
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ScienceConfigError(where, f"expected a number, got {shown(value)}")
-            kwargs[name] = float(value)
-        else:
-            raise ScienceConfigError(where, "unknown key")
-    try:
-        return ScienceSettings(**kwargs)
-    except ValueError as exc:
-        raise ScienceConfigError("science", str(exc)) from None
