@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+from typing import Any
+
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jaiabot_sensors.binding import SettingsError, bind, unbind
+from jaiabot_sensors.capture import decode_engine_config, encode_engine_config
 from jaiabot_sensors.engine import Engine, _Sensor
 from jaiabot_sensors.events import SensorInfo
 from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.processing.settings import TEMPERATURE_SENSORS, ProcessingSettings
+from jaiabot_sensors.science.qc_config import DEFAULTS, VariableQc
+from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.settings import (
     SECOND_FLUOROMETER,
     EngineSettings,
@@ -85,3 +94,161 @@ def test_a_key_names_its_sensor_and_an_unknown_one_by_value() -> None:
     # A value this schema lacks (a newer board's sensor type).
     assert SensorKey(99, 1).name == "UNKNOWN_99"
     assert str(SensorKey(99, 3)) == "UNKNOWN_99/3"
+
+
+# --------------------------------------------------------------------------- the binder
+
+_POSITIVE = st.floats(min_value=1e-3, max_value=1e6)
+_KEYS = st.builds(SensorKey, st.integers(0, 40), st.sampled_from([1, 2]))
+
+sensor_settings = st.builds(
+    SensorSettings,
+    enabled=st.booleans(),
+    sample_rate=st.integers(1, 100),
+    first_sample_timeout=_POSITIVE,
+    max_cfg_attempts=st.integers(1, 1000),
+    failed_retry_interval=_POSITIVE,
+    stale_periods=st.floats(1.0, 1e6),
+    min_stale_timeout=_POSITIVE,
+    fluorometer=st.none()
+    | st.builds(FluorometerCoefficients, _FINITE, _FINITE, st.integers(-(2**31), 2**31 - 1)),
+    required=st.booleans(),
+)
+
+
+@st.composite
+def engine_settings(draw: st.DrawFn) -> EngineSettings:
+    send = draw(st.floats(1.0, 3.0))
+    solicit = draw(st.floats(1.0, 30.0))
+    first = draw(st.floats(1e-3, 100.0))
+    return EngineSettings(
+        sensors=draw(st.dictionaries(_KEYS, sensor_settings, max_size=3)),
+        default_sensor=draw(sensor_settings),
+        min_send_interval=send,
+        discovery_backoff=(first, first * draw(st.floats(1.0, 10.0))),
+        discovery_quiet=draw(_POSITIVE),
+        silence_timeout=max(1.5, send + 0.4) + draw(st.floats(0.0, 100.0)),
+        solicit_window=solicit,
+        reset_tolerance=draw(_POSITIVE),
+        metadata_refresh_interval=draw(st.just(0.0) | st.floats(solicit, 1e5)),
+        max_queued_requests=draw(st.integers(1, 10_000)),
+        avoid_zero_crc_lsb=draw(st.booleans()),
+        discovery_retries=draw(st.integers(0, 10)),
+    )
+
+
+_TEMPERATURE_KEYS = st.sampled_from(sorted(TEMPERATURE_SENSORS)).map(SensorKey)
+_ANALYTE = st.text(st.characters(codec="ascii", categories=["L", "N", "Zs"]), max_size=31)
+_LIMITS = st.tuples(_FINITE, _FINITE).map(sorted).map(tuple)
+
+processing_settings = st.builds(
+    ProcessingSettings,
+    temperature_sources=st.lists(_TEMPERATURE_KEYS, max_size=5).map(tuple),
+    pressure_source=_KEYS,
+    salinity_source=_KEYS,
+    latitude=st.floats(-90.0, 90.0),
+    longitude=st.floats(-360.0, 360.0),
+    stale_age=_POSITIVE,
+    analyte_names=st.dictionaries(st.sampled_from([1, 2]), _ANALYTE),
+    barometric_pressure=st.floats(500.0, 1100.0),
+    assumed_salinity=st.none() | st.floats(0.0, 42.0),
+    hampel_window=st.integers(1, 1000),
+    hampel_threshold=_POSITIVE,
+    ranges=st.dictionaries(
+        st.tuples(st.integers(0, 40), st.text(max_size=12)), st.none() | _LIMITS, max_size=4
+    ),
+)
+
+science_settings = st.builds(
+    ScienceSettings,
+    live_record=st.booleans(),
+    record_rate=st.floats(0.0, 100.0),
+    max_input_age=_POSITIVE,
+    bin_size=_POSITIVE,
+    cast_min_speed=_POSITIVE,
+    cast_min_span=st.floats(0.0, 1e3),
+    cast_window=_POSITIVE,
+    attributes=st.dictionaries(st.from_regex(r"[a-z_]{1,20}", fullmatch=True), _ANALYTE),
+)
+
+
+def _json(doc: object) -> object:
+    """What a capture file reads back: JSON text, floats as repr."""
+    return json.loads(json.dumps(doc, sort_keys=True, separators=(",", ":")))
+
+
+@settings(max_examples=200, deadline=None)
+@given(settings_=st.one_of(engine_settings(), processing_settings, science_settings))
+def test_json_settings_round_trip_through_the_binder(settings_: Any) -> None:
+    doc = _json(unbind(settings_, form="json"))
+    assert bind(type(settings_), doc, form="json") == settings_
+
+
+# In the file, a fluorometer's coefficients are a table of their own (config.py).
+_NO_FLUOROMETER = sensor_settings.map(lambda s: dataclasses.replace(s, fluorometer=None))
+
+
+@settings(max_examples=200, deadline=None)
+@given(settings_=st.one_of(_NO_FLUOROMETER, science_settings))
+def test_toml_settings_round_trip_through_the_binder(settings_: Any) -> None:
+    assert bind(type(settings_), unbind(settings_, form="toml")) == settings_
+
+
+@settings(max_examples=100, deadline=None)
+@given(settings_=engine_settings())
+def test_the_capture_writes_engine_settings_the_binder_reads(settings_: EngineSettings) -> None:
+    assert decode_engine_config(encode_engine_config(settings_)).settings == settings_
+
+
+def test_the_qc_tables_round_trip_through_the_binder() -> None:
+    for variable in DEFAULTS.values():
+        assert bind(VariableQc, unbind(variable, form="toml")) == variable
+        assert bind(VariableQc, _json(unbind(variable, form="json")), form="json") == variable
+
+
+@pytest.mark.parametrize(
+    ("doc", "key", "message"),
+    [
+        ({"sample_rate": "10"}, "t.sample_rate", "expected an integer, got '10'"),
+        ({"fluorometer": {}}, "t.fluorometer", "unknown key"),
+        ({"sample_rate": 0}, "t.sample_rate", "sample_rate must be 1..100 Hz, got 0"),
+        ({"stale_periods": float("nan")}, "t.stale_periods", "a finite number, got nan"),
+    ],
+)
+def test_a_binder_error_names_the_dotted_key(doc: dict[str, Any], key: str, message: str) -> None:
+    with pytest.raises(SettingsError) as err:
+        bind(SensorSettings, doc, key="t")
+    assert err.value.key == key
+    assert message in err.value.message
+    assert str(err.value) == f"{key}: {err.value.message}"
+
+
+def test_a_json_document_names_its_rows() -> None:
+    with pytest.raises(SettingsError) as err:
+        bind(
+            EngineSettings,
+            {"sensors": [{"sensor": 6, "instance": 2, "sample_rate": 0}]},
+            form="json",
+        )
+    assert err.value.key == "sensors[0].sample_rate"
+    with pytest.raises(SettingsError, match=r"sensors\[0\]: expected the key fields"):
+        bind(EngineSettings, {"sensors": [{"sensor": 6}]}, form="json")
+    with pytest.raises(SettingsError, match=r"ranges\[0\]: expected an array of 4 values"):
+        bind(ProcessingSettings, {"ranges": [[4, "ph", 1.0]]}, form="json")
+    with pytest.raises(SettingsError, match=r"pressure_source: expected \[sensor, instance\]"):
+        bind(ProcessingSettings, {"pressure_source": "BLUE_ROBOTICS__BAR30"}, form="json")
+
+
+def test_sensor_keys_are_spelled_by_name_in_the_file_and_by_number_in_a_capture() -> None:
+    cf2 = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 2)
+    assert cf2.to_setting("toml") == "TURNER__C_FLUOR/2"
+    assert SensorKey(Sensor.Value("TSYS01__SENSOR")).to_setting("toml") == "TSYS01__SENSOR"
+    assert cf2.to_setting("json") == [cf2.sensor, 2]
+    for form in ("toml", "json"):
+        assert SensorKey.from_setting(cf2.to_setting(form), form) == cf2
+    with pytest.raises(ValueError, match="instance 1"):
+        SensorKey.from_setting("ATLAS_SCIENTIFIC__OEM_EC/2", "toml")
+    with pytest.raises(ValueError, match="a sensor name"):
+        SensorKey.from_setting("NONE", "toml")
+    with pytest.raises(ValueError, match=r"\[sensor, instance\]"):
+        SensorKey.from_setting([1, True], "json")

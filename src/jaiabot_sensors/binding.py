@@ -377,7 +377,7 @@ def _key(key_hint: Any, head: list[Any], parts: list[tuple[str, Any]], where: st
 # --------------------------------------------------------------------------- unbind
 
 
-def unbind(obj: object, *, form: Form = "json") -> dict[str, Any]:
+def unbind(obj: Any, *, form: Form = "json") -> dict[str, Any]:
     """The mapping :func:`bind` reads back into an object equal to ``obj``.
 
     Floats stay floats (JSON writes them as ``repr``: they read back bit for
@@ -387,9 +387,13 @@ def unbind(obj: object, *, form: Form = "json") -> dict[str, Any]:
         TypeError: a field holds a value this spelling cannot write.
     """
     cls = type(obj)
+    # TOML has no null: a None left out reads back as the field's default,
+    # so only a field whose default is None can be None there.
+    unset = {f.name for f in dataclasses.fields(obj) if f.default is None} if form == "toml" else ()
     return {
         name: _plain(getattr(obj, name), hint, f"{cls.__name__}.{name}", form)
         for name, hint in _fields(cls, form).items()
+        if not (name in unset and getattr(obj, name) is None)
     }
 
 
