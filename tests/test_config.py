@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import dataclasses
 import re
+import textwrap
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -60,15 +61,154 @@ def test_example_file_loads_and_shows_every_key() -> None:
     assert c.engine.for_sensor(CF1).fluorometer == FluorometerCoefficients()
     text = EXAMPLE.read_text()
     doc = config_module.__doc__ or ""
-    names = [f.name for cls in (EngineSettings, SensorSettings) for f in dataclasses.fields(cls)]
-    names += [f.name for f in dataclasses.fields(ProcessingSettings) if f.init]
-    names += [f.name for f in dataclasses.fields(FluorometerCoefficients)]
-    # qc is the [qc] tables (test_science_qartod.py), not a key of [processing].
-    skip = {"sensors", "default_sensor", "fluorometer", "analyte_names", "ranges", "qc"}
-    for name in names:
-        if name not in skip:
-            assert re.search(rf"^#? ?{name} = ", text, re.M), f"{name} missing in the example"
-            assert f"{name} = " in doc, f"{name} missing in the schema docstring"
+    for table, cls, _ in config_module._SCHEMA_TABLES:
+        for name in binding.fields(cls):
+            # A key, or a table of its own ([science.attributes]).
+            shown = (rf"^#? ?{name} = ", rf"^\[{re.escape(table)}\.{name}\]")
+            assert any(re.search(p, text, re.M) for p in shown), (
+                f"{table}.{name} not in the example"
+            )
+            assert any(
+                re.search(p, doc, re.M) for p in (rf"\b{name} = ", rf"\[{table}\.{name}\]")
+            ), f"{table}.{name} not in the schema docstring"
+
+
+# --------------------------------------------------------------------------- the schema, once
+
+EXAMPLES = sorted(EXAMPLE.parent.glob("*.toml"))
+NO_DEFAULT = object()
+
+
+def _schema_default(path: tuple[str, ...], key: str) -> object:
+    """The default of one key of the file, from the settings classes.
+
+    Raises:
+        KeyError: the schema has no such key.
+    """
+    from jaiabot_sensors.calibration import CalibrationSettings
+    from jaiabot_sensors.processing import DRIVERS
+    from jaiabot_sensors.science.qc_config import DEFAULTS
+    from jaiabot_sensors.science.settings import DEFAULT_ATTRIBUTES
+
+    def of(obj: object) -> object:
+        if key in binding.fields(type(obj)) and getattr(obj, key) is None:
+            return NO_DEFAULT  # unset unless set (shown commented out)
+        return binding.unbind(obj, form="toml")[key]
+
+    match path:
+        case ("link",):
+            return of(EngineSettings())
+        case ("sensor_defaults",):
+            return of(SensorSettings())
+        case ("sensors", name):
+            if key == "probe_k" and name == "ATLAS_SCIENTIFIC__OEM_EC":
+                return CalibrationSettings().ec_probe_k
+            if key == "analyte_name" and SensorKey.parse(name).sensor == CF1.sensor:
+                return NO_DEFAULT  # none unless set: any value says "not a default"
+            return of(EngineSettings().for_sensor(SensorKey.from_setting(name, "toml")))
+        case ("sensors", name, "fluorometer") if SensorKey.parse(name).sensor == CF1.sensor:
+            return of(FluorometerCoefficients())
+        case ("processing",):
+            return of(ProcessingSettings())
+        case ("processing", "ranges", name):
+            ranges = DRIVERS[SensorKey.parse(name).sensor].reading_type.RANGES
+            limits = ranges[key]
+            return list(limits) if limits is not None else False
+        case ("science",):
+            return of(ScienceSettings())
+        case ("science", "attributes"):
+            return DEFAULT_ATTRIBUTES[key]
+        case ("qc", variable, "qartod"):
+            return DEFAULTS[variable].to_ioos()[key]
+    raise KeyError(".".join(path))
+
+
+_LINE = re.compile(r"^(#\s?)?([A-Za-z_]\w*) = ([^#]*)(#.*)?$")
+
+
+def _schema_problems(text: str) -> list[str]:
+    """What a TOML text shows that the schema does not say.
+
+    Every key must be one of the schema's (a commented-out one too), and its
+    value the default unless its comment says "not a default".
+    """
+    doc = tomllib.loads(text)
+    problems = []
+    path: tuple[str, ...] = ()
+    for line in text.splitlines():
+        if line.startswith("["):
+            header = line.partition("#")[0].strip()
+            table = tomllib.loads(header)
+            path = ()
+            while isinstance(table, dict) and len(table) == 1:
+                ((name, table),) = table.items()
+                path = (*path, name)
+            continue
+        found = _LINE.match(line)
+        if found is None:
+            continue
+        commented, key, _, comment = found.groups()
+        where = ".".join((*path, key))
+        try:
+            default = _schema_default(path, key)
+        except KeyError:
+            problems.append(f"{where}: not a key of the schema")
+            continue
+        if commented or "not a default" in (comment or ""):
+            continue
+        value: Any = doc
+        for part in (*path, key):
+            value = value[part]
+        if value != default:
+            problems.append(f"{where} = {value!r}, but its default is {default!r}")
+    return problems
+
+
+def _docstring_blocks() -> list[str]:
+    doc = config_module.__doc__ or ""
+    blocks = re.findall(r"::\n\n((?:    .*\n|\n)+)", doc)
+    return [textwrap.dedent(block).strip("\n") + "\n" for block in blocks]
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
+def test_an_example_names_only_schema_keys_at_their_defaults(path: Path) -> None:
+    load_config(path)
+    assert _schema_problems(path.read_text()) == []
+
+
+def test_the_docstring_names_only_schema_keys_at_their_defaults() -> None:
+    blocks = _docstring_blocks()
+    assert len(blocks) == 2
+    for block in blocks:
+        parse_config(block)
+        assert _schema_problems(block) == []
+
+
+def test_the_docstring_schema_is_drawn_from_the_settings() -> None:
+    block = _docstring_blocks()[0]
+    assert block == f"# BEGIN SCHEMA\n{config_module.schema()}# END SCHEMA\n", (
+        "the schema in config.py's docstring is stale: run scripts/gen_config_schema.py"
+    )
+
+
+def test_the_schema_check_finds_an_unknown_key_and_a_changed_default() -> None:
+    assert _schema_problems("[link]\nmin_send_interval = 1.1\n") == []
+    assert _schema_problems("[link]\nmin_send_interval = 2.0\n") == [
+        "link.min_send_interval = 2.0, but its default is 1.1"
+    ]
+    assert _schema_problems("[link]\nmin_send_interval = 2.0  # not a default\n") == []
+    assert _schema_problems("[link]\n# speed = 1\n") == ["link.speed: not a key of the schema"]
+    assert _schema_problems('[sensors."TURNER__C_FLUOR/2"]\nenabled = true\n') == [
+        "sensors.TURNER__C_FLUOR/2.enabled = True, but its default is False"
+    ]
+    assert _schema_problems("[qc.ph.qartod]\nspike_test = {}\n") != []
+
+
+def test_every_field_has_its_line_of_the_schema() -> None:
+    for _, cls, _ in config_module._SCHEMA_TABLES:
+        for name in binding.fields(cls):
+            info = binding.field_info(cls, name)
+            assert info.get("doc"), f"{cls.__name__}.{name} has no doc"
 
 
 def test_every_key_is_applied() -> None:

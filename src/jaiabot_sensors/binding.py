@@ -47,8 +47,10 @@ __all__ = [
     "bind",
     "bind_value",
     "expected",
+    "field_info",
     "fields",
     "quote_key",
+    "setting",
     "unbind",
 ]
 
@@ -115,6 +117,45 @@ def _join(where: str, name: str) -> str:
 
 
 # --------------------------------------------------------------------------- schema
+
+
+def setting(
+    default: Any = dataclasses.MISSING,
+    *,
+    default_factory: Any = dataclasses.MISSING,
+    doc: str,
+    unit: str = "",
+    limits: str = "",
+    table: bool = True,
+    capture: bool = True,
+    example: Any = None,
+) -> Any:
+    """A settings field with its line of the schema.
+
+    ``doc`` says what the key sets, ``unit`` its unit, ``limits`` what the
+    class's checks accept (in words: ``"1..100"``, ``"> 0"``); the
+    configuration's reference (:func:`jaiabot_sensors.config.schema`) is
+    drawn from them and the defaults, and nowhere else. ``table=False``: the
+    file spells the field elsewhere; ``capture=False``: a capture does not
+    keep it; ``example``: a value to show for a key whose default is None.
+    """
+    metadata = {
+        "doc": doc,
+        "unit": unit,
+        "limits": limits,
+        "table": table,
+        "capture": capture,
+        "example": example,
+    }
+    return dataclasses.field(default=default, default_factory=default_factory, metadata=metadata)
+
+
+def field_info(cls: type, name: str) -> Mapping[str, Any]:
+    """The schema metadata of one field (:func:`setting`): doc, unit, limits, ..."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            return f.metadata
+    raise KeyError(f"{cls.__name__} has no field {name!r}")
 
 
 def fields(cls: type, form: Form = "toml") -> dict[str, Any]:

@@ -10,70 +10,93 @@ unknown key, or a value of the wrong type or out of range raises
 expected. Every value is bound by :mod:`jaiabot_sensors.binding`, the same
 binder that writes and reads the settings a capture holds.
 
-Schema (``examples/jaiabot-sensors.toml`` shows every key with its default)::
+The settings classes' keys, with their defaults, units and limits, drawn
+from their fields by :func:`schema` (``scripts/gen_config_schema.py`` writes
+the block; a test fails when it differs; ``examples/jaiabot-sensors.toml``
+shows every key with its default)::
 
-    [link]                          # the link; EngineSettings
-    min_send_interval = 1.1         # s between frames to the board (>= 1, §4.4)
-    discovery_backoff = [1.0, 30.0] # s: first and longest metadata retry (0 < first <= max)
-    discovery_quiet = 0.5           # s (> 0) after the last announcement: discovery over
-    silence_timeout = 5.0           # s without a valid frame: back to discovery
-                                    #   (>= 1.5 and >= min_send_interval + 0.4)
-    solicit_window = 4.0            # s (>= 1) after a request: announcements answer it
-    reset_tolerance = 2.0           # s (> 0) the board's estimated boot time may move
-    metadata_refresh_interval = 60.0  # s between metadata requests once streaming;
-                                    #   0 off, else >= solicit_window
+    # BEGIN SCHEMA
+    [link]                          # the link (EngineSettings)
+    min_send_interval = 1.1         # between frames to the board (s; >= 1, §4.4)
+    discovery_backoff = [1.0, 30.0] # first and longest metadata retry (s; 0 < first <= max)
+    discovery_quiet = 0.5           # after the last announcement: discovery over (s; > 0)
+    silence_timeout = 5.0           # without a valid frame: back to discovery (s; >= 1.5 and >=
+                                    #   min_send_interval + 0.4)
+    solicit_window = 4.0            # after a request, announcements answer it (s; >= 1)
+    reset_tolerance = 2.0           # the board's estimated boot time may move (s; > 0)
+    metadata_refresh_interval = 60.0  # between metadata requests once streaming (s; 0 off, else >=
+                                    #   solicit_window)
     max_queued_requests = 30        # bound on the outgoing command queue (>= 1)
     avoid_zero_crc_lsb = true       # nudge `time` for old boards' decoder (§6.2 #1)
-    discovery_retries = 2           # metadata asked again when a sensor is missed; 0..10
+    discovery_retries = 2           # metadata asked again when a sensor is missed (0..10)
 
-    [sensor_defaults]               # SensorSettings of every sensor not listed below
-    enabled = true
-    sample_rate = 10                # integer Hz, 1..100 (§4.3, §6.2 #9)
-    first_sample_timeout = 3.0      # s (> 0) after a cfg before it is re-sent
-    max_cfg_attempts = 4            # unanswered cfgs (>= 1) before the sensor is failed
-    failed_retry_interval = 60.0    # s (> 0) between retries of a failed sensor
-    stale_periods = 5.0             # missed periods (>= 1) before a sensor is stale
-    min_stale_timeout = 1.0         # s (> 0), floor of the stale timeout
+    [sensor_defaults]               # every sensor without a table of its own (SensorSettings)
+    enabled = true                  # configure and watch it when announced
+    sample_rate = 10                # integer rate (Hz; 1..100, §4.3, §6.2 #9)
+    first_sample_timeout = 3.0      # after a cfg, before it is re-sent (s; > 0)
+    max_cfg_attempts = 4            # unanswered cfgs before it is failed (>= 1)
+    failed_retry_interval = 60.0    # between retries of a failed sensor (s; > 0)
+    stale_periods = 5.0             # missed periods before it is stale (>= 1)
+    min_stale_timeout = 1.0         # the shortest stale timeout (s; > 0)
     required = true                 # never streaming is a failure (AML: false, §4.12)
 
-    [sensors."TURNER__C_FLUOR/2"]   # one table per sensor: Sensor enum name[/instance]
-    enabled = true                  # any [sensor_defaults] key, plus for C-FLUOR:
-    analyte_name = "rhodamine"      #   the published analyte name (<= 31 bytes)
-    [sensors."TURNER__C_FLUOR/2".fluorometer]   # and the coefficients sent in its cfg
-    offset = 0.0
-    coefficient = 1.0
-    serial_number = 0
+    [sensors.TURNER__C_FLUOR.fluorometer]  # sent in a C-FLUOR's cfg (FluorometerCoefficients)
+    offset = 0.0                    # subtracted by the board (V; |x| < 1e30)
+    coefficient = 1.0               # probe units per volt (|x| < 1e30)
+    serial_number = 0               # the probe's serial number (an int32)
+
+    [processing]                    # the processing pipeline (ProcessingSettings)
+    temperature_sources = [         # water temperature for salinity, best first
+      "TSYS01__SENSOR",
+      "ATLAS_SCIENTIFIC__OEM_PH",
+      "ATLAS_SCIENTIFIC__OEM_DO",
+      "BLUE_ROBOTICS__BAR30",
+    ]
+    pressure_source = "BLUE_ROBOTICS__BAR30"  # sea pressure for salinity, sound speed
+    salinity_source = "ATLAS_SCIENTIFIC__OEM_EC"  # salinity for DO solubility
+    latitude = 45.0                 # for depth and absolute salinity (°N; -90..90)
+    longitude = -30.0               # for absolute salinity (°E; -360..360)
+    stale_age = 5.0                 # an older input reading is not used (s; > 0)
+    barometric_pressure = 1013.25   # for DO solubility (hPa; 500..1100)
+    # assumed_salinity = 0.0        # for DO with no EC salinity; unset: none (PSU; 0..42)
+    hampel_window = 21              # outlier window; 0.3 % of white noise flagged (1..1000)
+    hampel_threshold = 4.0          # outlier threshold (scaled MADs; > 0)
+
+    [science]                       # merged record, casts, export (ScienceSettings)
+    live_record = false             # print the merged record in a --port run
+    record_rate = 0.0               # merged records; 0: one per EC sample (Hz; >= 0)
+    max_input_age = 1.0             # on the board's tick: an older input is missing (s; > 0)
+    bin_size = 0.5                  # depth bins of the profiles (m; > 0)
+    cast_min_speed = 0.1            # slower is not part of a cast (dbar/s; > 0)
+    cast_min_span = 1.0             # a shorter run is no cast (dbar; >= 0)
+    cast_window = 2.0               # over which the vertical speed is taken (s; > 0)
+    [science.attributes]            # NetCDF global attributes (ACDD-1.3), strings
+    # END SCHEMA
+
+The file's own layout adds a table per sensor, named by its ``Sensor`` enum
+name (``/2`` for the second C-FLUOR), which takes any ``[sensor_defaults]``
+key and a few of the sensor's own; range check overrides per sensor type; and
+the QARTOD tests per variable, in ``ioos_qc``'s vocabulary
+(:mod:`jaiabot_sensors.science.qc_config` lists the variables and their
+datasheet defaults)::
+
+    [sensors."TURNER__C_FLUOR/2"]   # one table per sensor
+    enabled = true                  # not a default: the second channel is off unless fitted
+    analyte_name = "rhodamine"      # not a default: C-FLUOR, the published name (<= 31 bytes)
     [sensors.ATLAS_SCIENTIFIC__OEM_EC]
     probe_k = 1.0                   # the EC probe's cell constant K, 1.0 or 0.1: picks the
                                     #   `calibrate ec` standards (12 880/80 000 or 84/1 413)
 
-    [processing]                    # ProcessingSettings
-    temperature_sources = ["TSYS01__SENSOR", "ATLAS_SCIENTIFIC__OEM_PH",
-                           "ATLAS_SCIENTIFIC__OEM_DO", "BLUE_ROBOTICS__BAR30"]
-    pressure_source = "BLUE_ROBOTICS__BAR30"
-    salinity_source = "ATLAS_SCIENTIFIC__OEM_EC"
-    latitude = 45.0                 # °N, for depth and absolute salinity
-    longitude = -30.0               # °E
-    stale_age = 5.0                 # s (> 0): an older input reading is not used
-    barometric_pressure = 1013.25   # hPa (500..1100), for DO solubility
-    # assumed_salinity = 0.0        # PSU for DO when no EC salinity; unset: none
-    hampel_window = 21              # samples, 1..1000; with 4 MADs ~0.3 % of white noise flagged
-    hampel_threshold = 4.0          # scaled MADs, > 0
     [processing.ranges.TSYS01__SENSOR]   # range check overrides, per sensor type
-    temperature = [-2.0, 35.0]      # [low, high], or false for no range check
+    temperature = [-2.0, 35.0]      # not a default: [low, high], or false for no range check
 
-    [qc.salinity.qartod]            # QARTOD per variable, in ioos_qc's vocabulary
+    [qc.salinity.qartod]
     gross_range_test = {fail_span = [0.0, 42.0], suspect_span = [2.0, 40.0]}
     spike_test = {suspect_threshold = 0.3, fail_threshold = 1.0}
     rate_of_change_test = {threshold = 1.0}          # per second
     flat_line_test = {tolerance = 0.0001, suspect_threshold = 10, fail_threshold = 30}  # s
-    # (jaiabot_sensors.science.qc_config: the variables and their datasheet defaults)
 
-    [science]                       # merged record, casts, export (science.settings)
-    record_rate = 0                 # Hz; 0: one merged record per EC sample
-    max_input_age = 1.0             # s on the board's tick; older inputs are missing
-    bin_size = 0.5                  # m
-    [science.attributes]            # NetCDF global attributes (ACDD), strings
+    [science.attributes]            # any ACDD attribute (science.settings.DEFAULT_ATTRIBUTES)
     platform = "JaiaBot"
 
 The second fluorometer is off unless its own ``[sensors."TURNER__C_FLUOR/2"]``
@@ -91,13 +114,24 @@ themselves, so a library user building them in code gets the same errors.
 from __future__ import annotations
 
 import dataclasses
+import json
+import textwrap
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from jaiabot_sensors.binding import SettingsError, bind, bind_value, expected, quote_key
+from jaiabot_sensors.binding import (
+    SettingsError,
+    bind,
+    bind_value,
+    expected,
+    field_info,
+    fields,
+    quote_key,
+    unbind,
+)
 from jaiabot_sensors.calibration import CalibrationSettings
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.settings import MAX_ANALYTE_BYTES, ProcessingSettings, check_analyte
@@ -110,7 +144,7 @@ from jaiabot_sensors.settings import (
     SensorSettings,
 )
 
-__all__ = ["Config", "ConfigError", "load_config", "parse_config"]
+__all__ = ["Config", "ConfigError", "config_from", "load_config", "parse_config", "schema"]
 
 #: The error of a configuration that cannot be used: the settings' one error
 #: type (:class:`jaiabot_sensors.binding.SettingsError`), by its older name.
@@ -321,3 +355,76 @@ def _table(data: Mapping[str, Any], name: str) -> dict[str, Any]:
     if not isinstance(table, dict):
         raise expected(name, "a table", table)
     return table
+
+
+# --------------------------------------------------------------------------- the reference
+
+#: The tables :func:`schema` draws, in the file's order: header, class, what it is.
+_SCHEMA_TABLES: tuple[tuple[str, type, str], ...] = (
+    ("link", EngineSettings, "the link"),
+    ("sensor_defaults", SensorSettings, "every sensor without a table of its own"),
+    ("sensors.TURNER__C_FLUOR.fluorometer", FluorometerCoefficients, "sent in a C-FLUOR's cfg"),
+    ("processing", ProcessingSettings, "the processing pipeline"),
+    ("science", ScienceSettings, "merged record, casts, export"),
+)
+
+_KEY_COLUMN = 32
+_WIDTH = 96  # the docstring indents the block by 4
+
+
+def schema() -> str:
+    """The file's keys with their defaults, units, limits and meaning, as TOML.
+
+    Drawn from the settings classes' fields (:func:`jaiabot_sensors.binding.setting`),
+    the one place they are written: the module docstring holds this text
+    (``scripts/gen_config_schema.py`` writes it there, a test checks it).
+    """
+    lines: list[str] = []
+    for header, cls, what in _SCHEMA_TABLES:
+        lines.append("")
+        lines += _line(f"[{header}]", f"{what} ({cls.__name__})")
+        default = cls()
+        plain = unbind(default, form="toml")
+        tables = []
+        for name in fields(cls):
+            info = field_info(cls, name)
+            comment = info["doc"]
+            detail = "; ".join(x for x in (info["unit"], info["limits"]) if x)
+            comment += f" ({detail})" if detail else ""
+            value = getattr(default, name)
+            if isinstance(value, Mapping):
+                tables.append((f"[{header}.{name}]", comment))
+                continue
+            if value is None:
+                lines += _line(f"# {name} = {_toml(info['example'])}", comment)
+                continue
+            lines += _line(f"{name} = {_toml(plain[name])}", comment)
+        for table, comment in tables:
+            lines += _line(table, comment)
+    return "\n".join(lines[1:]) + "\n"
+
+
+def _toml(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, float):
+        return repr(value)
+    return json.dumps(value, ensure_ascii=False)
+
+
+def _line(text: str, comment: str) -> list[str]:
+    if len(text) > _KEY_COLUMN and text.endswith("]") and "[" in text and "=" in text:
+        # A long array, one item a line.
+        name, _, items = text.partition(" = [")
+        body = [f"  {item}," for item in items[:-1].split(", ")]
+        return [*_line(f"{name} = [", comment), *body, "]"]
+    room = _WIDTH - _KEY_COLUMN - 2
+    wrapped = textwrap.wrap(comment, room, subsequent_indent="  ") or [""]
+    first = (
+        f"{text:<{_KEY_COLUMN}}# {wrapped[0]}"
+        if len(text) < _KEY_COLUMN
+        else f"{text}  # {wrapped[0]}"
+    )
+    return [first] + [f"{'':<{_KEY_COLUMN}}# {more}" for more in wrapped[1:]]

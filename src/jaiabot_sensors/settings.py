@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from jaiabot_sensors._text import shown
+from jaiabot_sensors.binding import setting
 from jaiabot_sensors.messages import Sensor, SensorInstance
 
 __all__ = [
@@ -123,9 +124,9 @@ class FluorometerCoefficients:
     them by position and P3 boards by key (§4.6, §6.2 #14).
     """
 
-    offset: float = 0.0
-    coefficient: float = 1.0
-    serial_number: int = 0
+    offset: float = setting(0.0, doc="subtracted by the board", unit="V", limits="|x| < 1e30")
+    coefficient: float = setting(1.0, doc="probe units per volt", limits="|x| < 1e30")
+    serial_number: int = setting(0, doc="the probe's serial number", limits="an int32")
 
     def __post_init__(self) -> None:
         for name in ("offset", "coefficient"):
@@ -208,16 +209,26 @@ class SensorSettings:
             hardware (§4.11).
     """
 
-    enabled: bool = True
-    sample_rate: int = DEFAULT_SAMPLE_RATE
-    first_sample_timeout: float = 3.0
-    max_cfg_attempts: int = 4
-    failed_retry_interval: float = 60.0
-    stale_periods: float = 5.0
-    min_stale_timeout: float = 1.0
+    enabled: bool = setting(True, doc="configure and watch it when announced")
+    sample_rate: int = setting(
+        DEFAULT_SAMPLE_RATE, doc="integer rate", unit="Hz", limits="1..100, §4.3, §6.2 #9"
+    )
+    first_sample_timeout: float = setting(
+        3.0, doc="after a cfg, before it is re-sent", unit="s", limits="> 0"
+    )
+    max_cfg_attempts: int = setting(4, doc="unanswered cfgs before it is failed", limits=">= 1")
+    failed_retry_interval: float = setting(
+        60.0, doc="between retries of a failed sensor", unit="s", limits="> 0"
+    )
+    stale_periods: float = setting(5.0, doc="missed periods before it is stale", limits=">= 1")
+    min_stale_timeout: float = setting(
+        1.0, doc="the shortest stale timeout", unit="s", limits="> 0"
+    )
     # The file sets it in a C-FLUOR's own table only ([sensors."TURNER__C_FLUOR/2".fluorometer]).
-    fluorometer: FluorometerCoefficients | None = field(default=None, metadata={"table": False})
-    required: bool = True
+    fluorometer: FluorometerCoefficients | None = setting(
+        None, doc="C-FLUOR: the coefficients sent in its cfg", table=False
+    )
+    required: bool = setting(True, doc="never streaming is a failure (AML: false, §4.12)")
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -294,22 +305,44 @@ class EngineSettings:
     """
 
     # The file's [sensors.<name>] and [sensor_defaults] tables, not keys of [link].
-    sensors: Mapping[SensorKey, SensorSettings] = field(
-        default_factory=dict, metadata={"table": False}
+    sensors: Mapping[SensorKey, SensorSettings] = setting(
+        default_factory=dict, doc="[sensors.<name>] tables", table=False
     )
-    default_sensor: SensorSettings = field(
-        default_factory=SensorSettings, metadata={"table": False}
+    default_sensor: SensorSettings = setting(
+        default_factory=SensorSettings, doc="the [sensor_defaults] table", table=False
     )
-    min_send_interval: float = 1.1
-    discovery_backoff: tuple[float, float] = (1.0, 30.0)
-    discovery_quiet: float = 0.5
-    silence_timeout: float = 5.0
-    solicit_window: float = 4.0
-    reset_tolerance: float = 2.0
-    metadata_refresh_interval: float = 60.0
-    max_queued_requests: int = 30
-    avoid_zero_crc_lsb: bool = True
-    discovery_retries: int = 2
+    min_send_interval: float = setting(
+        1.1, doc="between frames to the board", unit="s", limits=">= 1, §4.4"
+    )
+    discovery_backoff: tuple[float, float] = setting(
+        (1.0, 30.0), doc="first and longest metadata retry", unit="s", limits="0 < first <= max"
+    )
+    discovery_quiet: float = setting(
+        0.5, doc="after the last announcement: discovery over", unit="s", limits="> 0"
+    )
+    silence_timeout: float = setting(
+        5.0,
+        doc="without a valid frame: back to discovery",
+        unit="s",
+        limits=">= 1.5 and >= min_send_interval + 0.4",
+    )
+    solicit_window: float = setting(
+        4.0, doc="after a request, announcements answer it", unit="s", limits=">= 1"
+    )
+    reset_tolerance: float = setting(
+        2.0, doc="the board's estimated boot time may move", unit="s", limits="> 0"
+    )
+    metadata_refresh_interval: float = setting(
+        60.0,
+        doc="between metadata requests once streaming",
+        unit="s",
+        limits="0 off, else >= solicit_window",
+    )
+    max_queued_requests: int = setting(30, doc="bound on the outgoing command queue", limits=">= 1")
+    avoid_zero_crc_lsb: bool = setting(True, doc="nudge `time` for old boards' decoder (§6.2 #1)")
+    discovery_retries: int = setting(
+        2, doc="metadata asked again when a sensor is missed", limits="0..10"
+    )
 
     def __post_init__(self) -> None:
         if (

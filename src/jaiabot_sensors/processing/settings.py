@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from jaiabot_sensors._text import check_text
+from jaiabot_sensors.binding import setting
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.qa import DEFAULT_THRESHOLD, DEFAULT_WINDOW
 from jaiabot_sensors.science.qc_config import QcSettings
@@ -111,26 +112,46 @@ class ProcessingSettings:
             :mod:`jaiabot_sensors.science.qc_config`); None for none.
     """
 
-    temperature_sources: tuple[SensorKey, ...] = DEFAULT_TEMPERATURE_SOURCES
-    pressure_source: SensorKey = BAR30
-    salinity_source: SensorKey = EC
-    latitude: float = 45.0
-    longitude: float = -30.0
-    stale_age: float = 5.0
+    temperature_sources: tuple[SensorKey, ...] = setting(
+        DEFAULT_TEMPERATURE_SOURCES, doc="water temperature for salinity, best first"
+    )
+    pressure_source: SensorKey = setting(BAR30, doc="sea pressure for salinity, sound speed")
+    salinity_source: SensorKey = setting(EC, doc="salinity for DO solubility")
+    latitude: float = setting(
+        45.0, doc="for depth and absolute salinity", unit="°N", limits="-90..90"
+    )
+    longitude: float = setting(-30.0, doc="for absolute salinity", unit="°E", limits="-360..360")
+    stale_age: float = setting(
+        5.0, doc="an older input reading is not used", unit="s", limits="> 0"
+    )
     # The file sets these in other tables: a C-FLUOR's analyte_name in its
     # [sensors] table, the ranges as [processing.ranges.<sensor>] tables of
     # their own shape, the QC as [qc]; the QC is not in a capture (replay
     # runs the QC of its --config or the defaults).
-    analyte_names: Mapping[int, str] = field(default_factory=dict, metadata={"table": False})
-    barometric_pressure: float = STANDARD_ATMOSPHERE_HPA
-    assumed_salinity: float | None = None
-    hampel_window: int = DEFAULT_WINDOW
-    hampel_threshold: float = DEFAULT_THRESHOLD
-    ranges: Mapping[tuple[int, str], tuple[float, float] | None] = field(
-        default_factory=dict, metadata={"table": False}
+    analyte_names: Mapping[int, str] = setting(
+        default_factory=dict, doc="C-FLUOR analyte_name per instance", table=False
     )
-    qc: QcSettings | None = field(
-        default_factory=QcSettings, metadata={"table": False, "capture": False}
+    barometric_pressure: float = setting(
+        STANDARD_ATMOSPHERE_HPA, doc="for DO solubility", unit="hPa", limits="500..1100"
+    )
+    assumed_salinity: float | None = setting(
+        None,
+        doc="for DO with no EC salinity; unset: none",
+        unit="PSU",
+        limits="0..42",
+        example=0.0,
+    )
+    hampel_window: int = setting(
+        DEFAULT_WINDOW, doc="outlier window; 0.3 % of white noise flagged", limits="1..1000"
+    )
+    hampel_threshold: float = setting(
+        DEFAULT_THRESHOLD, doc="outlier threshold", unit="scaled MADs", limits="> 0"
+    )
+    ranges: Mapping[tuple[int, str], tuple[float, float] | None] = setting(
+        default_factory=dict, doc="[processing.ranges.<sensor>] tables", table=False
+    )
+    qc: QcSettings | None = setting(
+        default_factory=QcSettings, doc="the [qc] tables", table=False, capture=False
     )
     # Memo of checks(); derived from the fields above, never compared or shown.
     _checks: dict[tuple[type, int], tuple[tuple[str, float, float], ...]] = field(

@@ -24,10 +24,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import MappingProxyType
 
 from jaiabot_sensors._text import check_text, shown
+from jaiabot_sensors.binding import setting
 
 __all__ = ["DEFAULT_ATTRIBUTES", "ScienceSettings"]
 
@@ -91,14 +92,24 @@ class ScienceSettings:
             :data:`DEFAULT_ATTRIBUTES`).
     """
 
-    live_record: bool = False
-    record_rate: float = 0.0
-    max_input_age: float = 1.0
-    bin_size: float = 0.5
-    cast_min_speed: float = 0.1
-    cast_min_span: float = 1.0
-    cast_window: float = 2.0
-    attributes: Mapping[str, str] = field(default_factory=dict)
+    live_record: bool = setting(False, doc="print the merged record in a --port run")
+    record_rate: float = setting(
+        0.0, doc="merged records; 0: one per EC sample", unit="Hz", limits=">= 0"
+    )
+    max_input_age: float = setting(
+        1.0, doc="on the board's tick: an older input is missing", unit="s", limits="> 0"
+    )
+    bin_size: float = setting(0.5, doc="depth bins of the profiles", unit="m", limits="> 0")
+    cast_min_speed: float = setting(
+        0.1, doc="slower is not part of a cast", unit="dbar/s", limits="> 0"
+    )
+    cast_min_span: float = setting(1.0, doc="a shorter run is no cast", unit="dbar", limits=">= 0")
+    cast_window: float = setting(
+        2.0, doc="over which the vertical speed is taken", unit="s", limits="> 0"
+    )
+    attributes: Mapping[str, str] = setting(
+        default_factory=dict, doc="NetCDF global attributes (ACDD-1.3), strings"
+    )
 
     def __post_init__(self) -> None:
         for name in ("record_rate", "max_input_age", "bin_size", "cast_min_speed"):
