@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 from typing import Any
@@ -10,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jaiabot_sensors import binding
 from jaiabot_sensors.binding import SettingsError, bind, unbind
 from jaiabot_sensors.capture import decode_engine_config, encode_engine_config
 from jaiabot_sensors.engine import Engine, _Sensor
@@ -252,3 +254,41 @@ def test_sensor_keys_are_spelled_by_name_in_the_file_and_by_number_in_a_capture(
         SensorKey.from_setting("NONE", "toml")
     with pytest.raises(ValueError, match=r"\[sensor, instance\]"):
         SensorKey.from_setting([1, True], "json")
+
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=6),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
+
+
+@st.composite
+def json_documents(draw: st.DrawFn, cls: type) -> dict[str, Any]:
+    """Near misses of a capture's settings: real field names, any values, rows of any shape."""
+    names = [*binding.fields(cls, "json"), "sensor", "instance", "x"]
+    doc = draw(st.dictionaries(st.sampled_from(names), _JSON, max_size=5))
+    if draw(st.booleans()):
+        doc["sensors"] = draw(
+            st.lists(
+                st.dictionaries(
+                    st.sampled_from(names + list(binding.fields(SensorSettings, "json"))),
+                    _JSON,
+                    max_size=5,
+                ),
+                max_size=2,
+            )
+        )
+    if draw(st.booleans()):
+        doc["ranges"] = draw(st.lists(st.lists(_JSON, max_size=5), max_size=2))
+    return doc
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data(), cls=st.sampled_from([EngineSettings, ProcessingSettings, ScienceSettings]))
+def test_any_json_document_binds_or_is_a_settings_error(data: st.DataObject, cls: type) -> None:
+    doc = data.draw(json_documents(cls))
+    with contextlib.suppress(SettingsError):  # anything else fails the test
+        bind(cls, doc, form="json")

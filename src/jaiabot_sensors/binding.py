@@ -357,7 +357,7 @@ def _mapping(value: object, key_hint: Any, value_hint: Any, key: str, form: Form
         where = _join(key, str(name))
         if key_hint is int:
             # A JSON object's and a TOML table's keys are strings.
-            if not (isinstance(name, str) and name.lstrip("-").isdigit()):
+            if not (isinstance(name, str) and name.isascii() and name.lstrip("-").isdigit()):
                 raise expected(where, "an integer key", name)
             k: Any = int(name)
         else:

@@ -55,7 +55,7 @@ from typing import IO, Any, Final, Self
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors._version import __version__
-from jaiabot_sensors.binding import SettingsError, bind, unbind
+from jaiabot_sensors.binding import bind, unbind
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
@@ -340,13 +340,10 @@ def decode_processing(doc: Mapping[str, Any]) -> ProcessingSettings:
     """The inverse of :func:`encode_processing`; a field left out takes its default.
 
     Raises:
-        ValueError: for a document that is not valid processing settings
-            (a :class:`~jaiabot_sensors.binding.SettingsError` naming the key).
+        SettingsError: a document that is not valid processing settings (a
+            ValueError; its key is ``processing.<field>``).
     """
-    try:
-        return bind(ProcessingSettings, doc, key="processing", form="json")
-    except SettingsError as exc:
-        raise SettingsError(exc.key, f"bad processing settings: {exc.message}") from None
+    return bind(ProcessingSettings, doc, key="processing", form="json")
 
 
 def _encode_record(kind: RecordKind, now: float, wall: float, data: bytes) -> bytes:
