@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 from jaiabot_sensors._version import __version__
 
 if TYPE_CHECKING:
+    from jaiabot_sensors.binding import SettingsError
     from jaiabot_sensors.config import Config, ConfigError, load_config
     from jaiabot_sensors.engine import (
         BOOTLOADER_CONFIRMATION,
@@ -63,6 +64,7 @@ if TYPE_CHECKING:
 
 #: Public name -> the module that defines it.
 _EXPORTS: dict[str, str] = {
+    "SettingsError": "jaiabot_sensors.binding",
     "Config": "jaiabot_sensors.config",
     "ConfigError": "jaiabot_sensors.config",
     "load_config": "jaiabot_sensors.config",
@@ -128,6 +130,7 @@ __all__ = [
     "SensorSettings",
     "SensorState",
     "SensorStateChanged",
+    "SettingsError",
     "UnknownSensor",
     "__version__",
     "load_config",
