@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any
 
 from jaiabot_sensors._text import check_text, shown
+from jaiabot_sensors.binding import setting
 
-__all__ = ["DEFAULT_ATTRIBUTES", "ScienceConfigError", "ScienceSettings", "parse_science"]
+__all__ = ["DEFAULT_ATTRIBUTES", "ScienceSettings"]
 
 #: ACDD-1.3 attributes the export writes unless ``[science.attributes]`` says otherwise.
 DEFAULT_ATTRIBUTES: Mapping[str, str] = MappingProxyType(
@@ -71,13 +71,6 @@ MAX_ATTRIBUTE_NAME = 64
 MAX_ATTRIBUTE_VALUE = 4096
 
 
-class ScienceConfigError(ValueError):
-    def __init__(self, key: str, message: str) -> None:
-        self.key = key
-        self.message = message
-        super().__init__(f"{key}: {message}")
-
-
 @dataclass(frozen=True, slots=True)
 class ScienceSettings:
     """How the merged record, casts and bins are made (module docstring).
@@ -99,14 +92,24 @@ class ScienceSettings:
             :data:`DEFAULT_ATTRIBUTES`).
     """
 
-    live_record: bool = False
-    record_rate: float = 0.0
-    max_input_age: float = 1.0
-    bin_size: float = 0.5
-    cast_min_speed: float = 0.1
-    cast_min_span: float = 1.0
-    cast_window: float = 2.0
-    attributes: Mapping[str, str] = field(default_factory=dict)
+    live_record: bool = setting(False, doc="print the merged record in a --port run")
+    record_rate: float = setting(
+        0.0, doc="merged records; 0: one per EC sample", unit="Hz", limits=">= 0"
+    )
+    max_input_age: float = setting(
+        1.0, doc="on the board's tick: an older input is missing", unit="s", limits="> 0"
+    )
+    bin_size: float = setting(0.5, doc="depth bins of the profiles", unit="m", limits="> 0")
+    cast_min_speed: float = setting(
+        0.1, doc="slower is not part of a cast", unit="dbar/s", limits="> 0"
+    )
+    cast_min_span: float = setting(1.0, doc="a shorter run is no cast", unit="dbar", limits=">= 0")
+    cast_window: float = setting(
+        2.0, doc="over which the vertical speed is taken", unit="s", limits="> 0"
+    )
+    attributes: Mapping[str, str] = setting(
+        default_factory=dict, doc="NetCDF global attributes (ACDD-1.3), strings"
+    )
 
     def __post_init__(self) -> None:
         for name in ("record_rate", "max_input_age", "bin_size", "cast_min_speed"):
@@ -127,44 +130,3 @@ class ScienceSettings:
 
     def global_attributes(self) -> dict[str, str]:
         return {**DEFAULT_ATTRIBUTES, **self.attributes}
-
-
-_NUMBERS = ("record_rate", "max_input_age", "bin_size", "cast_min_speed", "cast_min_span")
-
-
-def parse_science(table: Mapping[str, Any] | None) -> ScienceSettings:
-    """The ``[science]`` table as :class:`ScienceSettings`.
-
-    Raises:
-        ScienceConfigError: an unknown key or a bad value.
-    """
-    kwargs: dict[str, Any] = {}
-    for name, value in (table or {}).items():
-        where = f"science.{name}"
-        if name == "attributes":
-            if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
-                raise ScienceConfigError(where, "expected a table of strings")
-            for attr, text in value.items():
-                try:
-                    ScienceSettings(attributes={attr: ""})
-                except ValueError as exc:  # the name itself: not echoed in the key
-                    raise ScienceConfigError(where, str(exc)) from None
-                try:
-                    ScienceSettings(attributes={attr: text})
-                except ValueError as exc:
-                    raise ScienceConfigError(f"{where}.{attr}", str(exc)) from None
-            kwargs[name] = dict(value)
-        elif name == "live_record":
-            if not isinstance(value, bool):
-                raise ScienceConfigError(where, f"expected true or false, got {shown(value)}")
-            kwargs[name] = value
-        elif name in (*_NUMBERS, "cast_window"):
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ScienceConfigError(where, f"expected a number, got {shown(value)}")
-            kwargs[name] = float(value)
-        else:
-            raise ScienceConfigError(where, "unknown key")
-    try:
-        return ScienceSettings(**kwargs)
-    except ValueError as exc:
-        raise ScienceConfigError("science", str(exc)) from None
