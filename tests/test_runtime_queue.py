@@ -18,7 +18,7 @@ def state(n: int) -> HostStateChanged:
 
 
 def test_drop_oldest_drops_the_oldest_readings_and_keeps_state_events() -> None:
-    q = _ItemQueue(4, "drop_oldest")
+    q: _ItemQueue[object] = _ItemQueue(4, "drop_oldest")
     q.put_batch(["r1", state(1), "r2"])
     q.put_batch(["r3", "r4", "r5"])
     assert q.qsize() == 4
@@ -28,7 +28,7 @@ def test_drop_oldest_drops_the_oldest_readings_and_keeps_state_events() -> None:
 
 
 def test_drop_newest_drops_the_readings_coming_in_but_not_their_state_events() -> None:
-    q = _ItemQueue(4, "drop_newest")
+    q: _ItemQueue[object] = _ItemQueue(4, "drop_newest")
     q.put_batch(["r1", "r2", "r3"])
     q.put_batch(["r4", "r5", state(1), "r6"])
     # state(1) still enters: the oldest reading makes room for it.
@@ -38,7 +38,7 @@ def test_drop_newest_drops_the_readings_coming_in_but_not_their_state_events() -
 
 
 def test_a_queue_of_state_events_only_loses_the_oldest_and_counts_them() -> None:
-    q = _ItemQueue(3, "drop_oldest")
+    q: _ItemQueue[object] = _ItemQueue(3, "drop_oldest")
     q.put_batch([state(1), state(2), "r1"])
     q.put_batch([state(3), state(4)])
     assert q.qsize() == 3
@@ -47,7 +47,7 @@ def test_a_queue_of_state_events_only_loses_the_oldest_and_counts_them() -> None
 
 
 def test_get_takes_one_item_in_order_and_get_batch_all() -> None:
-    q = _ItemQueue(10, "drop_oldest")
+    q: _ItemQueue[object] = _ItemQueue(10, "drop_oldest")
     with pytest.raises(queue.Empty):
         q.get(0)
     with pytest.raises(queue.Empty):
@@ -69,7 +69,7 @@ def test_any_batches_stay_bounded_in_order_and_keep_what_fits(
     policy: QueuePolicy, bound: int, batches: list[list[bool]]
 ) -> None:
     # True = a state event, False = a reading; each item numbered in order.
-    q = _ItemQueue(bound, policy)
+    q: _ItemQueue[object] = _ItemQueue(bound, policy)
     n = 0
     sent: list[object] = []
     for batch in batches:

@@ -7,7 +7,6 @@ stdout; exit codes: 0 pass, 1 protocol failure, 2 usage error.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
 import os
@@ -19,7 +18,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, TextIO, TypeAlias
 
 import click
 import structlog
@@ -30,19 +29,16 @@ from jaiabot_sensors.dryrun import DryRunReport, format_report, run_dry
 from jaiabot_sensors.events import (
     BoardReset,
     CommandSent,
-    FrameRejected,
-    HostStateChanged,
     Sample,
     SensorAnnounced,
-    SensorStateChanged,
-    UnknownSensor,
     restarts_ticks,
 )
+from jaiabot_sensors.jsonform import dumps
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
 from jaiabot_sensors.processing import Processor, Reading
-from jaiabot_sensors.runtime import MAX_BAUDRATE, SensorLink
-from jaiabot_sensors.science.record import recorder_for
+from jaiabot_sensors.runtime import MAX_BAUDRATE, Item, SensorLink
+from jaiabot_sensors.science.record import ScienceRecord, ScienceRecorder, recorder_for
 from jaiabot_sensors.settings import EngineSettings
 
 EXIT_PASS = 0
@@ -122,87 +118,10 @@ def _tolerant_streams() -> None:
                 reconfigure(errors="backslashreplace")
 
 
-def _event_json(item: Any) -> dict[str, Any] | None:
-    """One JSON object for an engine event or a reading; None to skip it."""
-    if isinstance(item, dict):
-        return item
-    to_json = getattr(item, "to_json", None)
-    if callable(to_json):
-        result: dict[str, Any] = to_json()
-        return result
-    if isinstance(item, HostStateChanged):
-        return {
-            "event": "host_state",
-            "t": item.now,
-            "old": item.old.value,
-            "new": item.new.value,
-            "reason": item.reason,
-        }
-    if isinstance(item, SensorStateChanged):
-        return {
-            "event": "sensor_state",
-            "t": item.now,
-            "sensor": item.key.name,
-            "instance": item.key.instance,
-            "old": item.old.value if item.old else None,
-            "new": item.new.value,
-            "reason": item.reason,
-        }
-    if isinstance(item, SensorAnnounced):
-        return {
-            "event": "metadata",
-            "t": item.now,
-            "sensor": item.info.key.name,
-            "instance": item.info.key.instance,
-            "repeated": item.repeated,
-            "payload_board_version": item.info.payload_board_version,
-            "init_failed": item.info.init_failed,
-            "calibration_confirmation": item.info.calibration_confirmation,
-            "mcu_time_ms": item.mcu_time_ms,
-        }
-    if isinstance(item, BoardReset):
-        return {
-            "event": "board_reset",
-            "t": item.now,
-            "cause": item.cause.value,
-            "last_tick_ms": item.last_tick_ms,
-            "new_tick_ms": item.new_tick_ms,
-        }
-    if isinstance(item, FrameRejected):
-        err = item.error
-        return {
-            "event": "frame_rejected",
-            "t": item.now,
-            "kind": err.kind.value,
-            "detail": getattr(err, "detail", None) or f"{getattr(err, 'dropped', 0)} bytes",
-        }
-    if isinstance(item, UnknownSensor):
-        return {
-            "event": "unknown_sensor",
-            "t": item.now,
-            "value": item.value,
-            "detail": item.detail,
-        }
-    if isinstance(item, CommandSent):
-        return {"event": "request", "t": item.now, "what": item.what, "size": item.size}
-    return None
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    return value
-
-
-def _human(item: Any) -> str | None:
-    data = _event_json(item)
-    if data is None:
-        return None
+def _human(data: dict[str, Any]) -> str | None:
+    """The text line of an item's JSON form; None for the kinds a person is not shown."""
     kind = data.pop("event")
+    data.pop("v", None)
     if kind == "reading":
         values = " ".join(f"{k}={v}" for k, v in (data.get("values") or {}).items())
         flags = data.get("flags") or []
@@ -221,23 +140,12 @@ def _human(item: Any) -> str | None:
     return None
 
 
+#: What the printer is given: what the link hands over, and the merged records.
+_Printable: TypeAlias = "Item | ScienceRecord"
+
+
 class _Printer:
     """Writes items as JSON lines or text; flushes once per batch (:meth:`flush`)."""
-
-    # NaN and infinities are not JSON: they print as null. Almost no object
-    # has one, so the walk through every value (_json_safe) runs only when
-    # the strict encoder refuses. One encoder for every line; every object
-    # it is given was built for that line (to_json, _event_json), so none
-    # can contain itself and the circular-reference bookkeeping is skipped.
-    _strict = json.JSONEncoder(separators=(",", ":"), allow_nan=False, check_circular=False)
-    _lenient = json.JSONEncoder(separators=(",", ":"), check_circular=False)
-
-    @classmethod
-    def _dumps(cls, data: dict[str, Any]) -> str:
-        try:
-            return cls._strict.encode(data)
-        except ValueError:
-            return cls._lenient.encode(_json_safe(data))
 
     def __init__(
         self,
@@ -246,7 +154,7 @@ class _Printer:
         *,
         readings: bool = True,
         writer: ReadingWriter | None = None,
-        science: Any = None,
+        science: ScienceRecorder | None = None,
     ) -> None:
         self.as_json = as_json
         self.out = out
@@ -264,7 +172,7 @@ class _Printer:
         # port opening) re-tared the Bar30 wherever it was (specs/time.md §3).
         self.reboots = 0
 
-    def emit(self, item: Any) -> None:
+    def emit(self, item: _Printable) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
         if isinstance(item, Sample):
             return  # never printed: its reading is (one per sample)
@@ -287,25 +195,23 @@ class _Printer:
             for record in self.science.finish():
                 self._emit(record)
 
-    def _emit(self, item: Any) -> None:
-        epoch = (
-            {"run": self.run, "epoch": self.epoch, "reboots": self.reboots}
-            if isinstance(item, Reading)
-            else None
-        )
-        if self.writer is not None and hasattr(item, "csv_row"):
+    def _emit(self, item: _Printable) -> None:
+        reading = isinstance(item, Reading)
+        epoch = {"run": self.run, "epoch": self.epoch, "reboots": self.reboots} if reading else None
+        if self.writer is not None and isinstance(item, Reading):
             self.writer.write(item, extra=epoch)
+        # readings=False: no reading, and no merged record either on a terminal.
+        if not self.readings and (
+            reading or (not self.as_json and isinstance(item, ScienceRecord))
+        ):
+            return
+        data = item.to_json()
         if self.as_json:
-            data = _event_json(item)
-            if data is None or (not self.readings and data.get("event") == "reading"):
-                return
             if epoch is not None:
                 data.update(epoch)
-            self._write(self._dumps(data) + "\n")
+            self._write(dumps(data) + "\n")
         else:
-            if not self.readings and (isinstance(item, dict) or hasattr(item, "to_json")):
-                return
-            line = _human(item)
+            line = _human(data)
             if line is not None:
                 self._write(line + "\n")
 
@@ -324,7 +230,7 @@ class _Printer:
         self._write("", flush=True)
 
     def emit_obj(self, data: dict[str, Any]) -> None:
-        self._write(self._dumps(data) + "\n", flush=True)
+        self._write(dumps(data) + "\n", flush=True)
 
 
 def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
@@ -741,65 +647,11 @@ def _summary(link: SensorLink) -> str:
 
 
 def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[str, Any]:
-    h = link.health()
-    e = h.engine
-    out: dict[str, Any] = {}
+    """The health line: the link's, and the --output file's when there is one."""
+    data = link.health().to_json()
     if writer is not None:
-        o = writer.stats()
-        out = {
-            "output_rows": o.rows,
-            "output_errors": o.errors,
-            "output_rows_dropped": o.rows_dropped,
-            "output_error": o.error,
-        }
-    return {
-        "event": "health",
-        "host_state": e.host_state.value,
-        "state_age": round(e.state_age, 3),
-        "connected": h.connected,
-        "port": h.port,
-        "board_version": e.board_version,
-        "frames_ok": e.frames_ok,
-        "frame_errors": e.frame_errors,
-        "message_errors": e.message_errors,
-        "resets": e.resets,
-        "none_announcements": e.none_announcements,
-        "unknown_fields": e.unknown_fields,
-        "calibrations_ended": e.calibrations_ended,
-        "reconnects": h.reconnects,
-        "open_failures": h.open_failures,
-        "last_open_error": h.last_open_error,
-        "port_error": (
-            {
-                "kind": h.port_error.kind.value,
-                "permanent": h.port_error.permanent,
-                "message": h.port_error.message,
-            }
-            if h.port_error is not None
-            else None
-        ),
-        "items_dropped": h.items_dropped,
-        "events_dropped": h.events_dropped,
-        "processing_errors": h.processing_errors,
-        "callback_errors": h.callback_errors,
-        "reader_alive": h.reader_alive,
-        "sensors": [
-            {
-                "sensor": s.key.name,
-                "instance": s.key.instance,
-                "state": s.state.value,
-                "configured_rate": s.configured_rate,
-                "achieved_rate": s.achieved_rate,
-                "last_sample_age": s.last_sample_age,
-                "samples": s.samples,
-                "samples_lost": s.samples_lost,
-                "required": s.required,
-                "longest_gap": s.longest_gap,
-            }
-            for s in e.sensors
-        ],
-        **out,
-    }
+        data.update(writer.stats().to_json())
+    return data
 
 
 class _StopSignal:

@@ -50,6 +50,7 @@ from typing import Final
 
 from jaiabot_sensors.engine import FIELD_SENSORS, EngineHealth, SensorHealth
 from jaiabot_sensors.events import HostState, SensorState
+from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.messages import Sensor, SensorData
 from jaiabot_sensors.runtime import SensorLink
 from jaiabot_sensors.wire import encode_sensor_data
@@ -221,6 +222,7 @@ class DryRunReport:
     def to_json(self) -> dict[str, object]:
         return {
             "event": "dry_run",
+            "v": JSON_VERSION,
             "passed": self.passed,
             "reason": self.reason,
             "board_answered": self.board_answered,

@@ -43,6 +43,7 @@ from jaiabot_sensors.events import (
     SensorState,
     SensorStateChanged,
     UnknownSensor,
+    command_of,
 )
 from jaiabot_sensors.machines import (
     HostModel,
@@ -1353,7 +1354,7 @@ class Engine:
         self._out += frame
         self._last_send = now
         self._requests_sent += 1
-        self._events.append(CommandSent(now, what, len(frame)))
+        self._events.append(CommandSent(now, what, len(frame), command_of(req)))
         return True
 
     def _after_command(self, req: SensorRequest, now: float) -> None:

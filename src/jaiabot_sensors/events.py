@@ -8,25 +8,41 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Any
 
-from jaiabot_sensors.messages import SensorData
+from jaiabot_sensors.jsonform import JSON_VERSION
+from jaiabot_sensors.messages import (
+    CalibrationType,
+    CompensationType,
+    MCUCommand,
+    SensorData,
+    SensorRequest,
+)
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.wire import FrameError, MessageError
 
 __all__ = [
     "BoardReset",
+    "CalibrationCommand",
+    "CfgCommand",
+    "Command",
     "CommandSent",
+    "CompensationCommand",
     "Event",
     "FrameRejected",
     "HostState",
     "HostStateChanged",
+    "McuCommandSent",
+    "MetadataRequest",
     "ResetCause",
     "Sample",
     "SensorAnnounced",
     "SensorInfo",
     "SensorState",
     "SensorStateChanged",
+    "StopCalibration",
     "UnknownSensor",
+    "command_of",
     "restarts_ticks",
 ]
 
@@ -90,6 +106,17 @@ class HostStateChanged:
     new: HostState
     reason: str
 
+    def to_json(self) -> dict[str, Any]:
+        """``specs/json.md`` §3.1."""
+        return {
+            "event": "host_state",
+            "v": JSON_VERSION,
+            "t": self.now,
+            "old": self.old.value,
+            "new": self.new.value,
+            "reason": self.reason,
+        }
+
 
 @dataclass(frozen=True, slots=True)
 class SensorStateChanged:
@@ -101,6 +128,19 @@ class SensorStateChanged:
     new: SensorState
     reason: str
 
+    def to_json(self) -> dict[str, Any]:
+        """``specs/json.md`` §3.2."""
+        return {
+            "event": "sensor_state",
+            "v": JSON_VERSION,
+            "t": self.now,
+            "sensor": self.key.name,
+            "instance": self.key.instance,
+            "old": self.old.value if self.old else None,
+            "new": self.new.value,
+            "reason": self.reason,
+        }
+
 
 @dataclass(frozen=True, slots=True)
 class SensorAnnounced:
@@ -111,6 +151,21 @@ class SensorAnnounced:
     repeated: bool
     mcu_time_ms: int
 
+    def to_json(self) -> dict[str, Any]:
+        """``specs/json.md`` §3.3."""
+        return {
+            "event": "metadata",
+            "v": JSON_VERSION,
+            "t": self.now,
+            "sensor": self.info.key.name,
+            "instance": self.info.key.instance,
+            "repeated": self.repeated,
+            "payload_board_version": self.info.payload_board_version,
+            "init_failed": self.info.init_failed,
+            "calibration_confirmation": self.info.calibration_confirmation,
+            "mcu_time_ms": self.mcu_time_ms,
+        }
+
 
 @dataclass(frozen=True, slots=True)
 class UnknownSensor:
@@ -119,6 +174,16 @@ class UnknownSensor:
     now: float
     value: int | None
     detail: str
+
+    def to_json(self) -> dict[str, Any]:
+        """``specs/json.md`` §3.4."""
+        return {
+            "event": "unknown_sensor",
+            "v": JSON_VERSION,
+            "t": self.now,
+            "value": self.value,
+            "detail": self.detail,
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +205,18 @@ class Sample:
         """The name of the payload in ``data`` (``"oem_ec"``, ``"bar30"``, ...)."""
         return self.data.WhichOneof("data") or ""
 
+    def to_json(self) -> dict[str, Any]:
+        """``specs/json.md`` §3.5: which sample, not its values (its reading has them)."""
+        return {
+            "event": "sample",
+            "v": JSON_VERSION,
+            "t": self.now,
+            "sensor": self.key.name,
+            "instance": self.key.instance,
+            "mcu_time_ms": self.mcu_time_ms,
+            "field": self.field,
+        }
+
 
 @dataclass(frozen=True, slots=True)
 class FrameRejected:
@@ -147,6 +224,18 @@ class FrameRejected:
 
     now: float
     error: FrameError | MessageError
+
+    def to_json(self) -> dict[str, Any]:
+        """``specs/json.md`` §3.6."""
+        err = self.error
+        detail = err.detail if isinstance(err, MessageError) else None
+        return {
+            "event": "frame_rejected",
+            "v": JSON_VERSION,
+            "t": self.now,
+            "kind": err.kind.value,
+            "detail": detail or f"{getattr(err, 'dropped', 0)} bytes",
+        }
 
 
 class ResetCause(enum.Enum):
@@ -167,14 +256,132 @@ class BoardReset:
     last_tick_ms: int | None
     new_tick_ms: int
 
+    def to_json(self) -> dict[str, Any]:
+        """``specs/json.md`` §3.7."""
+        return {
+            "event": "board_reset",
+            "v": JSON_VERSION,
+            "t": self.now,
+            "cause": self.cause.value,
+            "last_tick_ms": self.last_tick_ms,
+            "new_tick_ms": self.new_tick_ms,
+        }
+
+
+# ------------------------------------------------------------------ commands
+# What a request frame asks of the board, as a value to match on: a consumer
+# waiting for "its" calibration step to leave compares types and enum
+# numbers, never the text of ``CommandSent.what`` (which is for people).
+
+
+@dataclass(frozen=True, slots=True)
+class MetadataRequest:
+    """``request_metadata``: the board answers with one announcement per sensor."""
+
+
+@dataclass(frozen=True, slots=True)
+class CfgCommand:
+    """A sensor's cfg: its sample rate (and, for a C-FLUOR, its coefficients)."""
+
+    key: SensorKey
+    sample_freq: float
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationCommand:
+    """A calibration step other than STOP (``CalibrationType`` numbering C, §1.1)."""
+
+    calibration_type: int
+    value: float | None
+
+    @property
+    def name(self) -> str:
+        return CalibrationType.Name(self.calibration_type)
+
+
+@dataclass(frozen=True, slots=True)
+class StopCalibration:
+    """STOP_CALIBRATION: every sensor of the board streams again (§4.8)."""
+
+
+@dataclass(frozen=True, slots=True)
+class CompensationCommand:
+    """A compensation register of an Atlas chip (§4.8); the board sends no reply."""
+
+    compensation_type: int
+    value: float
+
+    @property
+    def name(self) -> str:
+        return CompensationType.Name(self.compensation_type)
+
+
+@dataclass(frozen=True, slots=True)
+class McuCommandSent:
+    """An ``mcu_command`` (ENTER_BOOTLOADER_MODE, §4.9)."""
+
+    mcu_command: int
+
+    @property
+    def name(self) -> str:
+        return MCUCommand.Name(self.mcu_command)
+
+
+Command = (
+    MetadataRequest
+    | CfgCommand
+    | CalibrationCommand
+    | StopCalibration
+    | CompensationCommand
+    | McuCommandSent
+)
+
+_STOP_CALIBRATION = CalibrationType.Value("STOP_CALIBRATION")
+
+
+def command_of(request: SensorRequest) -> Command:
+    """What ``request`` asks (the engine sends one of these per frame).
+
+    Raises:
+        ValueError: a request that asks nothing (no field of a command set).
+    """
+    if request.request_metadata:
+        return MetadataRequest()
+    if request.HasField("cfg"):
+        cfg = request.cfg
+        instance = cfg.instance if cfg.HasField("instance") else 1
+        return CfgCommand(SensorKey(cfg.sensor, instance), cfg.sample_freq)
+    if request.HasField("calibration_type"):
+        if request.calibration_type == _STOP_CALIBRATION:
+            return StopCalibration()
+        value = request.calibration_value if request.HasField("calibration_value") else None
+        return CalibrationCommand(request.calibration_type, value)
+    if request.HasField("compensation_type"):
+        return CompensationCommand(request.compensation_type, request.compensation_value)
+    if request.HasField("mcu_command"):
+        return McuCommandSent(request.mcu_command)
+    raise ValueError("a request that asks nothing")
+
 
 @dataclass(frozen=True, slots=True)
 class CommandSent:
-    """A frame left for the board. ``what`` names it (``"request_metadata"``, ``"cfg ..."``)."""
+    """A frame left for the board: ``command`` is what it asks; ``what`` says
+    it for people and logs (``"request_metadata"``, ``"cfg ..."``)."""
 
     now: float
     what: str
     size: int
+    command: Command
+
+    def to_json(self) -> dict[str, Any]:
+        """``specs/json.md`` §3.8."""
+        return {
+            "event": "request",
+            "v": JSON_VERSION,
+            "t": self.now,
+            "what": self.what,
+            "size": self.size,
+        }
 
 
 Event = (
@@ -189,7 +396,7 @@ Event = (
 )
 
 
-def restarts_ticks(event: Event) -> bool:
+def restarts_ticks(event: object) -> bool:
     """Whether the board's tick may start afresh here: its series must be restarted.
 
     A detected reset (:class:`BoardReset`), or the port opening: the engine

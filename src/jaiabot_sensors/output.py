@@ -67,6 +67,15 @@ class OutputStats:
     error: str | None
     last_error: str | None
 
+    def to_json(self) -> dict[str, Any]:
+        """The keys a health line carries for the file (``specs/json.md`` §6)."""
+        return {
+            "output_rows": self.rows,
+            "output_errors": self.errors,
+            "output_rows_dropped": self.rows_dropped,
+            "output_error": self.error,
+        }
+
 
 def _describe(exc: OSError) -> str:
     name = errno.errorcode.get(exc.errno or 0, type(exc).__name__)

@@ -54,7 +54,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeAlias, TypeVar
 
 import serial
 
@@ -71,12 +71,18 @@ from jaiabot_sensors.events import (
     UnknownSensor,
     restarts_ticks,
 )
+from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
+
+if TYPE_CHECKING:
+    # Only its type: a link without a processor never loads the drivers.
+    from jaiabot_sensors.processing import Reading
 
 __all__ = [
     "MAX_BAUDRATE",
     "MIN_RECONNECT_DELAY",
+    "Item",
     "LinkFailure",
     "LinkHealth",
     "PortError",
@@ -197,6 +203,9 @@ class PortError:
     message: str
     permanent: bool
 
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": self.kind.value, "permanent": self.permanent, "message": self.message}
+
 
 def _os_errno(exc: BaseException) -> int | None:
     """The errno of ``exc`` or of the error it was raised from (pyserial
@@ -251,7 +260,7 @@ def classify_open_error(exc: BaseException, port: str, *, connected_before: bool
 class SampleProcessor(Protocol):
     """Turns a raw :class:`Sample` into a processed reading (see ``processing``)."""
 
-    def process(self, sample: Sample, host_time: float) -> Any: ...
+    def process(self, sample: Sample, host_time: float) -> Reading: ...
 
     def reset(self) -> None:
         """Forget history (called on a board reset: the Bar30 re-zeroes at boot, §4.7)."""
@@ -287,8 +296,55 @@ class LinkHealth:
     reader_alive: bool
     error: str | None
 
+    def to_json(self) -> dict[str, Any]:
+        """The health line (``specs/json.md`` §6): the link's and the engine's counters."""
+        e = self.engine
+        return {
+            "event": "health",
+            "v": JSON_VERSION,
+            "host_state": e.host_state.value,
+            "state_age": round(e.state_age, 3),
+            "connected": self.connected,
+            "port": self.port,
+            "board_version": e.board_version,
+            "frames_ok": e.frames_ok,
+            "frame_errors": e.frame_errors,
+            "message_errors": e.message_errors,
+            "resets": e.resets,
+            "none_announcements": e.none_announcements,
+            "unknown_fields": e.unknown_fields,
+            "calibrations_ended": e.calibrations_ended,
+            "reconnects": self.reconnects,
+            "open_failures": self.open_failures,
+            "last_open_error": self.last_open_error,
+            "port_error": self.port_error.to_json() if self.port_error is not None else None,
+            "items_dropped": self.items_dropped,
+            "events_dropped": self.events_dropped,
+            "processing_errors": self.processing_errors,
+            "callback_errors": self.callback_errors,
+            "reader_alive": self.reader_alive,
+            "sensors": [
+                {
+                    "sensor": s.key.name,
+                    "instance": s.key.instance,
+                    "state": s.state.value,
+                    "configured_rate": s.configured_rate,
+                    "achieved_rate": s.achieved_rate,
+                    "last_sample_age": s.last_sample_age,
+                    "samples": s.samples,
+                    "samples_lost": s.samples_lost,
+                    "required": s.required,
+                    "longest_gap": s.longest_gap,
+                }
+                for s in e.sensors
+            ],
+        }
 
-Item = Any  # an engine Event, or a processed reading
+
+_T = TypeVar("_T")
+
+#: What the link hands over: an engine event, or the reading its processor made of a sample.
+Item: TypeAlias = "Event | Reading"
 
 #: Events a full queue keeps: what a supervisor needs to follow the link's
 #: state (an unplug, the reconnect, a reset). Everything else (samples,
@@ -296,7 +352,7 @@ Item = Any  # an engine Event, or a processed reading
 _KEPT = (HostStateChanged, SensorStateChanged, SensorAnnounced, BoardReset, UnknownSensor)
 
 
-class _ItemQueue:
+class _ItemQueue(Generic[_T]):
     """A bounded FIFO of items, filled one batch (one read) at a time.
 
     Bounded in items. Over the bound, droppable items go first (the oldest
@@ -314,19 +370,19 @@ class _ItemQueue:
         self._maxsize = maxsize
         self._policy = policy
         self._cond = threading.Condition(threading.Lock())
-        self._head: deque[Item] = deque()
-        self._items: deque[Item] = deque()
+        self._head: deque[_T] = deque()
+        self._items: deque[_T] = deque()
         self.dropped = 0
         self.events_dropped = 0
         #: Set when the reader has ended: nothing more will come.
         self.closed = False
 
-    def put_batch(self, batch: list[Item]) -> None:
+    def put_batch(self, batch: list[_T]) -> None:
         with self._cond:
             size = len(self._head) + len(self._items)
             if self._policy == "drop_newest" and size + len(batch) > self._maxsize:
                 room = self._maxsize - size
-                kept: list[Item] = []
+                kept: list[_T] = []
                 for item in batch:
                     if room > 0:
                         kept.append(item)
@@ -368,12 +424,12 @@ class _ItemQueue:
         if not (self._head or self._items):
             raise queue.Empty
 
-    def get(self, timeout: float | None) -> Item:
+    def get(self, timeout: float | None) -> _T:
         with self._cond:
             self._wait(timeout)
             return self._head.popleft() if self._head else self._items.popleft()
 
-    def get_batch(self, timeout: float | None) -> list[Item]:
+    def get_batch(self, timeout: float | None) -> list[_T]:
         with self._cond:
             self._wait(timeout)
             batch = [*self._head, *self._items]
@@ -492,7 +548,9 @@ class SensorLink:
         )
         self._processor = processor
         self._on_item = on_item
-        self._queue = _ItemQueue(queue_size, queue_policy) if queue_size > 0 else None
+        self._queue: _ItemQueue[Item] | None = (
+            _ItemQueue(queue_size, queue_policy) if queue_size > 0 else None
+        )
         self._batch_window = batch_window
         self._backoff = reconnect_backoff
         self._recorder = recorder
@@ -615,7 +673,7 @@ class SensorLink:
                 continue
             yield from batch
 
-    def _items_queue(self) -> _ItemQueue:
+    def _items_queue(self) -> _ItemQueue[Item]:
         if self._queue is None:
             raise RuntimeError("queue disabled (queue_size=0)")
         return self._queue

@@ -21,6 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.processing.flags import NONFINITE
 from jaiabot_sensors.settings import SensorKey
 
@@ -126,7 +127,7 @@ class Reading:
     def to_json(self) -> dict[str, Any]:
         """A JSON-safe dict: non-finite numbers become null (and are flagged).
 
-        ``{"event": "reading", "sensor", "instance", "mcu_time_ms",
+        ``{"event": "reading", "v", "sensor", "instance", "mcu_time_ms",
         "tick_latency_s", "host_time", "firmware_version",
         "calibration_confirmation", "values": {field: number | string |
         null}, "units": {field: unit}, "flags": [...], "qc"}``;
@@ -146,6 +147,7 @@ class Reading:
         host_time = self.host_time
         return {
             "event": "reading",
+            "v": JSON_VERSION,
             "sensor": self.key.name,
             "instance": self.key.instance,
             "mcu_time_ms": self.mcu_time_ms,

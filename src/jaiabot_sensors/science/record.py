@@ -57,6 +57,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import seawater
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -175,10 +176,11 @@ class ScienceRecord:
     temperature_source: str | None
 
     def to_json(self) -> dict[str, Any]:
-        """``{"event": "science", "mcu_time_ms", "host_time", "time", "values",
+        """``{"event": "science", "v", "mcu_time_ms", "host_time", "time", "values",
         "units", "age", "qc", "temperature_source"}``; non-finite numbers null."""
         return {
             "event": "science",
+            "v": JSON_VERSION,
             "mcu_time_ms": self.mcu_time_ms,
             "host_time": self.host_time if math.isfinite(self.host_time) else None,
             "time": self.time,
