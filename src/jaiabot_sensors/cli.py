@@ -16,7 +16,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, TextIO, TypeAlias
 
@@ -24,13 +24,18 @@ import click
 import structlog
 
 from jaiabot_sensors._version import __version__
+from jaiabot_sensors.calibration_session import (
+    CalibrationPrompts,
+    CalibrationSession,
+    PortNeverOpened,
+    send_compensation,
+    wait_for_version,
+)
 from jaiabot_sensors.config import Config, ConfigError, load_config
 from jaiabot_sensors.dryrun import DryRunReport, format_report, run_dry
 from jaiabot_sensors.events import (
     BoardReset,
-    CommandSent,
     Sample,
-    SensorAnnounced,
     restarts_ticks,
 )
 from jaiabot_sensors.jsonform import dumps
@@ -462,7 +467,7 @@ def _dry_run(
         with link:
             try:
                 report = run_dry(link, timeout=timeout, on_poll=poll)
-            except _PortNeverOpened as exc:
+            except PortNeverOpened as exc:
                 return _port_failure(as_json, printer, exc.problem)
         _drain(link, printer)
     if not report.passed and report.time_to_streaming is None and timeout < _MIN_STREAMING:
@@ -558,12 +563,6 @@ def _run(
     return EXIT_PASS
 
 
-class _PortNeverOpened(Exception):
-    def __init__(self, problem: str) -> None:
-        super().__init__(problem)
-        self.problem = problem
-
-
 class _PortWatch:
     """Tells the user, once, why the port does not open (the link keeps retrying)."""
 
@@ -590,12 +589,12 @@ class _PortWatch:
                 _say(f"jaiabot-sensors: cannot open the port: {self.problem} (retrying)", err=True)
 
     def give_up(self, link: SensorLink, timeout: float) -> None:
-        """For a dry run: raise :class:`_PortNeverOpened` once opening has failed for a while."""
+        """For a dry run: raise :class:`PortNeverOpened` once opening has failed for a while."""
         self.check(link)
         waited = time.monotonic() - self.started
         patience = min(timeout, self.DRY_RUN_PATIENCE)
         if not self.connected and self.problem is not None and waited >= patience:
-            raise _PortNeverOpened(self.problem)
+            raise PortNeverOpened(self.problem)
 
 
 def _port_failure(as_json: bool, printer: _Printer, problem: str) -> int:
@@ -967,58 +966,6 @@ def _link_for_command(ctx: click.Context, settings: EngineSettings | None = None
     return SensorLink(port, baudrate=ctx.obj["baud"], settings=engine, recorder=recorder)
 
 
-def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
-    """The board's firmware version, None if none was announced in ``timeout``.
-
-    Raises:
-        _PortNeverOpened: the port cannot be opened: at once for a cause that
-            cannot clear by itself (no such port, not a tty...), after
-            ``timeout`` for any other.
-    """
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        link.check()
-        with contextlib.suppress(queue.Empty):
-            item = link.get(timeout=0.1)
-            if isinstance(item, SensorAnnounced) and item.info.payload_board_version is not None:
-                return item.info.payload_board_version
-        h = link.health()
-        if h.engine.connections == 0 and h.port_error is not None and h.port_error.permanent:
-            raise _PortNeverOpened(h.port_error.message)
-    h = link.health()
-    if h.engine.connections == 0:
-        problem = h.port_error.message if h.port_error else f"{link.port} never opened"
-        raise _PortNeverOpened(problem)
-    return None
-
-
-def _await_answer(
-    link: SensorLink,
-    what: str,
-    sensor: int | None,
-    timeout: float,
-    *,
-    already_sent: bool = False,
-) -> tuple[bool, SensorAnnounced | None]:
-    """Wait until the request ``what`` left, then (unless ``sensor`` is None) for
-    that sensor's announcement in the metadata burst that answers it."""
-    end = time.monotonic() + timeout
-    sent = already_sent
-    while time.monotonic() < end:
-        link.check()
-        try:
-            item = link.get(timeout=0.1)
-        except queue.Empty:
-            continue
-        if isinstance(item, CommandSent) and item.what.startswith(what):
-            sent = True
-            if sensor is None:
-                return True, None
-        elif sent and isinstance(item, SensorAnnounced) and item.info.key.sensor == sensor:
-            return True, item
-    return sent, None
-
-
 class _Interrupted(Exception):
     """A signal ended the calibration: SIGINT, SIGTERM or SIGHUP (terminal closed)."""
 
@@ -1089,13 +1036,6 @@ def _say(text: str, *, err: bool = False) -> None:
                 sys.stderr = devnull
             else:
                 sys.stdout = devnull
-
-
-@dataclass
-class _CalibrationRun:
-    started: bool = False
-    stopped: bool = False
-    failures: int = 0
 
 
 def _value_options(proc: Any, values: tuple[str, ...]) -> dict[str, float]:
@@ -1220,20 +1160,22 @@ def calibrate(
         raise click.BadParameter(str(exc), param_hint=hint) from None
     except cal.InputNeeded as exc:
         raise click.UsageError(f"{procedure} calibration: {exc}; run it at a terminal") from None
-    run = _CalibrationRun()
     with _CalibrationSignals() as signals:
         link = _link_for_command(ctx)
+        session = CalibrationSession(
+            link, proc, plan, given, timeout=timeout, prompts=_TERMINAL_PROMPTS
+        )
         outcome: tuple[str, int] | None = None
         with link:
             try:
                 try:
-                    version = _wait_for_version(link, timeout)
+                    version = wait_for_version(link, timeout)
                     cal.check_firmware(version)
-                except (cal.CalibrationError, _PortNeverOpened) as exc:
+                except (cal.CalibrationError, PortNeverOpened) as exc:
                     _say(f"refused: {_refusal(exc)}", err=True)
                     ctx.exit(EXIT_FAIL)
                 _say(f"board firmware version {version}: {procedure.upper()} calibration")
-                _calibration_steps(link, proc, plan, given, timeout, run)
+                session.run()
             except _Interrupted as exc:
                 outcome = (f"interrupted by {exc.name}", 128 + exc.signum)
             except click.exceptions.Exit:
@@ -1244,13 +1186,12 @@ def calibrate(
                 outcome = (f"failed: {exc}", EXIT_FAIL)
             finally:
                 signals.quiet()  # a signal from here on is only noted
-                if run.started and not run.stopped:
+                if session.needs_stop:
                     if outcome is not None:
                         _say(f"{outcome[0]}: ending the calibration (STOP_CALIBRATION)", err=True)
                     # Never leave the board calibrating: every other sensor is
                     # STOPPED until STOP_CALIBRATION (§4.8).
-                    run.stopped = _send_stop(link, proc, timeout)
-                    if not run.stopped:
+                    if not session.end():
                         _say(
                             "STOP_CALIBRATION could not be sent: the board may still be "
                             "calibrating (the next run ends it)",
@@ -1261,97 +1202,24 @@ def calibrate(
     if outcome is not None:
         _say(f"calibration {outcome[0]}", err=True)
         ctx.exit(outcome[1])
-    _say(
-        "\ncalibration "
-        + ("done" if run.failures == 0 else f"ended with {run.failures} problem(s)")
-    )
-    ctx.exit(EXIT_PASS if run.failures == 0 and run.stopped else EXIT_FAIL)
+    failures = session.failures
+    _say("\ncalibration " + ("done" if failures == 0 else f"ended with {failures} problem(s)"))
+    ctx.exit(EXIT_PASS if failures == 0 and session.stopped else EXIT_FAIL)
+
+
+#: The calibration's prompts at a terminal (click: a closed input is click.Abort).
+_TERMINAL_PROMPTS = CalibrationPrompts(
+    say=lambda text, err: _say(text, err=err),
+    confirm=lambda question: click.confirm(question, default=False),
+    value=lambda label, default: click.prompt(label, type=float, default=default),
+    ready=lambda: click.prompt("Press Enter when ready", default="", show_default=False),
+)
 
 
 def _refusal(exc: Exception) -> str:
-    if isinstance(exc, _PortNeverOpened):
+    if isinstance(exc, PortNeverOpened):
         return f"cannot open the port: {exc.problem}"
     return str(exc)
-
-
-def _calibration_steps(
-    link: SensorLink,
-    proc: Any,
-    plan: Any,
-    given: dict[str, float],
-    timeout: float,
-    run: _CalibrationRun,
-) -> None:
-    from jaiabot_sensors.calibration import (
-        CalibrationError,
-        check_values,
-        decode_confirmation,
-        step_confirmed,
-    )
-
-    known = dict(given)  # every value so far: one entered is checked in order with them
-    for n, planned in enumerate(plan, 1):
-        step = planned.step
-        _say(f"\n[{n}/{len(plan)}] {step.name}: {step.prompt}")
-        if planned.run == "skip":
-            _say("  skipped (optional: --yes runs it)")
-            continue
-        if planned.run == "ask" and not click.confirm("Run this step?", default=False):
-            continue
-        value: float | None = planned.value
-        if planned.ask_value:
-            spec = step.value
-            while True:
-                raw = click.prompt(f"value ({spec.unit})", type=float, default=spec.default)
-                try:
-                    value = check_values(proc, {**known, step.name: raw})[step.name]
-                    break
-                except CalibrationError as exc:
-                    _say(str(exc), err=True)
-            known[step.name] = value
-        elif planned.confirm:
-            click.prompt("Press Enter when ready", default="", show_default=False)
-        if step.fixed_value is not None:
-            value = step.fixed_value
-        if step.name == "start":
-            run.started = True  # from here on, every way out sends STOP
-        link.calibrate(step.calibration_type, value)
-        left, answer = _await_answer(link, f"calibration {step.type_name}", proc.sensor, timeout)
-        if step.name == "stop":
-            run.stopped = left
-        if not left:
-            _say("  the request did not leave in time", err=True)
-            run.failures += 1
-            continue
-        conf = answer.info.calibration_confirmation if answer else None
-        if conf is None:
-            _say("  no confirmation received")
-            if step.confirms is not None or step.clears:
-                run.failures += 1
-            continue
-        decoded = decode_confirmation(proc, conf)
-        verdict = step_confirmed(step, conf)
-        points = ", ".join(decoded.points) or "none"
-        mark = {True: "confirmed", False: "NOT confirmed", None: "ok"}[verdict]
-        _say(f"  confirmation {conf} (points stored: {points}): {mark}")
-        if verdict is False:
-            run.failures += 1
-
-
-def _send_stop(link: SensorLink, proc: Any, timeout: float) -> bool:
-    """Queue STOP_CALIBRATION and wait until it is on the wire (then briefly for
-    the board's answer). False if it could not be sent (the link is gone)."""
-    stop = proc.step("stop")
-    try:
-        link.check()
-        link.calibrate(stop.calibration_type)
-        left, _ = _await_answer(link, f"calibration {stop.type_name}", None, timeout)
-        if left:
-            _await_answer(link, "", proc.sensor, min(timeout, 3.0), already_sent=True)
-    except Exception as exc:
-        _say(f"STOP_CALIBRATION: {exc}", err=True)
-        return False
-    return left
 
 
 @main.command()
@@ -1394,17 +1262,14 @@ def compensate(
     settings = compensation_settings(config.engine)
     with _link_for_command(ctx, settings) as link:
         try:
-            version = _wait_for_version(link, timeout)
+            version = wait_for_version(link, timeout)
             check_firmware(version)
-        except (CalibrationError, _PortNeverOpened) as exc:
+        except (CalibrationError, PortNeverOpened) as exc:
             _say(f"refused: {_refusal(exc)}", err=True)
             ctx.exit(EXIT_FAIL)
-        link.compensate(comp.compensation_type, value)
-        left, _ = _await_answer(link, f"compensation {comp.type_name}", None, timeout)
-        if left:
-            # The board takes one queued request per slot (specs/protocol.md §3):
-            # the port stays open until that slot has passed.
-            time.sleep(settings.min_send_interval)
+        left = send_compensation(
+            link, comp, value, timeout=timeout, slot=settings.min_send_interval
+        )
     _say(f"{comp.type_name} {value:g} {comp.unit}: " + ("sent" if left else "NOT sent"))
     ctx.exit(EXIT_PASS if left else EXIT_FAIL)
 
