@@ -274,3 +274,40 @@ def test_the_time_resolution_is_the_median_step_between_records() -> None:
     assert _median_step([0.0, 1.0, 3.0]) == 1.5  # an even count: the mean of the middle two
     assert _median_step([0.0, 1.0, 3.0, 3.5]) == 1.0
     assert _median_step([7.0]) == 0.0
+
+
+def test_export_and_replay_read_the_same_session_beside_another_ones_files(
+    tmp_path: Path,
+) -> None:
+    # Two runs recorded to one path: the second moved the first one's files
+    # aside (CAP.<session>.<n>). Export read every file beside CAP, replay only
+    # CAP's session: the records differed. Both now read the session's own.
+    path = tmp_path / "dive.jsc"
+    for start in (81_230.0, 91_230.0):
+        board = SimulatedBoard(SimConfig(profile="p3", scenario=Scenario(kind="dive")), now=start)
+        with CaptureWriter(path, max_bytes=100_000) as rec:
+            session = RecordedSession(board, rec, start=start)
+            session.open()
+            session.run(62.0)
+            session.close()
+    out = tmp_path / "dive.csv"
+    result = CliRunner().invoke(main, ["export", str(path), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "another session" in result.output
+    with out.open(newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))[1:]
+    result = CliRunner().invoke(main, ["replay", "--json", str(path)])
+    lines = [json.loads(line) for line in result.stdout.splitlines()]
+    (summary,) = [d for d in lines if d["event"] == "replay"]
+    assert len(summary["files"]) >= 2  # the session rotated
+    assert len(summary["skipped"]) >= 2  # and the first run's files lie beside it
+    science = [ScienceRecord.from_json(d) for d in lines if d["event"] == "science"]
+    assert len(rows) > 400
+    assert len(science) == len(rows)
+    assert [(str(r.mcu_time_ms), _cell(r.values["salinity"])) for r in science] == [
+        (r["mcu_time_ms"], r["salinity"]) for r in rows
+    ]
+
+
+def _cell(v: float | None) -> str:
+    return repr(v) if v is not None else ""

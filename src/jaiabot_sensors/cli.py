@@ -1294,13 +1294,7 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
     differ is used, and flagged. Exit 0: replayed without divergence; 1:
     diverged or the capture is damaged.
     """
-    from jaiabot_sensors.capture import (
-        CaptureError,
-        decode_processing,
-        read_capture,
-        session_files,
-    )
-    from jaiabot_sensors.replay import Replayer
+    from jaiabot_sensors.replay import CaptureReplay
 
     if ctx.obj.get("record") is not None:
         raise click.UsageError("--record does not apply to replay")
@@ -1308,84 +1302,17 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
     config: Config = ctx.obj["config"]
     as_json = as_json or ctx.obj["as_json"]
     printer = _Printer(as_json, sys.stdout, science=recorder_for(config))
-    problems: list[str] = []
-    notes: list[str] = []
-    try:
-        files, skipped = session_files(capture)
-        with read_capture(capture) as newest:
-            meta = newest.meta
-    except (CaptureError, OSError) as exc:
-        files, skipped, meta = [], [], None
-        problems.append(str(exc))
-    for path in skipped:
-        notes.append(f"skipped {path}: another session (an earlier run)")
-    recorded = None
-    if meta is not None and meta.processing is not None:
-        try:
-            recorded = decode_processing(meta.processing)
-        except ValueError as exc:
-            problems.append(f"{capture}: {exc}")
-    given = config.source is not None
-    if recorded is None:
-        processing_from = "config" if given else "defaults"
-        settings = config.processing
-        if meta is None or meta.processing is None:
-            notes.append(
-                "the capture does not hold the live run's processing settings: derived "
-                f"values use {'--config' if given else 'the defaults'}"
-            )
-    elif given and config.processing != recorded:
-        processing_from = "config"
-        settings = config.processing
-        notes.append("--config's processing settings differ from the live run's: used")
-    else:
-        processing_from = "capture"
-        settings = recorded
-    processor = Processor(settings)
-    replayer = Replayer(strict=False)  # engine settings: the capture's own
-    for path in files:
-        try:
-            reader = read_capture(path)
-            for record in reader:
-                offset = record.wall - record.now  # the run's wall clock beside its `now`
-                for event in replayer.feed(record):
-                    printer.emit(event)
-                    if restarts_ticks(event):
-                        processor.reset()
-                    if isinstance(event, Sample):
-                        # The receive time live used: the read's wall clock.
-                        host = record.wall if event.now == record.now else event.now + offset
-                        printer.emit(processor.process(event, host))
-            if reader.truncated is not None:
-                problems.append(f"{path}: {reader.truncated}")
-        except (CaptureError, OSError) as exc:
-            problems.append(str(exc))
-            break
+    run = CaptureReplay.open(capture)
+    settings = run.processing(config.processing, given=config.source is not None)
+    for item in run.items(Processor(settings)):
+        printer.emit(item)
     printer.finish()
-    summary = replayer.finish()
-    problems += [str(d) for d in summary.divergences]
+    run.finish()
     if as_json:
-        printer.emit_obj(
-            {
-                "event": "replay",
-                "ok": not problems,
-                "records": summary.records,
-                "events": summary.events,
-                "tx_checked": summary.tx_checked,
-                "tx_exact": summary.tx_exact,
-                "partial": summary.partial,
-                "files": [str(p) for p in files],
-                "skipped": [str(p) for p in skipped],
-                "processing_settings": processing_from,
-                "notes": notes,
-                "problems": problems,
-            }
-        )
-    for note in notes:
-        _say(f"replay: {note}", err=True)
-    for problem in problems:
-        _say(f"replay: {problem}", err=True)
-    ctx.exit(EXIT_PASS if not problems else EXIT_FAIL)
+        printer.emit_obj(run.to_json())
+    for line in run.notes + run.problems:
+        _say(f"replay: {line}", err=True)
+    ctx.exit(EXIT_PASS if not run.problems else EXIT_FAIL)
 
 
 # --------------------------------------------------------------------------- science

@@ -26,18 +26,27 @@ then only approximate the live ones, and nothing is compared
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from jaiabot_sensors.capture import (
+    CaptureError,
+    CaptureMeta,
     EngineConfig,
     Record,
     RecordKind,
     decode_call,
     decode_engine_config,
+    decode_processing,
+    read_capture,
+    session_files,
 )
 from jaiabot_sensors.engine import CommandRefused, Engine
-from jaiabot_sensors.events import Event, HostState
+from jaiabot_sensors.events import Event, HostState, Sample, restarts_ticks
+from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.machines import ProtocolStateError
 from jaiabot_sensors.messages import SensorRequest
 from jaiabot_sensors.settings import EngineSettings
@@ -49,7 +58,12 @@ from jaiabot_sensors.wire import (
     decode_request,
 )
 
+if TYPE_CHECKING:
+    from jaiabot_sensors.processing import ProcessingSettings, Processor
+    from jaiabot_sensors.runtime import Item
+
 __all__ = [
+    "CaptureReplay",
     "Divergence",
     "ReplayDivergence",
     "ReplaySummary",
@@ -388,3 +402,147 @@ def replay(
     replayer = Replayer(settings, epoch_offset=epoch_offset, strict=strict)
     for record in records:
         yield from replayer.feed(record)
+
+
+# --------------------------------------------------------------------------- offline
+
+
+@dataclass(slots=True)
+class CaptureReplay:
+    """The one offline path: a capture's session through a fresh engine and a
+    processor, as items (events and readings) in the order the live run
+    handed them over. ``replay``, ``export`` and ``plot`` all read a capture
+    through it.
+
+    Which files: those of the session that wrote ``path`` (``session_files``,
+    ``specs/capture.md`` §4.1), oldest first; the files another session left
+    beside it are skipped and named (:attr:`notes`). Each sample is processed
+    with the receive time the live run gave it, the read's wall clock.
+
+    Use :meth:`open`, then :meth:`items` once, then :meth:`finish`.
+
+    Attributes:
+        path: the capture as given (its newest file).
+        files: the session's files, oldest first.
+        skipped: other sessions' files beside it.
+        meta: the newest file's header meta (None: version 1, or unreadable).
+        resync: a damaged record is skipped and counted, not the end of the
+            capture (export's choice; replay stops there, to compare exactly).
+        problems: what could not be read, and (after :meth:`finish`) the
+            divergences.
+        notes: what was done that a user should know (files skipped, settings).
+        damaged: damaged stretches skipped, truncated records and unreadable
+            files.
+    """
+
+    path: Path
+    files: list[Path]
+    skipped: list[Path]
+    meta: CaptureMeta | None
+    resync: bool = False
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    damaged: int = 0
+    #: Where the processing settings came from (:meth:`processing`).
+    processing_from: str = "config"
+    summary: ReplaySummary | None = None
+    _replayer: Replayer = field(default_factory=lambda: Replayer(strict=False))
+
+    @classmethod
+    def open(cls, path: str | os.PathLike[str], *, resync: bool = False) -> CaptureReplay:
+        """The session of ``path``; never raises (an unreadable capture is a problem)."""
+        base = Path(path)
+        try:
+            files, skipped = session_files(base)
+            with read_capture(base) as newest:
+                meta = newest.meta
+        except (CaptureError, OSError) as exc:
+            run = cls(base, [], [], None, resync=resync)
+            run.problems.append(str(exc))
+            run.damaged += 1
+            return run
+        run = cls(base, files, skipped, meta, resync=resync)
+        run.notes += [f"skipped {p}: another session (an earlier run)" for p in skipped]
+        return run
+
+    def processing(self, config: ProcessingSettings, *, given: bool) -> ProcessingSettings:
+        """The processing settings replay uses: the live run's, from the capture,
+        unless ``config`` was ``given`` (``--config``) and differs (used, and
+        noted); without recorded ones, ``config`` (noted)."""
+        meta = self.meta
+        recorded = None
+        if meta is not None and meta.processing is not None:
+            try:
+                recorded = decode_processing(meta.processing)
+            except ValueError as exc:
+                self.problems.append(f"{self.path}: {exc}")
+        if recorded is None:
+            self.processing_from = "config" if given else "defaults"
+            if meta is None or meta.processing is None:
+                self.notes.append(
+                    "the capture does not hold the live run's processing settings: derived "
+                    f"values use {'--config' if given else 'the defaults'}"
+                )
+            return config
+        if given and config != recorded:
+            self.processing_from = "config"
+            self.notes.append("--config's processing settings differ from the live run's: used")
+            return config
+        self.processing_from = "capture"
+        return recorded
+
+    def items(self, processor: Processor) -> Iterator[Item]:
+        """Every event, and after each sample its reading (``processor`` is
+        reset where the board's ticks restart, as live)."""
+        replayer = self._replayer
+        for part in self.files:
+            try:
+                reader = read_capture(part, resync=self.resync)
+                for record in reader:
+                    offset = record.wall - record.now  # the run's wall clock beside its `now`
+                    for event in replayer.feed(record):
+                        yield event
+                        if restarts_ticks(event):
+                            processor.reset()
+                        elif isinstance(event, Sample):
+                            # The receive time live used: the read's wall clock.
+                            host = record.wall if event.now == record.now else event.now + offset
+                            yield processor.process(event, host)
+            except (CaptureError, OSError) as exc:
+                self.problems.append(str(exc))
+                self.damaged += 1
+                break
+            if reader.truncated is not None:
+                self.problems.append(f"{part}: {reader.truncated}")
+                self.damaged += 1
+            self.damaged += reader.damaged
+            self.problems += [f"{part}: {skip}" for skip in reader.skips]
+            if reader.damaged > len(reader.skips):
+                self.problems.append(
+                    f"{part}: {reader.damaged - len(reader.skips)} more damaged stretch(es)"
+                )
+
+    def finish(self) -> ReplaySummary:
+        """The engine's summary; its divergences join :attr:`problems`."""
+        self.summary = self._replayer.finish()
+        self.problems += [str(d) for d in self.summary.divergences]
+        return self.summary
+
+    def to_json(self) -> dict[str, Any]:
+        """The replay line (``specs/json.md`` §7), after :meth:`finish`."""
+        summary = self.summary if self.summary is not None else self.finish()
+        return {
+            "event": "replay",
+            "v": JSON_VERSION,
+            "ok": not self.problems,
+            "records": summary.records,
+            "events": summary.events,
+            "tx_checked": summary.tx_checked,
+            "tx_exact": summary.tx_exact,
+            "partial": summary.partial,
+            "files": [str(p) for p in self.files],
+            "skipped": [str(p) for p in self.skipped],
+            "processing_settings": self.processing_from,
+            "notes": self.notes,
+            "problems": self.problems,
+        }

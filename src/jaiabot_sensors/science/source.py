@@ -1,9 +1,12 @@
 """Where the records of an export or a plot come from: a capture or a JSON Lines file.
 
-* A capture (``--record``, :mod:`jaiabot_sensors.capture`; rotated files
-  are read oldest first) is replayed through a fresh engine and processor
-  exactly as ``jaiabot-sensors replay`` does, with the run's own wall clock,
-  and the readings feed a :class:`~jaiabot_sensors.science.record.ScienceRecorder`.
+* A capture (``--record``, :mod:`jaiabot_sensors.capture`) is replayed by
+  :class:`~jaiabot_sensors.replay.CaptureReplay`, the path
+  ``jaiabot-sensors replay`` takes: the same files (its session's, oldest
+  first, ``specs/capture.md`` §4.1), the run's own wall clock, and the
+  readings feed a :class:`~jaiabot_sensors.science.record.ScienceRecorder`.
+  Unlike replay, a damaged record is skipped and counted, and the
+  processing settings are the configuration given now (below).
 * A JSON Lines file (``--json`` output or ``--output FILE.jsonl``): its
   ``reading`` objects feed the recorder the same way, with the host receive
   time they carry; a new ``run``/``epoch`` label on a reading restarts it
@@ -106,51 +109,23 @@ def load_records(path: Path, config: Config | None = None) -> Loaded:
 
 
 def _from_capture(path: Path, config: Config) -> Loaded:
-    from jaiabot_sensors.capture import CaptureError, capture_files, read_capture
-    from jaiabot_sensors.events import BoardReset, Sample, restarts_ticks
-    from jaiabot_sensors.processing import Processor
-    from jaiabot_sensors.replay import Replayer
+    from jaiabot_sensors.events import BoardReset, restarts_ticks
+    from jaiabot_sensors.processing import Processor, Reading
+    from jaiabot_sensors.replay import CaptureReplay
 
     loaded = Loaded(kind="capture")
-    processor = Processor(config.processing)
     recorder = recorder_for(config)
-    replayer = Replayer(strict=False)
-    for part in capture_files(path):
-        try:
-            reader = read_capture(part, resync=True)  # a damaged record is skipped, counted
-            for record in reader:
-                offset = record.wall - record.now
-                for event in replayer.feed(record):
-                    if restarts_ticks(event):
-                        processor.reset()
-                        loaded.records.extend(
-                            recorder.reset(rebooted=isinstance(event, BoardReset))
-                        )
-                    elif isinstance(event, Sample):
-                        # The receive time live used: the read's wall clock.
-                        host = record.wall if event.now == record.now else event.now + offset
-                        reading = processor.process(event, host)
-                        _note(
-                            loaded,
-                            str(reading.key),
-                            reading.firmware_version,
-                            reading.calibration_confirmation,
-                        )
-                        loaded.records.extend(recorder.add_reading(reading))
-            if reader.truncated is not None:
-                loaded.problems.append(f"{part}: {reader.truncated}")
-                loaded.damaged_records += 1
-            loaded.damaged_records += reader.damaged
-            loaded.problems += [f"{part}: {skip}" for skip in reader.skips]
-            if reader.damaged > len(reader.skips):
-                loaded.problems.append(
-                    f"{part}: {reader.damaged - len(reader.skips)} more damaged stretch(es)"
-                )
-        except (CaptureError, OSError) as exc:
-            loaded.problems.append(str(exc))
-            loaded.damaged_records += 1
-            break
+    # A damaged record is skipped and counted: a product is still made.
+    run = CaptureReplay.open(path, resync=True)
+    for item in run.items(Processor(config.processing)):
+        if isinstance(item, Reading):
+            _note(loaded, str(item.key), item.firmware_version, item.calibration_confirmation)
+            loaded.records.extend(recorder.add_reading(item))
+        elif restarts_ticks(item):
+            loaded.records.extend(recorder.reset(rebooted=isinstance(item, BoardReset)))
     loaded.records.extend(recorder.finish())
+    loaded.problems += run.notes + run.problems
+    loaded.damaged_records = run.damaged
     return loaded
 
 
