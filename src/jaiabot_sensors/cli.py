@@ -488,17 +488,17 @@ def _board(port: str | None, profile: str) -> Iterator[str]:
     if port is not None:
         yield port
         return
+    from jaiabot_sensors.settings import SensorKey
     from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
+    from jaiabot_sensors.sim.absent import absent_hardware
 
     # A BIO board as most bots carry it: every sensor of the profile but the
     # AML probe, an add-on. The board announces the AML all the same and never
     # sends for it (§4.12), so the check shows how that is judged; a P2 board
     # then streams five sensors at ~7.6 Hz for 10 Hz asked (§4.11).
-    fitted = SimConfig(profile=profile).fitted  # type: ignore[arg-type]
-    config = SimConfig(
-        profile=profile,  # type: ignore[arg-type]
-        sensors=tuple(k for k in fitted if k.sensor != Sensor.Value("AML__SENSOR")),
-    )
+    aml = SensorKey(Sensor.Value("AML__SENSOR"))
+    fitting = absent_hardware(profile, [aml])  # type: ignore[arg-type]
+    config = SimConfig(profile=profile, sensors=fitting.sensors)  # type: ignore[arg-type]
     with PtyBoard(SimulatedBoard(config, now=time.monotonic())) as board:
         yield board.path
 
@@ -805,6 +805,7 @@ def simulate(
     from jaiabot_sensors.messages import Sensor
     from jaiabot_sensors.settings import SensorKey
     from jaiabot_sensors.sim import FaultConfig, PtyBoard, Scenario, SimConfig, SimulatedBoard
+    from jaiabot_sensors.sim.absent import absent_hardware
 
     try:
         stuck = frozenset(SensorKey.parse(name) for name in flatline)
@@ -825,30 +826,19 @@ def simulate(
             f"{bad[0][:60]!r} is not a sensor; one of {', '.join(names)}", param_hint="--failed"
         )
     failed_values = frozenset(Sensor.Value(name) for name in failed)
-    fitted = SimConfig(profile=profile).fitted  # type: ignore[arg-type]
     try:
         missing = {SensorKey.parse(text) for text in absent}
+        if no_aml:
+            missing.add(SensorKey(Sensor.Value("AML__SENSOR")))
+        fitting = absent_hardware(profile, missing)  # type: ignore[arg-type]
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--absent") from None
-    unknown = sorted(missing - set(fitted))
-    if unknown:
-        raise click.BadParameter(
-            f"{unknown[0]} is not on a {profile.upper()} board", param_hint="--absent"
-        )
-    if no_aml:
-        missing.add(SensorKey(Sensor.Value("AML__SENSOR")))
-    # What the firmware does without the hardware (§4.2): the Bar30's init
-    # fails, an Atlas chip's stops the board; the rest goes unannounced.
-    bar30 = Sensor.Value("BLUE_ROBOTICS__BAR30")
-    atlas = {Sensor.Value(f"ATLAS_SCIENTIFIC__OEM_{chip}") for chip in ("EC", "PH", "DO")}
-    if any(k.sensor == bar30 for k in missing):
-        failed_values |= {bar30}
     try:
         config = SimConfig(
             profile=profile,  # type: ignore[arg-type]
-            sensors=tuple(k for k in fitted if k not in missing or k.sensor == bar30),
-            failed=failed_values,
-            missing_atlas=frozenset(k.sensor for k in missing if k.sensor in atlas),
+            sensors=fitting.sensors,
+            failed=failed_values | fitting.failed,
+            missing_atlas=fitting.missing_atlas,
             seed=seed,
             constant_values=constant,
             scenario=water,
