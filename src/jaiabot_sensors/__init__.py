@@ -27,8 +27,18 @@ from typing import TYPE_CHECKING, Any
 
 from jaiabot_sensors._version import __version__
 
+# The public API is __all__. The imports below are its static face, for type
+# checkers (at run time each name is imported on first use, __getattr__).
 if TYPE_CHECKING:
-    from jaiabot_sensors.config import Config, ConfigError, load_config
+    from jaiabot_sensors.calibration_session import (
+        CalibrationPrompts,
+        CalibrationSession,
+    )
+    from jaiabot_sensors.config import (
+        Config,
+        ConfigError,
+        load_config,
+    )
     from jaiabot_sensors.engine import (
         BOOTLOADER_CONFIRMATION,
         CommandRefused,
@@ -38,22 +48,45 @@ if TYPE_CHECKING:
     )
     from jaiabot_sensors.events import (
         BoardReset,
+        CalibrationCommand,
+        CfgCommand,
+        Command,
         CommandSent,
+        CompensationCommand,
         Event,
         FrameRejected,
         HostState,
         HostStateChanged,
+        McuCommandSent,
+        MetadataRequest,
         ResetCause,
         Sample,
         SensorAnnounced,
         SensorInfo,
         SensorState,
         SensorStateChanged,
+        StopCalibration,
         UnknownSensor,
     )
-    from jaiabot_sensors.machines import ProtocolStateError
-    from jaiabot_sensors.processing import ProcessingSettings, Processor, Reading
-    from jaiabot_sensors.runtime import LinkFailure, LinkHealth, SensorLink
+    from jaiabot_sensors.jsonform import (
+        JSON_VERSION,
+    )
+    from jaiabot_sensors.machines import (
+        ProtocolStateError,
+    )
+    from jaiabot_sensors.processing import (
+        ProcessingSettings,
+        Processor,
+        Reading,
+    )
+    from jaiabot_sensors.replay import (
+        CaptureReplay,
+    )
+    from jaiabot_sensors.runtime import (
+        LinkFailure,
+        LinkHealth,
+        SensorLink,
+    )
     from jaiabot_sensors.settings import (
         EngineSettings,
         FluorometerCoefficients,
@@ -61,47 +94,19 @@ if TYPE_CHECKING:
         SensorSettings,
     )
 
-#: Public name -> the module that defines it.
-_EXPORTS: dict[str, str] = {
-    "Config": "jaiabot_sensors.config",
-    "ConfigError": "jaiabot_sensors.config",
-    "load_config": "jaiabot_sensors.config",
-    "BOOTLOADER_CONFIRMATION": "jaiabot_sensors.engine",
-    "CommandRefused": "jaiabot_sensors.engine",
-    "Engine": "jaiabot_sensors.engine",
-    "EngineHealth": "jaiabot_sensors.engine",
-    "SensorHealth": "jaiabot_sensors.engine",
-    "BoardReset": "jaiabot_sensors.events",
-    "CommandSent": "jaiabot_sensors.events",
-    "Event": "jaiabot_sensors.events",
-    "FrameRejected": "jaiabot_sensors.events",
-    "HostState": "jaiabot_sensors.events",
-    "HostStateChanged": "jaiabot_sensors.events",
-    "ResetCause": "jaiabot_sensors.events",
-    "Sample": "jaiabot_sensors.events",
-    "SensorAnnounced": "jaiabot_sensors.events",
-    "SensorInfo": "jaiabot_sensors.events",
-    "SensorState": "jaiabot_sensors.events",
-    "SensorStateChanged": "jaiabot_sensors.events",
-    "UnknownSensor": "jaiabot_sensors.events",
-    "ProtocolStateError": "jaiabot_sensors.machines",
-    "ProcessingSettings": "jaiabot_sensors.processing",
-    "Processor": "jaiabot_sensors.processing",
-    "Reading": "jaiabot_sensors.processing",
-    "LinkFailure": "jaiabot_sensors.runtime",
-    "LinkHealth": "jaiabot_sensors.runtime",
-    "SensorLink": "jaiabot_sensors.runtime",
-    "EngineSettings": "jaiabot_sensors.settings",
-    "FluorometerCoefficients": "jaiabot_sensors.settings",
-    "SensorKey": "jaiabot_sensors.settings",
-    "SensorSettings": "jaiabot_sensors.settings",
-}
-
 __all__ = [
     "BOOTLOADER_CONFIRMATION",
+    "JSON_VERSION",
     "BoardReset",
+    "CalibrationCommand",
+    "CalibrationPrompts",
+    "CalibrationSession",
+    "CaptureReplay",
+    "CfgCommand",
+    "Command",
     "CommandRefused",
     "CommandSent",
+    "CompensationCommand",
     "Config",
     "ConfigError",
     "Engine",
@@ -114,6 +119,8 @@ __all__ = [
     "HostStateChanged",
     "LinkFailure",
     "LinkHealth",
+    "McuCommandSent",
+    "MetadataRequest",
     "ProcessingSettings",
     "Processor",
     "ProtocolStateError",
@@ -128,19 +135,40 @@ __all__ = [
     "SensorSettings",
     "SensorState",
     "SensorStateChanged",
+    "StopCalibration",
     "UnknownSensor",
     "__version__",
     "load_config",
 ]
 
+#: Where __getattr__ looks for a public name, in import order: each module
+#: before those that import from it, so the first that has a name defines it
+#: (a test checks each name against the imports above).
+_MODULES = (
+    "jaiabot_sensors.settings",
+    "jaiabot_sensors.jsonform",
+    "jaiabot_sensors.events",
+    "jaiabot_sensors.machines",
+    "jaiabot_sensors.engine",
+    "jaiabot_sensors.processing",
+    "jaiabot_sensors.runtime",
+    "jaiabot_sensors.config",
+    "jaiabot_sensors.calibration_session",
+    "jaiabot_sensors.replay",
+)
+
 
 def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'jaiabot_sensors' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+    if name in __all__:
+        for module in _MODULES:
+            found = getattr(importlib.import_module(module), name, _MISSING)
+            if found is not _MISSING:
+                globals()[name] = found
+                return found
+    raise AttributeError(f"module 'jaiabot_sensors' has no attribute {name!r}")
+
+
+_MISSING = object()
 
 
 def __dir__() -> list[str]:

@@ -51,9 +51,9 @@ from collections import deque
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any, Final, Self
 
+from jaiabot_sensors._context import Closing
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors._version import __version__
 from jaiabot_sensors.processing.settings import ProcessingSettings
@@ -570,7 +570,7 @@ class CaptureStats:
     error: str | None
 
 
-class CaptureWriter:
+class CaptureWriter(Closing):
     """Writes a capture, rotating by size; a ``Recorder`` for :class:`SensorLink`.
 
     Files are ``path`` (the newest) and ``path.<session>.<n>`` (file ``n`` of
@@ -731,17 +731,6 @@ class CaptureWriter:
         with self._lock:
             self._closed = True
             self._close_file()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # ------------------------------------------------------------------ internals
 
@@ -906,7 +895,7 @@ def _session_of(path: Path) -> CaptureMeta | None:
 # --------------------------------------------------------------------------- reader
 
 
-class CaptureReader(Iterator[Record]):
+class CaptureReader(Closing, Iterator[Record]):
     """The records of one capture file, in order. Use :func:`read_capture`.
 
     After the iteration ends, :attr:`truncated` tells whether the file ended
@@ -977,17 +966,6 @@ class CaptureReader(Iterator[Record]):
         self._f = None
         if f is not None:
             f.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _read(self, f: IO[bytes]) -> Record | None:
         while True:

@@ -28,9 +28,9 @@ import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Protocol
 
+from jaiabot_sensors._context import Closing
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.processing import csv_header
 
@@ -82,7 +82,7 @@ def _describe(exc: OSError) -> str:
     return f"{name}: {exc.strerror or exc}"
 
 
-class ReadingWriter:
+class ReadingWriter(Closing):
     """Append readings to ``path`` (``.csv`` or ``.jsonl``).
 
     Args:
@@ -208,17 +208,6 @@ class ReadingWriter:
                 self._errors += 1
                 if self._error is None:
                     self._report(exc)
-
-    def __enter__(self) -> ReadingWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # ------------------------------------------------------------------ internals
 

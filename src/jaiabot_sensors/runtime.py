@@ -53,11 +53,11 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from types import TracebackType
 from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeAlias, TypeVar
 
 import serial
 
+from jaiabot_sensors._context import Running
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.engine import FULL_READ, Engine, EngineHealth
 from jaiabot_sensors.events import (
@@ -464,7 +464,7 @@ def _check_backoff(backoff: object) -> tuple[float, float]:
     return (float(first), float(most))
 
 
-class SensorLink:
+class SensorLink(Running):
     """The board link for a supervisor: start, stop, read events, send commands.
 
     A link runs once: :meth:`start`, then :meth:`stop`. A stopped link cannot
@@ -618,17 +618,6 @@ class SensorLink:
         elif self._queue is not None:
             self._queue.close()  # never started: items() must end all the same
         self.check()
-
-    def __enter__(self) -> SensorLink:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def check(self) -> None:
         """Raise :class:`LinkFailure` if the reader thread died."""

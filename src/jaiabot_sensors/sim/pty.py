@@ -27,9 +27,9 @@ import time
 import tty
 from concurrent.futures import Future
 from pathlib import Path
-from types import TracebackType
-from typing import Literal, Self
+from typing import Literal
 
+from jaiabot_sensors._context import Running
 from jaiabot_sensors.sim.board import SimStats, SimulatedBoard
 
 __all__ = ["PtyBoard"]
@@ -50,7 +50,7 @@ class _Command:
     reply: Future[SimStats] | None = None
 
 
-class PtyBoard:
+class PtyBoard(Running):
     """A simulated board behind a ``/dev/pts/N``, optionally behind a stable symlink.
 
     Use as a context manager, or call :meth:`start` and :meth:`stop`::
@@ -171,18 +171,6 @@ class PtyBoard:
         self._wake_r = self._wake_w = -1
         if self._error is not None:
             raise self._error
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def unplug(self, duration: float) -> None:
         """Pull the cable for ``duration`` seconds.
