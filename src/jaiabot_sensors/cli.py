@@ -600,9 +600,7 @@ class _PortWatch:
 def _port_failure(as_json: bool, printer: _Printer, problem: str) -> int:
     _say(f"jaiabot-sensors: never connected: {problem}", err=True)
     if as_json:
-        printer.emit_obj(
-            {"event": "dry_run", "passed": False, "reason": f"never connected: {problem}"}
-        )
+        printer.emit_obj(DryRunReport.never_connected(problem))
     return EXIT_FAIL
 
 

@@ -219,7 +219,18 @@ class DryRunReport:
     disabled_samples: int = 0
     calibrations_ended: int = 0
 
+    @staticmethod
+    def never_connected(problem: str) -> dict[str, object]:
+        """The report of a dry run whose port never opened (``specs/json.md`` §8)."""
+        return {
+            "event": "dry_run",
+            "v": JSON_VERSION,
+            "passed": False,
+            "reason": f"never connected: {problem}",
+        }
+
     def to_json(self) -> dict[str, object]:
+        """``specs/json.md`` §8."""
         return {
             "event": "dry_run",
             "v": JSON_VERSION,
