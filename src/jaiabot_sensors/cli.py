@@ -11,14 +11,13 @@ import logging
 import math
 import os
 import queue
-import secrets
 import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, TextIO, TypeAlias
+from typing import Any, TextIO
 
 import click
 import structlog
@@ -34,10 +33,9 @@ from jaiabot_sensors.calibration_session import (
 from jaiabot_sensors.config import Config, ConfigError, load_config
 from jaiabot_sensors.dryrun import DryRunReport, format_report, run_dry
 from jaiabot_sensors.events import (
-    BoardReset,
     Sample,
-    restarts_ticks,
 )
+from jaiabot_sensors.feed import Emitted, Epoch, ItemFeed
 from jaiabot_sensors.jsonform import dumps
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
@@ -145,10 +143,6 @@ def _human(data: dict[str, Any]) -> str | None:
     return None
 
 
-#: What the printer is given: what the link hands over, and the merged records.
-_Printable: TypeAlias = "Item | ScienceRecord"
-
-
 class _Printer:
     """Writes items as JSON lines or text; flushes once per batch (:meth:`flush`)."""
 
@@ -165,46 +159,27 @@ class _Printer:
         self.out = out
         self.readings = readings
         self.writer = writer
-        # A ScienceRecorder: the merged record, emitted after the reading that completes it.
-        self.science = science
-        # The board epoch each reading belongs to (+1 at each port opening and
-        # board reset, restarts_ticks) and a tag of this run: every JSON
-        # reading carries both, so that export from a JSON Lines file splits
-        # the epochs where live did (specs/time.md §3).
-        self.run = secrets.token_hex(4)
-        self.epoch = 0
-        # Board resets seen in this run: an epoch that a reset began (not a
-        # port opening) re-tared the Bar30 wherever it was (specs/time.md §3).
-        self.reboots = 0
+        # Readings with their board epochs; the merged record (with a
+        # ScienceRecorder) after the reading that completes it.
+        self.feed = ItemFeed(science)
 
-    def emit(self, item: _Printable) -> None:
+    def emit(self, item: Item) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
         if isinstance(item, Sample):
             return  # never printed: its reading is (one per sample)
-        restart = restarts_ticks(item)
-        if restart:
-            if self.science is not None:
-                # The ending epoch's held records; a board seen rebooting tared its Bar30 again.
-                for record in self.science.reset(rebooted=isinstance(item, BoardReset)):
-                    self._emit(record)
-            self.epoch += 1
-            self.reboots += isinstance(item, BoardReset)
-        self._emit(item)
-        if self.science is not None and not restart and isinstance(item, Reading):
-            for record in self.science.add_reading(item):
-                self._emit(record)
+        for emitted, epoch in self.feed.add(item):
+            self._emit(emitted, epoch)
 
     def finish(self) -> None:
         """The end of the input: emit the merged records still held (``specs/time.md``)."""
-        if self.science is not None:
-            for record in self.science.finish():
-                self._emit(record)
+        for record, epoch in self.feed.finish():
+            self._emit(record, epoch)
 
-    def _emit(self, item: _Printable) -> None:
+    def _emit(self, item: Emitted, epoch: Epoch | None) -> None:
         reading = isinstance(item, Reading)
-        epoch = {"run": self.run, "epoch": self.epoch, "reboots": self.reboots} if reading else None
+        labels = epoch.to_json() if epoch is not None else None
         if self.writer is not None and isinstance(item, Reading):
-            self.writer.write(item, extra=epoch)
+            self.writer.write(item, extra=labels)
         # readings=False: no reading, and no merged record either on a terminal.
         if not self.readings and (
             reading or (not self.as_json and isinstance(item, ScienceRecord))
@@ -212,8 +187,8 @@ class _Printer:
             return
         data = item.to_json()
         if self.as_json:
-            if epoch is not None:
-                data.update(epoch)
+            if labels is not None:
+                data.update(labels)
             self._write(dumps(data) + "\n")
         else:
             line = _human(data)
