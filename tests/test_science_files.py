@@ -529,3 +529,15 @@ def test_a_reading_line_with_numbers_out_of_range_is_skipped_or_emptied_not_a_tr
     result = CliRunner().invoke(main, ["export", str(jsonl), "-o", str(tmp_path / "x.csv")])
     assert result.exit_code == 0, result.output
     assert "records" in result.output
+
+
+def test_a_line_of_a_later_json_version_is_skipped_not_misread(tmp_path: Path) -> None:
+    # specs/json.md §1: a later version may mean something else by a key.
+    jsonl = tmp_path / "runs.jsonl"
+    _runs_jsonl(jsonl, [("a", 1, 0, 0.5)])
+    lines = jsonl.read_text().splitlines()
+    later = [json.dumps({**json.loads(line), "v": 99}) for line in lines]
+    jsonl.write_text("\n".join(lines + later) + "\n")
+    loaded = load_records(jsonl)
+    assert loaded.skipped_lines == len(later)
+    assert loaded.readings == len(lines)

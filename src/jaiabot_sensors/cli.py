@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import click
 import structlog
@@ -43,6 +43,10 @@ from jaiabot_sensors.processing import Processor, Reading
 from jaiabot_sensors.runtime import MAX_BAUDRATE, Item, SensorLink
 from jaiabot_sensors.science.record import ScienceRecord, ScienceRecorder, recorder_for
 from jaiabot_sensors.settings import EngineSettings
+
+if TYPE_CHECKING:
+    from jaiabot_sensors.calibration import CalibrationProcedure
+    from jaiabot_sensors.capture import CaptureWriter
 
 EXIT_PASS = 0
 EXIT_FAIL = 1
@@ -383,7 +387,7 @@ def _command_params(ctx: click.Context, command: str) -> list[click.Parameter]:
     return list(sub.params) if sub is not None else []
 
 
-def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> Any:
+def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> CaptureWriter | None:
     if path is None:
         return None
     from jaiabot_sensors.capture import CaptureWriter
@@ -418,7 +422,7 @@ def _dry_run(
     profile: str,
     timeout: float,
     config: Config,
-    recorder: Any = None,
+    recorder: CaptureWriter | None = None,
     verbose: int = 0,
 ) -> int:
     # The events (about 45 lines) before the report only with -v; --json keeps them.
@@ -490,7 +494,7 @@ def _run(
     as_json: bool,
     config: Config,
     output: Path | None,
-    recorder: Any = None,
+    recorder: CaptureWriter | None = None,
     batch_window: float = CLI_BATCH_WINDOW,
 ) -> int:
     writer = _reading_writer(output)
@@ -1001,7 +1005,7 @@ def _say(text: str, *, err: bool = False) -> None:
                 sys.stdout = devnull
 
 
-def _value_options(proc: Any, values: tuple[str, ...]) -> dict[str, float]:
+def _value_options(proc: CalibrationProcedure, values: tuple[str, ...]) -> dict[str, float]:
     """``--value STEP=NUMBER`` items, parsed (checked by the calibration's plan)."""
     names = [s.name for s in proc.steps if s.value is not None]
     given: dict[str, float] = {}

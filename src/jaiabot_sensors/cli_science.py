@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import click
+
+if TYPE_CHECKING:
+    from jaiabot_sensors.science.series import Series
+    from jaiabot_sensors.science.source import Loaded
 
 __all__ = ["export", "plot"]
 
@@ -64,7 +68,7 @@ def _cannot_write(ctx: click.Context, output: Path, exc: OSError) -> None:
     ctx.exit(EXIT_FAIL)
 
 
-def _series(ctx: click.Context, source: Path, *, strict: bool = False) -> tuple[Any, Any]:
+def _series(ctx: click.Context, source: Path, *, strict: bool = False) -> tuple[Series, Loaded]:
     from jaiabot_sensors.science.series import build_series
     from jaiabot_sensors.science.source import SourceError, load_records
 

@@ -35,6 +35,7 @@ from typing import Any
 
 from jaiabot_sensors.capture import MAGIC
 from jaiabot_sensors.config import Config
+from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.science.record import recorder_for
 from jaiabot_sensors.science.series import SeriesBuilder
 from jaiabot_sensors.settings import SensorKey
@@ -165,6 +166,11 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
             loaded.skipped_lines += 1
             continue
         loaded.json_objects += 1
+        version = obj.get("v")
+        if isinstance(version, int) and version > JSON_VERSION:
+            # A later form may mean something else by the same key (specs/json.md §1).
+            loaded.skipped_lines += 1
+            continue
         event = obj.get("event")
         if isinstance(event, str):
             loaded.events += 1
