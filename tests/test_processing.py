@@ -502,6 +502,7 @@ def test_to_json_shape() -> None:
     j = ec.process(sample(EC, conductivity_raw=40000.0), 100.0, deps, SETTINGS).to_json()
     assert list(j) == [
         "event",
+        "v",  # the version of the JSON forms (specs/json.md §1)
         "sensor",
         "instance",
         "mcu_time_ms",
