@@ -7,8 +7,8 @@ The public face, one import away::
     config = load_config(None)                      # or a TOML path
     with SensorLink("/dev/bio-payload", settings=config.engine,
                     processor=Processor(config.processing)) as link:
-        for item in link.items():                   # events and readings
-            ...
+        for item in link.items():                   # an Item: an Event or a Reading
+            print(item.to_json())                   # every one has its JSON form
 
 Layers, each usable on its own: :mod:`~jaiabot_sensors.wire` (framing, sans-I/O),
 :class:`Engine` (the protocol, sans-I/O), :class:`Processor` (drivers, QA/QC),
@@ -83,6 +83,7 @@ if TYPE_CHECKING:
         CaptureReplay,
     )
     from jaiabot_sensors.runtime import (
+        Item,
         LinkFailure,
         LinkHealth,
         SensorLink,
@@ -117,6 +118,7 @@ __all__ = [
     "FrameRejected",
     "HostState",
     "HostStateChanged",
+    "Item",
     "LinkFailure",
     "LinkHealth",
     "McuCommandSent",

@@ -76,8 +76,11 @@ from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.wire import DEFAULT_MAX_FRAME_SIZE
 
 if TYPE_CHECKING:
-    # Only its type: a link without a processor never loads the drivers.
     from jaiabot_sensors.processing import Reading
+
+    #: What the link hands over: an engine event, or the reading its processor
+    #: made of a sample (at run time too, through __getattr__ below).
+    Item: TypeAlias = Event | Reading
 
 __all__ = [
     "MAX_BAUDRATE",
@@ -343,8 +346,17 @@ class LinkHealth:
 
 _T = TypeVar("_T")
 
-#: What the link hands over: an engine event, or the reading its processor made of a sample.
-Item: TypeAlias = "Event | Reading"
+
+def __getattr__(name: str) -> Any:
+    # Item as a real union (isinstance works) needs the drivers' Reading: it is
+    # built when asked for, so that a link without a processor never loads them.
+    if name == "Item":
+        from jaiabot_sensors.processing import Reading
+
+        item = globals()["Item"] = Event | Reading
+        return item
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 #: Events a full queue keeps: what a supervisor needs to follow the link's
 #: state (an unplug, the reconnect, a reset). Everything else (samples,
