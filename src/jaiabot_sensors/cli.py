@@ -7,43 +7,46 @@ stdout; exit codes: 0 pass, 1 protocol failure, 2 usage error.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
 import os
 import queue
-import secrets
 import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import click
 import structlog
 
 from jaiabot_sensors._version import __version__
+from jaiabot_sensors.calibration_session import (
+    CalibrationPrompts,
+    CalibrationSession,
+    PortNeverOpened,
+    send_compensation,
+    wait_for_version,
+)
 from jaiabot_sensors.config import Config, ConfigError, load_config
 from jaiabot_sensors.dryrun import DryRunReport, format_report, run_dry
 from jaiabot_sensors.events import (
-    BoardReset,
-    CommandSent,
-    FrameRejected,
-    HostStateChanged,
     Sample,
-    SensorAnnounced,
-    SensorStateChanged,
-    UnknownSensor,
-    restarts_ticks,
 )
+from jaiabot_sensors.feed import Emitted, Epoch, ItemFeed
+from jaiabot_sensors.jsonform import dumps
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
 from jaiabot_sensors.processing import Processor, Reading
-from jaiabot_sensors.runtime import MAX_BAUDRATE, SensorLink
-from jaiabot_sensors.science.record import recorder_for
+from jaiabot_sensors.runtime import MAX_BAUDRATE, Item, SensorLink
+from jaiabot_sensors.science.record import ScienceRecord, ScienceRecorder, recorder_for
 from jaiabot_sensors.settings import EngineSettings
+
+if TYPE_CHECKING:
+    from jaiabot_sensors.calibration import CalibrationProcedure
+    from jaiabot_sensors.capture import CaptureWriter
 
 EXIT_PASS = 0
 EXIT_FAIL = 1
@@ -122,87 +125,10 @@ def _tolerant_streams() -> None:
                 reconfigure(errors="backslashreplace")
 
 
-def _event_json(item: Any) -> dict[str, Any] | None:
-    """One JSON object for an engine event or a reading; None to skip it."""
-    if isinstance(item, dict):
-        return item
-    to_json = getattr(item, "to_json", None)
-    if callable(to_json):
-        result: dict[str, Any] = to_json()
-        return result
-    if isinstance(item, HostStateChanged):
-        return {
-            "event": "host_state",
-            "t": item.now,
-            "old": item.old.value,
-            "new": item.new.value,
-            "reason": item.reason,
-        }
-    if isinstance(item, SensorStateChanged):
-        return {
-            "event": "sensor_state",
-            "t": item.now,
-            "sensor": item.key.name,
-            "instance": item.key.instance,
-            "old": item.old.value if item.old else None,
-            "new": item.new.value,
-            "reason": item.reason,
-        }
-    if isinstance(item, SensorAnnounced):
-        return {
-            "event": "metadata",
-            "t": item.now,
-            "sensor": item.info.key.name,
-            "instance": item.info.key.instance,
-            "repeated": item.repeated,
-            "payload_board_version": item.info.payload_board_version,
-            "init_failed": item.info.init_failed,
-            "calibration_confirmation": item.info.calibration_confirmation,
-            "mcu_time_ms": item.mcu_time_ms,
-        }
-    if isinstance(item, BoardReset):
-        return {
-            "event": "board_reset",
-            "t": item.now,
-            "cause": item.cause.value,
-            "last_tick_ms": item.last_tick_ms,
-            "new_tick_ms": item.new_tick_ms,
-        }
-    if isinstance(item, FrameRejected):
-        err = item.error
-        return {
-            "event": "frame_rejected",
-            "t": item.now,
-            "kind": err.kind.value,
-            "detail": getattr(err, "detail", None) or f"{getattr(err, 'dropped', 0)} bytes",
-        }
-    if isinstance(item, UnknownSensor):
-        return {
-            "event": "unknown_sensor",
-            "t": item.now,
-            "value": item.value,
-            "detail": item.detail,
-        }
-    if isinstance(item, CommandSent):
-        return {"event": "request", "t": item.now, "what": item.what, "size": item.size}
-    return None
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    return value
-
-
-def _human(item: Any) -> str | None:
-    data = _event_json(item)
-    if data is None:
-        return None
+def _human(data: dict[str, Any]) -> str | None:
+    """The text line of an item's JSON form; None for the kinds a person is not shown."""
     kind = data.pop("event")
+    data.pop("v", None)
     if kind == "reading":
         values = " ".join(f"{k}={v}" for k, v in (data.get("values") or {}).items())
         flags = data.get("flags") or []
@@ -224,21 +150,6 @@ def _human(item: Any) -> str | None:
 class _Printer:
     """Writes items as JSON lines or text; flushes once per batch (:meth:`flush`)."""
 
-    # NaN and infinities are not JSON: they print as null. Almost no object
-    # has one, so the walk through every value (_json_safe) runs only when
-    # the strict encoder refuses. One encoder for every line; every object
-    # it is given was built for that line (to_json, _event_json), so none
-    # can contain itself and the circular-reference bookkeeping is skipped.
-    _strict = json.JSONEncoder(separators=(",", ":"), allow_nan=False, check_circular=False)
-    _lenient = json.JSONEncoder(separators=(",", ":"), check_circular=False)
-
-    @classmethod
-    def _dumps(cls, data: dict[str, Any]) -> str:
-        try:
-            return cls._strict.encode(data)
-        except ValueError:
-            return cls._lenient.encode(_json_safe(data))
-
     def __init__(
         self,
         as_json: bool,
@@ -246,66 +157,45 @@ class _Printer:
         *,
         readings: bool = True,
         writer: ReadingWriter | None = None,
-        science: Any = None,
+        science: ScienceRecorder | None = None,
     ) -> None:
         self.as_json = as_json
         self.out = out
         self.readings = readings
         self.writer = writer
-        # A ScienceRecorder: the merged record, emitted after the reading that completes it.
-        self.science = science
-        # The board epoch each reading belongs to (+1 at each port opening and
-        # board reset, restarts_ticks) and a tag of this run: every JSON
-        # reading carries both, so that export from a JSON Lines file splits
-        # the epochs where live did (specs/time.md §3).
-        self.run = secrets.token_hex(4)
-        self.epoch = 0
-        # Board resets seen in this run: an epoch that a reset began (not a
-        # port opening) re-tared the Bar30 wherever it was (specs/time.md §3).
-        self.reboots = 0
+        # Readings with their board epochs; the merged record (with a
+        # ScienceRecorder) after the reading that completes it.
+        self.feed = ItemFeed(science)
 
-    def emit(self, item: Any) -> None:
+    def emit(self, item: Item) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
         if isinstance(item, Sample):
             return  # never printed: its reading is (one per sample)
-        restart = restarts_ticks(item)
-        if restart:
-            if self.science is not None:
-                # The ending epoch's held records; a board seen rebooting tared its Bar30 again.
-                for record in self.science.reset(rebooted=isinstance(item, BoardReset)):
-                    self._emit(record)
-            self.epoch += 1
-            self.reboots += isinstance(item, BoardReset)
-        self._emit(item)
-        if self.science is not None and not restart and isinstance(item, Reading):
-            for record in self.science.add_reading(item):
-                self._emit(record)
+        for emitted, epoch in self.feed.add(item):
+            self._emit(emitted, epoch)
 
     def finish(self) -> None:
         """The end of the input: emit the merged records still held (``specs/time.md``)."""
-        if self.science is not None:
-            for record in self.science.finish():
-                self._emit(record)
+        for record, epoch in self.feed.finish():
+            self._emit(record, epoch)
 
-    def _emit(self, item: Any) -> None:
-        epoch = (
-            {"run": self.run, "epoch": self.epoch, "reboots": self.reboots}
-            if isinstance(item, Reading)
-            else None
-        )
-        if self.writer is not None and hasattr(item, "csv_row"):
-            self.writer.write(item, extra=epoch)
+    def _emit(self, item: Emitted, epoch: Epoch | None) -> None:
+        reading = isinstance(item, Reading)
+        labels = epoch.to_json() if epoch is not None else None
+        if self.writer is not None and isinstance(item, Reading):
+            self.writer.write(item, extra=labels)
+        # readings=False: no reading, and no merged record either on a terminal.
+        if not self.readings and (
+            reading or (not self.as_json and isinstance(item, ScienceRecord))
+        ):
+            return
+        data = item.to_json()
         if self.as_json:
-            data = _event_json(item)
-            if data is None or (not self.readings and data.get("event") == "reading"):
-                return
-            if epoch is not None:
-                data.update(epoch)
-            self._write(self._dumps(data) + "\n")
+            if labels is not None:
+                data.update(labels)
+            self._write(dumps(data) + "\n")
         else:
-            if not self.readings and (isinstance(item, dict) or hasattr(item, "to_json")):
-                return
-            line = _human(item)
+            line = _human(data)
             if line is not None:
                 self._write(line + "\n")
 
@@ -324,7 +214,7 @@ class _Printer:
         self._write("", flush=True)
 
     def emit_obj(self, data: dict[str, Any]) -> None:
-        self._write(self._dumps(data) + "\n", flush=True)
+        self._write(dumps(data) + "\n", flush=True)
 
 
 def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
@@ -497,7 +387,7 @@ def _command_params(ctx: click.Context, command: str) -> list[click.Parameter]:
     return list(sub.params) if sub is not None else []
 
 
-def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> Any:
+def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> CaptureWriter | None:
     if path is None:
         return None
     from jaiabot_sensors.capture import CaptureWriter
@@ -532,7 +422,7 @@ def _dry_run(
     profile: str,
     timeout: float,
     config: Config,
-    recorder: Any = None,
+    recorder: CaptureWriter | None = None,
     verbose: int = 0,
 ) -> int:
     # The events (about 45 lines) before the report only with -v; --json keeps them.
@@ -556,7 +446,7 @@ def _dry_run(
         with link:
             try:
                 report = run_dry(link, timeout=timeout, on_poll=poll)
-            except _PortNeverOpened as exc:
+            except PortNeverOpened as exc:
                 return _port_failure(as_json, printer, exc.problem)
         _drain(link, printer)
     if not report.passed and report.time_to_streaming is None and timeout < _MIN_STREAMING:
@@ -577,17 +467,17 @@ def _board(port: str | None, profile: str) -> Iterator[str]:
     if port is not None:
         yield port
         return
+    from jaiabot_sensors.settings import SensorKey
     from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
+    from jaiabot_sensors.sim.absent import absent_hardware
 
     # A BIO board as most bots carry it: every sensor of the profile but the
     # AML probe, an add-on. The board announces the AML all the same and never
     # sends for it (§4.12), so the check shows how that is judged; a P2 board
     # then streams five sensors at ~7.6 Hz for 10 Hz asked (§4.11).
-    fitted = SimConfig(profile=profile).fitted  # type: ignore[arg-type]
-    config = SimConfig(
-        profile=profile,  # type: ignore[arg-type]
-        sensors=tuple(k for k in fitted if k.sensor != Sensor.Value("AML__SENSOR")),
-    )
+    aml = SensorKey(Sensor.Value("AML__SENSOR"))
+    fitting = absent_hardware(profile, [aml])  # type: ignore[arg-type]
+    config = SimConfig(profile=profile, sensors=fitting.sensors)  # type: ignore[arg-type]
     with PtyBoard(SimulatedBoard(config, now=time.monotonic())) as board:
         yield board.path
 
@@ -604,7 +494,7 @@ def _run(
     as_json: bool,
     config: Config,
     output: Path | None,
-    recorder: Any = None,
+    recorder: CaptureWriter | None = None,
     batch_window: float = CLI_BATCH_WINDOW,
 ) -> int:
     writer = _reading_writer(output)
@@ -652,12 +542,6 @@ def _run(
     return EXIT_PASS
 
 
-class _PortNeverOpened(Exception):
-    def __init__(self, problem: str) -> None:
-        super().__init__(problem)
-        self.problem = problem
-
-
 class _PortWatch:
     """Tells the user, once, why the port does not open (the link keeps retrying)."""
 
@@ -684,20 +568,18 @@ class _PortWatch:
                 _say(f"jaiabot-sensors: cannot open the port: {self.problem} (retrying)", err=True)
 
     def give_up(self, link: SensorLink, timeout: float) -> None:
-        """For a dry run: raise :class:`_PortNeverOpened` once opening has failed for a while."""
+        """For a dry run: raise :class:`PortNeverOpened` once opening has failed for a while."""
         self.check(link)
         waited = time.monotonic() - self.started
         patience = min(timeout, self.DRY_RUN_PATIENCE)
         if not self.connected and self.problem is not None and waited >= patience:
-            raise _PortNeverOpened(self.problem)
+            raise PortNeverOpened(self.problem)
 
 
 def _port_failure(as_json: bool, printer: _Printer, problem: str) -> int:
     _say(f"jaiabot-sensors: never connected: {problem}", err=True)
     if as_json:
-        printer.emit_obj(
-            {"event": "dry_run", "passed": False, "reason": f"never connected: {problem}"}
-        )
+        printer.emit_obj(DryRunReport.never_connected(problem))
     return EXIT_FAIL
 
 
@@ -741,65 +623,11 @@ def _summary(link: SensorLink) -> str:
 
 
 def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[str, Any]:
-    h = link.health()
-    e = h.engine
-    out: dict[str, Any] = {}
+    """The health line: the link's, and the --output file's when there is one."""
+    data = link.health().to_json()
     if writer is not None:
-        o = writer.stats()
-        out = {
-            "output_rows": o.rows,
-            "output_errors": o.errors,
-            "output_rows_dropped": o.rows_dropped,
-            "output_error": o.error,
-        }
-    return {
-        "event": "health",
-        "host_state": e.host_state.value,
-        "state_age": round(e.state_age, 3),
-        "connected": h.connected,
-        "port": h.port,
-        "board_version": e.board_version,
-        "frames_ok": e.frames_ok,
-        "frame_errors": e.frame_errors,
-        "message_errors": e.message_errors,
-        "resets": e.resets,
-        "none_announcements": e.none_announcements,
-        "unknown_fields": e.unknown_fields,
-        "calibrations_ended": e.calibrations_ended,
-        "reconnects": h.reconnects,
-        "open_failures": h.open_failures,
-        "last_open_error": h.last_open_error,
-        "port_error": (
-            {
-                "kind": h.port_error.kind.value,
-                "permanent": h.port_error.permanent,
-                "message": h.port_error.message,
-            }
-            if h.port_error is not None
-            else None
-        ),
-        "items_dropped": h.items_dropped,
-        "events_dropped": h.events_dropped,
-        "processing_errors": h.processing_errors,
-        "callback_errors": h.callback_errors,
-        "reader_alive": h.reader_alive,
-        "sensors": [
-            {
-                "sensor": s.key.name,
-                "instance": s.key.instance,
-                "state": s.state.value,
-                "configured_rate": s.configured_rate,
-                "achieved_rate": s.achieved_rate,
-                "last_sample_age": s.last_sample_age,
-                "samples": s.samples,
-                "samples_lost": s.samples_lost,
-                "required": s.required,
-                "longest_gap": s.longest_gap,
-            }
-            for s in e.sensors
-        ],
-        **out,
-    }
+        data.update(writer.stats().to_json())
+    return data
 
 
 class _StopSignal:
@@ -954,6 +782,7 @@ def simulate(
     from jaiabot_sensors.messages import Sensor
     from jaiabot_sensors.settings import SensorKey
     from jaiabot_sensors.sim import FaultConfig, PtyBoard, Scenario, SimConfig, SimulatedBoard
+    from jaiabot_sensors.sim.absent import absent_hardware
 
     try:
         stuck = frozenset(SensorKey.parse(name) for name in flatline)
@@ -974,30 +803,19 @@ def simulate(
             f"{bad[0][:60]!r} is not a sensor; one of {', '.join(names)}", param_hint="--failed"
         )
     failed_values = frozenset(Sensor.Value(name) for name in failed)
-    fitted = SimConfig(profile=profile).fitted  # type: ignore[arg-type]
     try:
         missing = {SensorKey.parse(text) for text in absent}
+        if no_aml:
+            missing.add(SensorKey(Sensor.Value("AML__SENSOR")))
+        fitting = absent_hardware(profile, missing)  # type: ignore[arg-type]
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--absent") from None
-    unknown = sorted(missing - set(fitted))
-    if unknown:
-        raise click.BadParameter(
-            f"{unknown[0]} is not on a {profile.upper()} board", param_hint="--absent"
-        )
-    if no_aml:
-        missing.add(SensorKey(Sensor.Value("AML__SENSOR")))
-    # What the firmware does without the hardware (§4.2): the Bar30's init
-    # fails, an Atlas chip's stops the board; the rest goes unannounced.
-    bar30 = Sensor.Value("BLUE_ROBOTICS__BAR30")
-    atlas = {Sensor.Value(f"ATLAS_SCIENTIFIC__OEM_{chip}") for chip in ("EC", "PH", "DO")}
-    if any(k.sensor == bar30 for k in missing):
-        failed_values |= {bar30}
     try:
         config = SimConfig(
             profile=profile,  # type: ignore[arg-type]
-            sensors=tuple(k for k in fitted if k not in missing or k.sensor == bar30),
-            failed=failed_values,
-            missing_atlas=frozenset(k.sensor for k in missing if k.sensor in atlas),
+            sensors=fitting.sensors,
+            failed=failed_values | fitting.failed,
+            missing_atlas=fitting.missing_atlas,
             seed=seed,
             constant_values=constant,
             scenario=water,
@@ -1115,58 +933,6 @@ def _link_for_command(ctx: click.Context, settings: EngineSettings | None = None
     return SensorLink(port, baudrate=ctx.obj["baud"], settings=engine, recorder=recorder)
 
 
-def _wait_for_version(link: SensorLink, timeout: float) -> int | None:
-    """The board's firmware version, None if none was announced in ``timeout``.
-
-    Raises:
-        _PortNeverOpened: the port cannot be opened: at once for a cause that
-            cannot clear by itself (no such port, not a tty...), after
-            ``timeout`` for any other.
-    """
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        link.check()
-        with contextlib.suppress(queue.Empty):
-            item = link.get(timeout=0.1)
-            if isinstance(item, SensorAnnounced) and item.info.payload_board_version is not None:
-                return item.info.payload_board_version
-        h = link.health()
-        if h.engine.connections == 0 and h.port_error is not None and h.port_error.permanent:
-            raise _PortNeverOpened(h.port_error.message)
-    h = link.health()
-    if h.engine.connections == 0:
-        problem = h.port_error.message if h.port_error else f"{link.port} never opened"
-        raise _PortNeverOpened(problem)
-    return None
-
-
-def _await_answer(
-    link: SensorLink,
-    what: str,
-    sensor: int | None,
-    timeout: float,
-    *,
-    already_sent: bool = False,
-) -> tuple[bool, SensorAnnounced | None]:
-    """Wait until the request ``what`` left, then (unless ``sensor`` is None) for
-    that sensor's announcement in the metadata burst that answers it."""
-    end = time.monotonic() + timeout
-    sent = already_sent
-    while time.monotonic() < end:
-        link.check()
-        try:
-            item = link.get(timeout=0.1)
-        except queue.Empty:
-            continue
-        if isinstance(item, CommandSent) and item.what.startswith(what):
-            sent = True
-            if sensor is None:
-                return True, None
-        elif sent and isinstance(item, SensorAnnounced) and item.info.key.sensor == sensor:
-            return True, item
-    return sent, None
-
-
 class _Interrupted(Exception):
     """A signal ended the calibration: SIGINT, SIGTERM or SIGHUP (terminal closed)."""
 
@@ -1239,14 +1005,7 @@ def _say(text: str, *, err: bool = False) -> None:
                 sys.stdout = devnull
 
 
-@dataclass
-class _CalibrationRun:
-    started: bool = False
-    stopped: bool = False
-    failures: int = 0
-
-
-def _value_options(proc: Any, values: tuple[str, ...]) -> dict[str, float]:
+def _value_options(proc: CalibrationProcedure, values: tuple[str, ...]) -> dict[str, float]:
     """``--value STEP=NUMBER`` items, parsed (checked by the calibration's plan)."""
     names = [s.name for s in proc.steps if s.value is not None]
     given: dict[str, float] = {}
@@ -1368,20 +1127,22 @@ def calibrate(
         raise click.BadParameter(str(exc), param_hint=hint) from None
     except cal.InputNeeded as exc:
         raise click.UsageError(f"{procedure} calibration: {exc}; run it at a terminal") from None
-    run = _CalibrationRun()
     with _CalibrationSignals() as signals:
         link = _link_for_command(ctx)
+        session = CalibrationSession(
+            link, proc, plan, given, timeout=timeout, prompts=_TERMINAL_PROMPTS
+        )
         outcome: tuple[str, int] | None = None
         with link:
             try:
                 try:
-                    version = _wait_for_version(link, timeout)
+                    version = wait_for_version(link, timeout)
                     cal.check_firmware(version)
-                except (cal.CalibrationError, _PortNeverOpened) as exc:
+                except (cal.CalibrationError, PortNeverOpened) as exc:
                     _say(f"refused: {_refusal(exc)}", err=True)
                     ctx.exit(EXIT_FAIL)
                 _say(f"board firmware version {version}: {procedure.upper()} calibration")
-                _calibration_steps(link, proc, plan, given, timeout, run)
+                session.run()
             except _Interrupted as exc:
                 outcome = (f"interrupted by {exc.name}", 128 + exc.signum)
             except click.exceptions.Exit:
@@ -1392,13 +1153,12 @@ def calibrate(
                 outcome = (f"failed: {exc}", EXIT_FAIL)
             finally:
                 signals.quiet()  # a signal from here on is only noted
-                if run.started and not run.stopped:
+                if session.needs_stop:
                     if outcome is not None:
                         _say(f"{outcome[0]}: ending the calibration (STOP_CALIBRATION)", err=True)
                     # Never leave the board calibrating: every other sensor is
                     # STOPPED until STOP_CALIBRATION (§4.8).
-                    run.stopped = _send_stop(link, proc, timeout)
-                    if not run.stopped:
+                    if not session.end():
                         _say(
                             "STOP_CALIBRATION could not be sent: the board may still be "
                             "calibrating (the next run ends it)",
@@ -1409,97 +1169,24 @@ def calibrate(
     if outcome is not None:
         _say(f"calibration {outcome[0]}", err=True)
         ctx.exit(outcome[1])
-    _say(
-        "\ncalibration "
-        + ("done" if run.failures == 0 else f"ended with {run.failures} problem(s)")
-    )
-    ctx.exit(EXIT_PASS if run.failures == 0 and run.stopped else EXIT_FAIL)
+    failures = session.failures
+    _say("\ncalibration " + ("done" if failures == 0 else f"ended with {failures} problem(s)"))
+    ctx.exit(EXIT_PASS if failures == 0 and session.stopped else EXIT_FAIL)
+
+
+#: The calibration's prompts at a terminal (click: a closed input is click.Abort).
+_TERMINAL_PROMPTS = CalibrationPrompts(
+    say=lambda text, err: _say(text, err=err),
+    confirm=lambda question: click.confirm(question, default=False),
+    value=lambda label, default: click.prompt(label, type=float, default=default),
+    ready=lambda: click.prompt("Press Enter when ready", default="", show_default=False),
+)
 
 
 def _refusal(exc: Exception) -> str:
-    if isinstance(exc, _PortNeverOpened):
+    if isinstance(exc, PortNeverOpened):
         return f"cannot open the port: {exc.problem}"
     return str(exc)
-
-
-def _calibration_steps(
-    link: SensorLink,
-    proc: Any,
-    plan: Any,
-    given: dict[str, float],
-    timeout: float,
-    run: _CalibrationRun,
-) -> None:
-    from jaiabot_sensors.calibration import (
-        CalibrationError,
-        check_values,
-        decode_confirmation,
-        step_confirmed,
-    )
-
-    known = dict(given)  # every value so far: one entered is checked in order with them
-    for n, planned in enumerate(plan, 1):
-        step = planned.step
-        _say(f"\n[{n}/{len(plan)}] {step.name}: {step.prompt}")
-        if planned.run == "skip":
-            _say("  skipped (optional: --yes runs it)")
-            continue
-        if planned.run == "ask" and not click.confirm("Run this step?", default=False):
-            continue
-        value: float | None = planned.value
-        if planned.ask_value:
-            spec = step.value
-            while True:
-                raw = click.prompt(f"value ({spec.unit})", type=float, default=spec.default)
-                try:
-                    value = check_values(proc, {**known, step.name: raw})[step.name]
-                    break
-                except CalibrationError as exc:
-                    _say(str(exc), err=True)
-            known[step.name] = value
-        elif planned.confirm:
-            click.prompt("Press Enter when ready", default="", show_default=False)
-        if step.fixed_value is not None:
-            value = step.fixed_value
-        if step.name == "start":
-            run.started = True  # from here on, every way out sends STOP
-        link.calibrate(step.calibration_type, value)
-        left, answer = _await_answer(link, f"calibration {step.type_name}", proc.sensor, timeout)
-        if step.name == "stop":
-            run.stopped = left
-        if not left:
-            _say("  the request did not leave in time", err=True)
-            run.failures += 1
-            continue
-        conf = answer.info.calibration_confirmation if answer else None
-        if conf is None:
-            _say("  no confirmation received")
-            if step.confirms is not None or step.clears:
-                run.failures += 1
-            continue
-        decoded = decode_confirmation(proc, conf)
-        verdict = step_confirmed(step, conf)
-        points = ", ".join(decoded.points) or "none"
-        mark = {True: "confirmed", False: "NOT confirmed", None: "ok"}[verdict]
-        _say(f"  confirmation {conf} (points stored: {points}): {mark}")
-        if verdict is False:
-            run.failures += 1
-
-
-def _send_stop(link: SensorLink, proc: Any, timeout: float) -> bool:
-    """Queue STOP_CALIBRATION and wait until it is on the wire (then briefly for
-    the board's answer). False if it could not be sent (the link is gone)."""
-    stop = proc.step("stop")
-    try:
-        link.check()
-        link.calibrate(stop.calibration_type)
-        left, _ = _await_answer(link, f"calibration {stop.type_name}", None, timeout)
-        if left:
-            _await_answer(link, "", proc.sensor, min(timeout, 3.0), already_sent=True)
-    except Exception as exc:
-        _say(f"STOP_CALIBRATION: {exc}", err=True)
-        return False
-    return left
 
 
 @main.command()
@@ -1542,17 +1229,14 @@ def compensate(
     settings = compensation_settings(config.engine)
     with _link_for_command(ctx, settings) as link:
         try:
-            version = _wait_for_version(link, timeout)
+            version = wait_for_version(link, timeout)
             check_firmware(version)
-        except (CalibrationError, _PortNeverOpened) as exc:
+        except (CalibrationError, PortNeverOpened) as exc:
             _say(f"refused: {_refusal(exc)}", err=True)
             ctx.exit(EXIT_FAIL)
-        link.compensate(comp.compensation_type, value)
-        left, _ = _await_answer(link, f"compensation {comp.type_name}", None, timeout)
-        if left:
-            # The board takes one queued request per slot (specs/protocol.md §3):
-            # the port stays open until that slot has passed.
-            time.sleep(settings.min_send_interval)
+        left = send_compensation(
+            link, comp, value, timeout=timeout, slot=settings.min_send_interval
+        )
     _say(f"{comp.type_name} {value:g} {comp.unit}: " + ("sent" if left else "NOT sent"))
     ctx.exit(EXIT_PASS if left else EXIT_FAIL)
 
@@ -1577,13 +1261,7 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
     differ is used, and flagged. Exit 0: replayed without divergence; 1:
     diverged or the capture is damaged.
     """
-    from jaiabot_sensors.capture import (
-        CaptureError,
-        decode_processing,
-        read_capture,
-        session_files,
-    )
-    from jaiabot_sensors.replay import Replayer
+    from jaiabot_sensors.replay import CaptureReplay
 
     if ctx.obj.get("record") is not None:
         raise click.UsageError("--record does not apply to replay")
@@ -1591,84 +1269,17 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
     config: Config = ctx.obj["config"]
     as_json = as_json or ctx.obj["as_json"]
     printer = _Printer(as_json, sys.stdout, science=recorder_for(config))
-    problems: list[str] = []
-    notes: list[str] = []
-    try:
-        files, skipped = session_files(capture)
-        with read_capture(capture) as newest:
-            meta = newest.meta
-    except (CaptureError, OSError) as exc:
-        files, skipped, meta = [], [], None
-        problems.append(str(exc))
-    for path in skipped:
-        notes.append(f"skipped {path}: another session (an earlier run)")
-    recorded = None
-    if meta is not None and meta.processing is not None:
-        try:
-            recorded = decode_processing(meta.processing)
-        except ValueError as exc:
-            problems.append(f"{capture}: {exc}")
-    given = config.source is not None
-    if recorded is None:
-        processing_from = "config" if given else "defaults"
-        settings = config.processing
-        if meta is None or meta.processing is None:
-            notes.append(
-                "the capture does not hold the live run's processing settings: derived "
-                f"values use {'--config' if given else 'the defaults'}"
-            )
-    elif given and config.processing != recorded:
-        processing_from = "config"
-        settings = config.processing
-        notes.append("--config's processing settings differ from the live run's: used")
-    else:
-        processing_from = "capture"
-        settings = recorded
-    processor = Processor(settings)
-    replayer = Replayer(strict=False)  # engine settings: the capture's own
-    for path in files:
-        try:
-            reader = read_capture(path)
-            for record in reader:
-                offset = record.wall - record.now  # the run's wall clock beside its `now`
-                for event in replayer.feed(record):
-                    printer.emit(event)
-                    if restarts_ticks(event):
-                        processor.reset()
-                    if isinstance(event, Sample):
-                        # The receive time live used: the read's wall clock.
-                        host = record.wall if event.now == record.now else event.now + offset
-                        printer.emit(processor.process(event, host))
-            if reader.truncated is not None:
-                problems.append(f"{path}: {reader.truncated}")
-        except (CaptureError, OSError) as exc:
-            problems.append(str(exc))
-            break
+    run = CaptureReplay.open(capture)
+    settings = run.processing(config.processing, given=config.source is not None)
+    for item in run.items(Processor(settings)):
+        printer.emit(item)
     printer.finish()
-    summary = replayer.finish()
-    problems += [str(d) for d in summary.divergences]
+    run.finish()
     if as_json:
-        printer.emit_obj(
-            {
-                "event": "replay",
-                "ok": not problems,
-                "records": summary.records,
-                "events": summary.events,
-                "tx_checked": summary.tx_checked,
-                "tx_exact": summary.tx_exact,
-                "partial": summary.partial,
-                "files": [str(p) for p in files],
-                "skipped": [str(p) for p in skipped],
-                "processing_settings": processing_from,
-                "notes": notes,
-                "problems": problems,
-            }
-        )
-    for note in notes:
-        _say(f"replay: {note}", err=True)
-    for problem in problems:
-        _say(f"replay: {problem}", err=True)
-    ctx.exit(EXIT_PASS if not problems else EXIT_FAIL)
+        printer.emit_obj(run.to_json())
+    for line in run.notes + run.problems:
+        _say(f"replay: {line}", err=True)
+    ctx.exit(EXIT_PASS if not run.problems else EXIT_FAIL)
 
 
 # --------------------------------------------------------------------------- science

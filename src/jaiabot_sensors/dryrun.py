@@ -50,6 +50,7 @@ from typing import Final
 
 from jaiabot_sensors.engine import FIELD_SENSORS, EngineHealth, SensorHealth
 from jaiabot_sensors.events import HostState, SensorState
+from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.messages import Sensor, SensorData
 from jaiabot_sensors.runtime import SensorLink
 from jaiabot_sensors.wire import encode_sensor_data
@@ -218,9 +219,21 @@ class DryRunReport:
     disabled_samples: int = 0
     calibrations_ended: int = 0
 
-    def to_json(self) -> dict[str, object]:
+    @staticmethod
+    def never_connected(problem: str) -> dict[str, object]:
+        """The report of a dry run whose port never opened (``specs/json.md`` §8)."""
         return {
             "event": "dry_run",
+            "v": JSON_VERSION,
+            "passed": False,
+            "reason": f"never connected: {problem}",
+        }
+
+    def to_json(self) -> dict[str, object]:
+        """``specs/json.md`` §8."""
+        return {
+            "event": "dry_run",
+            "v": JSON_VERSION,
             "passed": self.passed,
             "reason": self.reason,
             "board_answered": self.board_answered,

@@ -28,9 +28,9 @@ import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Protocol
 
+from jaiabot_sensors._context import Closing
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.processing import csv_header
 
@@ -67,13 +67,22 @@ class OutputStats:
     error: str | None
     last_error: str | None
 
+    def to_json(self) -> dict[str, Any]:
+        """The keys a health line carries for the file (``specs/json.md`` §6)."""
+        return {
+            "output_rows": self.rows,
+            "output_errors": self.errors,
+            "output_rows_dropped": self.rows_dropped,
+            "output_error": self.error,
+        }
+
 
 def _describe(exc: OSError) -> str:
     name = errno.errorcode.get(exc.errno or 0, type(exc).__name__)
     return f"{name}: {exc.strerror or exc}"
 
 
-class ReadingWriter:
+class ReadingWriter(Closing):
     """Append readings to ``path`` (``.csv`` or ``.jsonl``).
 
     Args:
@@ -199,17 +208,6 @@ class ReadingWriter:
                 self._errors += 1
                 if self._error is None:
                     self._report(exc)
-
-    def __enter__(self) -> ReadingWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # ------------------------------------------------------------------ internals
 
