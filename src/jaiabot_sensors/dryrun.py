@@ -48,7 +48,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Final
 
-from jaiabot_sensors.engine import FIELD_SENSORS, EngineHealth, SensorHealth
+from jaiabot_sensors import catalog
+from jaiabot_sensors.engine import EngineHealth, SensorHealth
 from jaiabot_sensors.events import HostState, SensorState
 from jaiabot_sensors.messages import Sensor, SensorData
 from jaiabot_sensors.runtime import SensorLink
@@ -104,7 +105,8 @@ class RateBounds:
 
 def _frame_bytes(sensor: int) -> int:
     """The longest frame the board sends for ``sensor``: every field set, a 5-byte tick."""
-    field = next((f for f, s in FIELD_SENSORS.items() if s == sensor), None)
+    entry = catalog.by_sensor(sensor)
+    field = None if entry is None else entry.payload
     data = SensorData(time=2**32 - 1)
     if field is None:
         return len(encode_sensor_data(data))
@@ -119,7 +121,9 @@ def _frame_bytes(sensor: int) -> int:
     return len(encode_sensor_data(data))
 
 
-_FRAME_BYTES: Final[dict[int, int]] = {s: _frame_bytes(s) for s in FIELD_SENSORS.values()}
+_FRAME_BYTES: Final[dict[int, int]] = {
+    t.sensor: _frame_bytes(t.sensor) for t in catalog.types() if t.payload is not None
+}
 
 
 def rate_bounds(

@@ -28,6 +28,7 @@ from typing import Final
 
 from google.protobuf.unknown_fields import UnknownFieldSet
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.events import (
     BoardReset,
@@ -59,7 +60,6 @@ from jaiabot_sensors.messages import (
     Metadata,
     Sensor,
     SensorData,
-    SensorInstance,
     SensorRequest,
 )
 from jaiabot_sensors.settings import (
@@ -82,7 +82,6 @@ from jaiabot_sensors.wire import (
 
 __all__ = [
     "BOOTLOADER_CONFIRMATION",
-    "FIELD_SENSORS",
     "CommandRefused",
     "Engine",
     "EngineHealth",
@@ -90,27 +89,6 @@ __all__ = [
 ]
 
 _log = get_logger("jaiabot_sensors.engine")
-
-#: The payload field of ``SensorData`` for each sensor type (§1.1).
-FIELD_SENSORS: Final[dict[str, int]] = {
-    "oem_ec": Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
-    "bar30": Sensor.Value("BLUE_ROBOTICS__BAR30"),
-    "oem_ph": Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"),
-    "oem_do": Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"),
-    "c_fluor": Sensor.Value("TURNER__C_FLUOR"),
-    "aml": Sensor.Value("AML__SENSOR"),
-    "tsys01": Sensor.Value("TSYS01__SENSOR"),
-}
-
-# The key of each payload field's sensor, made once: a SensorKey per frame
-# was a tenth of the engine's time per sample. C-FLUOR's depends on its instance.
-_FIELD_KEYS: Final[dict[str, SensorKey]] = {
-    field: SensorKey(sensor) for field, sensor in FIELD_SENSORS.items() if sensor != C_FLUOR
-}
-_C_FLUOR_KEYS: Final[dict[int, SensorKey]] = {
-    i: SensorKey(C_FLUOR, i) for i in SensorInstance.values()
-}
-
 
 #: What :meth:`Engine.enter_bootloader` must be given: the command erases the
 #: board's application (§4.9), so it is never sent by accident.
@@ -274,6 +252,9 @@ class EngineHealth:
     #: STOP_CALIBRATIONs the engine sent itself to end a calibration an
     #: earlier session left running (§4.2, §6.2 #19).
     calibrations_ended: int = 0
+    #: Samples under a ``SensorData`` payload field that no sensor type of
+    #: the catalog claims, by field (also counted in ``unknown_sensors``).
+    uncatalogued_payloads: dict[str, int] = dataclasses.field(default_factory=dict)
 
     @property
     def frame_errors_total(self) -> int:
@@ -374,6 +355,7 @@ class Engine:
         self._unannounced = 0
         self._disabled_samples = 0
         self._unknown_sensors = 0
+        self._uncatalogued_payloads: dict[str, int] = {}
         self._none_announcements = 0
         self._unknown_fields: dict[str, int] = {}
         self._calibrations_ended = 0
@@ -480,6 +462,7 @@ class Engine:
             unannounced_samples=self._unannounced,
             disabled_samples=self._disabled_samples,
             unknown_sensors=self._unknown_sensors,
+            uncatalogued_payloads=dict(self._uncatalogued_payloads),
             sensors=tuple(sensors),
             none_announcements=self._none_announcements,
             unknown_fields=dict(self._unknown_fields),
@@ -668,10 +651,17 @@ class Engine:
         if field == "metadata":
             self._on_metadata(msg.metadata, tick, now)
             return
-        key = _FIELD_KEYS.get(field)
-        if key is None:  # c_fluor: the key depends on its instance
-            instance = msg.c_fluor.instance
-            key = _C_FLUOR_KEYS.get(instance) or SensorKey(C_FLUOR, instance)
+        key = catalog.key_of_payload(msg, field)
+        if key is None:
+            # A payload this schema has but no sensor type of the catalog
+            # claims: counted by field, never taken for another sensor's.
+            count = self._uncatalogued_payloads.get(field, 0)
+            self._uncatalogued_payloads[field] = count + 1
+            self._unknown_sensors += 1
+            self._events.append(
+                UnknownSensor(now, None, f"payload {field!r} is in no catalog entry")
+            )
+            return
         self._on_sample(key, msg, tick, now)
 
     def _check_unknown_fields(self, msg: SensorData, field: str | None) -> None:

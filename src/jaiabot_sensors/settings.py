@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
 
-from jaiabot_sensors.messages import Sensor, SensorInstance
+from jaiabot_sensors import catalog
+from jaiabot_sensors.catalog import SensorKey
 
 __all__ = [
     "DEFAULT_SAMPLE_RATE",
@@ -26,48 +26,7 @@ __all__ = [
 #: Hz; the board's default and the original host's (§1.8).
 DEFAULT_SAMPLE_RATE = 10
 
-#: Sensor enum values the board can stream, in the board's announcement order.
-KNOWN_SENSORS: tuple[int, ...] = tuple(v for v in Sensor.values() if v != Sensor.Value("NONE"))
-
-# Sensor value -> enum name, read once: every reading's JSON and CSV row names
-# its sensor, and the enum wrapper's Name() costs ~1.5 µs a call.
-_SENSOR_NAMES: Mapping[int, str] = {v: Sensor.Name(v) for v in Sensor.values()}
-
-
-class SensorKey(NamedTuple):
-    """One sensor on the board: its ``Sensor`` enum value and its instance (1-based)."""
-
-    sensor: int
-    instance: int = SensorInstance.Value("INSTANCE_1")
-
-    @property
-    def name(self) -> str:
-        """The ``Sensor`` enum name, e.g. ``"ATLAS_SCIENTIFIC__OEM_EC"``."""
-        name = _SENSOR_NAMES.get(self.sensor)
-        return name if name is not None else f"UNKNOWN_{self.sensor}"
-
-    def __str__(self) -> str:
-        return f"{self.name}/{self.instance}"
-
-    @classmethod
-    def parse(cls, text: str) -> SensorKey:
-        """``"TURNER__C_FLUOR/2"`` or ``"TURNER__C_FLUOR"`` (instance 1) to a key.
-
-        Raises:
-            ValueError: for an unknown sensor name or a bad instance.
-        """
-        name, _, inst = text.partition("/")
-        try:
-            sensor = Sensor.Value(name)
-        except ValueError:
-            raise ValueError(f"unknown sensor {name!r}") from None
-        instance = int(inst) if inst else 1
-        if instance not in SensorInstance.values():
-            raise ValueError(f"instance must be 1 or 2, got {instance}")
-        return cls(sensor, instance)
-
-
-C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
+C_FLUOR = catalog.C_FLUOR.sensor
 
 
 #: Bound on a fluorometer offset or coefficient: physically absurd beyond, and
@@ -213,11 +172,11 @@ class SensorSettings:
 
 #: Off unless listed in ``EngineSettings.sensors``: the board always announces
 #: a second fluorometer channel, which reads a valid 0 when nothing is fitted.
-SECOND_FLUOROMETER = SensorKey(C_FLUOR, 2)
+SECOND_FLUOROMETER = catalog.C_FLUOR.key(2)
 
 #: Optional unless listed in ``EngineSettings.sensors``: the board announces
 #: the AML whether a probe is fitted or not, and then never sends (§4.12).
-AML = SensorKey(Sensor.Value("AML__SENSOR"))
+AML = catalog.AML.key()
 
 
 @dataclass(frozen=True, slots=True)
@@ -328,8 +287,11 @@ class EngineSettings:
         settings = self.sensors.get(key)
         if settings is not None:
             return settings
-        if key == SECOND_FLUOROMETER:
-            return replace(self.default_sensor, enabled=False)
-        if key == AML:
-            return replace(self.default_sensor, required=False)
+        # The catalog says which instances are on and which types optional.
+        entry = catalog.by_sensor(key.sensor)
+        if entry is not None:
+            if not entry.enabled_by_default(key.instance):
+                return replace(self.default_sensor, enabled=False)
+            if not entry.required:
+                return replace(self.default_sensor, required=False)
         return self.default_sensor
