@@ -54,6 +54,7 @@ __all__ = [
     "SensorType",
     "by_field",
     "by_sensor",
+    "generation",
     "key_of_payload",
     "register",
     "registered",
@@ -438,6 +439,8 @@ _BY_FIELD: dict[str, SensorType] = {}
 _FIELD_KEYS: dict[str, SensorKey] = {}
 #: The same for the types that do name it, by (payload field, instance).
 _KEYED: dict[tuple[str, int], SensorKey] = {}
+#: Bumped by every change of the registry, for the caches derived from it.
+_generation = [0]
 
 #: ``Sensor`` value -> its type (a live, read-only view).
 BY_SENSOR: Mapping[int, SensorType] = MappingProxyType(_BY_SENSOR)
@@ -460,6 +463,7 @@ def register(entry: SensorType) -> None:
         if not entry.keyed:
             _FIELD_KEYS[entry.payload] = entry.key()
     _BY_SENSOR[entry.sensor] = entry
+    _generation[0] += 1
 
 
 def unregister(entry: SensorType) -> None:
@@ -472,6 +476,7 @@ def unregister(entry: SensorType) -> None:
         _FIELD_KEYS.pop(entry.payload, None)
         for k in [k for k in _KEYED if k[0] == entry.payload]:
             del _KEYED[k]
+    _generation[0] += 1
 
 
 @contextmanager
@@ -493,6 +498,11 @@ def registered(entry: SensorType, *, replacing: SensorType | None = None) -> Ite
 def types() -> tuple[SensorType, ...]:
     """Every registered type, in enum order (the firmware's array order, §4.2)."""
     return tuple(_BY_SENSOR[s] for s in sorted(_BY_SENSOR))
+
+
+def generation() -> int:
+    """A number that changes whenever a type is registered or unregistered."""
+    return _generation[0]
 
 
 def by_sensor(sensor: int) -> SensorType | None:

@@ -10,13 +10,11 @@ unit says SI, the firmware does not convert, §1.5). ``aml_sensor`` is the
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
 
-from jaiabot_sensors.events import Sample
-from jaiabot_sensors.messages import AML, Sensor
-from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, raw
+from jaiabot_sensors import catalog
+from jaiabot_sensors.messages import AML
+from jaiabot_sensors.processing.driver import Decoding, Driver
 from jaiabot_sensors.processing.reading import Reading
-from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "AMLReading"]
 
@@ -27,9 +25,7 @@ class AMLReading(Reading):
     conductivity: float | None = None
     temperature: float | None = None
 
-    UNITS: ClassVar = {"conductivity": "mS/cm", "temperature": "°C"}
-    CHECKED: ClassVar = ("conductivity", "temperature")
-    RANGES: ClassVar = {"conductivity": (0.0, 200.0), "temperature": (-5.0, 45.0)}
+    UNITS, CHECKED, RANGES, TICK_LATENCY = catalog.AML.reading_facts()
 
 
 # AML.Sensor.Name() is a Python-level lookup (0.2 us a sample); the enum is
@@ -37,33 +33,10 @@ class AMLReading(Reading):
 _SENSOR_NAMES: dict[int, str] = {v: AML.Sensor.Name(v) for v in AML.Sensor.values()}
 
 
-def process(
-    sample: Sample,
-    host_time: float,
-    inputs: Inputs,
-    settings: ProcessingSettings,
-    qa: Annotate | None = None,
-) -> AMLReading:
-    flags: list[str] = []
-    msg = sample.data.aml
-    kind = _SENSOR_NAMES[msg.sensor] if msg.HasField("sensor") else None
-    return build(
-        AMLReading,
-        "aml",
-        sample,
-        host_time,
-        flags=flags,
-        settings=settings,
-        qa=qa,
-        aml_sensor=kind,
-        conductivity=raw(msg, "conductivity", flags),
-        temperature=raw(msg, "temperature", flags),
-    )
+def _derive(d: Decoding) -> None:
+    msg = d.msg
+    d.values["aml_sensor"] = _SENSOR_NAMES[msg.sensor] if msg.HasField("sensor") else None
 
 
-DRIVER = Driver(
-    sensor=Sensor.Value("AML__SENSOR"),
-    payload="aml",
-    reading_type=AMLReading,
-    process=process,
-)
+DRIVER = Driver(catalog.AML, AMLReading, _derive)
+process = DRIVER.process

@@ -13,15 +13,12 @@ offset of the sensor on the bot.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
 
-from jaiabot_sensors.events import Sample
-from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors import catalog
 from jaiabot_sensors.processing import seawater
-from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, raw
+from jaiabot_sensors.processing.driver import Decoding, Driver
 from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading
-from jaiabot_sensors.processing.settings import ProcessingSettings
 
 __all__ = ["DRIVER", "Bar30Reading"]
 
@@ -35,63 +32,20 @@ class Bar30Reading(Reading):
     pressure: float | None = None
     depth: float | None = None
 
-    UNITS: ClassVar = {
-        "pressure_raw": "mbar",  # relative to the board's boot
-        "temperature": "°C",
-        "pressure": "dbar",  # sea pressure, relative to the board's boot
-        "depth": "m",  # positive down
-    }
-    CHECKED: ClassVar = ("pressure_raw", "temperature", "pressure", "depth")
-    # The sensor's span is 0-30 bar absolute (300 m). The relative reading
-    # goes slightly negative when the air pressure rises after boot, or the
-    # board booted below the surface; -5 dbar allows for both.
-    RANGES: ClassVar = {
-        "pressure_raw": (-500.0, 30000.0),
-        "temperature": (-5.0, 45.0),
-        "pressure": (-5.0, 300.0),
-        "depth": (-5.0, 300.0),
-    }
-    # The tick is taken before the two conversions (pressure, then
-    # temperature), HAL_Delay(20) each, which waits 21 ms: §4.11 measured the
-    # tick ≈ 44 ms older than the frame, the frame's own transmission included.
-    TICK_LATENCY: ClassVar = 0.042
+    UNITS, CHECKED, RANGES, TICK_LATENCY = catalog.BAR30.reading_facts()
 
 
-def process(
-    sample: Sample,
-    host_time: float,
-    inputs: Inputs,
-    settings: ProcessingSettings,
-    qa: Annotate | None = None,
-) -> Bar30Reading:
-    flags: list[str] = []
-    msg = sample.data.bar30
-    p_raw = raw(msg, "pressure", flags)
-    t = raw(msg, "temperature", flags)
+def _derive(d: Decoding) -> None:
+    p_raw = d.values["pressure_raw"]
     p = depth = None
     if p_raw is not None:
         p = p_raw / MBAR_PER_DBAR
-        depth = seawater.depth(p, settings.latitude)
+        depth = seawater.depth(p, d.settings.latitude)
         if depth is None:
-            flags.append(f"{OUT_OF_DOMAIN}:depth")
-    return build(
-        Bar30Reading,
-        "bar30",
-        sample,
-        host_time,
-        flags=flags,
-        settings=settings,
-        qa=qa,
-        pressure_raw=p_raw,
-        temperature=t,
-        pressure=p,
-        depth=depth,
-    )
+            d.flags.append(f"{OUT_OF_DOMAIN}:depth")
+    d.values["pressure"] = p
+    d.values["depth"] = depth
 
 
-DRIVER = Driver(
-    sensor=Sensor.Value("BLUE_ROBOTICS__BAR30"),
-    payload="bar30",
-    reading_type=Bar30Reading,
-    process=process,
-)
+DRIVER = Driver(catalog.BAR30, Bar30Reading, _derive)
+process = DRIVER.process

@@ -23,16 +23,14 @@ derived and ``missing_input:salinity`` or ``stale_input:salinity`` says why.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
 
-from jaiabot_sensors.events import Sample
-from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors import catalog
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.processing import formulas
-from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, lookup, raw
+from jaiabot_sensors.processing.driver import Decoding, Driver
 from jaiabot_sensors.processing.flags import ASSUMED_INPUT, OUT_OF_DOMAIN
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import STANDARD_ATMOSPHERE_HPA, ProcessingSettings
-from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["DRIVER", "DOReading"]
 
@@ -51,53 +49,18 @@ class DOReading(Reading):
     temperature_voltage: float | None = None
     input_salinity: float | None = None
 
-    UNITS: ClassVar = {
-        "do_raw": "mg/L",
-        "do_solubility": "mg/L",
-        "do_saturation_percent": "%",
-        "do_normalized_solubility": "mg/L",
-        "temperature": "°C",
-        "temperature_voltage": "V",
-        "input_salinity": "PSU",
-    }
-    CHECKED: ClassVar = (
-        "do_raw",
-        "do_solubility",
-        "do_saturation_percent",
-        "do_normalized_solubility",
-        "temperature",
-        "temperature_voltage",
-    )
-    # Atlas DO span is 0-100 mg/L; natural waters stay below 25 mg/L even
-    # strongly supersaturated. Solubility is 5.5-14.7 mg/L over -2..40 °C.
-    RANGES: ClassVar = {
-        "do_raw": (0.0, 50.0),
-        "do_solubility": (0.0, 25.0),
-        "do_saturation_percent": (0.0, 500.0),
-        "do_normalized_solubility": (0.0, 50.0),
-        "temperature": (-5.0, 45.0),
-        "temperature_voltage": (0.0, 3.3),
-    }
+    UNITS, CHECKED, RANGES, TICK_LATENCY = catalog.OEM_DO.reading_facts()
 
 
-def process(
-    sample: Sample,
-    host_time: float,
-    inputs: Inputs,
-    settings: ProcessingSettings,
-    qa: Annotate | None = None,
-) -> DOReading:
-    flags: list[str] = []
-    msg = sample.data.oem_do
-    do_raw = raw(msg, "do_raw", flags)
-    t = raw(msg, "temperature", flags)
-    tv = raw(msg, "temperature_voltage", flags)
-
-    s, s_why = lookup(inputs, settings.salinity_source, "salinity", host_time, settings)
+def _derive(d: Decoding) -> None:
+    settings = d.settings
+    do_raw = d.values["do_raw"]
+    t = d.values["temperature"]
+    s, s_why = d.lookup(settings.salinity_source, "salinity")
     if s is None and settings.assumed_salinity is not None:
         s, s_why = settings.assumed_salinity, ASSUMED_INPUT
     if s_why is not None:
-        flags.append(f"{s_why}:salinity")
+        d.flags.append(f"{s_why}:salinity")
 
     solubility = saturation = normalized = None
     if t is not None and s is not None:
@@ -110,22 +73,11 @@ def process(
                 saturation = do_raw / solubility * 100.0
                 normalized = formulas.do_solubility(t, 0.0, ratio) * saturation / 100.0
         else:
-            flags.append(f"{OUT_OF_DOMAIN}:do_solubility")
-
-    return build(
-        DOReading,
-        "oem_do",
-        sample,
-        host_time,
-        flags=flags,
-        settings=settings,
-        qa=qa,
-        do_raw=do_raw,
+            d.flags.append(f"{OUT_OF_DOMAIN}:do_solubility")
+    d.values.update(
         do_solubility=solubility,
         do_saturation_percent=saturation,
         do_normalized_solubility=normalized,
-        temperature=t,
-        temperature_voltage=tv,
         input_salinity=s,
     )
 
@@ -134,10 +86,5 @@ def _depends_on(settings: ProcessingSettings) -> tuple[SensorKey, ...]:
     return (settings.salinity_source,)
 
 
-DRIVER = Driver(
-    sensor=Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"),
-    payload="oem_do",
-    reading_type=DOReading,
-    process=process,
-    depends_on=_depends_on,
-)
+DRIVER = Driver(catalog.OEM_DO, DOReading, _derive, _depends_on)
+process = DRIVER.process

@@ -8,19 +8,23 @@ ones it depends on), the settings and, from the
 frozen reading, built once with all its flags and QC by :func:`build`. It
 keeps no state of its own and raises for no input value, finite or not.
 
-Adding a sensor type is adding one module that defines its reading class and
-a ``DRIVER``, and listing that module in :mod:`.registry`.
+What a type's payload carries, its units and its range limits are the
+catalog's (:mod:`jaiabot_sensors.catalog`): the :class:`Driver` reads every
+value the entry says is sent as is, and a driver module adds only what it
+derives. Adding a sensor type is its catalog entry plus one module that
+defines its reading class and a ``DRIVER``; the entry names the module.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 from google.protobuf.message import Message
 
+from jaiabot_sensors.catalog import SensorKey, SensorType
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.processing.flags import (
     ABSENT,
@@ -36,9 +40,19 @@ from jaiabot_sensors.processing.flags import (
 )
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
-from jaiabot_sensors.settings import SensorKey
 
-__all__ = ["Annotate", "Driver", "Inputs", "begin", "build", "lookup", "meta", "raw"]
+__all__ = [
+    "Annotate",
+    "Decoding",
+    "Derive",
+    "Driver",
+    "Inputs",
+    "begin",
+    "build",
+    "lookup",
+    "meta",
+    "raw",
+]
 
 R = TypeVar("R", bound=Reading)
 
@@ -55,6 +69,47 @@ Annotate = Callable[
 ]
 
 
+class Decoding:
+    """One sample on its way to a reading, as a :data:`Derive` sees it.
+
+    Attributes:
+        values: the reading's value fields so far (those sent as is); a
+            driver adds its derived ones (and any it reads by its own rule).
+        msg: the sample's payload message.
+        flags: the reading's flags so far; a driver appends its own.
+        sample, host_time, inputs, settings: as :meth:`Driver.process` got them.
+    """
+
+    __slots__ = ("flags", "host_time", "inputs", "msg", "sample", "settings", "values")
+
+    def __init__(
+        self,
+        values: dict[str, Any],
+        msg: Any,
+        flags: list[str],
+        *,
+        sample: Sample,
+        host_time: float,
+        inputs: Inputs,
+        settings: ProcessingSettings,
+    ) -> None:
+        self.values = values
+        self.msg = msg
+        self.flags = flags
+        self.sample = sample
+        self.host_time = host_time
+        self.inputs = inputs
+        self.settings = settings
+
+    def lookup(self, key: SensorKey, name: str) -> tuple[float | None, str | None]:
+        """:func:`lookup` of one input of this sample."""
+        return lookup(self.inputs, key, name, self.host_time, self.settings)
+
+
+#: What a driver adds to the values sent as is.
+Derive = Callable[[Decoding], None]
+
+
 def _no_dependencies(settings: ProcessingSettings) -> tuple[SensorKey, ...]:
     return ()
 
@@ -64,20 +119,71 @@ class Driver(Generic[R]):
     """One sensor type's driver.
 
     Attributes:
-        sensor: the ``Sensor`` enum value it handles.
-        payload: the ``SensorData`` oneof field it reads (``"oem_ec"``, ...).
+        sensor_type: its catalog entry (enum value, payload field, fields).
         reading_type: the reading class it returns.
-        process: ``(sample, host_time, inputs, settings, qa=None) -> reading``;
-            ``qa`` (an :data:`Annotate`) is passed on to :func:`build`.
+        derive: what it computes beyond the values sent as is (a
+            :data:`Derive`), or None for a type passed through.
         depends_on: the keys of the sensors whose readings it reads, under
             the given settings.
     """
 
-    sensor: int
-    payload: str
+    sensor_type: SensorType
     reading_type: type[R]
-    process: Callable[[Sample, float, Inputs, ProcessingSettings, Annotate | None], R]
+    derive: Derive | None = None
     depends_on: Callable[[ProcessingSettings], tuple[SensorKey, ...]] = _no_dependencies
+    _payload: str = field(init=False, repr=False, compare=False)
+    _wire: tuple[tuple[str, str], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.sensor_type.payload is None:
+            raise ValueError(f"{self.sensor_type.name} has no payload to process")
+        object.__setattr__(self, "_payload", self.sensor_type.payload)
+        object.__setattr__(self, "_wire", self.sensor_type.wire_fields)
+
+    @property
+    def sensor(self) -> int:
+        """The ``Sensor`` enum value it handles."""
+        return self.sensor_type.sensor
+
+    @property
+    def payload(self) -> str:
+        """The ``SensorData`` oneof field it reads."""
+        return self._payload
+
+    def process(
+        self,
+        sample: Sample,
+        host_time: float,
+        inputs: Inputs,
+        settings: ProcessingSettings,
+        qa: Annotate | None = None,
+    ) -> R:
+        """The reading of one sample; ``qa`` (an :data:`Annotate`) is passed on to :func:`build`."""
+        flags: list[str] = []
+        payload = self._payload
+        msg = getattr(sample.data, payload)
+        values: dict[str, Any] = {name: raw(msg, wire, flags) for name, wire in self._wire}
+        if self.derive is not None:
+            decoding = Decoding(
+                values,
+                msg,
+                flags,
+                sample=sample,
+                host_time=host_time,
+                inputs=inputs,
+                settings=settings,
+            )
+            self.derive(decoding)
+        return build(
+            self.reading_type,
+            payload,
+            sample,
+            host_time,
+            flags=flags,
+            settings=settings,
+            qa=qa,
+            **values,
+        )
 
 
 def begin(sample: Sample, payload: str) -> tuple[list[str], int | None, int | None]:

@@ -22,16 +22,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
 
-from jaiabot_sensors.events import Sample
-from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors import catalog
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.processing import formulas, seawater
-from jaiabot_sensors.processing.driver import Annotate, Driver, Inputs, build, lookup, raw
+from jaiabot_sensors.processing.driver import Decoding, Driver, Inputs, lookup
 from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
-from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["DRIVER", "ECReading"]
 
@@ -52,35 +50,7 @@ class ECReading(Reading):
     input_pressure: float | None = None
     temperature_source: str | None = None
 
-    UNITS: ClassVar = {
-        "conductivity_raw": "µS/cm",
-        "total_dissolved_solids": "ppm",
-        "salinity_raw": "PSU",
-        "conductivity": "µS/cm",  # specific conductance, referenced to 25 °C
-        "salinity": "PSU",
-        "sound_speed": "m/s",
-        "input_temperature": "°C",
-        "input_pressure": "dbar",
-    }
-    CHECKED: ClassVar = (
-        "conductivity_raw",
-        "total_dissolved_solids",
-        "salinity_raw",
-        "conductivity",
-        "salinity",
-        "sound_speed",
-    )
-    # The K 1.0 probe's span is 5-200 000 µS/cm; PSS-78 is defined for 2..42
-    # (gsw extends it below 2, Hill et al. 1986); sound in water 1400-1650 m/s
-    # for -2..40 °C, 0..42 PSU, 0..3000 dbar.
-    RANGES: ClassVar = {
-        "conductivity_raw": (0.0, 200000.0),
-        "total_dissolved_solids": (0.0, 200000.0),
-        "salinity_raw": (0.0, 42.0),
-        "conductivity": (0.0, 200000.0),
-        "salinity": (0.0, 42.0),
-        "sound_speed": (1375.0, 1700.0),
-    }
+    UNITS, CHECKED, RANGES, TICK_LATENCY = catalog.OEM_EC.reading_facts()
 
 
 _SOURCE_NAMES: dict[SensorKey, str] = {}
@@ -114,28 +84,20 @@ def temperature_input(
     return None, None, problem
 
 
-def process(
-    sample: Sample,
-    host_time: float,
-    inputs: Inputs,
-    settings: ProcessingSettings,
-    qa: Annotate | None = None,
-) -> ECReading:
-    flags: list[str] = []
-    msg = sample.data.oem_ec
-    c_raw = raw(msg, "conductivity_raw", flags)
-    tds = raw(msg, "total_dissolved_solids", flags)
+def _derive(d: Decoding) -> None:
+    msg, flags, settings = d.msg, d.flags, d.settings
     if msg.HasField("salinity_raw"):
         s_raw: float | None = msg.salinity_raw
     elif msg.HasField("salinity"):
         s_raw = msg.salinity
     else:
         s_raw = None
+    c_raw = d.values["conductivity_raw"]
 
-    t, source, t_why = temperature_input(inputs, host_time, settings)
+    t, source, t_why = temperature_input(d.inputs, d.host_time, settings)
     if t_why is not None:
         flags.append(f"{t_why}:temperature")
-    p, p_why = lookup(inputs, settings.pressure_source, "pressure", host_time, settings)
+    p, p_why = d.lookup(settings.pressure_source, "pressure")
     if p_why is not None:
         flags.append(f"{p_why}:pressure")
 
@@ -154,17 +116,7 @@ def process(
                 speed = seawater.sound_speed(salinity, t, p, settings.longitude, settings.latitude)
                 if speed is None:
                     flags.append(f"{OUT_OF_DOMAIN}:sound_speed")
-
-    return build(
-        ECReading,
-        "oem_ec",
-        sample,
-        host_time,
-        flags=flags,
-        settings=settings,
-        qa=qa,
-        conductivity_raw=c_raw,
-        total_dissolved_solids=tds,
+    d.values.update(
         salinity_raw=s_raw,
         conductivity=conductance,
         salinity=salinity,
@@ -179,10 +131,5 @@ def _depends_on(settings: ProcessingSettings) -> tuple[SensorKey, ...]:
     return (*settings.temperature_sources, settings.pressure_source)
 
 
-DRIVER = Driver(
-    sensor=Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
-    payload="oem_ec",
-    reading_type=ECReading,
-    process=process,
-    depends_on=_depends_on,
-)
+DRIVER = Driver(catalog.OEM_EC, ECReading, _derive, _depends_on)
+process = DRIVER.process

@@ -12,11 +12,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors._text import check_text
-from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.processing.qa import DEFAULT_THRESHOLD, DEFAULT_WINDOW
 from jaiabot_sensors.science.qc_config import QcSettings
-from jaiabot_sensors.settings import SensorKey
 
 __all__ = [
     "DEFAULT_TEMPERATURE_SOURCES",
@@ -27,21 +27,33 @@ __all__ = [
     "check_analyte",
 ]
 
-EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
-BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
-PH = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"))
-DO = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"))
-AML = SensorKey(Sensor.Value("AML__SENSOR"))
-TSYS01 = SensorKey(Sensor.Value("TSYS01__SENSOR"))
-
 #: Sensors whose readings carry a water ``temperature`` (°C) usable as an input.
-TEMPERATURE_SENSORS: frozenset[int] = frozenset(k.sensor for k in (TSYS01, PH, DO, BAR30, AML))
+TEMPERATURE_SENSORS: frozenset[int] = frozenset(
+    t.sensor for t in catalog.types() if "temperature" in t.carries
+)
 
-#: The water temperature for salinity and specific conductance, best first:
-#: the TSYS01 is a precision sensor (±0.1 °C class), the pH and DO RTDs are
-#: read through a 12-bit divider (§4.1), and the Bar30's temperature sits in
-#: the pressure housing, so it lags the water most.
-DEFAULT_TEMPERATURE_SOURCES: tuple[SensorKey, ...] = (TSYS01, PH, DO, BAR30)
+#: The water temperature for salinity and specific conductance, best first,
+#: in the catalog's precedence: the TSYS01 is a precision sensor (±0.1 °C
+#: class), the pH and DO RTDs are read through a 12-bit divider (§4.1), and
+#: the Bar30's temperature sits in the pressure housing, so it lags the water most.
+DEFAULT_TEMPERATURE_SOURCES: tuple[SensorKey, ...] = tuple(
+    t.key()
+    for t in sorted(
+        (t for t in catalog.types() if t.temperature_rank is not None),
+        key=lambda t: t.temperature_rank or 0,
+    )
+)
+
+
+def _carrier(what: str) -> SensorKey:
+    """The one type whose readings carry ``what`` (its first instance)."""
+    (key,) = (t.key() for t in catalog.types() if what in t.carries)
+    return key
+
+
+_PRESSURE_SOURCE = _carrier("pressure")
+_SALINITY_SOURCE = _carrier("salinity")
+
 
 #: Samples; a bound on each outlier window's buffer (STYLE.md §5), far above
 #: any window that still flags what it should (the default is DEFAULT_WINDOW, 21).
@@ -112,8 +124,8 @@ class ProcessingSettings:
     """
 
     temperature_sources: tuple[SensorKey, ...] = DEFAULT_TEMPERATURE_SOURCES
-    pressure_source: SensorKey = BAR30
-    salinity_source: SensorKey = EC
+    pressure_source: SensorKey = _PRESSURE_SOURCE
+    salinity_source: SensorKey = _SALINITY_SOURCE
     latitude: float = 45.0
     longitude: float = -30.0
     stale_age: float = 5.0
@@ -135,7 +147,8 @@ class ProcessingSettings:
                 raise ValueError(f"analyte_names: instance must be 1 or 2, got {instance!r}")
             check_analyte(name)
         for key in self.temperature_sources:
-            if key.sensor not in TEMPERATURE_SENSORS:
+            entry = catalog.by_sensor(key.sensor)
+            if entry is None or "temperature" not in entry.carries:
                 raise ValueError(f"{key} has no water temperature to use")
         if not (math.isfinite(self.latitude) and -90.0 <= self.latitude <= 90.0):
             raise ValueError(f"latitude must be within -90..90, got {self.latitude}")
