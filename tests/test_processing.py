@@ -92,16 +92,18 @@ def inputs(*readings: Reading) -> Inputs:
     return {r.key: r for r in readings}
 
 
-def tsys01_at(t: float, host_time: float = 100.0) -> Reading:
-    return tsys01.process(sample(TSYS, temperature=t), host_time, {}, SETTINGS)
+def tsys01_at(t: float, host_time: float = 100.0, tick: int = 1000) -> Reading:
+    return tsys01.process(sample(TSYS, tick=tick, temperature=t), host_time, {}, SETTINGS)
 
 
-def bar30_at(mbar: float, host_time: float = 100.0, temperature: float | None = None) -> Reading:
+def bar30_at(
+    mbar: float, host_time: float = 100.0, temperature: float | None = None, tick: int = 1000
+) -> Reading:
     """A Bar30 reading; without a temperature unless asked (it is a temperature source)."""
     values: dict[str, Any] = {"pressure": mbar}
     if temperature is not None:
         values["temperature"] = temperature
-    return bar30.process(sample(BAR30, **values), host_time, {}, SETTINGS)
+    return bar30.process(sample(BAR30, tick=tick, **values), host_time, {}, SETTINGS)
 
 
 # --------------------------------------------------------------------------- EC
@@ -164,29 +166,49 @@ def test_ec_without_pressure_has_conductance_but_no_salinity() -> None:
 
 
 def test_ec_temperature_precedence_skips_stale_sources() -> None:
-    ph_reading = ph.process(sample(PH, ph_raw=8.0, temperature=12.0), 100.0, {}, SETTINGS)
-    stale_tsys = tsys01_at(15.0, host_time=90.0)
-    deps = inputs(stale_tsys, ph_reading, bar30_at(0.0))
-    r = ec.process(sample(EC, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
+    # Ages are on the board's tick (processing.inputs): 10 s of ticks before the EC.
+    ph_reading = ph.process(
+        sample(PH, tick=20_000, ph_raw=8.0, temperature=12.0), 100.0, {}, SETTINGS
+    )
+    stale_tsys = tsys01_at(15.0, host_time=90.0, tick=10_000)
+    deps = inputs(stale_tsys, ph_reading, bar30_at(0.0, tick=20_000))
+    r = ec.process(sample(EC, tick=20_000, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
     assert isinstance(r, ECReading)
     assert (r.input_temperature, r.temperature_source) == (12.0, "ATLAS_SCIENTIFIC__OEM_PH/1")
     assert not any("temperature" in f for f in r.flags)
 
 
 def test_ec_all_temperatures_stale_is_flagged_stale() -> None:
-    deps = inputs(tsys01_at(15.0, host_time=10.0), bar30_at(0.0))
-    r = ec.process(sample(EC, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
+    deps = inputs(tsys01_at(15.0, host_time=10.0, tick=1000), bar30_at(0.0, tick=91_000))
+    r = ec.process(sample(EC, tick=91_000, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
     assert isinstance(r, ECReading)
     assert r.salinity is None
     assert "stale_input:temperature" in r.flags
 
 
-def test_an_input_from_the_future_is_stale_too() -> None:
-    # The host clock stepped back (NTP at boot): an input stamped later than
-    # now by more than stale_age is not fresh.
-    deps = inputs(tsys01_at(15.0, host_time=500.0), bar30_at(0.0, host_time=100.0))
-    r = ec.process(sample(EC, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
+def test_an_input_from_a_later_tick_is_stale_too() -> None:
+    # The board restarted since the input was taken (its tick began again):
+    # a reading from another boot is no input.
+    deps = inputs(tsys01_at(15.0, tick=500_000), bar30_at(0.0, tick=1000))
+    r = ec.process(sample(EC, tick=1000, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
     assert "stale_input:temperature" in r.flags
+
+
+def test_a_host_clock_step_does_not_make_an_input_stale() -> None:
+    # The host clock stepped (NTP at boot on a Pi without an RTC); the board's
+    # tick did not: the input is 0.1 s old and used.
+    deps = inputs(tsys01_at(15.0, host_time=500.0, tick=900), bar30_at(0.0, tick=900))
+    r = ec.process(sample(EC, tick=1000, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
+    assert r.input_temperature == 15.0
+    assert not any("temperature" in f for f in r.flags)
+
+
+def test_an_input_before_the_tick_wrap_is_as_old_as_it_is() -> None:
+    # The 32-bit ms tick wraps after 49.7 days (§6.2 #10): 0.3 s before it.
+    deps = inputs(tsys01_at(15.0, tick=2**32 - 200), bar30_at(0.0, tick=2**32 - 200))
+    r = ec.process(sample(EC, tick=100, conductivity_raw=40000.0), 100.0, deps, SETTINGS)
+    assert r.input_temperature == 15.0
+    assert not any("stale" in f for f in r.flags)
 
 
 def test_ec_configured_precedence() -> None:
@@ -258,9 +280,9 @@ def test_ph_without_temperature() -> None:
 # --------------------------------------------------------------------------- DO
 
 
-def _ec_with_salinity(host_time: float = 100.0) -> ECReading:
-    deps = inputs(tsys01_at(15.0), bar30_at(0.0))
-    r = ec.process(sample(EC, conductivity_raw=42914.0 * 0.9), host_time, deps, SETTINGS)
+def _ec_with_salinity(host_time: float = 100.0, tick: int = 1000) -> ECReading:
+    deps = inputs(tsys01_at(15.0, tick=tick), bar30_at(0.0, tick=tick))
+    r = ec.process(sample(EC, tick=tick, conductivity_raw=42914.0 * 0.9), host_time, deps, SETTINGS)
     assert isinstance(r, ECReading)
     assert r.salinity is not None
     return r
@@ -299,7 +321,10 @@ def test_do_without_salinity_derives_nothing() -> None:
 
 def test_do_with_stale_salinity() -> None:
     r = do.process(
-        sample(DO, do_raw=7.5, temperature=15.0), 200.0, inputs(_ec_with_salinity()), SETTINGS
+        sample(DO, tick=101_000, do_raw=7.5, temperature=15.0),
+        200.0,
+        inputs(_ec_with_salinity()),
+        SETTINGS,
     )
     assert "stale_input:salinity" in r.flags
 

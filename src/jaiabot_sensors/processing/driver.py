@@ -29,15 +29,12 @@ from jaiabot_sensors.events import Sample
 from jaiabot_sensors.processing.flags import (
     ABSENT,
     INIT_FAILED,
-    MISSING_INPUT,
     NONFINITE,
     OUT_OF_RANGE,
-    OUTLIER,
     PAYLOAD_MISMATCH,
-    STALE_INPUT,
-    SUSPECT_INPUT,
     UNANNOUNCED,
 )
+from jaiabot_sensors.processing.inputs import lookup
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -102,8 +99,8 @@ class Decoding:
         self.settings = settings
 
     def lookup(self, key: SensorKey, name: str) -> tuple[float | None, str | None]:
-        """:func:`lookup` of one input of this sample."""
-        return lookup(self.inputs, key, name, self.host_time, self.settings)
+        """:func:`~.inputs.lookup` of one input of this sample (fresh within ``stale_age``)."""
+        return lookup(self.inputs, key, name, self.sample.mcu_time_ms, self.settings.stale_age)
 
 
 #: What a driver adds to the values sent as is.
@@ -232,37 +229,6 @@ def raw(msg: Message, name: str, flags: list[str]) -> float | None:
 
 def finite(v: float | None) -> bool:
     return v is not None and math.isfinite(v)
-
-
-def lookup(
-    inputs: Inputs,
-    key: SensorKey,
-    name: str,
-    host_time: float,
-    settings: ProcessingSettings,
-) -> tuple[float | None, str | None]:
-    """One input value from the latest reading of ``key``.
-
-    Returns ``(value, None)`` for a fresh, finite value; ``(value,
-    "suspect_input")`` if its own reading flagged it out of range or
-    outlier (still used); ``(None, "missing_input")`` with no reading or no
-    finite value; ``(None, "stale_input")`` when the reading's host time is
-    more than ``settings.stale_age`` away from ``host_time``.
-    """
-    r = inputs.get(key)
-    if r is None:
-        return None, MISSING_INPUT
-    v = getattr(r, name, None)
-    if not isinstance(v, float) or not math.isfinite(v):
-        return None, MISSING_INPUT
-    # Either way: the host clock is wall time, which a Pi without an RTC
-    # steps at boot when NTP syncs; a reading "from the future" is no fresher.
-    if abs(host_time - r.host_time) > settings.stale_age:
-        return None, STALE_INPUT
-    f = r.flags
-    if f and (f"{OUTLIER}:{name}" in f or f"{OUT_OF_RANGE}:{name}" in f):
-        return v, SUSPECT_INPUT
-    return v, None
 
 
 def build(

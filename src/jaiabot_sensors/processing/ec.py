@@ -26,8 +26,9 @@ from dataclasses import dataclass
 from jaiabot_sensors import catalog
 from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.processing import formulas, seawater
-from jaiabot_sensors.processing.driver import Decoding, Driver, Inputs, lookup
-from jaiabot_sensors.processing.flags import MISSING_INPUT, OUT_OF_DOMAIN, STALE_INPUT
+from jaiabot_sensors.processing.driver import Decoding, Driver
+from jaiabot_sensors.processing.flags import OUT_OF_DOMAIN
+from jaiabot_sensors.processing.inputs import first_fresh, held_temperature
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 
@@ -64,26 +65,6 @@ def _source_name(key: SensorKey) -> str:
     return name
 
 
-def temperature_input(
-    inputs: Inputs, host_time: float, settings: ProcessingSettings
-) -> tuple[float | None, SensorKey | None, str | None]:
-    """The water temperature by precedence: ``(value, source, problem)``.
-
-    The first source with a fresh, finite temperature wins (``problem`` then
-    None, or ``"suspect_input"``). With none, ``problem`` is
-    ``"stale_input"`` if some source had a stale value, else
-    ``"missing_input"``.
-    """
-    problem = MISSING_INPUT
-    for key in settings.temperature_sources:
-        t, why = lookup(inputs, key, "temperature", host_time, settings)
-        if t is not None:
-            return t, key, why
-        if why == STALE_INPUT:
-            problem = STALE_INPUT
-    return None, None, problem
-
-
 def _derive(d: Decoding) -> None:
     msg, flags, settings = d.msg, d.flags, d.settings
     if msg.HasField("salinity_raw"):
@@ -94,7 +75,12 @@ def _derive(d: Decoding) -> None:
         s_raw = None
     c_raw = d.values["conductivity_raw"]
 
-    t, source, t_why = temperature_input(d.inputs, d.host_time, settings)
+    t, source, _, t_why = first_fresh(
+        settings.temperature_sources,
+        held_temperature(d.inputs),
+        d.sample.mcu_time_ms,
+        settings.stale_age,
+    )
     if t_why is not None:
         flags.append(f"{t_why}:temperature")
     p, p_why = d.lookup(settings.pressure_source, "pressure")

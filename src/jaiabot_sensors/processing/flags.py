@@ -18,7 +18,8 @@ kind                meaning
                     (``temperature``, ``pressure``, ``salinity``), or none
                     with a finite value
 ``stale_input``     a derived value not computed: the input's latest
-                    reading is older than ``stale_age``
+                    reading is older than ``stale_age`` on the board's
+                    tick, or from a later tick (another boot)
 ``suspect_input``   the input used was itself flagged out of range or
                     outlier in its own reading
 ``assumed_input``   a configured value stood in for the input

@@ -85,7 +85,7 @@ class Processor:
 
         Never raises for any value in the sample, finite or not: problems are
         flags. Derived values use the latest readings of the other sensors
-        as inputs (they must be fresher than ``stale_age`` by ``host_time``).
+        as inputs (they must be fresher than ``stale_age`` on the board's tick).
         """
         key = sample.key
         state = self._keys.get(key)

@@ -101,8 +101,9 @@ class ProcessingSettings:
         longitude: degrees east, for absolute salinity (TEOS-10 SA anomaly).
             The default (45 N, 30 W, open North Atlantic) keeps the depth
             error below 0.3 % anywhere on Earth; configure the site.
-        stale_age: seconds; an input reading older than this (host time) is
-            stale and not used.
+        stale_age: seconds on the board's tick; an input reading older than
+            this (or from a later tick: the board restarted since) is stale
+            and not used (:mod:`jaiabot_sensors.processing.inputs`).
         analyte_names: C-FLUOR ``analyte_name`` per instance (1, 2).
         barometric_pressure: hPa; the DO solubility is scaled by
             ``barometric_pressure / 1013.25``. The board has no barometer

@@ -19,7 +19,8 @@ dissolved oxygen mg/L, pH, fluorescence in the C-FLUOR's concentration unit;
 rates per second; the flat line thresholds are **seconds** (as in ``ioos_qc``,
 which converts them to a sample count with the series' sampling interval).
 
-Defaults (``fail_span`` is the sensor span, QARTOD's "sensor range";
+Defaults (``fail_span`` is the sensor span, QARTOD's "sensor range", the
+one range of the quantity in :data:`jaiabot_sensors.catalog.QUANTITIES`;
 ``suspect_span`` is the "user range", plausible water for a JaiaBot):
 
 =================  ==================  ==============  =================================
@@ -50,6 +51,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors._text import shown
 
 __all__ = [
@@ -217,13 +219,17 @@ class VariableQc:
 
 
 def _v(  # noqa: PLR0917 (a table of defaults, one row a call)
-    fail: tuple[float, float],
+    quantity: str,
     suspect: tuple[float, float],
     spike: tuple[float, float],
     rate: float,
     tolerance: float,
     flat: tuple[float, float] = (10, 30),
 ) -> VariableQc:
+    # The fail span is the quantity's one range (the catalog's, which the
+    # drivers' out_of_range checks use too): QARTOD's "sensor range".
+    fail = catalog.QUANTITIES[quantity].range
+    assert fail is not None
     return VariableQc(
         GrossRange(fail, suspect),
         Spike(*spike),
@@ -236,19 +242,20 @@ def _v(  # noqa: PLR0917 (a table of defaults, one row a call)
 DEFAULTS: Mapping[str, VariableQc] = MappingProxyType(
     {
         # Register resolution 0.01 µS/cm (§4.7); ~1000 µS/cm per °C near 45 mS/cm.
-        "conductivity": _v((5.0, 200000.0), (100.0, 70000.0), (500.0, 2000.0), 2000.0, 0.005),
+        "conductivity": _v("conductivity", (100.0, 70000.0), (500.0, 2000.0), 2000.0, 0.005),
         # A 0.8 °C/m thermocline crossed at 0.5 m/s: 0.4 °C/s.
-        "temperature": _v((-5.0, 50.0), (-2.0, 35.0), (0.5, 2.0), 1.0, 0.0005),
+        "temperature": _v("temperature", (-2.0, 35.0), (0.5, 2.0), 1.0, 0.0005),
         # The bot descends at ~0.5 m/s; nothing it does exceeds 2 dbar/s.
-        "pressure": _v((-10.0, 290.0), (-1.0, 100.0), (0.5, 2.0), 2.0, 0.0001, (30, 60)),
-        "depth": _v((-10.0, 290.0), (-1.0, 100.0), (0.5, 2.0), 2.0, 0.0001, (30, 60)),
-        "salinity": _v((0.0, 42.0), (2.0, 40.0), (0.3, 1.0), 1.0, 0.0001),
+        "pressure": _v("pressure", (-1.0, 100.0), (0.5, 2.0), 2.0, 0.0001, (30, 60)),
+        "depth": _v("depth", (-1.0, 100.0), (0.5, 2.0), 2.0, 0.0001, (30, 60)),
+        "salinity": _v("salinity", (2.0, 40.0), (0.3, 1.0), 1.0, 0.0001),
         # Register resolution 0.01 mg/L: a tolerance below it flags only repeats.
-        "dissolved_oxygen": _v((0.0, 100.0), (0.0, 20.0), (0.5, 2.0), 1.0, 0.005),
+        "dissolved_oxygen": _v("dissolved_oxygen", (0.0, 20.0), (0.5, 2.0), 1.0, 0.005),
         # Register resolution 0.001.
-        "ph": _v((0.0, 14.0), (6.5, 9.0), (0.1, 0.5), 0.2, 0.0005),
-        # One ADC count is 5/4096 V = 1.2 mV.
-        "fluorescence": _v((0.0, 5.0), (0.0, 4.95), (0.2, 1.0), 1.0, 0.0005),
+        "ph": _v("ph", (6.5, 9.0), (0.1, 0.5), 0.2, 0.0005),
+        # One ADC count is 5/4096 V = 1.2 mV. With the default coefficients
+        # (offset 0, coefficient 1) the concentration is the voltage: its span.
+        "fluorescence": _v("fluorescence_voltage", (0.0, 4.95), (0.2, 1.0), 1.0, 0.0005),
     }
 )
 

@@ -1,5 +1,8 @@
 """QARTOD on the per-sensor readings: which field of which sensor is which variable.
 
+Which is which is the catalog's (each entry's ``qc`` pairs,
+:mod:`jaiabot_sensors.catalog`).
+
 :class:`ReadingQc` keeps one :class:`~jaiabot_sensors.science.qartod.VariableQartod`
 per (sensor, instance, field) and gives a reading its ``qc``: field -> test
 name -> flag, plus ``aggregate`` (the IOOS flags, :mod:`.qartod`). The time of
@@ -25,43 +28,15 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Mapping
-from types import MappingProxyType
 from typing import Any
 
-from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors import catalog
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.science.qartod import VariableQartod
 from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.science.ticks import TickUnwrap
-from jaiabot_sensors.settings import SensorKey
 
-__all__ = ["FIELD_VARIABLES", "ReadingQc"]
-
-#: ``Sensor`` value -> (reading field, QC variable) pairs.
-FIELD_VARIABLES: Mapping[int, tuple[tuple[str, str], ...]] = MappingProxyType(
-    {
-        Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"): (
-            ("conductivity_raw", "conductivity"),
-            ("salinity", "salinity"),
-        ),
-        Sensor.Value("BLUE_ROBOTICS__BAR30"): (
-            ("pressure", "pressure"),
-            ("depth", "depth"),
-            ("temperature", "temperature"),
-        ),
-        Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"): (
-            ("ph_raw", "ph"),
-            ("temperature", "temperature"),
-        ),
-        Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"): (
-            ("do_raw", "dissolved_oxygen"),
-            ("temperature", "temperature"),
-        ),
-        Sensor.Value("TURNER__C_FLUOR"): (("concentration", "fluorescence"),),
-        Sensor.Value("TSYS01__SENSOR"): (("temperature", "temperature"),),
-        Sensor.Value("AML__SENSOR"): (("temperature", "temperature"),),
-    }
-)
-
+__all__ = ["ReadingQc"]
 
 #: Tick steps the median of a series' spacing takes (an even number).
 SPACING_SAMPLES = 16
@@ -118,9 +93,9 @@ class ReadingQc:
     ) -> dict[str, Any] | None:
         """The ``qc`` of one reading of ``key`` (None if none of its fields is checked).
 
-        ``values`` are the reading's value fields by name (those of
-        :data:`FIELD_VARIABLES`); a field that is absent, None or not finite
-        is MISSING.
+        ``values`` are the reading's value fields by name (those its
+        catalog entry's ``qc`` names); a field that is absent, None or not
+        finite is MISSING.
         """
         series = self._keys.get(key)
         if series is None:
@@ -134,7 +109,8 @@ class ReadingQc:
         s = self._settings
         interval = s.interval_for(key)
         tests = []
-        for name, variable in FIELD_VARIABLES.get(key.sensor, ()):
+        entry = catalog.by_sensor(key.sensor)
+        for name, variable in entry.qc if entry is not None else ():
             cfg = s.get(variable)
             if cfg is not None:
                 tests.append((name, VariableQartod(cfg, interval)))

@@ -55,10 +55,13 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
-from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors import catalog
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.processing import seawater
+from jaiabot_sensors.processing.inputs import Found, first_fresh
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.science.qartod import (
     AGGREGATE,
@@ -70,7 +73,6 @@ from jaiabot_sensors.science.qartod import (
 from jaiabot_sensors.science.qc_config import QcSettings
 from jaiabot_sensors.science.settings import ScienceSettings
 from jaiabot_sensors.science.ticks import TICK_WRAP_MS
-from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.timebase import SETTLE_S, Timebase, TimebaseStats
 
 __all__ = [
@@ -83,11 +85,10 @@ __all__ = [
     "recorder_for",
 ]
 
-EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
-BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
-PH = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"))
-DO = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"))
-C_FLUOR = SensorKey(Sensor.Value("TURNER__C_FLUOR"), 1)
+#: The sensor whose samples make a record when ``record_rate`` is 0.
+EC = catalog.OEM_EC.key()
+#: The sensor whose datum the record's pressure and depth rest on.
+BAR30 = catalog.BAR30.key()
 
 #: The record's variables, in order, with their units.
 RECORD_UNITS: Mapping[str, str] = {
@@ -107,15 +108,22 @@ RECORD_UNITS: Mapping[str, str] = {
 }
 RECORD_VARIABLES: tuple[str, ...] = tuple(RECORD_UNITS)
 
-#: Measured inputs: variable -> (sensor, reading field); temperature is chosen apart.
-_INPUTS: Mapping[str, tuple[SensorKey, str]] = {
-    "conductivity": (EC, "conductivity_raw"),
-    "pressure": (BAR30, "pressure"),
-    "dissolved_oxygen": (DO, "do_raw"),
-    "oxygen_saturation": (DO, "do_saturation_percent"),
-    "ph": (PH, "ph_raw"),
-    "fluorescence": (C_FLUOR, "concentration"),
-}
+_INPUTS_MEMO: list[tuple[int, Mapping[str, tuple[SensorKey, str]]]] = []
+
+
+def _inputs() -> Mapping[str, tuple[SensorKey, str]]:
+    """Measured inputs: variable -> (sensor, reading field), from each catalog entry's
+    ``record`` pairs (its first instance); temperature is chosen apart."""
+    generation = catalog.generation()
+    if not _INPUTS_MEMO or _INPUTS_MEMO[0][0] != generation:
+        found = {
+            variable: (t.key(t.instances[0]), field_name)
+            for t in catalog.types()
+            for variable, field_name in t.record
+        }
+        _INPUTS_MEMO[:] = [(generation, found)]
+    return _INPUTS_MEMO[0][1]
+
 
 #: Derived variable -> the measured variables it is computed from.
 DERIVED_INPUTS: Mapping[str, tuple[str, ...]] = {
@@ -232,7 +240,7 @@ class ScienceRecorder:
         "_datum_dbar",
         "_interval",
         "_latest",
-        "_max_age_ms",
+        "_max_age",
         "_next_slot",
         "_processing",
         "_qc",
@@ -253,7 +261,7 @@ class ScienceRecorder:
         self._processing = processing if processing is not None else ProcessingSettings()
         sci = science if science is not None else ScienceSettings()
         self._qc_settings = qc if qc is not None else QcSettings()
-        self._max_age_ms = sci.max_input_age * 1000.0
+        self._max_age = sci.max_input_age
         self._rate_ms = 1000.0 / sci.record_rate if sci.record_rate > 0 else None
         self._interval = 1.0 / sci.record_rate if sci.record_rate > 0 else ec_interval
         # The sea pressure (dbar) at which the Bar30 was last tared, as far as
@@ -362,35 +370,31 @@ class ScienceRecorder:
             self._time.place(record, *at)
         return self._released()
 
-    def _input(self, key: SensorKey, name: str, tick: int) -> tuple[float | None, float | None]:
-        """(value, age s) of one input; value None when missing or too old."""
+    def _found(self, key: SensorKey, name: str) -> Found:
         latest = self._latest.get(key)
         if latest is None:
-            return None, None
-        age_ms = tick - latest.tick
-        value = _finite(latest.values.get(name))
-        if age_ms > self._max_age_ms or age_ms < 0:
-            value = None
-        return value, age_ms / 1000.0
+            return None
+        return (_finite(latest.values.get(name)), latest.tick, False)
 
     def _record(self, tick: int, host_time: float) -> ScienceRecord:
-        p = self._processing
         values: dict[str, float | None] = {}
         age: dict[str, float | None] = {}
-        t_value: float | None = None
-        t_age: float | None = None
-        source: str | None = None
-        for key in p.temperature_sources:
-            v, a = self._input(key, "temperature", tick)
-            if a is not None and t_age is None:
-                t_age = a  # the best source's age, even if it is too old
-            if v is not None:
-                t_value, t_age, source = v, a, str(key)
-                break
-        for name, (key, field_name) in _INPUTS.items():
-            values[name], age[name] = self._input(key, field_name, tick)
-        values["temperature"] = t_value
-        age["temperature"] = t_age
+        # The drivers' rule (processing.inputs): age on the board's tick, the
+        # first fresh source of the precedence wins; an input too old is
+        # missing, and the age reported is the best source's even then.
+        max_age = self._max_age
+        temperature = first_fresh(
+            self._processing.temperature_sources,
+            partial(self._found, name="temperature"),
+            tick,
+            max_age,
+        )
+        for name, (key, field_name) in _inputs().items():
+            one = first_fresh((key,), partial(self._found, name=field_name), tick, max_age)
+            values[name], age[name] = one.value, one.age
+        values["temperature"] = temperature.value
+        age["temperature"] = temperature.age
+        source = None if temperature.source is None else str(temperature.source)
         self._derive(values)
         mcu_ms = tick % TICK_WRAP_MS
         t = tick / 1000.0
