@@ -77,6 +77,8 @@ from typing import Literal
 
 from cobs import cobs
 
+from jaiabot_sensors import catalog
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.messages import (
     AML,
     CalibrationType,
@@ -85,9 +87,8 @@ from jaiabot_sensors.messages import (
     SensorData,
     SensorRequest,
 )
-from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim.states import TRANSITIONS, McuState, Trigger
-from jaiabot_sensors.sim.values import PAYLOAD_FIELD, Environment, Scenario
+from jaiabot_sensors.sim.values import Environment, Scenario
 from jaiabot_sensors.wire import (
     CRC_SIZE,
     MessageError,
@@ -115,21 +116,18 @@ Profile = Literal["p2", "p3"]
 #: (§4.4 #1). No 0x00: the host sees it glued to the front of the next frame.
 QUEUE_FULL_TEXT = b"UART Queue full!\r\n"
 
-_NONE = 1
-_EC = 2
-_BAR30 = 3
-_PH = 4
-_DO = 5
-_C_FLUOR = 6
-_AML = 7
-_TSYS01 = 8
+_NONE = catalog.NONE.sensor
+_EC = catalog.OEM_EC.sensor
+_PH = catalog.OEM_PH.sensor
+_DO = catalog.OEM_DO.sensor
+_C_FLUOR = catalog.C_FLUOR.sensor
+_AML = catalog.AML.sensor
+_TSYS01 = catalog.TSYS01.sensor
 #: The SensorData field of the TSYS01's payload in this schema.
-_TSYS01_TAG = 18
+_TSYS01_TAG: int = SensorData.DESCRIPTOR.fields_by_name[catalog.TSYS01.payload or ""].number
 _ATLAS = (_EC, _PH, _DO)
 #: The IWDG resets a board stuck in Error_Handler after ≈ 33 s (§4.2).
 _IWDG_TIMEOUT_US = 33_000_000
-#: The board cannot detect these: always INITIALIZED at boot, fitted or not (§4.2, §4.5).
-_UNDETECTABLE = (_C_FLUOR, _AML)
 
 _US = 1_000_000
 _MS = 1000
@@ -142,11 +140,6 @@ _REQUEST_INTERVAL_MS = 1000
 _P3_TX_WAIT_US = 25 * _MS
 _P2_TX_DELAY_MS = 10
 _CAL_SETTLE_MS = 1000
-#: MS5837 (Bar30): two conversions, each followed by HAL_Delay(20) (§4.11).
-_BAR30_CONVERSIONS = 2
-_BAR30_CONVERSION_MS = 20
-#: TSYS01 (P3): one conversion, HAL_Delay(10) (§4.3).
-_TSYS01_CONVERSION_MS = 10
 #: What P2 prints onto the data line while START_x_CALIBRATION walks its
 #: array (§4.10, §4.11): seven lines, no 0x00, glued to the next frame.
 _P2_START_TEXT = tuple(f"SENSOR: {i}\r\n".encode() for i in range(7))
@@ -169,8 +162,8 @@ _REQUEST_LOG = 1024
 
 @dataclass(frozen=True, slots=True)
 class _ProfileFacts:
+    name: str
     software_version: int
-    keys: tuple[SensorKey, ...]
     queue_slots: int
     loop_delay_ms: int
     old_decoder: bool
@@ -182,28 +175,33 @@ class _ProfileFacts:
     stop_keeps_cfluor_rate: bool
 
     @property
+    def keys(self) -> tuple[SensorKey, ...]:
+        """The firmware's Sensors[] array, from the catalog's entries of this profile.
+
+        Indexed by enum value from NONE (1) on (§4.2, §4.11): NONE is an entry
+        like any other, with no hardware behind it. A type whose payload names
+        its instance has all of them only where the firmware keys it (P3's
+        C-FLUOR, §4.6); elsewhere its first.
+        """
+        keys: list[SensorKey] = []
+        for t in catalog.types():
+            if self.name in t.profiles:
+                many = self.cfluor_keyed or not t.keyed
+                keys.extend(t.keys() if many else t.keys()[:1])
+        return tuple(keys)
+
+    @property
     def fittable(self) -> tuple[SensorKey, ...]:
         """The entries that stand for hardware (every one but NONE)."""
         return tuple(k for k in self.keys if k.sensor != _NONE)
 
 
-# The firmware's Sensors[] array, indexed by enum value from NONE (1) on
-# (§4.2, §4.11): NONE is an entry like any other, with no hardware behind it.
-_P2_KEYS = tuple(SensorKey(s) for s in (_NONE, _EC, _BAR30, _PH, _DO, _C_FLUOR, _AML))
-_P3_KEYS = (
-    *(SensorKey(s) for s in (_NONE, _EC, _BAR30, _PH, _DO)),
-    SensorKey(_C_FLUOR, 1),
-    SensorKey(_C_FLUOR, 2),
-    SensorKey(_AML),
-    SensorKey(_TSYS01),
-)
-
 # §4.10, §4.3, §2.3, §2.4.
 _PROFILES: Mapping[str, _ProfileFacts] = MappingProxyType(
     {
         "p2": _ProfileFacts(
+            name="p2",
             software_version=4,
-            keys=_P2_KEYS,
             queue_slots=32,
             loop_delay_ms=10,
             old_decoder=True,
@@ -213,8 +211,8 @@ _PROFILES: Mapping[str, _ProfileFacts] = MappingProxyType(
             stop_keeps_cfluor_rate=False,
         ),
         "p3": _ProfileFacts(
+            name="p3",
             software_version=5,
-            keys=_P3_KEYS,
             queue_slots=31,  # SPSC ring of 32: one slot always empty
             loop_delay_ms=2,
             old_decoder=False,
@@ -920,7 +918,11 @@ class SimulatedBoard:
         self._states = {}
         for key in self._keys:
             # NONE has no hardware; C-FLUOR and AML cannot be probed (§4.2).
-            absent = key not in self._fitted and key.sensor not in _UNDETECTABLE
+            # The board cannot detect some: always INITIALIZED at boot, fitted
+            # or not (§4.2, §4.5).
+            entry = catalog.by_sensor(key.sensor)
+            detectable = entry is None or entry.detectable
+            absent = key not in self._fitted and detectable
             if key.sensor == _NONE or absent:
                 self._states[key] = McuState.UNINITIALIZED
             elif key.sensor in failed:
@@ -1210,15 +1212,18 @@ class SimulatedBoard:
         data = SensorData()
         data.time = self._tick(t)
         read_at = t
-        if key.sensor == _BAR30:
-            for _ in range(_BAR30_CONVERSIONS):
-                t = self._hal_delay(t, _BAR30_CONVERSION_MS)
-        elif key.sensor == _TSYS01:
-            t = self._hal_delay(t, _TSYS01_CONVERSION_MS)
-        sub = getattr(data, PAYLOAD_FIELD[key.sensor])
+        entry = catalog.BY_SENSOR[key.sensor]
+        if entry.payload is None:
+            raise ValueError(f"{key} has no samples")  # NONE never streams (§4.2)
+        # The conversions between the tick and the frame (the catalog's
+        # firmware facts: the MS5837's two HAL_Delay(20), §4.11, the TSYS01's
+        # one HAL_Delay(10), §4.3).
+        for ms in entry.conversions_ms:
+            t = self._hal_delay(t, ms)
+        sub = getattr(data, entry.payload)
         sub.SetInParent()
-        # The ADC converts whatever is on a C-FLUOR input, fitted or not.
-        adc = key.sensor == _C_FLUOR and key.sensor not in self._cfg.failed
+        # The ADC converts whatever is on its input, fitted or not.
+        adc = entry.adc and key.sensor not in self._cfg.failed
         if self._working(key) or adc:
             values = self._env.read(
                 key,
@@ -1236,10 +1241,10 @@ class SimulatedBoard:
                 sub.concentration = (values["concentration_voltage"] - fl.offset) * fl.coefficient
             elif key.sensor == _AML:
                 sub.sensor = AML.CONDUCTIVITY
-        if key.sensor == _C_FLUOR and self._facts.cfluor_keyed:
+        if entry.keyed and self._facts.cfluor_keyed:
             sub.instance = key.instance
         if key.sensor == _TSYS01 and self._cfg.tsys01_tag != _TSYS01_TAG:
-            frame = _under_tag(data, PAYLOAD_FIELD[key.sensor], self._cfg.tsys01_tag)
+            frame = _under_tag(data, entry.payload, self._cfg.tsys01_tag)
         else:
             frame = encode_sensor_data(data)
         t, sent = self._send_frame(frame, t)

@@ -26,50 +26,31 @@ of calls give the same readings.
 
 from __future__ import annotations
 
+import importlib
 import math
 import random
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import gsw
 
-from jaiabot_sensors.messages import Sensor
-from jaiabot_sensors.settings import SensorKey
+from jaiabot_sensors import catalog
+from jaiabot_sensors.catalog import SensorKey, SensorType
 
 __all__ = [
     "CONSTANT_VALUES",
     "DIVE_CYCLE_S",
-    "PAYLOAD_FIELD",
     "Environment",
+    "ReadAt",
     "Scenario",
+    "ValueModel",
     "WaterColumn",
     "dive_depth",
     "rtd_voltage",
     "water_column",
 ]
-
-_EC = Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC")
-_BAR30 = Sensor.Value("BLUE_ROBOTICS__BAR30")
-_PH = Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH")
-_DO = Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO")
-_C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
-_AML = Sensor.Value("AML__SENSOR")
-_TSYS01 = Sensor.Value("TSYS01__SENSOR")
-
-#: The ``SensorData`` oneof field that carries each sensor's samples (§1.1).
-PAYLOAD_FIELD: Mapping[int, str] = MappingProxyType(
-    {
-        _EC: "oem_ec",
-        _BAR30: "bar30",
-        _PH: "oem_ph",
-        _DO: "oem_do",
-        _C_FLUOR: "c_fluor",
-        _AML: "aml",
-        _TSYS01: "tsys01",
-    }
-)
 
 # PT1000 (IEC 60751 Callendar-Van Dusen, T >= 0 °C) under a 10 kΩ resistor at
 # 3.3 V, the pH and DO temperature inputs (§4.1; the divider's orientation is
@@ -101,28 +82,82 @@ _S = 34.23
 #: Atlas OEM EC default TDS conversion factor.
 _TDS_FACTOR = 0.54
 
+
+class ReadAt(NamedTuple):
+    """The board's side of one read: what a value model may need besides the water.
+
+    Attributes:
+        connected: False for an input with nothing on it.
+        bar30_zero: the Bar30's zero, its absolute reading at boot (mbar).
+        boot_id: which boot of the board this is.
+        ms_since_boot: the board's tick at the read.
+    """
+
+    connected: bool
+    bar30_zero: float
+    boot_id: int
+    ms_since_boot: int
+
+
+@dataclass(frozen=True, slots=True)
+class ValueModel:
+    """How one sensor type reads the water; a catalog entry's ``sim_model`` names one.
+
+    Attributes:
+        read: ``(environment, key, t, at) -> fields`` of one sample at
+            simulation time ``t`` (s): the payload's numeric fields by name.
+        constant: every sample's fields with ``SimConfig(constant_values=True)``.
+        spike: ``(fields, sign) -> fields`` with a spike added (the QC
+            scenarios), or None: the type is never spiked.
+    """
+
+    read: Callable[[Environment, SensorKey, float, ReadAt], dict[str, float]]
+    constant: Mapping[str, float]
+    spike: Callable[[dict[str, float], float], dict[str, float]] | None = None
+
+
+_MODELS: dict[int, tuple[SensorType, ValueModel]] = {}
+
+
+def model_for(entry: SensorType) -> ValueModel:
+    """The value model the catalog entry names (``"module:attribute"``), imported once.
+
+    Raises:
+        ValueError: the entry names none.
+    """
+    held = _MODELS.get(entry.sensor)
+    if held is not None and held[0] is entry:
+        return held[1]
+    if entry.sim_model is None:
+        raise ValueError(f"{entry.name} has no simulator value model")
+    module, _, name = entry.sim_model.partition(":")
+    model: ValueModel = getattr(importlib.import_module(module), name)
+    _MODELS[entry.sensor] = (entry, model)
+    return model
+
+
+class _Constants(Mapping[str, Mapping[str, float]]):
+    """Payload field -> its model's constant sample, over the catalog (live)."""
+
+    __slots__ = ()
+
+    def __getitem__(self, payload: str) -> Mapping[str, float]:
+        entry = catalog.by_field(payload)
+        if entry is None or entry.sim_model is None:
+            raise KeyError(payload)
+        return model_for(entry).constant
+
+    def __iter__(self) -> Iterator[str]:
+        return iter([t.payload for t in catalog.types() if t.payload and t.sim_model])
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
 #: Every sample's content with ``SimConfig(constant_values=True)``, by payload field.
 #: C-FLUOR's ``concentration`` is ``(concentration_voltage - offset) * coefficient``
 #: with the coefficients of the last cfg (both 0 until a cfg sets them, §4.11).
-CONSTANT_VALUES: Mapping[str, Mapping[str, float]] = MappingProxyType(
-    {
-        "oem_ec": MappingProxyType(
-            {"conductivity_raw": _C, "total_dissolved_solids": _C * _TDS_FACTOR, "salinity": _S}
-        ),
-        "oem_ph": MappingProxyType(
-            {"ph_raw": 8.1, "temperature": _T, "temperature_voltage": rtd_voltage(_T)}
-        ),
-        "oem_do": MappingProxyType(
-            {"do_raw": 7.5, "temperature": _T, "temperature_voltage": rtd_voltage(_T)}
-        ),
-        "bar30": MappingProxyType({"pressure": 0.0, "temperature": _T}),
-        # 1024 ADC counts: exactly representable, so no quantisation surprise.
-        "c_fluor": MappingProxyType({"concentration_voltage": 1024 * _CFLUOR_VOLTS_PER_COUNT}),
-        # The AML CT prints mS/cm.
-        "aml": MappingProxyType({"conductivity": _C / 1000.0, "temperature": _T}),
-        "tsys01": MappingProxyType({"temperature": _T}),
-    }
-)
+CONSTANT_VALUES: Mapping[str, Mapping[str, float]] = _Constants()
 
 
 @dataclass(frozen=True, slots=True)
@@ -359,21 +394,9 @@ class Environment:
 
     def _spike(self, key: SensorKey, values: dict[str, float]) -> dict[str, float]:
         sign = self._spikes.choice((-1.0, 1.0))
-        out = dict(values)
-        if key.sensor == _EC:
-            out["conductivity_raw"] = max(0.0, round(values["conductivity_raw"] + sign * 3000.0, 2))
-        elif key.sensor == _DO:
-            out["do_raw"] = max(0.0, round(values["do_raw"] + sign * 3.0, 2))
-        elif key.sensor == _PH:
-            out["ph_raw"] = round(values["ph_raw"] + sign * 0.8, 3)
-        elif key.sensor == _C_FLUOR:
-            counts = round(values["concentration_voltage"] / _CFLUOR_VOLTS_PER_COUNT) + 819
-            out["concentration_voltage"] = (
-                min(_ADC_FULL_SCALE - 1, counts) * _CFLUOR_VOLTS_PER_COUNT
-            )
-        elif key.sensor in (_TSYS01, _AML):
-            out["temperature"] = values["temperature"] + sign * 3.0
-        return out
+        entry = catalog.by_sensor(key.sensor)
+        spike = None if entry is None else model_for(entry).spike
+        return dict(values) if spike is None else spike(values, sign)
 
     def _read(
         self,
@@ -385,53 +408,18 @@ class Environment:
         boot_id: int,
         ms_since_boot: int,
     ) -> dict[str, float]:
-        field = PAYLOAD_FIELD[key.sensor]
-        if key.sensor == _C_FLUOR:
-            volts = self._fluor_volts(key, t, connected, boot_id, ms_since_boot)
-            return {"concentration_voltage": volts}
-        if self._constant:
-            return dict(CONSTANT_VALUES[field])
-        temp = self.water_temperature(t)
-        if key.sensor == _EC:
-            salinity = self._salinity_at(t)
-            cond = self._conductivity_at(t, temp) + self._gauss(5.0)
-            return {
-                # 32-bit registers in hundredths (§4.7).
-                "conductivity_raw": round(cond, 2),
-                "total_dissolved_solids": round(cond * _TDS_FACTOR, 2),
-                "salinity": round(salinity + self._gauss(0.005), 2),
-            }
-        column = water_column(dive_depth(t)) if self._diving() else None
-        if key.sensor == _PH:
-            t_probe = temp + 0.05 + self._gauss(0.01)
-            ph = 8.1 if column is None else column.ph
-            return {
-                "ph_raw": round(ph + self._ph(t) + self._gauss(0.002), 3),  # thousandths
-                "temperature": t_probe,
-                "temperature_voltage": rtd_voltage(t_probe),
-            }
-        if key.sensor == _DO:
-            t_probe = temp - 0.05 + self._gauss(0.01)
-            oxygen = 7.5 if column is None else column.oxygen
-            return {
-                "do_raw": round(oxygen + self._oxygen(t) + self._gauss(0.01), 2),  # hundredths
-                "temperature": t_probe,
-                "temperature_voltage": rtd_voltage(t_probe),
-            }
-        if key.sensor == _BAR30:
-            return {
-                "pressure": self.bar30_absolute(t) - bar30_zero,
-                "temperature": temp + 0.1 + self._gauss(0.01),
-            }
-        if key.sensor == _AML:
-            cond = self._conductivity_at(t, temp) / 1000.0
-            return {
-                "conductivity": round(cond + self._gauss(0.002), 3),
-                "temperature": round(temp + self._gauss(0.002), 3),
-            }
-        if key.sensor == _TSYS01:
-            return {"temperature": temp + self._gauss(0.003)}
-        raise ValueError(f"no value model for sensor {key}")  # pragma: no cover
+        entry = catalog.by_sensor(key.sensor)
+        if entry is None:
+            raise ValueError(f"no value model for sensor {key}")
+        model = model_for(entry)
+        # An ADC input converts whatever is on it, even with constant values
+        # (an unconnected one reads 0 V, §6.2 #20): its model decides.
+        if self._constant and not entry.adc:
+            return dict(model.constant)
+        return model.read(self, key, t, ReadAt(connected, bar30_zero, boot_id, ms_since_boot))
+
+    def _column(self, t: float) -> WaterColumn | None:
+        return water_column(dive_depth(t)) if self._diving() else None
 
     def _fluor_volts(
         self, key: SensorKey, t: float, connected: bool, boot_id: int, ms_since_boot: int
@@ -439,7 +427,7 @@ class Environment:
         if not connected:
             return 0.0
         if self._constant:
-            return CONSTANT_VALUES["c_fluor"]["concentration_voltage"]
+            return _CFLUOR_CONSTANT["concentration_voltage"]
         # Sample and hold: one ADC conversion per 100 ms scan (§4.7).
         slot = ms_since_boot // _ADC_PERIOD_MS
         held = self._adc_hold.get(key.instance)
@@ -452,3 +440,118 @@ class Environment:
             counts = max(0, min(_ADC_FULL_SCALE - 1, round(volts / _CFLUOR_VOLTS_PER_COUNT)))
             self._adc_hold[key.instance] = (boot_id, slot, counts)
         return counts * _CFLUOR_VOLTS_PER_COUNT
+
+
+# ---------------------------------------------------------------- the value models
+
+
+def _read_ec(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
+    temp = env.water_temperature(t)
+    salinity = env._salinity_at(t)
+    cond = env._conductivity_at(t, temp) + env._gauss(5.0)
+    return {
+        # 32-bit registers in hundredths (§4.7).
+        "conductivity_raw": round(cond, 2),
+        "total_dissolved_solids": round(cond * _TDS_FACTOR, 2),
+        "salinity": round(salinity + env._gauss(0.005), 2),
+    }
+
+
+def _read_ph(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
+    t_probe = env.water_temperature(t) + 0.05 + env._gauss(0.01)
+    column = env._column(t)
+    ph = 8.1 if column is None else column.ph
+    return {
+        "ph_raw": round(ph + env._ph(t) + env._gauss(0.002), 3),  # thousandths
+        "temperature": t_probe,
+        "temperature_voltage": rtd_voltage(t_probe),
+    }
+
+
+def _read_do(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
+    t_probe = env.water_temperature(t) - 0.05 + env._gauss(0.01)
+    column = env._column(t)
+    oxygen = 7.5 if column is None else column.oxygen
+    return {
+        "do_raw": round(oxygen + env._oxygen(t) + env._gauss(0.01), 2),  # hundredths
+        "temperature": t_probe,
+        "temperature_voltage": rtd_voltage(t_probe),
+    }
+
+
+def _read_bar30(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
+    temp = env.water_temperature(t)
+    return {
+        "pressure": env.bar30_absolute(t) - at.bar30_zero,
+        "temperature": temp + 0.1 + env._gauss(0.01),
+    }
+
+
+def _read_c_fluor(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
+    volts = env._fluor_volts(key, t, at.connected, at.boot_id, at.ms_since_boot)
+    return {"concentration_voltage": volts}
+
+
+def _read_aml(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
+    temp = env.water_temperature(t)
+    cond = env._conductivity_at(t, temp) / 1000.0
+    return {
+        "conductivity": round(cond + env._gauss(0.002), 3),
+        "temperature": round(temp + env._gauss(0.002), 3),
+    }
+
+
+def _read_tsys01(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
+    return {"temperature": env.water_temperature(t) + env._gauss(0.003)}
+
+
+def _spike_ec(values: dict[str, float], sign: float) -> dict[str, float]:
+    c = max(0.0, round(values["conductivity_raw"] + sign * 3000.0, 2))
+    return {**values, "conductivity_raw": c}
+
+
+def _spike_do(values: dict[str, float], sign: float) -> dict[str, float]:
+    return {**values, "do_raw": max(0.0, round(values["do_raw"] + sign * 3.0, 2))}
+
+
+def _spike_ph(values: dict[str, float], sign: float) -> dict[str, float]:
+    return {**values, "ph_raw": round(values["ph_raw"] + sign * 0.8, 3)}
+
+
+def _spike_c_fluor(values: dict[str, float], sign: float) -> dict[str, float]:
+    counts = round(values["concentration_voltage"] / _CFLUOR_VOLTS_PER_COUNT) + 819
+    return {
+        **values,
+        "concentration_voltage": min(_ADC_FULL_SCALE - 1, counts) * _CFLUOR_VOLTS_PER_COUNT,
+    }
+
+
+def _spike_temperature(values: dict[str, float], sign: float) -> dict[str, float]:
+    return {**values, "temperature": values["temperature"] + sign * 3.0}
+
+
+_CFLUOR_CONSTANT = MappingProxyType(
+    # 1024 ADC counts: exactly representable, so no quantisation surprise.
+    {"concentration_voltage": 1024 * _CFLUOR_VOLTS_PER_COUNT}
+)
+_PROBE_CONSTANT = {"temperature": _T, "temperature_voltage": rtd_voltage(_T)}
+
+OEM_EC_MODEL = ValueModel(
+    _read_ec,
+    MappingProxyType(
+        {"conductivity_raw": _C, "total_dissolved_solids": _C * _TDS_FACTOR, "salinity": _S}
+    ),
+    _spike_ec,
+)
+OEM_PH_MODEL = ValueModel(_read_ph, MappingProxyType({"ph_raw": 8.1, **_PROBE_CONSTANT}), _spike_ph)
+OEM_DO_MODEL = ValueModel(_read_do, MappingProxyType({"do_raw": 7.5, **_PROBE_CONSTANT}), _spike_do)
+#: Never spiked: the pressure is what the casts are cut by.
+BAR30_MODEL = ValueModel(_read_bar30, MappingProxyType({"pressure": 0.0, "temperature": _T}))
+C_FLUOR_MODEL = ValueModel(_read_c_fluor, _CFLUOR_CONSTANT, _spike_c_fluor)
+#: The AML CT prints mS/cm.
+AML_MODEL = ValueModel(
+    _read_aml,
+    MappingProxyType({"conductivity": _C / 1000.0, "temperature": _T}),
+    _spike_temperature,
+)
+TSYS01_MODEL = ValueModel(_read_tsys01, MappingProxyType({"temperature": _T}), _spike_temperature)
