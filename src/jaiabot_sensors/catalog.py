@@ -60,6 +60,7 @@ __all__ = [
     "registered",
     "types",
     "unregister",
+    "withdrawn",
 ]
 
 #: Every field of the ``SensorData`` oneof that carries a sensor's samples.
@@ -493,6 +494,16 @@ def registered(entry: SensorType, *, replacing: SensorType | None = None) -> Ite
     finally:
         if replacing is not None:
             register(replacing)
+
+
+@contextmanager
+def withdrawn(entry: SensorType) -> Iterator[None]:
+    """Unregister ``entry`` for a ``with`` block, then register it again."""
+    unregister(entry)
+    try:
+        yield
+    finally:
+        register(entry)
 
 
 def types() -> tuple[SensorType, ...]:
