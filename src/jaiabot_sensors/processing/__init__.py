@@ -9,8 +9,10 @@ Samples from the engine go in, frozen readings come out::
             print(json.dumps(reading.to_json()))
 
 Each sensor type has a module (``ec``, ``bar30``, ``ph``, ``do``, ``c_fluor``,
-``aml``, ``tsys01``) with its reading class and its ``DRIVER``;
-:data:`DRIVERS` maps the ``Sensor`` value to it. Derived quantities follow
+``aml``, ``tsys01``) with its reading class and its ``DRIVER``, named by its
+entry in :mod:`jaiabot_sensors.catalog` (which holds its payload field,
+units and ranges); :data:`DRIVERS` maps the ``Sensor`` value to it. Inputs
+from other sensors follow one rule of age and precedence (:mod:`.inputs`). Derived quantities follow
 §3.6 of the protocol reference, seawater ones through gsw (TEOS-10);
 :mod:`.flags` lists what a flag means.
 """

@@ -457,26 +457,28 @@ def _read_ec(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str
     }
 
 
-def _read_ph(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
-    t_probe = env.water_temperature(t) + 0.05 + env._gauss(0.01)
-    column = env._column(t)
-    ph = 8.1 if column is None else column.ph
+def _probe(  # noqa: PLR0917 (the two Atlas probes differ in these only)
+    env: Environment, name: str, offset: float, value: float, sigma: float, digits: int, t: float
+) -> dict[str, float]:
+    """An Atlas chip with its probe's RTD: the value, the RTD's °C and voltage (§4.1)."""
+    t_probe = env.water_temperature(t) + offset + env._gauss(0.01)
     return {
-        "ph_raw": round(ph + env._ph(t) + env._gauss(0.002), 3),  # thousandths
+        name: round(value + env._gauss(sigma), digits),
         "temperature": t_probe,
         "temperature_voltage": rtd_voltage(t_probe),
     }
+
+
+def _read_ph(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
+    column = env._column(t)
+    ph = (8.1 if column is None else column.ph) + env._ph(t)
+    return _probe(env, "ph_raw", 0.05, ph, 0.002, 3, t)  # thousandths
 
 
 def _read_do(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
-    t_probe = env.water_temperature(t) - 0.05 + env._gauss(0.01)
     column = env._column(t)
-    oxygen = 7.5 if column is None else column.oxygen
-    return {
-        "do_raw": round(oxygen + env._oxygen(t) + env._gauss(0.01), 2),  # hundredths
-        "temperature": t_probe,
-        "temperature_voltage": rtd_voltage(t_probe),
-    }
+    oxygen = (7.5 if column is None else column.oxygen) + env._oxygen(t)
+    return _probe(env, "do_raw", -0.05, oxygen, 0.01, 2, t)  # hundredths
 
 
 def _read_bar30(env: Environment, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
