@@ -79,12 +79,11 @@ class Decoding:
 
     __slots__ = ("flags", "host_time", "inputs", "msg", "sample", "settings", "values")
 
-    def __init__(
+    def __init__(  # noqa: PLR0917 (made once a sample: positional is cheaper)
         self,
         values: dict[str, Any],
         msg: Any,
         flags: list[str],
-        *,
         sample: Sample,
         host_time: float,
         inputs: Inputs,
@@ -159,28 +158,12 @@ class Driver(Generic[R]):
         flags: list[str] = []
         payload = self._payload
         msg = getattr(sample.data, payload)
-        values: dict[str, Any] = {name: raw(msg, wire, flags) for name, wire in self._wire}
+        values: dict[str, Any] = {}
+        for name, wire in self._wire:
+            values[name] = raw(msg, wire, flags)
         if self.derive is not None:
-            decoding = Decoding(
-                values,
-                msg,
-                flags,
-                sample=sample,
-                host_time=host_time,
-                inputs=inputs,
-                settings=settings,
-            )
-            self.derive(decoding)
-        return build(
-            self.reading_type,
-            payload,
-            sample,
-            host_time,
-            flags=flags,
-            settings=settings,
-            qa=qa,
-            **values,
-        )
+            self.derive(Decoding(values, msg, flags, sample, host_time, inputs, settings))
+        return _finish(self.reading_type, payload, sample, host_time, flags, settings, qa, values)
 
 
 def begin(sample: Sample, payload: str) -> tuple[list[str], int | None, int | None]:
@@ -252,6 +235,19 @@ def build(
     quantity outside its range (``settings.checks``), then those of ``qa``,
     which also gives the reading its ``qc`` (None without ``qa``).
     """
+    return _finish(reading_type, payload, sample, host_time, flags, settings, qa, values)
+
+
+def _finish(  # noqa: PLR0917 (build's body, called by Driver.process for every sample)
+    reading_type: type[R],
+    payload: str,
+    sample: Sample,
+    host_time: float,
+    flags: list[str],
+    settings: ProcessingSettings,
+    qa: Annotate | None,
+    values: dict[str, Any],
+) -> R:
     head, version, confirmation = begin(sample, payload)
     head += flags
     for name, lo, hi in settings.checks(reading_type, sample.key.sensor):

@@ -38,7 +38,7 @@ from jaiabot_sensors.processing.flags import (
 if TYPE_CHECKING:
     from jaiabot_sensors.processing.reading import Reading
 
-__all__ = ["InputChoice", "first_fresh", "input_age_ms", "lookup"]
+__all__ = ["InputChoice", "first_fresh", "fresh", "input_age_ms", "lookup"]
 
 _WRAP = 1 << 32
 _HALF = 1 << 31
@@ -48,6 +48,11 @@ def input_age_ms(tick: int, then: int) -> int:
     """Milliseconds from board tick ``then`` to ``tick``, signed, across the 32-bit wrap."""
     d = (tick - then) % _WRAP
     return d - _WRAP if d >= _HALF else d
+
+
+def fresh(age_ms: int, max_age: float) -> bool:
+    """Whether an input ``age_ms`` old is fresh within ``max_age`` seconds (module docstring)."""
+    return 0 <= age_ms <= max_age * 1000.0
 
 
 #: What a consumer knows of one source: ``(value or None if not finite, its
@@ -87,7 +92,6 @@ def first_fresh(
     """
     problem = MISSING_INPUT
     first_age: float | None = None
-    limit = max_age * 1000.0
     for key in sources:
         held = found(key)
         if held is None:
@@ -98,7 +102,7 @@ def first_fresh(
             first_age = age_ms / 1000.0
         if value is None:
             continue
-        if not 0 <= age_ms <= limit:
+        if not fresh(age_ms, max_age):
             problem = STALE_INPUT
             continue
         return InputChoice(value, key, age_ms / 1000.0, SUSPECT_INPUT if suspect else None)
@@ -132,8 +136,19 @@ def lookup(
     finite value; ``(None, "stale_input")`` when it is not fresh (module
     docstring) within ``max_age`` seconds.
     """
-    chosen = first_fresh((key,), lambda k: _held(inputs, k, name), tick, max_age)
-    return chosen.value, chosen.problem
+    # first_fresh((key,), ...) written out: a driver calls it for every sample.
+    r = inputs.get(key)
+    if r is None:
+        return None, MISSING_INPUT
+    v = getattr(r, name, None)
+    if not isinstance(v, float) or not math.isfinite(v):
+        return None, MISSING_INPUT
+    if not fresh(input_age_ms(tick, r.mcu_time_ms), max_age):
+        return None, STALE_INPUT
+    f = r.flags
+    if f and (f"{OUTLIER}:{name}" in f or f"{OUT_OF_RANGE}:{name}" in f):
+        return v, SUSPECT_INPUT
+    return v, None
 
 
 def held_temperature(inputs: Mapping[SensorKey, Reading]) -> Callable[[SensorKey], Found]:
