@@ -111,6 +111,9 @@ QUANTITIES: Mapping[str, Quantity] = MappingProxyType(
         "conductivity_ms": _CONDUCTIVITY.scaled("mS/cm", 1e-3),
         "total_dissolved_solids": Quantity("ppm", (0.0, 200_000.0)),
         "salinity": Quantity("PSU", (0.0, 42.0)),
+        # TEOS-10's, derived in the record only: no sensor measures them.
+        "absolute_salinity": Quantity("g/kg", None),
+        "density_anomaly": Quantity("kg/m³", None),
         "sound_speed": Quantity("m/s", (1375.0, 1700.0)),
         "pressure": _PRESSURE,
         "pressure_mbar": _PRESSURE.scaled("mbar", 100.0),

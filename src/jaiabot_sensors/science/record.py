@@ -90,21 +90,24 @@ EC = catalog.OEM_EC.key()
 #: The sensor whose datum the record's pressure and depth rest on.
 BAR30 = catalog.BAR30.key()
 
-#: The record's variables, in order, with their units.
+#: The record's variables, in order, with their units (the catalog's quantities').
 RECORD_UNITS: Mapping[str, str] = {
-    "temperature": "°C",
-    "conductivity": "µS/cm",
-    "pressure": "dbar",
-    "depth": "m",
-    "salinity": "PSU",
-    "absolute_salinity": "g/kg",
-    "conservative_temperature": "°C",
-    "sigma0": "kg/m³",
-    "sound_speed": "m/s",
-    "dissolved_oxygen": "mg/L",
-    "oxygen_saturation": "%",
-    "ph": "pH",
-    "fluorescence": "probe units",
+    name: catalog.QUANTITIES[quantity].unit
+    for name, quantity in (
+        ("temperature", "temperature"),
+        ("conductivity", "conductivity"),
+        ("pressure", "pressure"),
+        ("depth", "depth"),
+        ("salinity", "salinity"),
+        ("absolute_salinity", "absolute_salinity"),
+        ("conservative_temperature", "temperature"),
+        ("sigma0", "density_anomaly"),
+        ("sound_speed", "sound_speed"),
+        ("dissolved_oxygen", "dissolved_oxygen"),
+        ("oxygen_saturation", "oxygen_saturation"),
+        ("ph", "ph"),
+        ("fluorescence", "fluorescence"),
+    )
 }
 RECORD_VARIABLES: tuple[str, ...] = tuple(RECORD_UNITS)
 
