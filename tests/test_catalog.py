@@ -10,6 +10,8 @@ discovered, configured, streamed and processed through the simulator.
 from __future__ import annotations
 
 import ast
+import queue
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -33,9 +35,10 @@ from jaiabot_sensors.processing import (
     ProcessingSettings,
     Processor,
 )
+from jaiabot_sensors.runtime import SensorLink
 from jaiabot_sensors.science.qc_config import DEFAULTS
 from jaiabot_sensors.settings import EngineSettings
-from jaiabot_sensors.sim import SimConfig, SimulatedBoard
+from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
 from jaiabot_sensors.sim.pair import LinkPair
 from jaiabot_sensors.wire import encode_sensor_data
 
@@ -245,3 +248,32 @@ def test_a_new_type_is_one_catalog_entry_and_one_driver_module() -> None:
         assert r.to_json()["units"] == {"water_temperature": "°C"}
     # Undone: the real TSYS01 is back, with its own driver.
     assert DRIVERS[key.sensor].sensor_type is catalog.TSYS01
+
+
+@pytest.mark.pty
+def test_a_new_type_over_a_pty(tmp_path: Path) -> None:
+    """The same toy through a real pseudo-terminal: the runtime's reader thread,
+    the engine, the processor and the board on the other end of the line."""
+    key = SensorKey(catalog.TSYS01.sensor)
+    fitted = (catalog.OEM_EC.key(), key)
+    with catalog.registered(toy_sensor.TOY, replacing=catalog.TSYS01):
+        sources = tuple(k for k in DEFAULT_TEMPERATURE_SOURCES if k != key)
+        processor = Processor(ProcessingSettings(temperature_sources=sources))
+        board = SimulatedBoard(SimConfig(profile="p3", sensors=fitted), now=time.monotonic())
+        with (
+            PtyBoard(board, symlink=tmp_path / "bio-payload") as pty,
+            SensorLink(str(pty.symlink), processor=processor) as link,
+        ):
+            readings: list[toy_sensor.ToyReading] = []
+            end = time.monotonic() + 20
+            while len(readings) < 10 and time.monotonic() < end:
+                try:
+                    item = link.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                if isinstance(item, toy_sensor.ToyReading):
+                    readings.append(item)
+            state = link.health().engine
+    assert len(readings) >= 10
+    assert all(r.kelvin == pytest.approx((r.water_temperature or 0) + 273.15) for r in readings)
+    assert {s.key: s.state for s in state.sensors}[key] is SensorState.STREAMING
