@@ -16,6 +16,7 @@ from typing import Any
 import gsw
 import pytest
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.events import Sample, SensorInfo
 from jaiabot_sensors.messages import AML, Sensor, SensorData
 from jaiabot_sensors.processing import (
@@ -41,7 +42,6 @@ from jaiabot_sensors.processing import (
 )
 from jaiabot_sensors.processing import aml as aml_driver
 from jaiabot_sensors.processing.driver import Inputs
-from jaiabot_sensors.settings import SensorKey
 
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
 BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))

@@ -12,11 +12,11 @@ import gsw
 import pytest
 from test_processing_formulas import reference_do_solubility, reference_specific_conductance
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.config import parse_config
 from jaiabot_sensors.engine import Engine
 from jaiabot_sensors.events import HostState, Sample
 from jaiabot_sensors.processing import Processor, Reading
-from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import CONSTANT_VALUES, SimConfig, SimulatedBoard
 from jaiabot_sensors.sim.pair import LinkPair
 

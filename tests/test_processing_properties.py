@@ -18,11 +18,11 @@ from google.protobuf.descriptor import FieldDescriptor
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.events import Sample, SensorInfo
 from jaiabot_sensors.messages import Sensor, SensorData
 from jaiabot_sensors.processing import DRIVERS, ProcessingSettings, Processor, Reading, seawater
 from jaiabot_sensors.processing.driver import Driver, build, meta
-from jaiabot_sensors.settings import SensorKey
 
 #: Every double the wire can carry, NaN and infinities included, plus the
 #: values near the edges of each formula's domain.

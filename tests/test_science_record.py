@@ -10,6 +10,7 @@ import gsw
 import pytest
 from science_dive import EPOCH, config, dive_readings, records
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.science.casts import (
     ASCENT,
     DESCENT,
@@ -26,7 +27,6 @@ from jaiabot_sensors.science.record import (
 )
 from jaiabot_sensors.science.series import build_series
 from jaiabot_sensors.science.settings import ScienceSettings
-from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim.values import dive_depth, water_column
 
 EC = SensorKey.parse("ATLAS_SCIENTIFIC__OEM_EC")

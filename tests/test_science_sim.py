@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from click.testing import CliRunner
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.cli import main
-from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim.values import (
     DIVE_CYCLE_S,
     Environment,

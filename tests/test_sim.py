@@ -16,6 +16,7 @@ from golden import cases, unhex
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.messages import (
     AML,
     CalibrationType,
@@ -25,7 +26,6 @@ from jaiabot_sensors.messages import (
     SensorData,
     SensorRequest,
 )
-from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import (
     CONSTANT_VALUES,
     QUEUE_FULL_TEXT,

@@ -42,10 +42,10 @@ from test_sim import (
     tick_deltas,
 )
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.messages import SensorData, SensorRequest
 from jaiabot_sensors.processing.bar30 import Bar30Reading
 from jaiabot_sensors.processing.tsys01 import TSYS01Reading
-from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import McuState, Profile, RejectKind, SimConfig, SimulatedBoard
 from jaiabot_sensors.wire import crc32
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 import serial
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.messages import Sensor, SensorData, SensorRequest
-from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
 from jaiabot_sensors.wire import (
     Frame,

@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.events import Sample
 from jaiabot_sensors.processing.driver import Driver, meta
 from jaiabot_sensors.processing.flags import NO_DRIVER, OUTLIER, UNANNOUNCED
@@ -20,7 +21,6 @@ from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.registry import DRIVERS
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.science.reading_qc import ReadingQc
-from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["Processor", "UnknownReading"]
 

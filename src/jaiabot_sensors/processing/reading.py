@@ -21,8 +21,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.processing.flags import NONFINITE
-from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["META_COLUMNS", "Reading", "Value", "csv_column", "qc_cell"]
 
