@@ -282,7 +282,7 @@ def stubbed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     (d / "bad.toml").write_text("[qc.salinity.qartod.rate_of_change_test]\nthreshold = -1\n")
     (d / "readings.jsonl").write_text('{"event": "health"}\n')
 
-    def no_link(ctx: Any) -> Any:
+    def no_link(ctx: Any, *_: Any) -> Any:  # compensate passes its settings too
         raise click.UsageError("no board in this test")
 
     def passes(*args: Any) -> int:
