@@ -224,7 +224,13 @@ def test_build_gives_the_reading_with_its_flags_in_order(
     )
     sample = Sample(0.0, key, 7, msg, info)
     built = build(
-        reading_type, driver.payload, sample, 1.5, flags=list(flags), settings=settings_, **values
+        reading_type,
+        driver.payload,
+        sample,
+        1.5,
+        flags=list(flags),
+        settings=settings_,
+        values=values,
     )
     expected_flags = []
     if info is None:

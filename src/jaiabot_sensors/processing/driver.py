@@ -163,7 +163,16 @@ class Driver(Generic[R]):
             values[name] = raw(msg, wire, flags)
         if self.derive is not None:
             self.derive(Decoding(values, msg, flags, sample, host_time, inputs, settings))
-        return _finish(self.reading_type, payload, sample, host_time, flags, settings, qa, values)
+        return build(
+            self.reading_type,
+            payload,
+            sample,
+            host_time,
+            flags=flags,
+            settings=settings,
+            qa=qa,
+            values=values,
+        )
 
 
 def begin(sample: Sample, payload: str) -> tuple[list[str], int | None, int | None]:
@@ -224,30 +233,17 @@ def build(
     flags: list[str],
     settings: ProcessingSettings,
     qa: Annotate | None = None,
-    **values: Any,
+    values: dict[str, Any],
 ) -> R:
     """The reading a driver returns, built once with every flag it carries.
 
-    ``values`` are the value fields (a field not given keeps its default,
-    None); ``flags`` the driver's own, in its order. The reading's flags are
+    ``values`` are the value fields by name (a field not given keeps its
+    default, None); ``flags`` the driver's own, in its order. The reading's flags are
     :func:`begin`'s (``payload`` is the sensor's payload field), then the
     driver's, then ``nonfinite`` or ``out_of_range`` for each checked
     quantity outside its range (``settings.checks``), then those of ``qa``,
     which also gives the reading its ``qc`` (None without ``qa``).
     """
-    return _finish(reading_type, payload, sample, host_time, flags, settings, qa, values)
-
-
-def _finish(  # noqa: PLR0917 (build's body, called by Driver.process for every sample)
-    reading_type: type[R],
-    payload: str,
-    sample: Sample,
-    host_time: float,
-    flags: list[str],
-    settings: ProcessingSettings,
-    qa: Annotate | None,
-    values: dict[str, Any],
-) -> R:
     head, version, confirmation = begin(sample, payload)
     head += flags
     for name, lo, hi in settings.checks(reading_type, sample.key.sensor):
