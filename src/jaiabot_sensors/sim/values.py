@@ -372,14 +372,7 @@ class Environment:
         only the voltage (the board applies the coefficients) and ``aml`` not
         its ``sensor`` enum (always CONDUCTIVITY, set by the board).
         """
-        values = self._read(
-            key,
-            t,
-            connected=connected,
-            bar30_zero=bar30_zero,
-            boot_id=boot_id,
-            ms_since_boot=ms_since_boot,
-        )
+        values = self._read(key, t, ReadAt(connected, bar30_zero, boot_id, ms_since_boot))
         if self._constant:
             return values
         sc = self._scenario
@@ -398,16 +391,7 @@ class Environment:
         spike = None if entry is None else model_for(entry).spike
         return dict(values) if spike is None else spike(values, sign)
 
-    def _read(
-        self,
-        key: SensorKey,
-        t: float,
-        *,
-        connected: bool,
-        bar30_zero: float,
-        boot_id: int,
-        ms_since_boot: int,
-    ) -> dict[str, float]:
+    def _read(self, key: SensorKey, t: float, at: ReadAt) -> dict[str, float]:
         entry = catalog.by_sensor(key.sensor)
         if entry is None:
             raise ValueError(f"no value model for sensor {key}")
@@ -416,7 +400,7 @@ class Environment:
         # (an unconnected one reads 0 V, §6.2 #20): its model decides.
         if self._constant and not entry.adc:
             return dict(model.constant)
-        return model.read(self, key, t, ReadAt(connected, bar30_zero, boot_id, ms_since_boot))
+        return model.read(self, key, t, at)
 
     def _column(self, t: float) -> WaterColumn | None:
         return water_column(dive_depth(t)) if self._diving() else None
