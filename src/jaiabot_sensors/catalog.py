@@ -455,6 +455,10 @@ BY_FIELD: Mapping[str, SensorType] = MappingProxyType(_BY_FIELD)
 def register(entry: SensorType) -> None:
     """Add a sensor type.
 
+    The registry is one per process and read without a lock by every link
+    and its reader thread: register a type when its module is imported
+    (tests use :func:`registered`), not while links run.
+
     Raises:
         ValueError: its enum value or payload field is another type's.
     """
