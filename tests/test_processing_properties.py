@@ -18,11 +18,11 @@ from google.protobuf.descriptor import FieldDescriptor
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.events import Sample, SensorInfo
 from jaiabot_sensors.messages import Sensor, SensorData
 from jaiabot_sensors.processing import DRIVERS, ProcessingSettings, Processor, Reading, seawater
 from jaiabot_sensors.processing.driver import Driver, build, meta
-from jaiabot_sensors.settings import SensorKey
 
 #: Every double the wire can carry, NaN and infinities included, plus the
 #: values near the edges of each formula's domain.
@@ -224,7 +224,13 @@ def test_build_gives_the_reading_with_its_flags_in_order(
     )
     sample = Sample(0.0, key, 7, msg, info)
     built = build(
-        reading_type, driver.payload, sample, 1.5, flags=list(flags), settings=settings_, **values
+        reading_type,
+        driver.payload,
+        sample,
+        1.5,
+        flags=list(flags),
+        settings=settings_,
+        values=values,
     )
     expected_flags = []
     if info is None:

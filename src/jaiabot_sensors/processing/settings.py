@@ -12,12 +12,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors._text import check_text
 from jaiabot_sensors.binding import setting
-from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.processing.qa import DEFAULT_THRESHOLD, DEFAULT_WINDOW
 from jaiabot_sensors.science.qc_config import QcSettings
-from jaiabot_sensors.settings import SensorKey
 
 __all__ = [
     "DEFAULT_TEMPERATURE_SOURCES",
@@ -28,21 +28,33 @@ __all__ = [
     "check_analyte",
 ]
 
-EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
-BAR30 = SensorKey(Sensor.Value("BLUE_ROBOTICS__BAR30"))
-PH = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"))
-DO = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"))
-AML = SensorKey(Sensor.Value("AML__SENSOR"))
-TSYS01 = SensorKey(Sensor.Value("TSYS01__SENSOR"))
-
 #: Sensors whose readings carry a water ``temperature`` (°C) usable as an input.
-TEMPERATURE_SENSORS: frozenset[int] = frozenset(k.sensor for k in (TSYS01, PH, DO, BAR30, AML))
+TEMPERATURE_SENSORS: frozenset[int] = frozenset(
+    t.sensor for t in catalog.types() if "temperature" in t.carries
+)
 
-#: The water temperature for salinity and specific conductance, best first:
-#: the TSYS01 is a precision sensor (±0.1 °C class), the pH and DO RTDs are
-#: read through a 12-bit divider (§4.1), and the Bar30's temperature sits in
-#: the pressure housing, so it lags the water most.
-DEFAULT_TEMPERATURE_SOURCES: tuple[SensorKey, ...] = (TSYS01, PH, DO, BAR30)
+#: The water temperature for salinity and specific conductance, best first,
+#: in the catalog's precedence: the TSYS01 is a precision sensor (±0.1 °C
+#: class), the pH and DO RTDs are read through a 12-bit divider (§4.1), and
+#: the Bar30's temperature sits in the pressure housing, so it lags the water most.
+DEFAULT_TEMPERATURE_SOURCES: tuple[SensorKey, ...] = tuple(
+    t.key()
+    for t in sorted(
+        (t for t in catalog.types() if t.temperature_rank is not None),
+        key=lambda t: t.temperature_rank or 0,
+    )
+)
+
+
+def _carrier(what: str) -> SensorKey:
+    """The one type whose readings carry ``what`` (its first instance)."""
+    (key,) = (t.key() for t in catalog.types() if what in t.carries)
+    return key
+
+
+_PRESSURE_SOURCE = _carrier("pressure")
+_SALINITY_SOURCE = _carrier("salinity")
+
 
 #: Samples; a bound on each outlier window's buffer, far above
 #: any window that still flags what it should (the default is DEFAULT_WINDOW, 21).
@@ -90,8 +102,9 @@ class ProcessingSettings:
         longitude: degrees east, for absolute salinity (TEOS-10 SA anomaly).
             The default (45 N, 30 W, open North Atlantic) keeps the depth
             error below 0.3 % anywhere on Earth; configure the site.
-        stale_age: seconds; an input reading older than this (host time) is
-            stale and not used.
+        stale_age: seconds on the board's tick; an input reading older than
+            this (or from a later tick: the board restarted since) is stale
+            and not used (:mod:`jaiabot_sensors.processing.inputs`).
         analyte_names: C-FLUOR ``analyte_name`` per instance (1, 2).
         barometric_pressure: hPa; the DO solubility is scaled by
             ``barometric_pressure / 1013.25``. The board has no barometer
@@ -115,8 +128,10 @@ class ProcessingSettings:
     temperature_sources: tuple[SensorKey, ...] = setting(
         DEFAULT_TEMPERATURE_SOURCES, doc="water temperature for salinity, best first"
     )
-    pressure_source: SensorKey = setting(BAR30, doc="sea pressure for salinity, sound speed")
-    salinity_source: SensorKey = setting(EC, doc="salinity for DO solubility")
+    pressure_source: SensorKey = setting(
+        _PRESSURE_SOURCE, doc="sea pressure for salinity, sound speed"
+    )
+    salinity_source: SensorKey = setting(_SALINITY_SOURCE, doc="salinity for DO solubility")
     latitude: float = setting(
         45.0, doc="for depth and absolute salinity", unit="°N", limits="-90..90"
     )
@@ -164,7 +179,8 @@ class ProcessingSettings:
                 raise ValueError(f"analyte_names: instance must be 1 or 2, got {instance!r}")
             check_analyte(name)
         for key in self.temperature_sources:
-            if key.sensor not in TEMPERATURE_SENSORS:
+            entry = catalog.by_sensor(key.sensor)
+            if entry is None or "temperature" not in entry.carries:
                 raise ValueError(f"{key} has no water temperature to use")
         if not (math.isfinite(self.latitude) and -90.0 <= self.latitude <= 90.0):
             raise ValueError(f"latitude must be within -90..90, got {self.latitude}")
