@@ -5,7 +5,7 @@
 The bot needs each sample's flags as it arrives. With ``ioos_qc`` that is one
 call of each test per sample on a short tail of the series (the shortest it
 accepts: 3 points; the flat line test needs its whole window); the streaming
-tests of ``jaiabot_sensors.science.qartod`` do one update per sample. Both
+tests of ``jaiabot_sensors.qc.qartod`` do one update per sample. Both
 run the four tests of the default temperature configuration. Best of 5,
 microseconds per sample for one variable; seven variables at 10 Hz is 70
 samples a second.
@@ -21,8 +21,8 @@ import warnings
 
 from _machine import machine
 
-from jaiabot_sensors.science.qartod import VariableQartod
-from jaiabot_sensors.science.qc_config import DEFAULTS
+from jaiabot_sensors.qc.config import DEFAULTS
+from jaiabot_sensors.qc.qartod import VariableQartod
 
 
 def _series(n: int) -> list[float]:
@@ -68,7 +68,7 @@ def bench_ioos(n: int = 200, tail: int = 3) -> float:
 def main() -> int:
     print(machine())
     ours = bench_stream()
-    print(f"streaming (jaiabot_sensors.science.qartod): {ours:8.1f} µs per sample, four tests")
+    print(f"streaming (jaiabot_sensors.qc.qartod): {ours:8.1f} µs per sample, four tests")
     try:
         theirs = bench_ioos()
     except ImportError:

@@ -14,7 +14,7 @@ from jaiabot_sensors.config import Config, parse_config
 from jaiabot_sensors.engine import Engine
 from jaiabot_sensors.events import BoardReset, HostState, Sample
 from jaiabot_sensors.processing import Processor, Reading
-from jaiabot_sensors.science.record import ScienceRecord, recorder_for
+from jaiabot_sensors.record import ScienceRecord, recorder_for
 from jaiabot_sensors.sim import Scenario, SimConfig, SimulatedBoard
 from jaiabot_sensors.sim.pair import LinkPair
 from jaiabot_sensors.sim.values import DIVE_CYCLE_S

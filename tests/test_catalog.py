@@ -35,8 +35,8 @@ from jaiabot_sensors.processing import (
     ProcessingSettings,
     Processor,
 )
+from jaiabot_sensors.qc.config import DEFAULTS
 from jaiabot_sensors.runtime import SensorLink
-from jaiabot_sensors.science.qc_config import DEFAULTS
 from jaiabot_sensors.settings import EngineSettings
 from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
 from jaiabot_sensors.sim.pair import LinkPair

@@ -17,7 +17,7 @@ from jaiabot_sensors import config as config_module
 from jaiabot_sensors.config import Config, ConfigError, load_config, parse_config
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import ProcessingSettings
-from jaiabot_sensors.science.settings import ScienceSettings
+from jaiabot_sensors.science_settings import ScienceSettings
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -87,8 +87,8 @@ def _schema_default(path: tuple[str, ...], key: str) -> object:
     """
     from jaiabot_sensors.calibration import CalibrationSettings
     from jaiabot_sensors.processing import DRIVERS
-    from jaiabot_sensors.science.qc_config import DEFAULTS
-    from jaiabot_sensors.science.settings import DEFAULT_ATTRIBUTES
+    from jaiabot_sensors.qc.config import DEFAULTS
+    from jaiabot_sensors.science_settings import DEFAULT_ATTRIBUTES
 
     def of(obj: object) -> object:
         if key in binding.fields(type(obj)) and getattr(obj, key) is None:
@@ -666,7 +666,7 @@ def test_a_long_value_is_quoted_bounded() -> None:
 
 
 def test_library_users_get_the_qc_and_analyte_checks() -> None:
-    from jaiabot_sensors.science.qc_config import FlatLine, GrossRange, RateOfChange, Spike
+    from jaiabot_sensors.qc.config import FlatLine, GrossRange, RateOfChange, Spike
 
     for build in (
         lambda: RateOfChange(threshold=-1.0),

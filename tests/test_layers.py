@@ -7,11 +7,9 @@ dependency, only a later one. A *unit* is a subpackage (``processing``,
 inside one unit is its own business, one between two units is an edge of the
 layer graph, and that graph must have no cycle.
 
-``science/`` is two layers under one name: the QC that runs on the bot
-beside the pipeline, and the products made offline from a capture. Until its
-files move, :data:`MOVES` says where each is going, and the rules are checked
-on the layout after the moves; once they have moved, the entries go and the
-rules stay.
+The QC that runs on the bot (``qc``, beside the pipeline) and the products
+made offline from a capture (``products``) are two layers: they once shared
+one name, ``science``, which hid a cycle.
 """
 
 from __future__ import annotations
@@ -24,27 +22,6 @@ import pytest
 
 PACKAGE = "jaiabot_sensors"
 SOURCE = Path(__file__).resolve().parent.parent / "src" / PACKAGE
-
-#: Where each module of ``science/`` goes (module -> module after the move).
-#: ``qc`` sits below ``processing`` (the pipeline runs QARTOD on each reading);
-#: the merged record reads processing's seawater and settings, so it sits
-#: above it, on the bot, as a module of its own; ``products`` is everything
-#: made offline from a capture or a readings file.
-MOVES: dict[str, str] = {
-    f"{PACKAGE}.science": f"{PACKAGE}.products",
-    f"{PACKAGE}.science.qartod": f"{PACKAGE}.qc.qartod",
-    f"{PACKAGE}.science.qc_config": f"{PACKAGE}.qc.config",
-    f"{PACKAGE}.science.reading_qc": f"{PACKAGE}.qc.reading_qc",
-    f"{PACKAGE}.science.ticks": f"{PACKAGE}.ticks",
-    f"{PACKAGE}.science.record": f"{PACKAGE}.record",
-    f"{PACKAGE}.science.settings": f"{PACKAGE}.science_settings",
-    f"{PACKAGE}.science.casts": f"{PACKAGE}.products.casts",
-    f"{PACKAGE}.science.series": f"{PACKAGE}.products.series",
-    f"{PACKAGE}.science.source": f"{PACKAGE}.products.source",
-    f"{PACKAGE}.science.export": f"{PACKAGE}.products.export",
-    f"{PACKAGE}.science.plot": f"{PACKAGE}.products.plot",
-    f"{PACKAGE}.science._files": f"{PACKAGE}.products._files",
-}
 
 #: Units made and used offline only (export, plots); they need the
 #: ``science`` extra and may import anything on the bot.
@@ -88,14 +65,9 @@ def _imports(name: str, path: Path) -> Iterator[str]:
                 yield target
 
 
-def _moved(module: str) -> str:
-    """The module's name once :data:`MOVES` is done."""
-    return MOVES.get(module, module)
-
-
 def unit(module: str) -> str:
     """The layer a module belongs to: its subpackage or top-level module ("" the package)."""
-    parts = _moved(module).split(".")
+    parts = module.split(".")
     return parts[1] if len(parts) > 1 else ""
 
 
@@ -147,13 +119,12 @@ def _cycles(graph: dict[str, dict[str, set[tuple[str, str]]]]) -> list[list[str]
     return found
 
 
-def test_the_move_map_names_modules_that_exist_and_every_science_module() -> None:
-    modules = _modules()
-    for old in MOVES:
-        assert old in modules or _moved(old) in modules, f"{old}: neither it nor its move exists"
-    for name in modules:
-        if name.startswith(f"{PACKAGE}.science"):
-            assert name in MOVES, f"{name} is in science/ but not in MOVES: on the bot or offline?"
+def test_science_is_split_into_the_bots_qc_and_the_offline_products() -> None:
+    # One name held two layers (the QC that runs on the bot, the products made
+    # offline) and hid an import cycle; it must not come back.
+    assert not any(name.startswith(f"{PACKAGE}.science.") for name in _modules())
+    assert f"{PACKAGE}.qc.qartod" in _modules()
+    assert f"{PACKAGE}.products.export" in _modules()
 
 
 def test_no_import_cycle_between_layers() -> None:
@@ -217,6 +188,6 @@ def test_the_import_reader_sees_lazy_imports() -> None:
     # config imports the processing drivers inside a function: that is an edge too.
     edges = _graph()["config"]
     assert "processing" in edges
-    assert unit(f"{PACKAGE}.science.export") == "products"
-    assert unit(f"{PACKAGE}.science.qartod") == "qc"
+    assert unit(f"{PACKAGE}.products.export") == "products"
+    assert unit(f"{PACKAGE}.qc.qartod") == "qc"
     assert unit(f"{PACKAGE}.engine") == "engine"

@@ -82,7 +82,7 @@ def test_unwrapped_gsw_calls_equal_the_public_functions() -> None:
 
 
 def test_the_records_teos10_chain_equals_the_public_functions() -> None:
-    # science/record.py derives its variables with seawater.teos10 (the
+    # record.py derives its variables with seawater.teos10 (the
     # unwrapped ufuncs): the numbers of gsw's public functions, exactly.
     lon, lat = -70.7, 41.5
     for c, t, p in [(45.0, 18.0, 10.0), (1.0, 2.0, 0.0), (60.0, 30.0, 4000.0)]:

@@ -18,8 +18,8 @@ from test_replay import RecordedSession
 
 from jaiabot_sensors.capture import CaptureWriter
 from jaiabot_sensors.cli import main
-from jaiabot_sensors.science.qartod import FLAG_MEANINGS
-from jaiabot_sensors.science.record import RECORD_VARIABLES, ScienceRecord
+from jaiabot_sensors.qc.qartod import FLAG_MEANINGS
+from jaiabot_sensors.record import RECORD_VARIABLES, ScienceRecord
 from jaiabot_sensors.sim import Scenario, SimConfig, SimulatedBoard
 
 CONFIG = """
@@ -184,9 +184,9 @@ def test_the_plot_renders_with_the_expected_axes(files: dict[str, Path], tmp_pat
     pytest.importorskip("matplotlib")
     from matplotlib import image
 
-    from jaiabot_sensors.science.plot import PROFILE_VARIABLES, TIME_SERIES_VARIABLES, plot_series
-    from jaiabot_sensors.science.series import build_series
-    from jaiabot_sensors.science.source import load_records
+    from jaiabot_sensors.products.plot import PROFILE_VARIABLES, TIME_SERIES_VARIABLES, plot_series
+    from jaiabot_sensors.products.series import build_series
+    from jaiabot_sensors.products.source import load_records
 
     # The command, on the first 20 s of the dive.
     head = tmp_path / "head.jsonl"
@@ -269,7 +269,7 @@ for args in (["export", {str(files["jsonl"])!r}, "-o", {str(tmp_path / "x.nc")!r
 
 
 def test_the_time_resolution_is_the_median_step_between_records() -> None:
-    from jaiabot_sensors.science.export import _median_step
+    from jaiabot_sensors.products.export import _median_step
 
     assert _median_step([0.0, 1.0, 3.0]) == 1.5  # an even count: the mean of the middle two
     assert _median_step([0.0, 1.0, 3.0, 3.5]) == 1.0

@@ -22,8 +22,8 @@ from test_replay import RecordedSession
 
 from jaiabot_sensors.capture import CaptureWriter
 from jaiabot_sensors.cli import main
-from jaiabot_sensors.science.series import Series, build_series
-from jaiabot_sensors.science.source import load_records
+from jaiabot_sensors.products.series import Series, build_series
+from jaiabot_sensors.products.source import load_records
 from jaiabot_sensors.sim import Scenario, SimConfig, SimulatedBoard
 
 
@@ -362,7 +362,7 @@ def _with_casts(series: Series, n: int, *, ph: bool = True) -> Series:
     """``series`` with ``n`` made-up casts of 20 bins each, descent and ascent in turn."""
     import dataclasses
 
-    from jaiabot_sensors.science.casts import ASCENT, DESCENT, BinAverage
+    from jaiabot_sensors.products.casts import ASCENT, DESCENT, BinAverage
 
     bins = [
         BinAverage(
@@ -390,7 +390,7 @@ def _legend_texts(ax: Any) -> list[str]:
 
 
 def _notes(ax: Any) -> list[str]:
-    from jaiabot_sensors.science.plot import NOTE_GID
+    from jaiabot_sensors.products.plot import NOTE_GID
 
     return [t.get_text() for t in ax.texts if t.get_gid() == NOTE_GID]
 
@@ -399,7 +399,7 @@ def test_a_plot_of_364_casts_has_a_bounded_legend_and_a_cast_colourbar(
     dive_series: Series,
 ) -> None:
     """Issue 15 (low): `plot` of 364 casts overflowed its legend (one entry a cast)."""
-    from jaiabot_sensors.science.plot import (
+    from jaiabot_sensors.products.plot import (
         LEGEND_CASTS,
         PROFILE_VARIABLES,
         TIME_SERIES_VARIABLES,
@@ -432,7 +432,7 @@ def test_an_empty_profile_panel_says_why(dive_series: Series) -> None:
     """Issue 15 (low): an empty profile panel had no note."""
     import dataclasses
 
-    from jaiabot_sensors.science.plot import PROFILE_VARIABLES, TIME_SERIES_VARIABLES, plot_series
+    from jaiabot_sensors.products.plot import PROFILE_VARIABLES, TIME_SERIES_VARIABLES, plot_series
 
     n_t, n_p = len(TIME_SERIES_VARIABLES), len(PROFILE_VARIABLES)
     no_casts = dataclasses.replace(dive_series, bins=[])

@@ -12,7 +12,17 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from jaiabot_sensors.binding import SettingsError
-from jaiabot_sensors.science.qartod import (
+from jaiabot_sensors.qc.config import (
+    DEFAULTS,
+    VARIABLES,
+    FlatLine,
+    GrossRange,
+    RateOfChange,
+    Spike,
+    VariableQc,
+    parse_qc,
+)
+from jaiabot_sensors.qc.qartod import (
     FAIL,
     MISSING,
     NOT_EVALUATED,
@@ -22,16 +32,6 @@ from jaiabot_sensors.science.qartod import (
     VariableQartod,
     aggregate,
     realign_spike,
-)
-from jaiabot_sensors.science.qc_config import (
-    DEFAULTS,
-    VARIABLES,
-    FlatLine,
-    GrossRange,
-    RateOfChange,
-    Spike,
-    VariableQc,
-    parse_qc,
 )
 
 np = pytest.importorskip("numpy")

@@ -12,8 +12,8 @@ from test_processing import sample
 from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.config import parse_config
 from jaiabot_sensors.processing import ProcessingSettings, Processor, csv_header
-from jaiabot_sensors.science.qartod import FAIL, NOT_EVALUATED, PASS, SUSPECT
-from jaiabot_sensors.science.reading_qc import ReadingQc
+from jaiabot_sensors.qc.qartod import FAIL, NOT_EVALUATED, PASS, SUSPECT
+from jaiabot_sensors.qc.reading_qc import ReadingQc
 
 EC = SensorKey.parse("ATLAS_SCIENTIFIC__OEM_EC")
 TSYS = SensorKey.parse("TSYS01__SENSOR")

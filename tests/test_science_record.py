@@ -11,22 +11,22 @@ import pytest
 from science_dive import EPOCH, config, dive_readings, records
 
 from jaiabot_sensors.catalog import SensorKey
-from jaiabot_sensors.science.casts import (
+from jaiabot_sensors.products.casts import (
     ASCENT,
     DESCENT,
     Cast,
     bin_average,
     detect_casts,
 )
-from jaiabot_sensors.science.qartod import FAIL, MISSING, PASS, SUSPECT, TESTS
-from jaiabot_sensors.science.record import (
+from jaiabot_sensors.products.series import build_series
+from jaiabot_sensors.qc.qartod import FAIL, MISSING, PASS, SUSPECT, TESTS
+from jaiabot_sensors.record import (
     DATUM_TEST,
     RECORD_VARIABLES,
     ScienceRecord,
     ScienceRecorder,
 )
-from jaiabot_sensors.science.series import build_series
-from jaiabot_sensors.science.settings import ScienceSettings
+from jaiabot_sensors.science_settings import ScienceSettings
 from jaiabot_sensors.sim.values import dive_depth, water_column
 
 EC = SensorKey.parse("ATLAS_SCIENTIFIC__OEM_EC")
@@ -251,7 +251,7 @@ def test_dive_bins_hold_the_water_column() -> None:
 
 
 def test_a_record_without_a_host_time_prints_null() -> None:
-    # A JSONL without host_time gives NaN (science/source.py); JSON has no NaN.
+    # A JSONL without host_time gives NaN (products/source.py); JSON has no NaN.
     rec = ScienceRecorder(settle=0)
     record = _add(rec, EC, 1000, conductivity_raw=45000.0)
     assert record is not None

@@ -5,7 +5,7 @@ from __future__ import annotations
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaiabot_sensors.science.ticks import TICK_WRAP_MS, TickUnwrap
+from jaiabot_sensors.ticks import TICK_WRAP_MS, TickUnwrap
 
 
 def test_a_wrap_adds_the_range_and_keeps_adding_it() -> None:

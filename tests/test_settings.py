@@ -18,8 +18,8 @@ from jaiabot_sensors.engine import Engine, _Sensor
 from jaiabot_sensors.events import SensorInfo
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.settings import TEMPERATURE_SENSORS, ProcessingSettings
-from jaiabot_sensors.science.qc_config import DEFAULTS, VariableQc
-from jaiabot_sensors.science.settings import ScienceSettings
+from jaiabot_sensors.qc.config import DEFAULTS, VariableQc
+from jaiabot_sensors.science_settings import ScienceSettings
 from jaiabot_sensors.settings import (
     SECOND_FLUOROMETER,
     EngineSettings,

@@ -20,9 +20,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from jaiabot_sensors.config import Config, load_config
-from jaiabot_sensors.science.record import ScienceRecord, ScienceRecorder
-from jaiabot_sensors.science.series import SeriesBuilder, build_series
-from jaiabot_sensors.science.source import load_records
+from jaiabot_sensors.products.series import SeriesBuilder, build_series
+from jaiabot_sensors.products.source import load_records
+from jaiabot_sensors.record import ScienceRecord, ScienceRecorder
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim import PtyBoard, Scenario, SimConfig, SimulatedBoard
 from jaiabot_sensors.timebase import (

@@ -14,7 +14,7 @@ hold that).
 Ranges live in one table, :data:`QUANTITIES`: one range per physical
 quantity, the span the sensor can measure ("sensor range" in QARTOD's
 words). A driver flags a value outside it ``out_of_range`` and the QC
-defaults fail it (``science.qc_config``); a unit other than the table's
+defaults fail it (``qc.config``); a unit other than the table's
 (the Bar30's mbar, the AML's mS/cm) is the same range scaled, not a second
 table.
 

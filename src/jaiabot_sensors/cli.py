@@ -40,8 +40,8 @@ from jaiabot_sensors.jsonform import dumps
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
 from jaiabot_sensors.processing import Processor, Reading
+from jaiabot_sensors.record import ScienceRecord, ScienceRecorder, recorder_for
 from jaiabot_sensors.runtime import MAX_BAUDRATE, Item, SensorLink
-from jaiabot_sensors.science.record import ScienceRecord, ScienceRecorder, recorder_for
 from jaiabot_sensors.settings import EngineSettings
 
 if TYPE_CHECKING:

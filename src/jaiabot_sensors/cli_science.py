@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING
 import click
 
 if TYPE_CHECKING:
-    from jaiabot_sensors.science.series import Series
-    from jaiabot_sensors.science.source import Loaded
+    from jaiabot_sensors.products.series import Series
+    from jaiabot_sensors.products.source import Loaded
 
 __all__ = ["export", "plot"]
 
@@ -53,7 +53,7 @@ def _require(ctx: click.Context, what: str, *modules: str) -> None:
 
 def _replaceable(output: Path) -> None:
     """A device, a directory or a link at -o is a usage error, found before any work."""
-    from jaiabot_sensors.science._files import check_replaceable
+    from jaiabot_sensors.products._files import check_replaceable
 
     try:
         check_replaceable(output)
@@ -62,15 +62,15 @@ def _replaceable(output: Path) -> None:
 
 
 def _cannot_write(ctx: click.Context, output: Path, exc: OSError) -> None:
-    from jaiabot_sensors.science._files import describe
+    from jaiabot_sensors.products._files import describe
 
     click.echo(f"cannot write {output}: {describe(exc)}; nothing was replaced", err=True)
     ctx.exit(EXIT_FAIL)
 
 
 def _series(ctx: click.Context, source: Path, *, strict: bool = False) -> tuple[Series, Loaded]:
-    from jaiabot_sensors.science.series import build_series
-    from jaiabot_sensors.science.source import SourceError, load_records
+    from jaiabot_sensors.products.series import build_series
+    from jaiabot_sensors.products.source import SourceError, load_records
 
     config = ctx.obj["config"]
     try:
@@ -148,7 +148,7 @@ def export(ctx: click.Context, source: Path, output: Path, strict: bool) -> None
         _require(ctx, "NetCDF export", "xarray", "netCDF4")
     _replaceable(output)
     series, loaded = _series(ctx, source, strict=strict)
-    from jaiabot_sensors.science import export as writer
+    from jaiabot_sensors.products import export as writer
 
     try:
         if suffix == ".nc":
@@ -183,7 +183,7 @@ def plot(ctx: click.Context, source: Path, output: Path) -> None:
     _require(ctx, "plot", "matplotlib")
     _replaceable(output)
     series, _ = _series(ctx, source)
-    from jaiabot_sensors.science.plot import plot_series
+    from jaiabot_sensors.products.plot import plot_series
 
     try:
         plot_series(series, output, title=_text(Path(source.name)))

@@ -77,7 +77,7 @@ The file's own layout adds a table per sensor, named by its ``Sensor`` enum
 name (``/2`` for the second C-FLUOR), which takes any ``[sensor_defaults]``
 key and a few of the sensor's own; range check overrides per sensor type; and
 the QARTOD tests per variable, in ``ioos_qc``'s vocabulary
-(:mod:`jaiabot_sensors.science.qc_config` lists the variables and their
+(:mod:`jaiabot_sensors.qc.config` lists the variables and their
 datasheet defaults)::
 
     [sensors."TURNER__C_FLUOR/2"]   # one table per sensor
@@ -135,8 +135,8 @@ from jaiabot_sensors.binding import (
 from jaiabot_sensors.calibration import CalibrationSettings
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.settings import MAX_ANALYTE_BYTES, ProcessingSettings, check_analyte
-from jaiabot_sensors.science.qc_config import QcSettings, parse_qc
-from jaiabot_sensors.science.settings import ScienceSettings
+from jaiabot_sensors.qc.config import QcSettings, parse_qc
+from jaiabot_sensors.science_settings import ScienceSettings
 from jaiabot_sensors.settings import (
     EngineSettings,
     FluorometerCoefficients,
@@ -332,7 +332,7 @@ def _ranges(
 
 
 def _qc(table: Mapping[str, Any], engine: EngineSettings) -> QcSettings:
-    """The [qc] tables (science.qc_config), with each sensor's sampling interval."""
+    """The [qc] tables (qc.config), with each sensor's sampling interval."""
     intervals = {key: 1.0 / s.sample_rate for key, s in engine.sensors.items()}
     return parse_qc(
         table, intervals=intervals, default_interval=1.0 / engine.default_sensor.sample_rate

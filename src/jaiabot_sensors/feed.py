@@ -21,8 +21,8 @@ from jaiabot_sensors.events import BoardReset, restarts_ticks
 from jaiabot_sensors.processing import Reading
 
 if TYPE_CHECKING:
+    from jaiabot_sensors.record import ScienceRecord, ScienceRecorder
     from jaiabot_sensors.runtime import Item
-    from jaiabot_sensors.science.record import ScienceRecord, ScienceRecorder
 
 __all__ = ["Emitted", "Epoch", "ItemFeed"]
 

@@ -38,7 +38,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from jaiabot_sensors.science.ticks import TickUnwrap
+from jaiabot_sensors.ticks import TickUnwrap
 
 __all__ = ["LATE_S", "MAX_HELD", "SETTLE_S", "Stamped", "Timebase", "TimebaseStats"]
 

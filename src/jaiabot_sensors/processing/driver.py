@@ -60,7 +60,7 @@ Inputs = Mapping[SensorKey, Reading]
 #: built: ``(mcu_time_ms, values) -> (extra flags, qc)``, where ``values`` are
 #: the value fields the driver gives :func:`build` (a field not given is None)
 #: and ``qc`` is the reading's QARTOD flags or None (the Processor's Hampel
-#: outlier flags and :class:`~jaiabot_sensors.science.reading_qc.ReadingQc`).
+#: outlier flags and :class:`~jaiabot_sensors.qc.reading_qc.ReadingQc`).
 Annotate = Callable[
     [int, Mapping[str, Any]], tuple[tuple[str, ...], Mapping[str, Mapping[str, int]] | None]
 ]

@@ -20,7 +20,7 @@ from jaiabot_sensors.processing.qa import Hampel
 from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.registry import DRIVERS
 from jaiabot_sensors.processing.settings import ProcessingSettings
-from jaiabot_sensors.science.reading_qc import ReadingQc
+from jaiabot_sensors.qc.reading_qc import ReadingQc
 
 __all__ = ["Processor", "UnknownReading"]
 

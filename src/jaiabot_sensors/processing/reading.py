@@ -78,7 +78,7 @@ class Reading:
             decodes it), or None.
         flags: QA/QC annotations, see :mod:`jaiabot_sensors.processing.flags`.
         qc: QARTOD flags, field -> test name -> IOOS flag, plus
-            ``aggregate`` (:mod:`jaiabot_sensors.science.reading_qc`); None
+            ``aggregate`` (:mod:`jaiabot_sensors.qc.reading_qc`); None
             when the reading has no checked field.
     """
 

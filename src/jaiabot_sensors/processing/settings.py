@@ -17,7 +17,7 @@ from jaiabot_sensors._text import check_text
 from jaiabot_sensors.binding import setting
 from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.processing.qa import DEFAULT_THRESHOLD, DEFAULT_WINDOW
-from jaiabot_sensors.science.qc_config import QcSettings
+from jaiabot_sensors.qc.config import QcSettings
 
 __all__ = [
     "DEFAULT_TEMPERATURE_SOURCES",
@@ -122,7 +122,7 @@ class ProcessingSettings:
         ranges: overrides of the physical range checks, by
             ``(Sensor value, field)``: ``(low, high)``, or None for no check.
         qc: the QARTOD tests of each reading (the ``[qc]`` tables,
-            :mod:`jaiabot_sensors.science.qc_config`); None for none.
+            :mod:`jaiabot_sensors.qc.config`); None for none.
     """
 
     temperature_sources: tuple[SensorKey, ...] = setting(

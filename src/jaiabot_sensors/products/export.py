@@ -7,7 +7,7 @@ The NetCDF holds
 
 * on dimension ``time`` (one per merged record): the coordinate ``time``
   (seconds since 1970-01-01 UTC, on the board's tick), every variable of
-  :data:`~jaiabot_sensors.science.record.RECORD_UNITS` with its CF standard
+  :data:`~jaiabot_sensors.record.RECORD_UNITS` with its CF standard
   name and UDUNITS unit, each one's QARTOD flags as ancillary variables
   (``<var>_qc_agg`` and ``<var>_qartod_<test>``, with ``flag_values`` 1 2 3 4 9
   and ``flag_meanings`` ``pass not_evaluated suspect fail missing``), the
@@ -38,12 +38,12 @@ from typing import Any
 
 from jaiabot_sensors.calibration import PROCEDURES, decode_confirmation
 from jaiabot_sensors.config import Config
-from jaiabot_sensors.science._files import named_error, replacing
-from jaiabot_sensors.science.casts import ASCENT, DESCENT
-from jaiabot_sensors.science.qartod import FLAG_MEANINGS, TESTS
-from jaiabot_sensors.science.record import RECORD_UNITS, RECORD_VARIABLES
-from jaiabot_sensors.science.series import Series
-from jaiabot_sensors.science.source import Instrument
+from jaiabot_sensors.products._files import named_error, replacing
+from jaiabot_sensors.products.casts import ASCENT, DESCENT
+from jaiabot_sensors.products.series import Series
+from jaiabot_sensors.products.source import Instrument
+from jaiabot_sensors.qc.qartod import FLAG_MEANINGS, TESTS
+from jaiabot_sensors.record import RECORD_UNITS, RECORD_VARIABLES
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["CF", "write_csv", "write_netcdf"]

@@ -50,7 +50,7 @@ import math
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 
-from jaiabot_sensors.science.qc_config import VariableQc
+from jaiabot_sensors.qc.config import VariableQc
 
 __all__ = [
     "AGGREGATE",

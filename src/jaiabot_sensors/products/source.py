@@ -4,7 +4,7 @@
   :class:`~jaiabot_sensors.replay.CaptureReplay`, the path
   ``jaiabot-sensors replay`` takes: the same files (its session's, oldest
   first, ``specs/capture.md`` §4.1), the run's own wall clock, and the
-  readings feed a :class:`~jaiabot_sensors.science.record.ScienceRecorder`.
+  readings feed a :class:`~jaiabot_sensors.record.ScienceRecorder`.
   Unlike replay, a damaged record is skipped and counted, and the
   processing settings are the configuration given now (below).
 * A JSON Lines file (``--json`` output or ``--output FILE.jsonl``): its
@@ -36,8 +36,8 @@ from typing import Any
 from jaiabot_sensors.capture import MAGIC
 from jaiabot_sensors.config import Config
 from jaiabot_sensors.jsonform import JSON_VERSION
-from jaiabot_sensors.science.record import recorder_for
-from jaiabot_sensors.science.series import SeriesBuilder
+from jaiabot_sensors.products.series import SeriesBuilder
+from jaiabot_sensors.record import recorder_for
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["Instrument", "Loaded", "SourceError", "load_records"]

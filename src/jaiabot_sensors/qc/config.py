@@ -13,7 +13,7 @@ the same test names and argument names::
 A table given for a variable is that variable's *whole* configuration, as
 ``ioos_qc`` would run it (a test left out is not run); variables without a
 table keep :data:`DEFAULTS`. Thresholds are in the unit of the variable in
-the merged science record (:mod:`jaiabot_sensors.science.record`):
+the merged science record (:mod:`jaiabot_sensors.record`):
 conductivity µS/cm, temperature °C, pressure dbar, depth m, salinity PSU,
 dissolved oxygen mg/L, pH, fluorescence in the C-FLUOR's concentration unit;
 rates per second; the flat line thresholds are **seconds** (as in ``ioos_qc``,

@@ -64,16 +64,16 @@ from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.processing import seawater
 from jaiabot_sensors.processing.inputs import Found, first_fresh
 from jaiabot_sensors.processing.settings import ProcessingSettings
-from jaiabot_sensors.science.qartod import (
+from jaiabot_sensors.qc.config import QcSettings
+from jaiabot_sensors.qc.qartod import (
     AGGREGATE,
     MISSING,
     SUSPECT,
     VariableQartod,
     aggregate,
 )
-from jaiabot_sensors.science.qc_config import QcSettings
-from jaiabot_sensors.science.settings import ScienceSettings
-from jaiabot_sensors.science.ticks import TICK_WRAP_MS
+from jaiabot_sensors.science_settings import ScienceSettings
+from jaiabot_sensors.ticks import TICK_WRAP_MS
 from jaiabot_sensors.timebase import SETTLE_S, Timebase, TimebaseStats
 
 __all__ = [

@@ -34,11 +34,11 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from jaiabot_sensors.science._files import named_error, replacing
-from jaiabot_sensors.science.casts import DESCENT, BinAverage
-from jaiabot_sensors.science.qartod import FAIL, SUSPECT
-from jaiabot_sensors.science.record import RECORD_UNITS
-from jaiabot_sensors.science.series import Series
+from jaiabot_sensors.products._files import named_error, replacing
+from jaiabot_sensors.products.casts import DESCENT, BinAverage
+from jaiabot_sensors.products.series import Series
+from jaiabot_sensors.qc.qartod import FAIL, SUSPECT
+from jaiabot_sensors.record import RECORD_UNITS
 
 __all__ = ["LEGEND_CASTS", "NOTE_GID", "PROFILE_VARIABLES", "TIME_SERIES_VARIABLES", "plot_series"]
 

@@ -3,7 +3,7 @@
 Which is which is the catalog's (each entry's ``qc`` pairs,
 :mod:`jaiabot_sensors.catalog`).
 
-:class:`ReadingQc` keeps one :class:`~jaiabot_sensors.science.qartod.VariableQartod`
+:class:`ReadingQc` keeps one :class:`~jaiabot_sensors.qc.qartod.VariableQartod`
 per (sensor, instance, field) and gives a reading its ``qc``: field -> test
 name -> flag, plus ``aggregate`` (the IOOS flags, :mod:`.qartod`). The time of
 a sample is the board's tick (§4.7), unwrapped across its 32-bit wrap; a
@@ -32,9 +32,9 @@ from typing import Any
 
 from jaiabot_sensors import catalog
 from jaiabot_sensors.catalog import SensorKey
-from jaiabot_sensors.science.qartod import VariableQartod
-from jaiabot_sensors.science.qc_config import QcSettings
-from jaiabot_sensors.science.ticks import TickUnwrap
+from jaiabot_sensors.qc.config import QcSettings
+from jaiabot_sensors.qc.qartod import VariableQartod
+from jaiabot_sensors.ticks import TickUnwrap
 
 __all__ = ["ReadingQc"]
 

@@ -22,15 +22,15 @@ from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import overload
 
-from jaiabot_sensors.science.casts import BinAverage, Cast, bin_average, detect_casts, label
-from jaiabot_sensors.science.qartod import AGGREGATE, MISSING, SUSPECT, aggregate, realign_spike
-from jaiabot_sensors.science.record import (
+from jaiabot_sensors.products.casts import BinAverage, Cast, bin_average, detect_casts, label
+from jaiabot_sensors.qc.qartod import AGGREGATE, MISSING, SUSPECT, aggregate, realign_spike
+from jaiabot_sensors.record import (
     DATUM_TEST,
     DERIVED_INPUTS,
     RECORD_VARIABLES,
     ScienceRecord,
 )
-from jaiabot_sensors.science.settings import ScienceSettings
+from jaiabot_sensors.science_settings import ScienceSettings
 
 __all__ = ["OptionalColumn", "Series", "SeriesBuilder", "build_series"]
 
