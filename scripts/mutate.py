@@ -4,7 +4,8 @@ Usage::
 
     python scripts/mutate.py MODULE [--jobs N] [--no-run]
 
-MODULE is a module of the package, dotted: ``wire``, ``processing.qa``. The
+MODULE is a module of the package, dotted: ``wire``, ``processing.qa``, or a
+sub-package (``engine``), whose modules are scored together. The
 configuration (which files are mutated, which tests run) is ``[tool.mutmut]``
 in pyproject.toml; mutmut works in ``mutants/`` (git-ignored) and keeps its
 results there, so a second run only retests what changed. ``--no-run``
@@ -77,17 +78,22 @@ def main() -> int:
     args = ap.parse_args()
     module = args.module.removeprefix(f"{PACKAGE}.")
     prefix = f"{PACKAGE}.{module}."
-    if not (ROOT / "src" / PACKAGE / (module.replace(".", "/") + ".py")).exists():
+    path = ROOT / "src" / PACKAGE / module.replace(".", "/")
+    # A package (the engine) counts the mutants of all its modules.
+    package = (path / "__init__.py").exists()
+    if not package and not path.with_suffix(".py").exists():
         raise SystemExit(f"no module {PACKAGE}.{module}")
     if not args.no_run:
         # The exit status says nothing about survivors; the results below do.
-        mutmut("run", f"{prefix}x*", "--max-children", str(args.jobs), check=False)
+        pattern = f"{prefix}*" if package else f"{prefix}x*"
+        mutmut("run", pattern, "--max-children", str(args.jobs), check=False)
 
     status: dict[str, str] = {}
     for line in mutmut("results", "--all", "true").splitlines():
         m = _NAME.match(line)
-        # The function part of a name has no dots: a sub-module's mutants do not count.
-        if m and m["name"].startswith(prefix) and "." not in m["name"][len(prefix) :]:
+        # The function part of a name has no dots: a sub-module's mutants do
+        # not count, unless MODULE is their package.
+        if m and m["name"].startswith(prefix) and (package or "." not in m["name"][len(prefix) :]):
             status[m["name"]] = m["status"]
     if not status:
         raise SystemExit(f"mutmut has no results for {PACKAGE}.{module}")

@@ -6,7 +6,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaiabot_sensors.engine import Engine, _Sensor
+from jaiabot_sensors.engine.record import SensorRecord
+from jaiabot_sensors.engine.scheduler import cfg_request
 from jaiabot_sensors.events import SensorInfo
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.settings import (
@@ -32,8 +33,10 @@ def test_any_fluorometer_cfg_fits_a_frame_under_128_bytes(
 ) -> None:
     coeffs = FluorometerCoefficients(offset, coefficient, serial)
     info = SensorInfo(SECOND_FLUOROMETER, None, False, None)
-    sensor = _Sensor(SECOND_FLUOROMETER, SensorSettings(sample_rate=rate, fluorometer=coeffs), info)
-    req = Engine()._cfg_request(sensor)
+    sensor = SensorRecord(
+        SECOND_FLUOROMETER, SensorSettings(sample_rate=rate, fluorometer=coeffs), info
+    )
+    req = cfg_request(sensor)
     req.time = 2**64 - 1  # the longest varint
     assert len(encode_request(req)) <= MAX_REQUEST_FRAME
     # ten significant digits survive the board's atof

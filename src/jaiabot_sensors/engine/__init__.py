@@ -1,0 +1,34 @@
+"""The protocol engine: discovery, configuration, streaming and recovery. Sans-I/O.
+
+:class:`Engine` composes parts, each in its own module and named for what it owns:
+
+- :mod:`.core`: :class:`Engine`, the inputs, the host machine, the one list of timers;
+- :mod:`.sensors`: the announced sensors, their machine, their timers;
+- :mod:`.record`: one sensor's record (cfgs, samples, rate and losses);
+- :mod:`.discovery`: asking what the board has, the refresh, the solicit window;
+- :mod:`.scheduler`: what is sent next, the board's pacing, the bytes out;
+- :mod:`.commands`: the caller's commands, what is refused;
+- :mod:`.clock`: the board's boot time, tick wraps and resets, the host's gaps;
+- :mod:`.session`: one board session and the "left calibrating" diagnosis;
+- :mod:`.health`: the counters and the health snapshot;
+- :mod:`.fields`: which sensor a payload field comes from;
+- :mod:`.timers`: a timer (due time, action), and running the due ones.
+"""
+
+from __future__ import annotations
+
+from .clock import FULL_READ
+from .commands import BOOTLOADER_CONFIRMATION, CommandRefused
+from .core import Engine
+from .fields import FIELD_SENSORS
+from .health import EngineHealth, SensorHealth
+
+__all__ = [
+    "BOOTLOADER_CONFIRMATION",
+    "FIELD_SENSORS",
+    "FULL_READ",
+    "CommandRefused",
+    "Engine",
+    "EngineHealth",
+    "SensorHealth",
+]
