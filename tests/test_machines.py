@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import itertools
+import logging
 import re
 from pathlib import Path
 
@@ -296,3 +297,25 @@ def test_the_machines_have_the_tables_triggers_and_no_others() -> None:
 def test_mermaid_refuses_an_unknown_kind() -> None:
     with pytest.raises(ValueError, match="kind must be 'host' or 'sensor', got 'engine'"):
         mermaid("engine")
+
+
+def test_binding_a_model_logs_nothing_and_binds_its_trigger(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # transitions warns (and binds nothing) for a convenience name the model
+    # already has: a record field named like a trigger would be that.
+    from jaiabot_sensors.engine.record import SensorRecord
+    from jaiabot_sensors.events import SensorInfo
+    from jaiabot_sensors.settings import SensorKey, SensorSettings
+
+    key = SensorKey(4)
+    record = SensorRecord(key, SensorSettings(), SensorInfo(key, None, False, None))
+    host = HostModel()
+    with caplog.at_level("DEBUG", logger="transitions"):
+        sensor_machine().add_model(record)
+        host_machine(host)
+    assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
+    assert record.trigger("send_cfg") is True
+    assert record.state is SensorState.CONFIGURING
+    assert host.trigger("connect") is True
+    assert host.state is HostState.DISCOVERY

@@ -73,6 +73,7 @@ for every value of the facts (tests/test_machines.py walks them all).
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from typing import Any, Final
 
 from transitions import Machine, MachineError
@@ -254,15 +255,20 @@ class ProtocolStateError(RuntimeError):
 
 
 class HostModel:
-    """The host machine's model: its state, nothing else."""
+    """The host machine's model: its state, and the trigger ``transitions`` binds to it."""
 
     state: HostState
+    #: Fire a trigger by name (bound by ``transitions`` when the model is
+    #: added to its machine, as every convenience method it adds).
+    trigger: Callable[[str], bool]
 
 
 class SensorModel:
     """One sensor's machine model: its state and what the table's conditions read."""
 
     state: SensorState
+    #: Fire a trigger by name (bound by ``transitions``, as for :class:`HostModel`).
+    trigger: Callable[[str], bool]
     #: The board's latest announcement of this sensor says ``init_failed`` (§4.2).
     init_failed: bool = False
     #: The board runs a cfg for this sensor that is not ours (it is new, the
@@ -270,25 +276,33 @@ class SensorModel:
     cfg_owed: bool = True
 
 
-def _bound_by_transitions(*_args: object, **_kwargs: object) -> bool:
-    raise RuntimeError("replaced by transitions when the model is added to its machine")
+#: What a row of these tables may say: no callbacks (see the theory of operation).
+_ROW_KEYS = frozenset(("trigger", "source", "dest", "conditions", "unless"))
 
 
-def _declare(model: type, table: list[dict[str, Any]], states: type[enum.Enum]) -> None:
-    # model_override=True (libraries.md decisions) binds only the names the
-    # model declares, and logs a warning for every other one; declare them all
-    # here, from the table, so no name is missed and nothing is logged. The
-    # engine fires triggers through Machine.events (see fire), never through
-    # these attributes, so they need no static types.
-    names = {"trigger", "may_trigger"} | {f"is_{state.name}" for state in states}
+def _inert(table: list[dict[str, Any]]) -> frozenset[tuple[enum.Enum, str]]:
+    """The (state, trigger) pairs whose first row is internal and unconditional.
+
+    transitions tries a pair's rows in order, and the first unconditional one
+    always applies: if it is internal (``dest=None``) and has no callbacks,
+    the trigger changes nothing whatever the model's facts.
+    """
+    first: dict[tuple[enum.Enum, str], dict[str, Any]] = {}
     for row in table:
-        names |= {row["trigger"], f"may_{row['trigger']}"}
-    for name in names:
-        setattr(model, name, _bound_by_transitions)
+        if not row.keys() <= _ROW_KEYS:
+            raise ValueError(f"a row may only say {sorted(_ROW_KEYS)}: {row}")
+        sources = row["source"] if isinstance(row["source"], list) else [row["source"]]
+        for source in sources:
+            first.setdefault((source, row["trigger"]), row)
+    return frozenset(
+        pair
+        for pair, row in first.items()
+        if row["dest"] is None and not row.get("conditions") and not row.get("unless")
+    )
 
 
-_declare(HostModel, HOST_TRANSITIONS, HostState)
-_declare(SensorModel, SENSOR_TRANSITIONS, SensorState)
+# HostState and SensorState are plain enums: a member of one never equals one of the other.
+_INERT: Final = _inert(HOST_TRANSITIONS) | _inert(SENSOR_TRANSITIONS)
 
 
 def host_machine(model: HostModel) -> Machine:
@@ -299,7 +313,6 @@ def host_machine(model: HostModel) -> Machine:
         transitions=HOST_TRANSITIONS,
         initial=HostState.IDLE,
         auto_transitions=False,
-        model_override=True,
     )
 
 
@@ -311,44 +324,31 @@ def sensor_machine() -> Machine:
         transitions=SENSOR_TRANSITIONS,
         initial=SensorState.ANNOUNCED,
         auto_transitions=False,
-        model_override=True,
     )
 
 
 def fire(machine: Machine, name: object, model: HostModel | SensorModel, trigger: str) -> bool:
-    """Fire ``trigger`` on ``model``; True if the state changed.
+    """Fire ``trigger`` on ``model``, which was added to ``machine``; True if the state changed.
 
     ``name`` names the machine in the error (a key is made a string only then).
     A (state, trigger) whose first row is an internal transition without
     conditions (``dest=None``: a sample of a sensor that streams, a repeated
     announcement) changes nothing whatever the model's facts: the table says
-    so, and it is answered from the table's rows without running the machine
-    (which costs ~14 µs a trigger, once per sample otherwise).
+    so, and it is answered from the table without running the machine (which
+    costs ~14 µs a trigger, once per sample otherwise). Any other runs through
+    the model's ``trigger``, as ``transitions`` documents.
 
     Raises:
         ProtocolStateError: if the table has no row for (state, trigger).
     """
     before = model.state
-    event = machine.events[trigger]
-    rows = event.transitions.get(before.name)
-    if rows and _changes_nothing(rows[0]):
+    if (before, trigger) in _INERT:
         return False
     try:
-        event.trigger(model)
+        model.trigger(trigger)
     except MachineError:
         raise ProtocolStateError(str(name), before, trigger) from None
     return model.state is not before
-
-
-def _changes_nothing(row: Any) -> bool:
-    """True for a ``transitions`` row that is internal, unconditional and has no callbacks."""
-    return (
-        row.dest is None
-        and not row.conditions
-        and not row.prepare
-        and not row.before
-        and not row.after
-    )
 
 
 def mermaid(kind: str) -> str:
