@@ -2,17 +2,22 @@
 
 :class:`Engine` composes parts, each in its own module and named for what it owns:
 
-- :mod:`.core`: :class:`Engine`, the inputs, the host machine, the one list of timers;
+- :mod:`.core`: :class:`Engine`, its inputs and commands, and the one list of timers;
+- :mod:`.host`: the host machine (the link's state) and its events;
+- :mod:`.intake`: what the board says, taken in; its version, its resets;
 - :mod:`.sensors`: the announced sensors, their machine, their timers;
-- :mod:`.record`: one sensor's record (cfgs, samples, rate and losses);
+- :mod:`.record`: one sensor's record (cfgs, samples, rate and losses, fresh start);
 - :mod:`.discovery`: asking what the board has, the refresh, the solicit window;
 - :mod:`.scheduler`: what is sent next, the board's pacing, the bytes out;
-- :mod:`.commands`: the caller's commands, what is refused;
+- :mod:`.sent`: what each request changes once it has left;
+- :mod:`.commands`: the caller's commands, and what is refused;
 - :mod:`.clock`: the board's boot time, tick wraps and resets, the host's gaps;
 - :mod:`.session`: one board session and the "left calibrating" diagnosis;
 - :mod:`.health`: the counters and the health snapshot;
 - :mod:`.fields`: which sensor a payload field comes from;
 - :mod:`.timers`: a timer (due time, action), and running the due ones.
+
+Every state changes only through the two tables of :mod:`jaiabot_sensors.machines`.
 """
 
 from __future__ import annotations

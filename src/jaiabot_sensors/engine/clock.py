@@ -46,6 +46,7 @@ class BoardClock:
         self.max_tick: int | None = None
         #: Host time of the latest valid frame.
         self.last_frame_at: float | None = None
+        self._opened_at: float | None = None
         # The last input after which nothing was left waiting in the host (a
         # tick, or bytes fewer than FULL_READ), and how long before this input
         # it was: the bytes given now may have waited in the host that long.
@@ -53,12 +54,17 @@ class BoardClock:
         #: How long the bytes of the current input may have waited in the host.
         self.host_gap = 0.0
 
-    def port_opened(self) -> None:
-        """A board we know nothing of: its first frame sets the estimate."""
+    def port_opened(self, now: float) -> None:
+        """The port opened at ``now``: a board we know nothing of, whose first frame sets it."""
+        self._opened_at = now
         self._boot_est = None
         self.max_tick = None
         self._wraps = 0
         self.last_frame_at = None
+
+    def heard_since(self) -> float | None:
+        """Since when the board has said nothing: its latest valid frame, or the port opening."""
+        return self.last_frame_at if self.last_frame_at is not None else self._opened_at
 
     def bytes_read(self, n: int, now: float) -> None:
         """``n`` bytes came at ``now``; how long may the oldest have waited in the host?"""

@@ -14,60 +14,33 @@ caller only has to call :meth:`Engine.tick` when nothing else happens before
 :meth:`Engine.next_deadline`.
 
 The two state tables live in :mod:`jaiabot_sensors.machines`, and every state
-changes only by their triggers: the host's here (:meth:`Engine._host_fire`),
-each sensor's in :class:`~jaiabot_sensors.engine.sensors.Sensors`. The parts
-decide when a trigger fires. Recovery rules and timing constants are in
-``specs/protocol.md``.
+changes only by their triggers: the host's in :class:`.host.Host`, each
+sensor's in :class:`.sensors.Sensors`. The parts decide when a trigger fires;
+this module holds the one list of timers (:meth:`Engine._link_timers`).
+Recovery rules and timing constants are in ``specs/protocol.md``.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from functools import partial
 from itertools import chain
 from typing import Final
 
-from google.protobuf.unknown_fields import UnknownFieldSet
-
-from jaiabot_sensors._log import get_logger
-from jaiabot_sensors.events import (
-    BoardReset,
-    Event,
-    FrameRejected,
-    HostState,
-    HostStateChanged,
-    ResetCause,
-    Sample,
-    SensorInfo,
-    SensorState,
-    UnknownSensor,
-)
-from jaiabot_sensors.machines import HostModel, ProtocolStateError, fire, host_machine
-from jaiabot_sensors.messages import (
-    CalibrationType,
-    CompensationType,
-    Metadata,
-    Sensor,
-    SensorData,
-    SensorRequest,
-)
+from jaiabot_sensors.events import Event, FrameRejected, HostState, SensorState
+from jaiabot_sensors.machines import ProtocolStateError
+from jaiabot_sensors.messages import CalibrationType, CompensationType, SensorRequest
 from jaiabot_sensors.settings import EngineSettings, SensorKey
 from jaiabot_sensors.wire import (
     Frame,
     FrameDecoder,
     FrameErrorKind,
     MessageError,
-    MessageErrorKind,
     decode_sensor_data,
 )
 
 from .clock import FULL_READ, BoardClock
 from .commands import (
-    START_TARGETS,
-    STOP,
-    CommandRefused,
     bootloader_request,
     calibration_request,
     check_version,
@@ -75,29 +48,23 @@ from .commands import (
     enum_name,
 )
 from .discovery import Discovery
-from .fields import sample_key
 from .health import Counters, EngineHealth
+from .host import Host
+from .intake import Intake
 from .record import SensorRecord
-from .scheduler import Outgoing, Request, SendScheduler
+from .scheduler import SendScheduler
 from .sensors import Sensors
+from .sent import AfterSend
 from .session import BoardSession
 from .timers import Timer, earliest, run_due
 
 __all__ = ["Engine"]
-
-_log = get_logger("jaiabot_sensors.engine")
 
 H = HostState
 S = SensorState
 
 #: States that need nothing more from the host for it to be STREAMING.
 _S_SETTLED = (S.DISABLED, S.FAILED, S.LOST, S.SILENT)
-
-_BOARD_DEFAULT_PERIOD_MS = 100  # STOP_CALIBRATION puts every sensor at 10 Hz (§4.8)
-
-#: Sensor NONE (1): announced by the firmware in every burst after a
-#: calibration command and never streamed (§4.11, §4.12); counted, nothing more.
-_NONE = Sensor.Value("NONE")
 
 #: Frame errors that may have been a lost announcement (discovery asks again):
 #: not an empty frame (two delimiters) nor the text before a recovered frame.
@@ -131,13 +98,9 @@ class Engine:
     ) -> None:
         self.settings = settings if settings is not None else EngineSettings()
         self._decoder = FrameDecoder(max_frame_size)
-        self._host = HostModel()
-        self._host_machine = host_machine(self._host)
-        # None until the first state change: the age of the initial IDLE is
-        # unknown (the engine is never told the time before its first input).
-        self._state_since: float | None = None
         self._events: list[Event] = []
         emit = self._events.append
+        self._host = Host(emit)
         records: dict[SensorKey, SensorRecord] = {}
         self._counters = Counters()
         self._clock = BoardClock(self.settings.reset_tolerance)
@@ -154,16 +117,25 @@ class Engine:
             counters=self._counters,
         )
         self._records = records
-        #: What each kind of request changes once it has left (the scheduler's table).
-        self._sent: dict[Request, Callable[[Outgoing, float], None]] = {
-            Request.STOP: self._command_sent,
-            Request.METADATA: self._metadata_sent,
-            Request.CFG: self._cfg_sent,
-            Request.COMMAND: self._command_sent,
-        }
-        self._board_version: int | None = None
-        self._last_reset_at = -math.inf
-        self._connected_at: float | None = None
+        self._intake = Intake(
+            self.settings,
+            emit=emit,
+            host=self._host,
+            records=records,
+            sensors=self._sensors,
+            discovery=self._discovery,
+            scheduler=self._scheduler,
+            clock=self._clock,
+            session=self._session,
+            counters=self._counters,
+        )
+        self._after_send = AfterSend(
+            host=self._host,
+            sensors=self._sensors,
+            discovery=self._discovery,
+            scheduler=self._scheduler,
+            session=self._session,
+        )
 
     # ------------------------------------------------------------------ views
 
@@ -174,7 +146,7 @@ class Engine:
     @property
     def board_version(self) -> int | None:
         """``payload_board_version`` from the latest announcement, if any."""
-        return self._board_version
+        return self._intake.board_version
 
     def sensor_state(self, key: SensorKey) -> SensorState | None:
         """The state of one sensor, or None if it was never announced."""
@@ -196,8 +168,8 @@ class Engine:
         return self._counters.snapshot(
             now,
             host_state=self._host.state,
-            state_age=now - self._state_since if self._state_since is not None else 0.0,
-            board_version=self._board_version,
+            state_age=now - self._host.since if self._host.since is not None else 0.0,
+            board_version=self._intake.board_version,
             decoder=self._decoder.stats(),
             last_frame_at=self._clock.last_frame_at,
             commands_queued=self._scheduler.commands_queued,
@@ -209,11 +181,10 @@ class Engine:
     def connection_made(self, now: float) -> list[Event]:
         """The port is open. Starts discovery: a metadata request goes out at once."""
         self._counters.connections += 1
-        self._connected_at = now
         self._decoder.reset()
-        self._clock.port_opened()
+        self._clock.port_opened(now)
         self._session.begin(rebooted=False)
-        self._host_fire("connect", now, "port open")
+        self._host.fire("connect", now, "port open")
         if self._host.state is H.DISCOVERY:
             self._discovery.start(now)
         return self._input(now)
@@ -224,7 +195,7 @@ class Engine:
         ``reason`` goes into the state events: ``"port lost"`` for an unplug,
         e.g. ``"closed by host"`` when the host closed the port itself.
         """
-        self._host_fire("disconnect", now, reason)
+        self._host.fire("disconnect", now, reason)
         self._sensors.lose_all(now, reason)
         self._scheduler.clear()
         self._decoder.reset()
@@ -243,9 +214,9 @@ class Engine:
             if isinstance(item, Frame):
                 msg = decode_sensor_data(item.payload)
                 if isinstance(msg, MessageError):
-                    self._message_error(msg, now)
+                    self._intake.message_error(msg, now)
                 else:
-                    self._on_data(msg, now)
+                    self._intake.message(msg, now)
             else:
                 if item.kind in _MAY_HIDE_A_FRAME:
                     self._discovery.frame_lost()
@@ -267,7 +238,7 @@ class Engine:
 
     def request_metadata(self) -> None:
         """Ask the board to announce its sensors again (sent first, paced)."""
-        self._require_talking("request_metadata")
+        self._host.require_talking("request_metadata")
         self._scheduler.want_metadata = True
 
     def note_request(self, req: SensorRequest, now: float) -> None:
@@ -323,161 +294,12 @@ class Engine:
             CommandRefused: without the confirmation, or with no board connected.
         """
         cmd = bootloader_request(confirm)
-        self._require_talking("enter_bootloader")
+        self._host.require_talking("enter_bootloader")
         self._scheduler.command_first(cmd)
 
-    def _require_talking(self, what: str) -> None:
-        if self._host.state in (H.IDLE, H.BOOTLOADER):
-            raise CommandRefused(f"{what}: not allowed in host state {self._host.state.value}")
-
     def _require_command_version(self, what: str) -> None:
-        self._require_talking(what)
-        check_version(self._board_version, what)
-
-    # ------------------------------------------------------------------ what the board says
-
-    def _message_error(self, err: MessageError, now: float) -> None:
-        self._counters.message_errors[err.kind.value] += 1
-        if err.kind is MessageErrorKind.UNKNOWN_SENSOR:
-            # A whole, valid announcement of a type this schema lacks: asking
-            # again would only bring it again (not a lost announcement).
-            self._counters.unknown_sensors += 1
-            self._events.append(UnknownSensor(now, err.value, err.detail))
-        else:
-            self._discovery.frame_lost()  # it may have been an announcement
-            self._events.append(FrameRejected(now, err))
-
-    def _on_data(self, msg: SensorData, now: float) -> None:
-        """Take one valid message: the tick, unknown fields, then its payload."""
-        tick = msg.time & 0xFFFF_FFFF
-        reset = self._clock.frame(tick, now)
-        if reset is not None:
-            cause, last_tick = reset
-            self._board_reset(now, cause, last_tick, tick)
-        field = msg.WhichOneof("data")
-        self._check_unknown_fields(msg, field)
-        if field is None:
-            # Only `time`: a payload under a tag this schema lacks (counted by tag above).
-            # A board left calibrating streams only its target, an Atlas chip
-            # on a known tag: this one streams (§4.12).
-            self._session.streams_unknown = True
-            self._counters.unknown_sensors += 1
-            self._events.append(UnknownSensor(now, None, "SensorData with no known payload"))
-            return
-        if field == "metadata":
-            self._on_metadata(msg.metadata, tick, now)
-            return
-        self._on_sample(sample_key(msg, field), msg, tick, now)
-
-    def _check_unknown_fields(self, msg: SensorData, field: str | None) -> None:
-        # A field this schema does not know is kept by protobuf as an unknown
-        # field of a valid message (§4.12: e.g. a TSYS01 payload under another
-        # tag). Count it by tag and warn once per tag, never drop it silently.
-        top = UnknownFieldSet(msg)
-        for i in range(len(top)):
-            self._counters.unknown_field(str(top[i].field_number))
-        if field is not None:
-            inner = UnknownFieldSet(getattr(msg, field))
-            for i in range(len(inner)):
-                self._counters.unknown_field(f"{field}.{inner[i].field_number}")
-
-    def _on_metadata(self, md: Metadata, tick: int, now: float) -> None:
-        discovering = self._host.state is H.DISCOVERY
-        if md.sensor == _NONE:
-            # Announced in every burst once the board has run a calibration
-            # command since it booted (§4.11, §4.12); never configured, never
-            # waited for. It is the board's word that a calibration ran.
-            self._discovery.announcement(None, now, discovering=discovering)
-            self._counters.none_announcements += 1
-            self._session.board_calibrated = True
-            return
-        key = SensorKey(md.sensor, md.instance)  # absent instance reads as INSTANCE_1
-        self._discovery.announcement(key, now, discovering=discovering)
-        info = SensorInfo(
-            key=key,
-            payload_board_version=(
-                md.payload_board_version if md.HasField("payload_board_version") else None
-            ),
-            init_failed=md.init_failed,
-            calibration_confirmation=(
-                md.calibration.confirmation if md.calibration.HasField("confirmation") else None
-            ),
-        )
-        if info.payload_board_version is not None:
-            self._board_version = info.payload_board_version
-        sensor = self._records.get(key)
-        # It may have waited in the host as long as its gap (BoardClock).
-        solicited = now - self._clock.host_gap <= self._discovery.solicited_until
-        if (
-            sensor is not None
-            and sensor.state is not S.LOST
-            and not solicited
-            and now - self._last_reset_at > self.settings.solicit_window
-        ):
-            self._board_reset(now, ResetCause.UNSOLICITED_METADATA, self._clock.max_tick, tick)
-        repeated = sensor is not None and sensor.state is not S.LOST
-        if sensor is None:
-            settings = self.settings.for_sensor(key)
-            if (
-                (self._session.host_calibrated or self._session.board_calibrated)
-                and settings.required
-                and key not in self.settings.sensors  # a table of its own: as it says
-            ):
-                # First heard of after a calibration command (ours, or one the
-                # board's NONE tells of; NONE comes first in a burst): the
-                # firmware then announces every entry, fitted or not (§4.11).
-                # Not a failure if it never streams; a fitted sensor always
-                # does, even an empty sub-message when its read fails (§4.7).
-                settings = dataclasses.replace(settings, required=False)
-            sensor = self._sensors.add(key, settings, info, now)
-        calibrating = self._host.state is H.CALIBRATING
-        self._sensors.announce(
-            sensor, info, now, repeated=repeated, tick=tick, calibrating=calibrating
-        )
-
-    def _on_sample(self, key: SensorKey, msg: SensorData, tick: int, now: float) -> None:
-        sensor = self._records.get(key)
-        if sensor is not None:
-            self._sensors.sample(sensor, msg, tick, now)
-            return
-        if not self.settings.for_sensor(key).enabled:
-            # Disabled and not announced (yet): the board streams every
-            # entry after STOP_CALIBRATION, and keeps doing so into the
-            # next session (§4.11). Counted, never published.
-            self._counters.disabled_samples += 1
-            return
-        # The board streams a sensor we were not told about (it kept our
-        # cfg across a host restart, or STOP_CALIBRATION woke an absent
-        # one, §4.8): the data is valid, so pass it on, and ask.
-        self._counters.unannounced += 1
-        if self._host.state is not H.DISCOVERY and now > self._discovery.solicited_until:
-            self._scheduler.want_metadata = True
-            self._discovery.solicit(now)
-        self._events.append(Sample(now, key, tick, msg, None))
-
-    def _board_reset(
-        self, now: float, cause: ResetCause, last_tick: int | None, new_tick: int
-    ) -> None:
-        self._counters.resets += 1
-        self._last_reset_at = now
-        self._events.append(BoardReset(now, cause, last_tick, new_tick))
-        _log.warning("board_reset", cause=cause.value, last_tick=last_tick, new_tick=new_tick)
-        self._scheduler.clear_commands()  # calibration steps are meaningless after a reset
-        session = self._session
-        session.begin(rebooted=True)
-        if session.start_sent_at is not None and now - session.start_sent_at <= (
-            self.settings.solicit_window
-        ):
-            # A START_x left around the reset: the rebooted board may have
-            # processed it and stopped every other sensor, ignoring our cfgs
-            # until a STOP. Send one first, so that the board's state is known.
-            self._scheduler.stop_reason = "after a reset"
-        session.start_sent_at = None
-        self._sensors.reconfigure_all(now, f"board reset ({cause.value})", None)
-        self._host_fire("board_reset", now, f"board reset ({cause.value})")
-        # Ask what the rebooted board has (sensors may have failed or
-        # recovered), once the cfgs that restart the data have left.
-        self._scheduler.want_refresh = True
+        self._host.require_talking(what)
+        check_version(self._intake.board_version, what)
 
     # ------------------------------------------------------------------ timers
 
@@ -528,9 +350,7 @@ class Engine:
         # merely configuring, their own cfg timeouts decide (and a sensor that
         # never answers must end FAILED, not loop through re-discovery).
         if self._host.state is not H.DISCOVERY and self._sensors.expecting_data():
-            base = self._clock.last_frame_at
-            if base is None:
-                base = self._connected_at
+            base = self._clock.heard_since()
             if base is not None:
                 yield Timer(base + self.settings.silence_timeout, partial(self._silence, base))
 
@@ -541,7 +361,7 @@ class Engine:
             yield Timer(due, self._send_next)
 
     def _discovered(self, now: float) -> None:
-        self._host_fire("discovered", now, f"{self._discovery.heard} sensor(s) announced")
+        self._host.fire("discovered", now, f"{self._discovery.heard} sensor(s) announced")
         self._discovery.ended(now, self._expected())
 
     def _recheck(self, now: float) -> None:
@@ -552,7 +372,7 @@ class Engine:
         return self._sensors.lost() | {k for k, v in self.settings.sensors.items() if v.enabled}
 
     def _silence(self, base: float, now: float) -> None:
-        self._host_fire("silence", now, f"no valid frame for {now - base:.1f} s")
+        self._host.fire("silence", now, f"no valid frame for {now - base:.1f} s")
         self._sensors.lose_all(now, "board silent")
         self._scheduler.clear()
         self._discovery.start(now)
@@ -565,10 +385,10 @@ class Engine:
         active = [s for s in self._records.values() if s.state not in _S_SETTLED]
         all_streaming = bool(active) and all(s.state is S.STREAMING for s in active)
         if state is H.CONFIGURING and all_streaming:
-            self._host_fire("all_streaming", now, f"{len(active)} sensor(s) streaming")
+            self._host.fire("all_streaming", now, f"{len(active)} sensor(s) streaming")
         elif state is H.STREAMING and not all_streaming:
             waiting = ", ".join(str(s.key) for s in active if s.state is not S.STREAMING)
-            self._host_fire("degraded", now, f"not streaming: {waiting}")
+            self._host.fire("degraded", now, f"not streaming: {waiting}")
 
     # ------------------------------------------------------------------ sending
 
@@ -577,57 +397,8 @@ class Engine:
             return  # the last frame has not been taken yet (data_to_send)
         while (item := self._scheduler.pop_next()) is not None:
             if self._scheduler.send(item, now):
-                self._sent[item.kind](item, now)
+                self._after_send(item, now)
                 return
-
-    def _metadata_sent(self, item: Outgoing, now: float) -> None:
-        self._discovery.metadata_sent(now, discovering=self._host.state is H.DISCOVERY)
-
-    def _cfg_sent(self, item: Outgoing, now: float) -> None:
-        sensor = item.sensor
-        assert sensor is not None
-        sensor.cfg_attempts += 1
-        sensor.cfgs_sent += 1
-        sensor.cfg_sent_at = now
-        sensor.period_ms = sensor.settings.period_ms
-        if sensor.state in (S.ANNOUNCED, S.FAILED):
-            self._sensors.fire(sensor, "send_cfg", now, "cfg sent")
-
-    def _command_sent(self, item: Outgoing, now: float) -> None:
-        req = item.request
-        if req.HasField("mcu_command"):
-            self._host_fire("enter_bootloader", now, "ENTER_BOOTLOADER_MODE sent")
-            self._scheduler.clear()
-            return
-        if not req.HasField("calibration_type"):
-            return
-        ctype = req.calibration_type
-        # From now on the board announces NONE and every entry (§4.11).
-        self._session.host_calibrated = True
-        # Every calibration command is answered by a full metadata burst.
-        self._discovery.solicit(now)
-        target = START_TARGETS.get(ctype)
-        # No cfg waits here to be cancelled: a command leaves only when no cfg
-        # does (the scheduler's order).
-        self._session.start_sent_at = now if target is not None else None
-        name = CalibrationType.Name(ctype)
-        if target is not None:
-            self._host_fire("start_calibration", now, name)
-            self._sensors.calibration_started(target, name, now)
-        elif ctype == STOP:
-            self._host_fire("stop_calibration", now, "STOP_CALIBRATION sent")
-            self._sensors.reconfigure_all(
-                now, "STOP_CALIBRATION reset every rate to 10 Hz", _BOARD_DEFAULT_PERIOD_MS
-            )
-
-    # ------------------------------------------------------------------ host machine
-
-    def _host_fire(self, trigger: str, now: float, reason: str) -> None:
-        old = self._host.state
-        if fire(self._host_machine, "host", self._host, trigger):
-            self._state_since = now
-            self._events.append(HostStateChanged(now, old, self._host.state, reason))
-            _log.info("host_state", old=old.value, new=self._host.state.value, reason=reason)
 
     def _drain(self) -> list[Event]:
         events = self._events.copy()
