@@ -1,7 +1,8 @@
 """The engine's edges, fed hand-made frames: what it says, and the bounds of each rule.
 
 Most of these were found by mutation testing (specs/mutation.md): each pins a
-line of engine.py that tests/test_engine.py reached without noticing a change.
+line of the engine (src/jaiabot_sensors/engine/) that tests/test_engine.py
+reached without noticing a change.
 """
 
 from __future__ import annotations

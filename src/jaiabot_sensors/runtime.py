@@ -104,7 +104,7 @@ BATCH_WINDOW = 0.2
 #: Bytes one read takes at most (the rest waits for the next one): a bound,
 #: far above the ~6 kB the line carries in a 0.5 s batch window.
 _MAX_READ = 65_536
-#: A read at least FULL_READ large (engine.py) probably left bytes behind: a
+#: A read at least FULL_READ large (engine/clock.py) probably left bytes behind: a
 #: tty's line discipline holds 4 kB and refills from the driver only after it
 #: is read, so ``in_waiting`` says at most that much. The reader then reads
 #: again at once instead of pausing, or a line at full rate (11.5 kB/s, §2.1)
