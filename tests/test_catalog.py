@@ -182,6 +182,8 @@ def test_a_payload_field_no_entry_claims_is_counted_never_a_c_fluor() -> None:
     assert [e for e in events if isinstance(e, UnknownSensor)]
     assert health.uncatalogued_payloads == {"tsys01": 1}
     assert health.unknown_sensors == 1
+    # ... and in the health line every output prints (specs/json.md §6).
+    assert health.to_json()["uncatalogued_payloads"] == {"tsys01": 1}
     assert engine.sensor_keys == ()
     # With its entry back, the same frame is a TSYS01 sample (unannounced).
     samples = [e for e in engine.receive_data(frame, 0.2) if isinstance(e, Sample)]

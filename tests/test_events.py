@@ -39,7 +39,13 @@ from jaiabot_sensors.messages import (
     SensorRequest,
 )
 from jaiabot_sensors.settings import SensorKey
-from jaiabot_sensors.wire import FrameError, FrameErrorKind, MessageError, MessageErrorKind
+from jaiabot_sensors.wire import (
+    FrameError,
+    FrameErrorKind,
+    MessageError,
+    MessageErrorKind,
+    encode_sensor_data,
+)
 
 EC = SensorKey(Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"))
 INFO = SensorInfo(EC, 5, False, 3)
@@ -104,3 +110,23 @@ def test_each_request_is_its_typed_command() -> None:
     assert command_of(cfg).key.instance == 2  # type: ignore[union-attr]
     with pytest.raises(ValueError, match="asks nothing"):
         command_of(SensorRequest())
+
+
+def test_every_key_of_the_health_line_is_documented() -> None:
+    from jaiabot_sensors.engine import Engine
+    from jaiabot_sensors.runtime import SensorLink
+
+    engine = Engine()
+    engine.connection_made(0.0)
+    announce = SensorData(time=5)
+    announce.metadata.sensor = EC.sensor  # type: ignore[assignment]
+    announce.metadata.calibration.SetInParent()
+    announce.metadata.payload_board_version = 5
+    engine.receive_data(encode_sensor_data(announce), 0.1)
+    link = SensorLink("/dev/null-not-opened")
+    line = {**link.health().to_json(), **engine.health(0.2).to_json()}
+    section = SPECS.read_text(encoding="utf-8").split("## 6. health", 1)[1].split("\n## 7.", 1)[0]
+    documented = set(re.findall(r"`(\w+)`", section))
+    assert set(line) - {"event", "v"} <= documented, set(line) - documented
+    sensor = engine.health(0.2).sensors[0].to_json()
+    assert set(sensor) <= documented, set(sensor) - documented

@@ -301,22 +301,14 @@ class LinkHealth:
 
     def to_json(self) -> dict[str, Any]:
         """The health line (``specs/json.md`` §6): the link's and the engine's counters."""
-        e = self.engine
+        engine = self.engine.to_json()
+        sensors = engine.pop("sensors")
         return {
             "event": "health",
             "v": JSON_VERSION,
-            "host_state": e.host_state.value,
-            "state_age": round(e.state_age, 3),
+            **engine,
             "connected": self.connected,
             "port": self.port,
-            "board_version": e.board_version,
-            "frames_ok": e.frames_ok,
-            "frame_errors": e.frame_errors,
-            "message_errors": e.message_errors,
-            "resets": e.resets,
-            "none_announcements": e.none_announcements,
-            "unknown_fields": e.unknown_fields,
-            "calibrations_ended": e.calibrations_ended,
             "reconnects": self.reconnects,
             "open_failures": self.open_failures,
             "last_open_error": self.last_open_error,
@@ -326,21 +318,7 @@ class LinkHealth:
             "processing_errors": self.processing_errors,
             "callback_errors": self.callback_errors,
             "reader_alive": self.reader_alive,
-            "sensors": [
-                {
-                    "sensor": s.key.name,
-                    "instance": s.key.instance,
-                    "state": s.state.value,
-                    "configured_rate": s.configured_rate,
-                    "achieved_rate": s.achieved_rate,
-                    "last_sample_age": s.last_sample_age,
-                    "samples": s.samples,
-                    "samples_lost": s.samples_lost,
-                    "required": s.required,
-                    "longest_gap": s.longest_gap,
-                }
-                for s in e.sensors
-            ],
+            "sensors": sensors,
         }
 
 

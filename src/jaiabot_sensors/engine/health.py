@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.events import HostState, SensorState
@@ -44,6 +45,21 @@ class SensorHealth:
     #: None before two samples.
     longest_gap: float | None = None
 
+    def to_json(self) -> dict[str, Any]:
+        """One object of the health line's ``sensors`` (``specs/json.md`` §6)."""
+        return {
+            "sensor": self.key.name,
+            "instance": self.key.instance,
+            "state": self.state.value,
+            "configured_rate": self.configured_rate,
+            "achieved_rate": self.achieved_rate,
+            "last_sample_age": self.last_sample_age,
+            "samples": self.samples,
+            "samples_lost": self.samples_lost,
+            "required": self.required,
+            "longest_gap": self.longest_gap,
+        }
+
 
 @dataclass(frozen=True, slots=True)
 class EngineHealth:
@@ -81,6 +97,24 @@ class EngineHealth:
     #: Samples under a ``SensorData`` payload field that no sensor type of
     #: the catalog claims, by field (also counted in ``unknown_sensors``).
     uncatalogued_payloads: dict[str, int] = dataclasses.field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """The engine's keys of the health line (``specs/json.md`` §6); the
+        link (``runtime.LinkHealth``) adds its own around them."""
+        return {
+            "host_state": self.host_state.value,
+            "state_age": round(self.state_age, 3),
+            "board_version": self.board_version,
+            "frames_ok": self.frames_ok,
+            "frame_errors": self.frame_errors,
+            "message_errors": self.message_errors,
+            "resets": self.resets,
+            "none_announcements": self.none_announcements,
+            "unknown_fields": self.unknown_fields,
+            "uncatalogued_payloads": self.uncatalogued_payloads,
+            "calibrations_ended": self.calibrations_ended,
+            "sensors": [s.to_json() for s in self.sensors],
+        }
 
     @property
     def frame_errors_total(self) -> int:
