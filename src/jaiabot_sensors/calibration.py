@@ -40,6 +40,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors.messages import CalibrationType, CompensationType, Sensor, SensorRequest
 from jaiabot_sensors.settings import EngineSettings
 
@@ -260,7 +261,7 @@ def _ec_procedure(probe: EcProbe) -> CalibrationProcedure:
 
     return CalibrationProcedure(
         "ec",
-        Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
+        catalog.OEM_EC.sensor,
         (
             CalibrationStep(
                 "start", _c("START_EC_CALIBRATION"), f"Start EC calibration. {_START_NOTE}"
@@ -325,7 +326,7 @@ _PH_HIGH = ValueSpec("pH", 1000, 8.0, 13.0, 10.0)
 
 DO = CalibrationProcedure(
     "do",
-    Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"),
+    catalog.OEM_DO.sensor,
     (
         CalibrationStep(
             "start", _c("START_DO_CALIBRATION"), f"Start DO calibration. {_START_NOTE}"
@@ -363,7 +364,7 @@ DO = CalibrationProcedure(
 
 PH = CalibrationProcedure(
     "ph",
-    Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"),
+    catalog.OEM_PH.sensor,
     (
         CalibrationStep(
             "start", _c("START_PH_CALIBRATION"), f"Start pH calibration. {_START_NOTE}"

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 import click
 import structlog
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors._version import __version__
 from jaiabot_sensors.calibration_session import (
     CalibrationPrompts,
@@ -467,7 +468,6 @@ def _board(port: str | None, profile: str) -> Iterator[str]:
     if port is not None:
         yield port
         return
-    from jaiabot_sensors.settings import SensorKey
     from jaiabot_sensors.sim import PtyBoard, SimConfig, SimulatedBoard
     from jaiabot_sensors.sim.absent import absent_hardware
 
@@ -475,7 +475,7 @@ def _board(port: str | None, profile: str) -> Iterator[str]:
     # AML probe, an add-on. The board announces the AML all the same and never
     # sends for it (§4.12), so the check shows how that is judged; a P2 board
     # then streams five sensors at ~7.6 Hz for 10 Hz asked (§4.11).
-    aml = SensorKey(Sensor.Value("AML__SENSOR"))
+    aml = catalog.AML.key()
     fitting = absent_hardware(profile, [aml])  # type: ignore[arg-type]
     config = SimConfig(profile=profile, sensors=fitting.sensors)  # type: ignore[arg-type]
     with PtyBoard(SimulatedBoard(config, now=time.monotonic())) as board:
@@ -779,7 +779,6 @@ def simulate(
     (§4.11, §4.12): a P2 board streams five sensors asked
     for 10 Hz at about 7.6 Hz each, a P3 board six at about 9.9 Hz.
     """
-    from jaiabot_sensors.messages import Sensor
     from jaiabot_sensors.settings import SensorKey
     from jaiabot_sensors.sim import FaultConfig, PtyBoard, Scenario, SimConfig, SimulatedBoard
     from jaiabot_sensors.sim.absent import absent_hardware
@@ -806,7 +805,7 @@ def simulate(
     try:
         missing = {SensorKey.parse(text) for text in absent}
         if no_aml:
-            missing.add(SensorKey(Sensor.Value("AML__SENSOR")))
+            missing.add(catalog.AML.key())
         fitting = absent_hardware(profile, missing)  # type: ignore[arg-type]
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--absent") from None

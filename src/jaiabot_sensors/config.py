@@ -122,6 +122,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors.binding import (
     SettingsError,
     bind,
@@ -133,7 +134,6 @@ from jaiabot_sensors.binding import (
     unbind,
 )
 from jaiabot_sensors.calibration import CalibrationSettings
-from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.settings import MAX_ANALYTE_BYTES, ProcessingSettings, check_analyte
 from jaiabot_sensors.qc.config import QcSettings, parse_qc
 from jaiabot_sensors.science_settings import ScienceSettings
@@ -150,8 +150,8 @@ __all__ = ["Config", "ConfigError", "config_from", "load_config", "parse_config"
 #: type (:class:`jaiabot_sensors.binding.SettingsError`), by its older name.
 ConfigError = SettingsError
 
-_C_FLUOR = Sensor.Value("TURNER__C_FLUOR")
-_OEM_EC = Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC")
+_C_FLUOR = catalog.C_FLUOR.sensor
+_OEM_EC = catalog.OEM_EC.sensor
 
 #: The file's top-level tables.
 TABLES = ("link", "sensor_defaults", "sensors", "processing", "qc", "science")

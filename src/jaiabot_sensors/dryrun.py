@@ -52,7 +52,7 @@ from jaiabot_sensors import catalog
 from jaiabot_sensors.engine import EngineHealth, SensorHealth
 from jaiabot_sensors.events import HostState, SensorState
 from jaiabot_sensors.jsonform import JSON_VERSION
-from jaiabot_sensors.messages import Sensor, SensorData
+from jaiabot_sensors.messages import SensorData
 from jaiabot_sensors.runtime import SensorLink
 from jaiabot_sensors.wire import encode_sensor_data
 
@@ -67,7 +67,7 @@ __all__ = [
     "run_dry",
 ]
 
-_BAR30 = Sensor.Value("BLUE_ROBOTICS__BAR30")
+_BAR30 = catalog.BAR30.sensor
 _BITS_PER_BYTE = 10  # 8N1
 _BAUD = 115_200
 

@@ -6,7 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Final
 
-from jaiabot_sensors.messages import CalibrationType, Sensor, SensorRequest
+from jaiabot_sensors import catalog
+from jaiabot_sensors.messages import CalibrationType, SensorRequest
 
 __all__ = [
     "BOOTLOADER_CONFIRMATION",
@@ -31,9 +32,9 @@ _MIN_COMMAND_VERSION = 4
 _CT = CalibrationType
 #: The sensor type each START_x calibrates (the board stops every other, §4.8).
 START_TARGETS: Final[dict[int, int]] = {
-    _CT.Value("START_EC_CALIBRATION"): Sensor.Value("ATLAS_SCIENTIFIC__OEM_EC"),
-    _CT.Value("START_DO_CALIBRATION"): Sensor.Value("ATLAS_SCIENTIFIC__OEM_DO"),
-    _CT.Value("START_PH_CALIBRATION"): Sensor.Value("ATLAS_SCIENTIFIC__OEM_PH"),
+    _CT.Value("START_EC_CALIBRATION"): catalog.OEM_EC.sensor,
+    _CT.Value("START_DO_CALIBRATION"): catalog.OEM_DO.sensor,
+    _CT.Value("START_PH_CALIBRATION"): catalog.OEM_PH.sensor,
 }
 STOP: Final = _CT.Value("STOP_CALIBRATION")
 

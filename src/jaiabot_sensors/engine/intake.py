@@ -26,7 +26,7 @@ from jaiabot_sensors.events import (
     SensorState,
     UnknownSensor,
 )
-from jaiabot_sensors.messages import Metadata, Sensor, SensorData
+from jaiabot_sensors.messages import Metadata, SensorData
 from jaiabot_sensors.settings import EngineSettings, SensorKey
 from jaiabot_sensors.wire import MessageError, MessageErrorKind
 
@@ -48,7 +48,7 @@ S = SensorState
 
 #: Sensor NONE (1): announced by the firmware in every burst after a
 #: calibration command and never streamed (§4.11, §4.12); counted, nothing more.
-_NONE = Sensor.Value("NONE")
+_NONE = catalog.NONE.sensor
 
 
 class Intake:

@@ -8,13 +8,13 @@ runs on the board (:meth:`BoardSession.left_calibrating`).
 
 from __future__ import annotations
 
-from jaiabot_sensors.messages import Sensor
+from jaiabot_sensors import catalog
 
 from .record import SensorRecord
 
 __all__ = ["BoardSession"]
 
-_TSYS01 = Sensor.Value("TSYS01__SENSOR")
+_TSYS01 = catalog.TSYS01.sensor
 
 
 class BoardSession:

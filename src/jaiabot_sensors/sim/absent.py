@@ -20,13 +20,14 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim.board import Profile, SimConfig
 
 __all__ = ["Fitting", "absent_hardware"]
 
-_BAR30 = Sensor.Value("BLUE_ROBOTICS__BAR30")
+_BAR30 = catalog.BAR30.sensor
 _ATLAS = frozenset(Sensor.Value(f"ATLAS_SCIENTIFIC__OEM_{chip}") for chip in ("EC", "PH", "DO"))
 
 
