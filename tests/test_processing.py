@@ -598,3 +598,20 @@ def test_csv_rows_fit_the_fixed_header() -> None:
 def test_a_range_whose_low_is_not_below_its_high_is_refused(limits: tuple[float, float]) -> None:
     with pytest.raises(ValueError, match=r"range of TSYS01__SENSOR\.temperature: low > high"):
         ProcessingSettings(ranges={(TSYS.sensor, "temperature"): limits})
+
+
+def test_ec_in_air_is_outside_the_probes_span_for_the_driver_and_the_qc() -> None:
+    """0 µS/cm (a probe in air, on the bench) is below the Atlas K 1.0 span.
+
+    Before the catalog the driver's range began at 0 while the QC's fail span
+    began at 5 µS/cm, so the same reading was clean by its flags and a QARTOD
+    FAIL. One range per quantity (catalog.QUANTITIES) now says the same both
+    ways: outside the span the probe measures (specs/science.md §1).
+    """
+    p = Processor()
+    r = p.process(sample(EC, conductivity_raw=0.0, total_dissolved_solids=0.0, salinity=0.0), 1.0)
+    assert "out_of_range:conductivity_raw" in r.flags
+    assert r.qc is not None
+    assert r.qc["conductivity_raw"]["gross_range_test"] == 4
+    inside = p.process(sample(EC, tick=1100, conductivity_raw=5.0), 1.1)
+    assert "out_of_range:conductivity_raw" not in inside.flags

@@ -14,7 +14,6 @@ from jaiabot_sensors.processing.qa import (
     DEFAULT_WINDOW,
     MAD_SCALE,
     Hampel,
-    check_range,
     median,
 )
 
@@ -240,13 +239,3 @@ def test_the_threshold_is_strict_where_the_bound_is_below_the_mad() -> None:
             h.update(v)
         assert h.update(x) is outlier
         assert naive_is_outlier([*values, x], x, t) is outlier
-
-
-def test_check_range() -> None:
-    assert check_range(1.0, (0.0, 1.0))
-    assert check_range(0.0, (0.0, 1.0))  # inclusive at both ends
-    assert check_range(0.5, (0.0, 1.0))
-    assert not check_range(-0.5, (0.0, 1.0))
-    assert not check_range(1.5, (0.0, 1.0))
-    assert not check_range(math.nan, (0.0, 1.0))
-    assert check_range(1e300, None)

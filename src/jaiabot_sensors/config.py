@@ -96,7 +96,7 @@ datasheet defaults)::
     rate_of_change_test = {threshold = 1.0}          # per second
     flat_line_test = {tolerance = 0.0001, suspect_threshold = 10, fail_threshold = 30}  # s
 
-    [science.attributes]            # any ACDD attribute (science.settings.DEFAULT_ATTRIBUTES)
+    [science.attributes]            # any ACDD attribute (science_settings.DEFAULT_ATTRIBUTES)
     platform = "JaiaBot"
 
 The second fluorometer is off unless its own ``[sensors."TURNER__C_FLUOR/2"]``

@@ -1,4 +1,4 @@
-"""QA/QC that annotates and never alters: range checks and a Hampel flagger.
+"""QA/QC that annotates and never alters: a Hampel outlier flagger.
 
 The Hampel filter here is the causal outlier *flagger* of the original
 host's doc page 015 and ``hampel_filter.h`` (§3.6), which no driver there
@@ -32,7 +32,7 @@ from bisect import bisect_left, insort
 from collections import deque
 from collections.abc import Iterable
 
-__all__ = ["DEFAULT_THRESHOLD", "DEFAULT_WINDOW", "MAD_SCALE", "Hampel", "check_range", "median"]
+__all__ = ["DEFAULT_THRESHOLD", "DEFAULT_WINDOW", "MAD_SCALE", "Hampel", "median"]
 
 #: 1 / Phi^-1(3/4): makes the MAD a consistent estimator of sigma for normal data.
 MAD_SCALE = 1.4826
@@ -128,8 +128,3 @@ class Hampel:
         mad = median([abs(v - med) for v in s])
         # hampel_filter.h: |x - median| > num_mads * (1.4826 * MAD).
         return mad > 0.0 and dev > self.threshold * (MAD_SCALE * mad)
-
-
-def check_range(value: float, limits: tuple[float, float] | None) -> bool:
-    """True if ``value`` is within ``limits`` (inclusive), or there are none."""
-    return limits is None or limits[0] <= value <= limits[1]
