@@ -279,3 +279,22 @@ def test_a_new_type_over_a_pty(tmp_path: Path) -> None:
     assert len(readings) >= 10
     assert all(r.kelvin == pytest.approx((r.water_temperature or 0) + 273.15) for r in readings)
     assert {s.key: s.state for s in state.sensors}[key] is SensorState.STREAMING
+
+
+def test_every_qc_variable_of_the_catalog_has_thresholds() -> None:
+    for entry in catalog.types():
+        for name, variable in entry.qc:
+            assert variable in DEFAULTS, f"{entry.name}.{name}: {variable}"
+
+
+def test_an_entry_naming_a_qc_variable_without_thresholds_is_refused_not_unchecked() -> None:
+    from dataclasses import replace
+
+    from jaiabot_sensors.qc.reading_qc import ReadingQc
+
+    bad = replace(toy_sensor.TOY, qc=(("water_temperature", "turbidity"),))
+    with (
+        catalog.registered(bad, replacing=catalog.TSYS01),
+        pytest.raises(ValueError, match="turbidity"),
+    ):
+        ReadingQc().annotate(SensorKey(catalog.TSYS01.sensor), 1000, {})

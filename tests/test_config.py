@@ -681,3 +681,16 @@ def test_library_users_get_the_qc_and_analyte_checks() -> None:
     ):
         with pytest.raises(ValueError, match="must"):
             build()
+
+
+def test_a_pressure_or_salinity_source_that_carries_none_is_refused_naming_the_key(
+    tmp_path: Path,
+) -> None:
+    for key, sensor in (
+        ("pressure_source", "TSYS01__SENSOR"),
+        ("salinity_source", "BLUE_ROBOTICS__BAR30"),
+    ):
+        path = tmp_path / f"{key}.toml"
+        path.write_text(f'[processing]\n{key} = "{sensor}"\n')
+        with pytest.raises(ConfigError, match=key):
+            load_config(path)

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaiabot_sensors import binding
+from jaiabot_sensors import binding, catalog
 from jaiabot_sensors.binding import SettingsError, bind, unbind
 from jaiabot_sensors.capture import decode_engine_config, encode_engine_config
 from jaiabot_sensors.engine.record import SensorRecord
@@ -143,14 +143,26 @@ def engine_settings(draw: st.DrawFn) -> EngineSettings:
 
 
 _TEMPERATURE_KEYS = st.sampled_from(sorted(TEMPERATURE_SENSORS)).map(SensorKey)
+
+
+def _source_keys(what: str) -> st.SearchStrategy[SensorKey]:
+    """Keys a ``<what>_source`` may name: a type that carries it, or one this library lacks."""
+
+    def usable(key: SensorKey) -> bool:
+        entry = catalog.by_sensor(key.sensor)
+        return entry is None or what in entry.carries
+
+    return _KEYS.filter(usable)
+
+
 _ANALYTE = st.text(st.characters(codec="ascii", categories=["L", "N", "Zs"]), max_size=31)
 _LIMITS = st.tuples(_FINITE, _FINITE).map(sorted).map(tuple)
 
 processing_settings = st.builds(
     ProcessingSettings,
     temperature_sources=st.lists(_TEMPERATURE_KEYS, max_size=5).map(tuple),
-    pressure_source=_KEYS,
-    salinity_source=_KEYS,
+    pressure_source=_source_keys("pressure"),
+    salinity_source=_source_keys("salinity"),
     latitude=st.floats(-90.0, 90.0),
     longitude=st.floats(-360.0, 360.0),
     stale_age=_POSITIVE,

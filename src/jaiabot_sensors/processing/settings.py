@@ -175,13 +175,22 @@ class ProcessingSettings:
 
     def __post_init__(self) -> None:
         for instance, name in self.analyte_names.items():
-            if instance not in (1, 2):
-                raise ValueError(f"analyte_names: instance must be 1 or 2, got {instance!r}")
+            if instance not in catalog.C_FLUOR.instances:
+                raise ValueError(
+                    f"analyte_names: instance must be one of {catalog.C_FLUOR.instances},"
+                    f" got {instance!r}"
+                )
             check_analyte(name)
         for key in self.temperature_sources:
             entry = catalog.by_sensor(key.sensor)
             if entry is None or "temperature" not in entry.carries:
                 raise ValueError(f"{key} has no water temperature to use")
+        for what, key in (("pressure", self.pressure_source), ("salinity", self.salinity_source)):
+            # A type this library does not know (a capture of a later one) may
+            # carry it; a known type that carries none is a mistake.
+            entry = catalog.by_sensor(key.sensor)
+            if entry is not None and what not in entry.carries:
+                raise ValueError(f"{what}_source: {key} has no {what} to use")
         if not (math.isfinite(self.latitude) and -90.0 <= self.latitude <= 90.0):
             raise ValueError(f"latitude must be within -90..90, got {self.latitude}")
         if not (math.isfinite(self.longitude) and -360.0 <= self.longitude <= 360.0):

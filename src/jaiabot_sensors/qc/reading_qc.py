@@ -32,7 +32,7 @@ from typing import Any
 
 from jaiabot_sensors import catalog
 from jaiabot_sensors.catalog import SensorKey
-from jaiabot_sensors.qc.config import QcSettings
+from jaiabot_sensors.qc.config import VARIABLES, QcSettings
 from jaiabot_sensors.qc.qartod import VariableQartod
 from jaiabot_sensors.ticks import TickUnwrap
 
@@ -110,7 +110,15 @@ class ReadingQc:
         interval = s.interval_for(key)
         tests = []
         entry = catalog.by_sensor(key.sensor)
-        for name, variable in entry.qc if entry is not None else ():
+        if entry is None:
+            return _KeySeries((), interval)
+        for name, variable in entry.qc:
+            if variable not in VARIABLES:
+                # A catalog entry naming a variable the QC has no thresholds
+                # for would get no QARTOD, silently: refuse it where it is read.
+                raise ValueError(
+                    f"{entry.name}: QC variable {variable!r} of {name!r} is none of {VARIABLES}"
+                )
             cfg = s.get(variable)
             if cfg is not None:
                 tests.append((name, VariableQartod(cfg, interval)))

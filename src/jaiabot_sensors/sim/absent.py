@@ -21,14 +21,14 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from jaiabot_sensors import catalog
-from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.sim.board import Profile, SimConfig
 
 __all__ = ["Fitting", "absent_hardware"]
 
 _BAR30 = catalog.BAR30.sensor
-_ATLAS = frozenset(Sensor.Value(f"ATLAS_SCIENTIFIC__OEM_{chip}") for chip in ("EC", "PH", "DO"))
+# The Atlas chips: the firmware's init of an absent one never returns (§4.2).
+_ATLAS = frozenset(t.sensor for t in (catalog.OEM_EC, catalog.OEM_PH, catalog.OEM_DO))
 
 
 @dataclass(frozen=True, slots=True)
