@@ -304,7 +304,7 @@ def test_binding_a_model_logs_nothing_and_binds_its_trigger(
 ) -> None:
     # transitions warns (and binds nothing) for a convenience name the model
     # already has: a record field named like a trigger would be that.
-    from jaiabot_sensors.engine.record import SensorRecord
+    from jaiabot_sensors.engine.sensor_record import SensorRecord
     from jaiabot_sensors.events import SensorInfo
     from jaiabot_sensors.settings import SensorKey, SensorSettings
 

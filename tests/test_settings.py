@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 from jaiabot_sensors import binding, catalog
 from jaiabot_sensors.binding import SettingsError, bind, unbind
 from jaiabot_sensors.capture import decode_engine_config, encode_engine_config
-from jaiabot_sensors.engine.record import SensorRecord
 from jaiabot_sensors.engine.scheduler import cfg_request
+from jaiabot_sensors.engine.sensor_record import SensorRecord
 from jaiabot_sensors.events import SensorInfo
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing.settings import TEMPERATURE_SENSORS, ProcessingSettings

@@ -63,6 +63,7 @@ from jaiabot_sensors.catalog import SensorKey
 from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.processing import seawater
 from jaiabot_sensors.processing.inputs import Found, first_fresh
+from jaiabot_sensors.processing.reading import Reading
 from jaiabot_sensors.processing.settings import ProcessingSettings
 from jaiabot_sensors.qc.config import QcSettings
 from jaiabot_sensors.qc.qartod import (
@@ -339,7 +340,7 @@ class ScienceRecorder:
         sea = p + (self._datum_dbar or 0.0)  # on the datum the readings had
         self._datum_dbar = sea if sea > SURFACE_DBAR else None
 
-    def add_reading(self, reading: Any) -> list[ScienceRecord]:
+    def add_reading(self, reading: Reading) -> list[ScienceRecord]:
         """Add a :class:`~jaiabot_sensors.processing.Reading`; the records stamped now."""
         return self.add(reading.key, reading.mcu_time_ms, reading.host_time, reading.values())
 

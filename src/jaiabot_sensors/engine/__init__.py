@@ -6,7 +6,7 @@
 - :mod:`.host`: the host machine (the link's state) and its events;
 - :mod:`.intake`: what the board says, taken in; its version, its resets;
 - :mod:`.sensors`: the announced sensors, their machine, their timers;
-- :mod:`.record`: one sensor's record (cfgs, samples, rate and losses, fresh start);
+- :mod:`.sensor_record`: one sensor's record (cfgs, samples, rate and losses, fresh start);
 - :mod:`.discovery`: asking what the board has, the refresh, the solicit window;
 - :mod:`.scheduler`: what is sent next, the board's pacing, the bytes out;
 - :mod:`.sent`: what each request changes once it has left;

@@ -51,8 +51,8 @@ from .discovery import Discovery
 from .health import Counters, EngineHealth
 from .host import Host
 from .intake import Intake
-from .record import SensorRecord
 from .scheduler import SendScheduler
+from .sensor_record import SensorRecord
 from .sensors import Sensors
 from .sent import AfterSend
 from .session import BoardSession

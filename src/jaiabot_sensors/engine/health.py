@@ -12,7 +12,7 @@ from jaiabot_sensors.events import HostState, SensorState
 from jaiabot_sensors.settings import SensorKey
 from jaiabot_sensors.wire import DecoderStats, FrameErrorKind, MessageErrorKind
 
-from .record import SensorRecord
+from .sensor_record import SensorRecord
 
 __all__ = ["Counters", "EngineHealth", "SensorHealth", "sensor_health"]
 

@@ -34,8 +34,8 @@ from .clock import BoardClock
 from .discovery import Discovery
 from .health import Counters
 from .host import Host
-from .record import SensorRecord
 from .scheduler import SendScheduler
+from .sensor_record import SensorRecord
 from .sensors import Sensors
 from .session import BoardSession
 

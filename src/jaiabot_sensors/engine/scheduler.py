@@ -36,7 +36,7 @@ from jaiabot_sensors.wire import EncodeError, MessageError, MessageErrorKind, en
 
 from .commands import Command, CommandRefused
 from .health import Counters
-from .record import SensorRecord
+from .sensor_record import SensorRecord
 
 __all__ = ["Outgoing", "Request", "SendScheduler", "cfg_request"]
 

@@ -26,8 +26,8 @@ from jaiabot_sensors.settings import EngineSettings, SensorKey, SensorSettings
 
 from .clock import BoardClock
 from .health import Counters
-from .record import SensorRecord
 from .scheduler import SendScheduler
+from .sensor_record import SensorRecord
 from .session import BoardSession
 from .timers import Timer
 
@@ -220,7 +220,9 @@ class Sensors:
         covers it); while calibrating, no cfg goes out, so only a streaming
         sensor's stale timer runs.
         """
-        for s in self.records.values():
+        # A copy: the list is read lazily, each timer's action runs before the
+        # next is judged, and an action may one day add or drop a record.
+        for s in tuple(self.records.values()):
             if self._scheduler.cfg_queued(s.key):
                 continue
             state = s.state

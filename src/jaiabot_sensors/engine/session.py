@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from jaiabot_sensors import catalog
 
-from .record import SensorRecord
+from .sensor_record import SensorRecord
 
 __all__ = ["BoardSession"]
 

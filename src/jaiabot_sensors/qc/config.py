@@ -220,7 +220,8 @@ def _v(  # noqa: PLR0917 (a table of defaults, one row a call)
     # The fail span is the quantity's one range (the catalog's, which the
     # drivers' out_of_range checks use too): QARTOD's "sensor range".
     fail = catalog.QUANTITIES[quantity].range
-    assert fail is not None
+    if fail is None:
+        raise ValueError(f"quantity {quantity!r} has no range for a QARTOD fail span")
     return VariableQc(
         GrossRange(fail, suspect),
         Spike(*spike),
