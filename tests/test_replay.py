@@ -10,6 +10,7 @@ The pty test records a real :class:`SensorLink` over a pseudo-terminal.
 from __future__ import annotations
 
 import dataclasses
+import json
 import struct
 import threading
 import time
@@ -21,6 +22,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jaiabot_sensors import catalog
 from jaiabot_sensors.capture import (
     CaptureWriter,
     Record,
@@ -42,6 +44,7 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
 )
 from jaiabot_sensors.messages import CalibrationType
+from jaiabot_sensors.processing import ProcessingSettings
 from jaiabot_sensors.replay import ReplayDivergence, Replayer, replay
 from jaiabot_sensors.settings import EngineSettings, SensorKey, SensorSettings
 from jaiabot_sensors.sim import FaultConfig, SimConfig, SimulatedBoard
@@ -49,6 +52,7 @@ from jaiabot_sensors.sim import FaultConfig, SimConfig, SimulatedBoard
 #: The runtime's read timeout: with nothing read for this long it ticks the engine.
 READ_TIMEOUT = 0.1
 WALL0 = 1_765_432_100.123
+TSYS01 = SensorKey(catalog.TSYS01.sensor)
 ALL_FAULTS = FaultConfig(corrupt=0.05, drop=0.03, duplicate=0.05, delay=0.05, garbage_text=0.05)
 #: Quicker than the defaults so that a short session sees recovery.
 SETTINGS = EngineSettings(silence_timeout=2.0, metadata_refresh_interval=7.0)
@@ -476,3 +480,44 @@ def test_one_rotated_file_replayed_alone_reports_no_false_resets(tmp_path: Path)
         ]
     assert answered > 0  # answers to requests the replay never made were there
     assert false_resets == []
+
+
+# --------------------------------------------------------------------------- offline
+
+
+def _recorded(path: Path, processing: ProcessingSettings, duration: float = 12.0) -> Path:
+    """A session against the simulated P3 board, recorded with ``processing``."""
+    board = SimulatedBoard(SimConfig(profile="p3"), now=81_230.0)
+    with CaptureWriter(path, processing=processing) as rec:
+        session = RecordedSession(board, rec)
+        session.open()
+        session.run(duration)
+        session.close()
+    return path
+
+
+def test_a_qc_table_alone_is_no_difference_in_the_processing_settings(tmp_path: Path) -> None:
+    # A capture never holds the QC, so a --config with a [qc] table always
+    # "differed" from the recorded settings, and replay said it used its own.
+    from click.testing import CliRunner
+
+    from jaiabot_sensors.cli import main
+
+    cap = _recorded(tmp_path / "run.jsc", ProcessingSettings())
+    cfg = tmp_path / "qc.toml"
+    cfg.write_text("[qc.temperature.qartod]\ngross_range_test = {fail_span = [100.0, 200.0]}\n")
+    result = CliRunner().invoke(main, ["replay", "--json", str(cap), "--config", str(cfg)])
+    assert result.exit_code == 0, result.output
+    lines = [json.loads(line) for line in result.stdout.splitlines()]
+    summary = lines[-1]
+    assert summary["processing_settings"] == "capture"
+    assert summary["notes"] == []
+    assert "differ" not in result.stderr
+    # The recorded settings, with the QC of the --config: 17 °C fails 100..200.
+    temperature = [
+        line["qc"]["temperature"]
+        for line in lines
+        if line["event"] == "reading" and line["sensor"] == "TSYS01__SENSOR"
+    ]
+    assert temperature
+    assert all(qc["gross_range_test"] == 4 for qc in temperature)

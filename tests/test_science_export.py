@@ -10,6 +10,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from click.testing import CliRunner
@@ -18,6 +19,7 @@ from test_replay import RecordedSession
 
 from jaiabot_sensors.capture import CaptureWriter
 from jaiabot_sensors.cli import main
+from jaiabot_sensors.processing import ProcessingSettings
 from jaiabot_sensors.qc.qartod import FLAG_MEANINGS
 from jaiabot_sensors.record import RECORD_VARIABLES, ScienceRecord
 from jaiabot_sensors.sim import Scenario, SimConfig, SimulatedBoard
@@ -311,3 +313,65 @@ def test_export_and_replay_read_the_same_session_beside_another_ones_files(
 
 def _cell(v: float | None) -> str:
     return repr(v) if v is not None else ""
+
+
+def _dive_capture(path: Path, processing: ProcessingSettings) -> Path:
+    """A 62 s dive recorded as a live run with ``processing`` records it."""
+    board = SimulatedBoard(SimConfig(profile="p3", scenario=Scenario(kind="dive")), now=81_230.0)
+    with CaptureWriter(path, processing=processing) as rec:
+        session = RecordedSession(board, rec)
+        session.open()
+        session.run(62.0)
+        session.close()
+    return path
+
+
+def _derived(records: list[tuple[str, float | None, float | None]]) -> list[tuple[str, str, str]]:
+    return [(tick, _cell(depth), _cell(salinity)) for tick, depth, salinity in records]
+
+
+def _exported(path: Path, out: Path, *config: str) -> tuple[list[tuple[str, str, str]], str]:
+    result = CliRunner().invoke(main, [*config, "export", str(path), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    with out.open(newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))[1:]
+    return [(r["mcu_time_ms"], r["depth"], r["salinity"]) for r in rows], result.stderr
+
+
+def _replayed(path: Path, *config: str) -> tuple[list[tuple[str, str, str]], dict[str, Any]]:
+    result = CliRunner().invoke(main, [*config, "replay", "--json", str(path)])
+    assert result.exit_code == 0, result.output
+    lines = [json.loads(line) for line in result.stdout.splitlines()]
+    science = [ScienceRecord.from_json(d) for d in lines if d["event"] == "science"]
+    records = [(str(r.mcu_time_ms), r.values["depth"], r.values["salinity"]) for r in science]
+    return _derived(records), lines[-1]
+
+
+def test_export_of_a_capture_uses_the_processing_settings_replay_uses(tmp_path: Path) -> None:
+    # Export processed a capture with the settings of --config, or the defaults
+    # without one, where replay used those the capture recorded: one capture
+    # gave two depths. Both now take the recorded ones unless --config differs.
+    cap = _dive_capture(tmp_path / "dive.jsc", ProcessingSettings(latitude=10.0))
+    exported, said = _exported(cap, tmp_path / "recorded.csv")
+    replayed, summary = _replayed(cap)
+    assert summary["processing_settings"] == "capture"
+    assert len(exported) > 400
+    assert sum(1 for _, depth, _ in exported if depth) > 400
+    assert exported == replayed
+    assert "differ" not in said
+    with (tmp_path / "recorded.csv").open(newline="", encoding="utf-8") as f:
+        row = next(r for r in list(csv.DictReader(f))[1:] if r["depth"])
+    gsw = pytest.importorskip("gsw")
+    assert float(row["depth"]) == pytest.approx(-gsw.z_from_p(float(row["pressure"]), 10.0))
+
+    # A --config with other processing settings: its values, and said so, in both.
+    site = tmp_path / "site.toml"
+    site.write_text("[processing]\nlatitude = 45.0\n")
+    reprocessed, said = _exported(cap, tmp_path / "site.csv", "--config", str(site))
+    replayed, summary = _replayed(cap, "--config", str(site))
+    assert summary["processing_settings"] == "config"
+    assert reprocessed == replayed
+    assert "differ from the live run's: used" in said
+    # The latitude reached the depth: 10 N and 45 N give other depths.
+    assert [depth for _, depth, _ in reprocessed] != [depth for _, depth, _ in exported]
+    assert [t for t, _, _ in reprocessed] == [t for t, _, _ in exported]

@@ -1267,9 +1267,11 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
     _apply_overrides(ctx, overrides)
     config: Config = ctx.obj["config"]
     as_json = as_json or ctx.obj["as_json"]
-    printer = _Printer(as_json, sys.stdout, science=recorder_for(config))
     run = CaptureReplay.open(capture)
     settings = run.processing(config.processing, given=config.source is not None)
+    # The merged records rest on the settings the readings were made with.
+    science = recorder_for(replace(config, processing=settings))
+    printer = _Printer(as_json, sys.stdout, science=science)
     for item in run.items(Processor(settings)):
         printer.emit(item)
     printer.finish()

@@ -131,8 +131,9 @@ def export(ctx: click.Context, source: Path, output: Path, strict: bool) -> None
     """Export the merged science record of INPUT as CF/ACDD NetCDF or a tidy CSV.
 
     INPUT is a capture (from --record; replayed through the engine and the
-    processing with --config) or a JSON Lines output (--json or --output
-    FILE.jsonl). OUT.nc: CF-1.8 + ACDD-1.3 with QARTOD flags, casts and
+    processing as `replay` does it: the live run's processing settings, from
+    the capture, unless a --config with other ones is given) or a JSON Lines
+    output (--json or --output FILE.jsonl). OUT.nc: CF-1.8 + ACDD-1.3 with QARTOD flags, casts and
     depth-bin averaged profiles. OUT.csv: one row per record, units in the
     second header row, ISO-8601 UTC times.
     """

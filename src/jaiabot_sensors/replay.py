@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -466,9 +466,15 @@ class CaptureReplay:
         return run
 
     def processing(self, config: ProcessingSettings, *, given: bool) -> ProcessingSettings:
-        """The processing settings replay uses: the live run's, from the capture,
-        unless ``config`` was ``given`` (``--config``) and differs (used, and
-        noted); without recorded ones, ``config`` (noted)."""
+        """The processing settings of every offline read of a capture (replay,
+        export, plot): the live run's, from the capture, unless ``config`` was
+        ``given`` (``--config``) and differs (used, and noted); without recorded
+        ones, ``config`` (noted).
+
+        The QC is never recorded (``ProcessingSettings.qc``), so it is left out
+        of the comparison, and ``config``'s runs either way: a ``[qc]`` table
+        alone is no reason to say the settings differ.
+        """
         meta = self.meta
         recorded = None
         if meta is not None and meta.processing is not None:
@@ -484,12 +490,12 @@ class CaptureReplay:
                     f"values use {'--config' if given else 'the defaults'}"
                 )
             return config
-        if given and config != recorded:
+        if given and replace(config, qc=None) != replace(recorded, qc=None):
             self.processing_from = "config"
             self.notes.append("--config's processing settings differ from the live run's: used")
             return config
         self.processing_from = "capture"
-        return recorded
+        return replace(recorded, qc=config.qc)
 
     def items(self, processor: Processor) -> Iterator[Item]:
         """Every event, and after each sample its reading (``processor`` is

@@ -5,8 +5,11 @@
   ``jaiabot-sensors replay`` takes: the same files (its session's, oldest
   first, ``specs/capture.md`` §4.1), the run's own wall clock, and the
   readings feed a :class:`~jaiabot_sensors.record.ScienceRecorder`.
-  Unlike replay, a damaged record is skipped and counted, and the
-  processing settings are the configuration given now (below).
+  Unlike replay, a damaged record is skipped and counted. The processing
+  settings are replay's too (:meth:`CaptureReplay.processing`): the live
+  run's, recorded in the capture, unless a ``--config`` with other ones was
+  given (used, and noted), so one capture gives the same derived values from
+  ``replay``, ``export`` and ``plot``.
 * A JSON Lines file (``--json`` output or ``--output FILE.jsonl``): its
   ``reading`` objects feed the recorder the same way, with the host receive
   time they carry; a new ``run``/``epoch`` label on a reading restarts it
@@ -18,10 +21,10 @@ Both feed the one time base (:mod:`jaiabot_sensors.timebase`) the same
 inputs, so a session gives the same records from its capture and from its
 ``--output`` file.
 
-Either way the records are made with the configuration given now, so the
-same input and configuration always give the same records. The instruments'
-firmware versions and calibration confirmations are gathered from the
-readings, for the export's metadata.
+Either way the rest (the QC, the science settings) is the configuration
+given now, so the same input and configuration always give the same
+records. The instruments' firmware versions and calibration confirmations
+are gathered from the readings, for the export's metadata.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -115,10 +118,13 @@ def _from_capture(path: Path, config: Config) -> Loaded:
     from jaiabot_sensors.replay import CaptureReplay
 
     loaded = Loaded(kind="capture")
-    recorder = recorder_for(config)
     # A damaged record is skipped and counted: a product is still made.
     run = CaptureReplay.open(path, resync=True)
-    for item in run.items(Processor(config.processing)):
+    settings = run.processing(config.processing, given=config.source is not None)
+    # The record's derived values (depth, salinity, ...) rest on the same
+    # settings as the readings' (its temperature source, its latitude).
+    recorder = recorder_for(replace(config, processing=settings))
+    for item in run.items(Processor(settings)):
         if isinstance(item, Reading):
             _note(loaded, str(item.key), item.firmware_version, item.calibration_confirmation)
             loaded.records.extend(recorder.add_reading(item))
