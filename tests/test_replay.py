@@ -44,8 +44,8 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
 )
 from jaiabot_sensors.messages import CalibrationType
-from jaiabot_sensors.processing import ProcessingSettings
-from jaiabot_sensors.replay import ReplayDivergence, Replayer, replay
+from jaiabot_sensors.processing import ProcessingSettings, Processor, Reading
+from jaiabot_sensors.replay import CaptureReplay, ReplayDivergence, Replayer, replay
 from jaiabot_sensors.settings import EngineSettings, SensorKey, SensorSettings
 from jaiabot_sensors.sim import FaultConfig, SimConfig, SimulatedBoard
 
@@ -521,3 +521,51 @@ def test_a_qc_table_alone_is_no_difference_in_the_processing_settings(tmp_path: 
     ]
     assert temperature
     assert all(qc["gross_range_test"] == 4 for qc in temperature)
+
+
+class _BrokenDriver(Processor):
+    """A processor whose TSYS01 driver raises on some samples: a driver bug."""
+
+    def __init__(self, failing: set[int]) -> None:
+        super().__init__()
+        self.failing = failing
+        self.seen = 0
+
+    def process(self, sample: Sample, host_time: float) -> Reading:
+        if sample.key == TSYS01:
+            self.seen += 1
+            if self.seen in self.failing:
+                raise ZeroDivisionError("float division by zero")
+        return super().process(sample, host_time)
+
+
+def test_a_sample_the_processor_raises_on_is_counted_and_skipped_as_live(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # The live link counts, logs and skips such a sample; replay raised out of
+    # items() and lost the rest of the capture (export too, plot too).
+    cap = _recorded(tmp_path / "run.jsc", ProcessingSettings())
+    whole = CaptureReplay.open(cap)
+    every = [i for i in whole.items(Processor()) if isinstance(i, Reading)]
+    caplog.set_level("WARNING", logger="jaiabot_sensors.replay")
+    run = CaptureReplay.open(cap)
+    readings = [i for i in run.items(_BrokenDriver({3, 5})) if isinstance(i, Reading)]
+    run.finish()
+    tsys01 = [r for r in every if r.key == TSYS01]
+    lost = {(TSYS01, tsys01[2].mcu_time_ms), (TSYS01, tsys01[4].mcu_time_ms)}
+    # Those two, and nothing else: the samples after them are processed.
+    assert [(r.key, r.mcu_time_ms) for r in readings] == [
+        (r.key, r.mcu_time_ms) for r in every if (r.key, r.mcu_time_ms) not in lost
+    ]
+    assert run.processing_errors == 2
+    summary = run.to_json()
+    assert summary["processing_errors"] == 2
+    assert summary["ok"] is False
+    assert summary["problems"] == [
+        "TSYS01__SENSOR/1: 2 sample(s) not processed (ZeroDivisionError: float division by zero)"
+    ]
+    # Once per sensor and error, not once per sample; no traceback.
+    warned = [r for r in caplog.records if r.getMessage() == "processing_failed"]
+    assert len(warned) == 1
+    assert warned[0].exc_info is None
+    assert warned[0].__dict__["sensor"] == "TSYS01__SENSOR/1"

@@ -92,6 +92,36 @@ def test_a_flipped_byte_mid_capture_costs_one_record_not_the_rest(
     assert not strict.exists()
 
 
+def test_a_sample_the_processor_raises_on_is_reported_and_the_export_still_made(
+    dive_capture: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A driver bug: the live link counts and skips the sample; export went down with it."""
+    from jaiabot_sensors.events import Sample
+    from jaiabot_sensors.processing import Processor, Reading
+
+    process = Processor.process
+
+    def buggy(self: Processor, sample: Sample, host_time: float) -> Reading:
+        if str(sample.key) == "TSYS01__SENSOR/1":
+            raise ValueError("driver bug")
+        return process(self, sample, host_time)
+
+    monkeypatch.setattr(Processor, "process", buggy)
+    out = tmp_path / "dive.csv"
+    result = CliRunner().invoke(main, ["export", str(dive_capture), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "Traceback" not in result.output
+    said = [line for line in result.stderr.splitlines() if "not processed" in line]
+    assert len(said) == 1
+    assert said[0].startswith(f"{dive_capture}: TSYS01__SENSOR/1: ")
+    assert said[0].endswith(" sample(s) not processed (ValueError: driver bug)")
+    rows = csv_rows(out)
+    assert len(rows) > 400
+    # The record took its temperature from the other sensors, never the TSYS01.
+    assert "TSYS01__SENSOR/1" not in {r["temperature_source"] for r in rows}
+    assert any(r["temperature"] for r in rows)
+
+
 def test_a_file_that_is_no_capture_is_named_as_such(tmp_path: Path) -> None:
     """Issue 15 (low): export of a non-capture said "no EC readings in it?"."""
     junk = tmp_path / "photo.jpg"

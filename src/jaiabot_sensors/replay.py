@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.capture import (
     CaptureError,
     CaptureMeta,
@@ -61,6 +62,8 @@ from jaiabot_sensors.wire import (
 if TYPE_CHECKING:
     from jaiabot_sensors.processing import ProcessingSettings, Processor
     from jaiabot_sensors.runtime import Item
+
+_log = get_logger("jaiabot_sensors.replay")
 
 __all__ = [
     "CaptureReplay",
@@ -433,6 +436,9 @@ class CaptureReplay:
         notes: what was done that a user should know (files skipped, settings).
         damaged: damaged stretches skipped, truncated records and unreadable
             files.
+        processing_errors: samples the processor raised on, skipped (as the
+            live link skips them); each sensor and exception type is logged
+            once and, at :meth:`finish`, one problem.
     """
 
     path: Path
@@ -445,7 +451,10 @@ class CaptureReplay:
     damaged: int = 0
     #: Where the processing settings came from (:meth:`processing`).
     processing_from: str = "config"
+    processing_errors: int = 0
     summary: ReplaySummary | None = None
+    #: (sensor, exception type) -> (samples, the first one's message).
+    _failures: dict[tuple[str, str], tuple[int, str]] = field(default_factory=dict)
     _replayer: Replayer = field(default_factory=lambda: Replayer(strict=False))
 
     @classmethod
@@ -513,7 +522,14 @@ class CaptureReplay:
                         elif isinstance(event, Sample):
                             # The receive time live used: the read's wall clock.
                             host = record.wall if event.now == record.now else event.now + offset
-                            yield processor.process(event, host)
+                            try:
+                                reading = processor.process(event, host)
+                            except Exception as exc:
+                                # A driver bug: the live link skipped this sample
+                                # and went on, and so does its replay.
+                                self._processing_failed(event, exc)
+                                continue
+                            yield reading
             except (CaptureError, OSError) as exc:
                 self.problems.append(str(exc))
                 self.damaged += 1
@@ -528,11 +544,31 @@ class CaptureReplay:
                     f"{part}: {reader.damaged - len(reader.skips)} more damaged stretch(es)"
                 )
 
+    def _processing_failed(self, sample: Sample, exc: Exception) -> None:
+        self.processing_errors += 1
+        kind = (str(sample.key), type(exc).__name__)
+        seen = self._failures.get(kind)
+        if seen is not None:
+            self._failures[kind] = (seen[0] + 1, seen[1])
+            return
+        self._failures[kind] = (1, str(exc))
+        # Once per kind, not once per sample: a broken driver fails every one.
+        _log.warning("processing_failed", sensor=kind[0], error=f"{kind[1]}: {exc}")
+
     def finish(self) -> ReplaySummary:
-        """The engine's summary; its divergences join :attr:`problems`."""
+        """The engine's summary; its divergences and the processing errors
+        join :attr:`problems`."""
         self.summary = self._replayer.finish()
+        self.problems += self.processing_problems()
         self.problems += [str(d) for d in self.summary.divergences]
         return self.summary
+
+    def processing_problems(self) -> list[str]:
+        """One line per sensor and error the processor raised (:attr:`processing_errors`)."""
+        return [
+            f"{sensor}: {count} sample(s) not processed ({error}: {message})"
+            for (sensor, error), (count, message) in self._failures.items()
+        ]
 
     def to_json(self) -> dict[str, Any]:
         """The replay line (``specs/json.md`` §7), after :meth:`finish`."""
@@ -549,6 +585,7 @@ class CaptureReplay:
             "files": [str(p) for p in self.files],
             "skipped": [str(p) for p in self.skipped],
             "processing_settings": self.processing_from,
+            "processing_errors": self.processing_errors,
             "notes": self.notes,
             "problems": self.problems,
         }

@@ -131,7 +131,7 @@ def _from_capture(path: Path, config: Config) -> Loaded:
         elif restarts_ticks(item):
             loaded.records.extend(recorder.reset(rebooted=isinstance(item, BoardReset)))
     loaded.records.extend(recorder.finish())
-    loaded.problems += run.notes + run.problems
+    loaded.problems += run.notes + run.problems + run.processing_problems()
     loaded.damaged_records = run.damaged
     return loaded
 
