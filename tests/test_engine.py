@@ -1169,3 +1169,80 @@ def test_a_reset_and_the_port_opening_restart_the_tick_series() -> None:
     later = HostStateChanged(2.0, HostState.DISCOVERY, HostState.CONFIGURING, "announced")
     assert not restarts_ticks(later)
     assert not restarts_ticks(HostStateChanged(3.0, HostState.CONFIGURING, HostState.IDLE, "lost"))
+
+
+def test_the_health_json_is_each_count_under_its_own_key() -> None:
+    """EngineHealth.to_json / SensorHealth.to_json (specs/json.md §6), every
+    field a distinct value so that a key given the wrong field shows."""
+    from jaiabot_sensors.engine import EngineHealth, SensorHealth
+
+    sensor = SensorHealth(
+        key=SensorKey(Sensor.Value("TURNER__C_FLUOR"), 2),
+        state=SensorState.STREAMING,
+        enabled=True,
+        configured_rate=4.0,
+        expected_rate=5.0,
+        achieved_rate=3.9,
+        last_sample_age=0.25,
+        samples=11,
+        samples_lost=12,
+        cfgs_sent=13,
+        init_failed=False,
+        firmware_version=14,
+        calibration_confirmation=15,
+        required=False,
+        longest_gap=1.75,
+    )
+    health = EngineHealth(
+        now=100.0,
+        host_state=HostState.CALIBRATING,
+        state_age=1.23456,
+        connected=True,
+        board_version=5,
+        frames_ok=21,
+        frames_recovered=22,
+        frame_errors={"crc_mismatch": 23},
+        message_errors={"decode": 24},
+        bytes_in=25,
+        bytes_dropped=26,
+        last_frame_age=0.5,
+        resets=27,
+        connections=28,
+        requests_sent=29,
+        commands_queued=30,
+        unannounced_samples=31,
+        disabled_samples=32,
+        unknown_sensors=33,
+        sensors=(sensor,),
+        none_announcements=34,
+        unknown_fields={"19": 35},
+        calibrations_ended=36,
+        uncatalogued_payloads={"tsys01": 37},
+    )
+    assert health.to_json() == {
+        "host_state": "calibrating",
+        "state_age": 1.235,
+        "board_version": 5,
+        "frames_ok": 21,
+        "frame_errors": {"crc_mismatch": 23},
+        "message_errors": {"decode": 24},
+        "resets": 27,
+        "none_announcements": 34,
+        "unknown_fields": {"19": 35},
+        "uncatalogued_payloads": {"tsys01": 37},
+        "calibrations_ended": 36,
+        "sensors": [
+            {
+                "sensor": "TURNER__C_FLUOR",
+                "instance": 2,
+                "state": "streaming",
+                "configured_rate": 4.0,
+                "achieved_rate": 3.9,
+                "last_sample_age": 0.25,
+                "samples": 11,
+                "samples_lost": 12,
+                "required": False,
+                "longest_gap": 1.75,
+            }
+        ],
+    }
