@@ -145,35 +145,65 @@ __all__ = [
     "load_config",
 ]
 
-#: Where __getattr__ looks for a public name, in import order: each module
-#: before those that import from it, so the first that has a name defines it
-#: (a test checks each name against the imports above).
-_MODULES = (
-    "jaiabot_sensors.binding",
-    "jaiabot_sensors.settings",
-    "jaiabot_sensors.jsonform",
-    "jaiabot_sensors.events",
-    "jaiabot_sensors.machines",
-    "jaiabot_sensors.engine",
-    "jaiabot_sensors.processing",
-    "jaiabot_sensors.runtime",
-    "jaiabot_sensors.config",
-    "jaiabot_sensors.calibration_session",
-    "jaiabot_sensors.replay",
-)
+#: Public name -> the module that defines it, looked up on first use: a
+#: name costs only its own module's imports (SensorLink loads no drivers,
+#: numpy or gsw). ``tests/test_api.py`` checks it against the imports above.
+_EXPORTS: dict[str, str] = {
+    "BOOTLOADER_CONFIRMATION": "jaiabot_sensors.engine",
+    "BoardReset": "jaiabot_sensors.events",
+    "CalibrationCommand": "jaiabot_sensors.events",
+    "CalibrationPrompts": "jaiabot_sensors.calibration_session",
+    "CalibrationSession": "jaiabot_sensors.calibration_session",
+    "CaptureReplay": "jaiabot_sensors.replay",
+    "CfgCommand": "jaiabot_sensors.events",
+    "Command": "jaiabot_sensors.events",
+    "CommandRefused": "jaiabot_sensors.engine",
+    "CommandSent": "jaiabot_sensors.events",
+    "CompensationCommand": "jaiabot_sensors.events",
+    "Config": "jaiabot_sensors.config",
+    "ConfigError": "jaiabot_sensors.config",
+    "Engine": "jaiabot_sensors.engine",
+    "EngineHealth": "jaiabot_sensors.engine",
+    "EngineSettings": "jaiabot_sensors.settings",
+    "Event": "jaiabot_sensors.events",
+    "FluorometerCoefficients": "jaiabot_sensors.settings",
+    "FrameRejected": "jaiabot_sensors.events",
+    "HostState": "jaiabot_sensors.events",
+    "HostStateChanged": "jaiabot_sensors.events",
+    "Item": "jaiabot_sensors.runtime",
+    "JSON_VERSION": "jaiabot_sensors.jsonform",
+    "LinkFailure": "jaiabot_sensors.runtime",
+    "LinkHealth": "jaiabot_sensors.runtime",
+    "McuCommandSent": "jaiabot_sensors.events",
+    "MetadataRequest": "jaiabot_sensors.events",
+    "ProcessingSettings": "jaiabot_sensors.processing",
+    "Processor": "jaiabot_sensors.processing",
+    "ProtocolStateError": "jaiabot_sensors.machines",
+    "Reading": "jaiabot_sensors.processing",
+    "ResetCause": "jaiabot_sensors.events",
+    "Sample": "jaiabot_sensors.events",
+    "SensorAnnounced": "jaiabot_sensors.events",
+    "SensorHealth": "jaiabot_sensors.engine",
+    "SensorInfo": "jaiabot_sensors.events",
+    "SensorKey": "jaiabot_sensors.settings",
+    "SensorLink": "jaiabot_sensors.runtime",
+    "SensorSettings": "jaiabot_sensors.settings",
+    "SensorState": "jaiabot_sensors.events",
+    "SensorStateChanged": "jaiabot_sensors.events",
+    "SettingsError": "jaiabot_sensors.binding",
+    "StopCalibration": "jaiabot_sensors.events",
+    "UnknownSensor": "jaiabot_sensors.events",
+    "load_config": "jaiabot_sensors.config",
+}
 
 
 def __getattr__(name: str) -> Any:
-    if name in __all__:
-        for module in _MODULES:
-            found = getattr(importlib.import_module(module), name, _MISSING)
-            if found is not _MISSING:
-                globals()[name] = found
-                return found
+    module = _EXPORTS.get(name)
+    if module is not None:
+        found = getattr(importlib.import_module(module), name)
+        globals()[name] = found
+        return found
     raise AttributeError(f"module 'jaiabot_sensors' has no attribute {name!r}")
-
-
-_MISSING = object()
 
 
 def __dir__() -> list[str]:
