@@ -182,19 +182,22 @@ class _Printer:
 
     def _emit(self, item: Emitted, epoch: Epoch | None) -> None:
         reading = isinstance(item, Reading)
-        labels = epoch.to_json() if epoch is not None else None
+        data = item.to_json()
+        if epoch is not None:
+            data.update(epoch.to_json())
+        # One JSON text for --output and --json alike.
+        text = None
         if self.writer is not None and isinstance(item, Reading):
-            self.writer.write(item, extra=labels)
+            if self.writer.json_lines:
+                text = dumps(data)
+            self.writer.write(item, text)
         # readings=False: no reading, and no merged record either on a terminal.
         if not self.readings and (
             reading or (not self.as_json and isinstance(item, ScienceRecord))
         ):
             return
-        data = item.to_json()
         if self.as_json:
-            if labels is not None:
-                data.update(labels)
-            self._write(dumps(data) + "\n")
+            self._write((text if text is not None else dumps(data)) + "\n")
         else:
             line = _human(data)
             if line is not None:

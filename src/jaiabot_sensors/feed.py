@@ -61,6 +61,7 @@ class ItemFeed:
         self.run = secrets.token_hex(4)
         self.epoch = 0
         self.reboots = 0
+        self._label = Epoch(self.run, 0, 0)  # changes only at a restart
 
     def add(self, item: Item) -> list[tuple[Emitted, Epoch | None]]:
         """What ``item`` makes, in order; a reading with its epoch."""
@@ -73,9 +74,10 @@ class ItemFeed:
                 out += [(record, None) for record in self.science.reset(rebooted=rebooted)]
             self.epoch += 1
             self.reboots += isinstance(item, BoardReset)
+            self._label = Epoch(self.run, self.epoch, self.reboots)
         if isinstance(item, Reading):
-            out.append((item, Epoch(self.run, self.epoch, self.reboots)))
-            if self.science is not None and not restart:
+            out.append((item, self._label))
+            if self.science is not None:
                 out += [(record, None) for record in self.science.add_reading(item)]
         else:
             out.append((item, None))

@@ -25,13 +25,13 @@ import io
 import json
 import os
 import stat
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 from jaiabot_sensors._context import Closing
 from jaiabot_sensors._log import get_logger
+from jaiabot_sensors.jsonform import dumps
 from jaiabot_sensors.processing import csv_header
 
 __all__ = ["OutputStats", "ReadingWriter"]
@@ -130,11 +130,17 @@ class ReadingWriter(Closing):
 
     # ------------------------------------------------------------------ API
 
-    def write(self, reading: _Reading, extra: Mapping[str, Any] | None = None) -> None:
+    @property
+    def json_lines(self) -> bool:
+        """The file is JSON Lines (else CSV)."""
+        return not self._csv
+
+    def write(self, reading: _Reading, text: str | None = None) -> None:
         """Queue one reading's row; writes the batch when it is full. Never raises OSError.
 
-        ``extra``: more keys for a JSON Lines row (the CLI's ``run`` and
-        ``epoch``, ``specs/time.md`` §3); a CSV row ignores them.
+        ``text``: the reading's JSON line (no newline) when the caller has
+        made it already, with more keys (the CLI's ``run``, ``epoch`` and
+        ``reboots``, ``specs/time.md`` §3); a CSV row ignores it.
         """
         if self._csv:
             line = self._line
@@ -143,10 +149,9 @@ class ReadingWriter(Closing):
             self._rows_csv.writerow(reading.csv_row())
             self._pending.append(line.getvalue())
         else:
-            data = reading.to_json()
-            if extra:
-                data.update(extra)
-            self._pending.append(json.dumps(data, separators=(",", ":")) + "\n")
+            if text is None:
+                text = dumps(reading.to_json())
+            self._pending.append(text + "\n")
         if len(self._pending) >= self._flush_every:
             self.flush()
 
