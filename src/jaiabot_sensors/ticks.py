@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
-__all__ = ["TICK_WRAP_MS", "TickUnwrap"]
+__all__ = ["TICK_WRAP_MS", "TickUnwrap", "tick_step"]
 
 #: The board's tick (``SensorData.time``, §4.7) counts milliseconds in 32 bits
 #: and wraps after about 49.7 days (§6.2 #10).
 TICK_WRAP_MS = 2**32
 _HALF = TICK_WRAP_MS // 2
+
+
+def tick_step(tick: int, then: int) -> int:
+    """Milliseconds from tick ``then`` to ``tick``: the shorter way round the
+    32-bit wrap, signed, in [-2**31, 2**31)."""
+    return (tick - then + _HALF) % TICK_WRAP_MS - _HALF
 
 
 class TickUnwrap:
@@ -37,7 +43,7 @@ class TickUnwrap:
         if last is None:
             self._last = self._unwrapped = tick
             return tick
-        step = (tick - last + _HALF) % TICK_WRAP_MS - _HALF  # in [-half, half)
+        step = tick_step(tick, last)
         unwrapped = self._unwrapped + step
         if step > 0:
             self._last, self._unwrapped = tick, unwrapped

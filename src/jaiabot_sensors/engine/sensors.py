@@ -220,9 +220,10 @@ class Sensors:
         covers it); while calibrating, no cfg goes out, so only a streaming
         sensor's stale timer runs.
         """
-        # A copy: the list is read lazily, each timer's action runs before the
-        # next is judged, and an action may one day add or drop a record.
-        for s in tuple(self.records.values()):
+        # Read lazily: each timer's action runs before the next is judged. No
+        # action adds or drops a record (that happens on announcements and
+        # losses only), so the dict is iterated as it is, without a copy.
+        for s in self.records.values():
             if self._scheduler.cfg_queued(s.key):
                 continue
             state = s.state

@@ -34,20 +34,12 @@ from jaiabot_sensors.processing.flags import (
     STALE_INPUT,
     SUSPECT_INPUT,
 )
+from jaiabot_sensors.ticks import tick_step
 
 if TYPE_CHECKING:
     from jaiabot_sensors.processing.reading import Reading
 
-__all__ = ["InputChoice", "first_fresh", "fresh", "input_age_ms", "lookup"]
-
-_WRAP = 1 << 32
-_HALF = 1 << 31
-
-
-def input_age_ms(tick: int, then: int) -> int:
-    """Milliseconds from board tick ``then`` to ``tick``, signed, across the 32-bit wrap."""
-    d = (tick - then) % _WRAP
-    return d - _WRAP if d >= _HALF else d
+__all__ = ["InputChoice", "first_fresh", "fresh", "lookup"]
 
 
 def fresh(age_ms: int, max_age: float) -> bool:
@@ -97,7 +89,7 @@ def first_fresh(
         if held is None:
             continue
         value, then, suspect = held
-        age_ms = input_age_ms(tick, then)
+        age_ms = tick_step(tick, then)
         if first_age is None:
             first_age = age_ms / 1000.0
         if value is None:
@@ -143,7 +135,7 @@ def lookup(
     v = getattr(r, name, None)
     if not isinstance(v, float) or not math.isfinite(v):
         return None, MISSING_INPUT
-    if not fresh(input_age_ms(tick, r.mcu_time_ms), max_age):
+    if not fresh(tick_step(tick, r.mcu_time_ms), max_age):
         return None, STALE_INPUT
     f = r.flags
     if f and (f"{OUTLIER}:{name}" in f or f"{OUT_OF_RANGE}:{name}" in f):
