@@ -143,10 +143,20 @@ def test_one_range_per_quantity_for_the_drivers_and_the_qc() -> None:
         quantity = "fluorescence_voltage" if variable == "fluorescence" else variable
         assert qc.gross_range_test is not None
         assert qc.gross_range_test.fail_span == QUANTITIES[quantity].range
+    # What each driver really checks (build's rows, default settings) is its
+    # fields' quantities' ranges, scaled where the unit differs.
+    settings = ProcessingSettings()
     for entry in catalog.types():
+        driver = DRIVERS.get(entry.sensor)
+        if driver is None:
+            continue
+        rows = {
+            name: (lo, hi) for name, lo, hi in settings.checks(driver.reading_type, entry.sensor)
+        }
         for f in entry.fields:
-            if f.checked and f.quantity is not None and QUANTITIES[f.quantity].range:
-                assert entry.ranges[f.name] == QUANTITIES[f.quantity].range
+            span = QUANTITIES[f.quantity].range if f.quantity is not None else None
+            if f.checked and span is not None:
+                assert rows[f.name] == span, (entry.name, f.name)
 
 
 def test_the_firmware_timing_facts() -> None:
@@ -287,7 +297,7 @@ def test_every_qc_variable_of_the_catalog_has_thresholds() -> None:
             assert variable in DEFAULTS, f"{entry.name}.{name}: {variable}"
 
 
-def test_an_entry_naming_a_qc_variable_without_thresholds_is_refused_not_unchecked() -> None:
+def test_an_entry_naming_a_qc_variable_without_thresholds_is_refused_before_any_sample() -> None:
     from dataclasses import replace
 
     from jaiabot_sensors.qc.reading_qc import ReadingQc
@@ -297,4 +307,4 @@ def test_an_entry_naming_a_qc_variable_without_thresholds_is_refused_not_uncheck
         catalog.registered(bad, replacing=catalog.TSYS01),
         pytest.raises(ValueError, match="turbidity"),
     ):
-        ReadingQc().annotate(SensorKey(catalog.TSYS01.sensor), 1000, {})
+        ReadingQc()

@@ -39,8 +39,6 @@ from jaiabot_sensors.messages import Sensor, SensorData, SensorInstance
 __all__ = [
     "AML",
     "BAR30",
-    "BY_FIELD",
-    "BY_SENSOR",
     "C_FLUOR",
     "NONE",
     "OEM_DO",
@@ -210,8 +208,12 @@ class SensorKey(NamedTuple):
             raise ValueError(f"expected {named}, got {shown(value)}") from None
         if parsed.sensor == NONE.sensor:
             raise ValueError(f"expected {named}, got {shown(value)}")
-        if parsed.instance != 1 and parsed.sensor != C_FLUOR.sensor:
-            raise ValueError(f"expected instance 1 (only the C-FLUOR has two), got {shown(value)}")
+        entry = by_sensor(parsed.sensor)
+        if entry is not None and parsed.instance not in entry.instances:
+            which = " or ".join(str(i) for i in entry.instances)
+            raise ValueError(
+                f"expected instance {which} (the instances of {entry.name}), got {shown(value)}"
+            )
         return parsed
 
     def to_setting(self, form: str) -> object:
@@ -484,11 +486,6 @@ _FIELD_KEYS: dict[str, SensorKey] = {}
 _KEYED: dict[tuple[str, int], SensorKey] = {}
 #: Bumped by every change of the registry, for the caches derived from it.
 _generation = [0]
-
-#: ``Sensor`` value -> its type (a live, read-only view).
-BY_SENSOR: Mapping[int, SensorType] = MappingProxyType(_BY_SENSOR)
-#: Payload field -> its type (a live, read-only view).
-BY_FIELD: Mapping[str, SensorType] = MappingProxyType(_BY_FIELD)
 
 
 def register(entry: SensorType) -> None:

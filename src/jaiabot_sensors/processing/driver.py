@@ -219,10 +219,6 @@ def raw(msg: Message, name: str, flags: list[str]) -> float | None:
     return None
 
 
-def finite(v: float | None) -> bool:
-    return v is not None and math.isfinite(v)
-
-
 def build(
     reading_type: type[R],
     payload: str,

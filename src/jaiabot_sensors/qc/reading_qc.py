@@ -83,6 +83,15 @@ class ReadingQc:
     def __init__(self, settings: QcSettings | None = None) -> None:
         self._settings = settings if settings is not None else QcSettings()
         self._keys: dict[SensorKey, _KeySeries] = {}
+        # A catalog entry naming a variable the QC has no thresholds for would
+        # get no QARTOD, silently: refused here, before any sample (annotate
+        # runs inside Processor.process, which never raises on a sample).
+        for entry in catalog.types():
+            for name, variable in entry.qc:
+                if variable not in VARIABLES:
+                    raise ValueError(
+                        f"{entry.name}: QC variable {variable!r} of {name!r} is none of {VARIABLES}"
+                    )
 
     def reset(self) -> None:
         """Restart every series (a new mission, a board reset)."""
@@ -113,12 +122,6 @@ class ReadingQc:
         if entry is None:
             return _KeySeries((), interval)
         for name, variable in entry.qc:
-            if variable not in VARIABLES:
-                # A catalog entry naming a variable the QC has no thresholds
-                # for would get no QARTOD, silently: refuse it where it is read.
-                raise ValueError(
-                    f"{entry.name}: QC variable {variable!r} of {name!r} is none of {VARIABLES}"
-                )
             cfg = s.get(variable)
             if cfg is not None:
                 tests.append((name, VariableQartod(cfg, interval)))

@@ -22,13 +22,11 @@ from dataclasses import dataclass
 
 from jaiabot_sensors import catalog
 from jaiabot_sensors.settings import SensorKey
-from jaiabot_sensors.sim.board import Profile, SimConfig
+from jaiabot_sensors.sim.board import ATLAS_CHIPS, Profile, SimConfig
 
 __all__ = ["Fitting", "absent_hardware"]
 
 _BAR30 = catalog.BAR30.sensor
-# The Atlas chips: the firmware's init of an absent one never returns (§4.2).
-_ATLAS = frozenset(t.sensor for t in (catalog.OEM_EC, catalog.OEM_PH, catalog.OEM_DO))
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,5 +59,5 @@ def absent_hardware(profile: Profile, absent: Iterable[SensorKey]) -> Fitting:
     return Fitting(
         sensors=tuple(k for k in fitted if k not in missing or k.sensor == _BAR30),
         failed=frozenset(k.sensor for k in missing if k.sensor == _BAR30),
-        missing_atlas=frozenset(k.sensor for k in missing if k.sensor in _ATLAS),
+        missing_atlas=frozenset(k.sensor for k in missing if k.sensor in ATLAS_CHIPS),
     )

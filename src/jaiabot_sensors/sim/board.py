@@ -125,7 +125,8 @@ _AML = catalog.AML.sensor
 _TSYS01 = catalog.TSYS01.sensor
 #: The SensorData field of the TSYS01's payload in this schema.
 _TSYS01_TAG: int = SensorData.DESCRIPTOR.fields_by_name[catalog.TSYS01.payload or ""].number
-_ATLAS = (_EC, _PH, _DO)
+#: The Atlas chips: the firmware's init of an absent one never returns (§4.2).
+ATLAS_CHIPS = (_EC, _PH, _DO)
 #: The IWDG resets a board stuck in Error_Handler after ≈ 33 s (§4.2).
 _IWDG_TIMEOUT_US = 33_000_000
 
@@ -319,7 +320,7 @@ class SimConfig:
         ):
             raise ValueError("aml_line_rate must be a positive number of lines per second")
         for sensor in self.missing_atlas:
-            if sensor not in _ATLAS:
+            if sensor not in ATLAS_CHIPS:
                 raise ValueError(f"missing_atlas takes EC, pH and DO only, got {sensor}")
 
     @property
@@ -636,7 +637,7 @@ class SimulatedBoard:
         self._n.samples = dict.fromkeys(self._keys, 0)
         self._now_us = 0
         # Chip state that survives an MCU reset: the Atlas calibration points (chip EEPROM).
-        self._cal_points: dict[int, int] = dict.fromkeys(_ATLAS, 0)
+        self._cal_points: dict[int, int] = dict.fromkeys(ATLAS_CHIPS, 0)
         self._bootloader = False
         #: When the watchdog next resets a board stuck in Error_Handler (§4.2), else None.
         self._halted_until_us: int | None = None
@@ -1188,7 +1189,7 @@ class SimulatedBoard:
             md = data.metadata
             md.sensor = key.sensor  # type: ignore[assignment]
             md.calibration.SetInParent()  # always present, may be empty: 1a 00
-            if key.sensor in _ATLAS:
+            if key.sensor in ATLAS_CHIPS:
                 points = self._cal_points[key.sensor] if self._working(key) else 0
                 md.calibration.confirmation = _confirmation(key.sensor, points)
             md.payload_board_version = self._facts.software_version
@@ -1212,8 +1213,8 @@ class SimulatedBoard:
         data = SensorData()
         data.time = self._tick(t)
         read_at = t
-        entry = catalog.BY_SENSOR[key.sensor]
-        if entry.payload is None:
+        entry = catalog.by_sensor(key.sensor)
+        if entry is None or entry.payload is None:
             raise ValueError(f"{key} has no samples")  # NONE never streams (§4.2)
         # The conversions between the tick and the frame (the catalog's
         # firmware facts: the MS5837's two HAL_Delay(20), §4.11, the TSYS01's
