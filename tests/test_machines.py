@@ -319,3 +319,26 @@ def test_binding_a_model_logs_nothing_and_binds_its_trigger(
     assert record.state is SensorState.CONFIGURING
     assert host.trigger("connect") is True
     assert host.state is HostState.DISCOVERY
+
+
+def test_only_an_unconditional_internal_first_row_is_taken_as_changing_nothing() -> None:
+    # The table the shortcut is built from (machines._inert), tested on its
+    # own: the two real tables have no conditional internal first row, so
+    # only this shows that a condition (or an unless) keeps a pair out.
+    from jaiabot_sensors.machines import _inert
+
+    plain = {"trigger": "t", "source": _T.A, "dest": None}
+    assert _inert([plain]) == {(_T.A, "t")}
+    for guard in ("conditions", "unless"):
+        assert _inert([{**plain, guard: "c"}, {**plain, "dest": _T.B}]) == set(), guard
+    # The first row of a pair decides: an internal row after a moving one is not inert.
+    assert _inert([{**plain, "dest": _T.B}, plain]) == set()
+    assert _inert([{**plain, "source": [_T.A, _T.B]}]) == {(_T.A, "t"), (_T.B, "t")}
+
+
+def test_a_table_row_with_callbacks_is_refused() -> None:
+    from jaiabot_sensors.machines import _inert
+
+    for when in ("prepare", "before", "after"):
+        with pytest.raises(ValueError, match="may only say"):
+            _inert([{"trigger": "t", "source": _T.A, "dest": None, when: "count"}])
