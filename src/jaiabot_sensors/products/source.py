@@ -40,7 +40,7 @@ from jaiabot_sensors.capture import MAGIC
 from jaiabot_sensors.config import Config
 from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.products.series import SeriesBuilder
-from jaiabot_sensors.record import recorder_for
+from jaiabot_sensors.record import ScienceRecord, recorder_for
 from jaiabot_sensors.settings import SensorKey
 
 __all__ = ["Instrument", "Loaded", "SourceError", "load_records"]
@@ -113,7 +113,7 @@ def load_records(path: Path, config: Config | None = None) -> Loaded:
 
 
 def _from_capture(path: Path, config: Config) -> Loaded:
-    from jaiabot_sensors.events import BoardReset, restarts_ticks
+    from jaiabot_sensors.feed import ItemFeed
     from jaiabot_sensors.processing import Processor, Reading
     from jaiabot_sensors.replay import CaptureReplay
 
@@ -123,14 +123,23 @@ def _from_capture(path: Path, config: Config) -> Loaded:
     settings = run.processing(config.processing, given=config.source is not None)
     # The record's derived values (depth, salinity, ...) rest on the same
     # settings as the readings' (its temperature source, its latitude).
-    recorder = recorder_for(replace(config, processing=settings))
+    # The same feed as a live run's: a reset or a port opening ends the held
+    # records of its epoch, each reading goes to the recorder.
+    feed = ItemFeed(recorder_for(replace(config, processing=settings)))
     for item in run.items(Processor(settings)):
-        if isinstance(item, Reading):
-            _note(loaded, str(item.key), item.firmware_version, item.calibration_confirmation)
-            loaded.records.extend(recorder.add_reading(item))
-        elif restarts_ticks(item):
-            loaded.records.extend(recorder.reset(rebooted=isinstance(item, BoardReset)))
-    loaded.records.extend(recorder.finish())
+        for emitted, _ in feed.add(item):
+            if isinstance(emitted, Reading):
+                _note(
+                    loaded,
+                    str(emitted.key),
+                    emitted.firmware_version,
+                    emitted.calibration_confirmation,
+                )
+            elif isinstance(emitted, ScienceRecord):
+                loaded.records.append(emitted)
+    loaded.records.extend(
+        record for record, _ in feed.finish() if isinstance(record, ScienceRecord)
+    )
     loaded.problems += run.notes + run.problems + run.processing_problems()
     loaded.damaged_records = run.damaged
     return loaded
