@@ -15,6 +15,7 @@ one name, ``science``, which hid a cycle.
 from __future__ import annotations
 
 import ast
+import functools
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -39,6 +40,7 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+@functools.cache
 def _modules() -> dict[str, Path]:
     return {_module_name(p): p for p in sorted(SOURCE.rglob("*.py")) if "_proto" not in p.parts}
 
@@ -71,6 +73,7 @@ def unit(module: str) -> str:
     return parts[1] if len(parts) > 1 else ""
 
 
+@functools.cache  # read only by the tests: the tree does not change during a run
 def _graph() -> dict[str, dict[str, set[tuple[str, str]]]]:
     """unit -> unit it imports -> the (module, imported module) pairs that make the edge."""
     graph: dict[str, dict[str, set[tuple[str, str]]]] = {}

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from jaiabot_sensors import calibration as cal
+from jaiabot_sensors.engine.commands import STOP
 from jaiabot_sensors.events import (
     CalibrationCommand,
     Command,
@@ -31,7 +32,6 @@ from jaiabot_sensors.events import (
     SensorAnnounced,
     StopCalibration,
 )
-from jaiabot_sensors.messages import CalibrationType
 
 if TYPE_CHECKING:
     from jaiabot_sensors.runtime import SensorLink
@@ -43,8 +43,6 @@ __all__ = [
     "send_compensation",
     "wait_for_version",
 ]
-
-_STOP = CalibrationType.Value("STOP_CALIBRATION")
 
 
 class PortNeverOpened(Exception):
@@ -82,7 +80,7 @@ def wait_for_version(link: SensorLink, timeout: float) -> int | None:
 
 def _asks_calibration(command: Command, calibration_type: int) -> bool:
     if isinstance(command, StopCalibration):
-        return calibration_type == _STOP
+        return calibration_type == STOP
     return isinstance(command, CalibrationCommand) and command.calibration_type == calibration_type
 
 
