@@ -1,0 +1,301 @@
+"""The outbox (fleet/outbox.py, specs/outbox.md).
+
+Order, acks, the bound, restarts, the lock, a full disk (a real one: a small
+tmpfs), and a kill -9 in the middle of appending.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from jaiabot_sensors.fleet.outbox import (
+    Outbox,
+    OutboxError,
+    OutboxLocked,
+    OutboxRecord,
+)
+from jaiabot_sensors.fleet.topics import Kind
+
+
+def rec(seq: int, kind: Kind = "reading", session: str = "s1", size: int = 100) -> OutboxRecord:
+    payload = (f'{{"seq":{seq}}}'.encode()).ljust(size, b" ")
+    return OutboxRecord(session, kind, seq, f"t/{kind}", payload)
+
+
+def seqs(box: Outbox, kind: str | None = None) -> list[int]:
+    return [r.seq for r in box.rows(0, 10**6) if kind is None or r.kind == kind]
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_rows_come_back_in_append_order_with_their_payloads(tmp_path: Path) -> None:
+    with Outbox(tmp_path) as box:
+        assert box.append([rec(1), rec(1, "science"), rec(2)]).journaled
+        box.append([rec(3), rec(1, "health")])
+        rows = box.rows(0, 100)
+        assert [(r.kind, r.seq) for r in rows] == [
+            ("reading", 1),
+            ("science", 1),
+            ("reading", 2),
+            ("reading", 3),
+            ("health", 1),
+        ]
+        assert rows[0].payload == rec(1).payload
+        assert rows[0].topic == "t/reading"
+        assert [r.id for r in rows] == sorted(r.id for r in rows)
+        # A cursor: after an id, a limit, an upper end.
+        assert [r.seq for r in box.rows(rows[1].id, 2)] == [2, 3]
+        assert [r.seq for r in box.rows(0, 100, upto=rows[2].id)] == [1, 1, 2]
+        assert box.last_id() == rows[-1].id
+
+
+def test_ack_deletes_exactly_the_ranges_of_that_session_and_kind(tmp_path: Path) -> None:
+    with Outbox(tmp_path) as box:
+        box.append([rec(i) for i in range(1, 11)])
+        box.append([rec(i, "science") for i in range(1, 4)])
+        box.append([rec(i, session="s2") for i in range(1, 4)])
+        assert box.ack("s1", "reading", [(2, 4), (7, 7)]) == 4
+        assert seqs(box, "reading") == [1, 5, 6, 8, 9, 10, 1, 2, 3]
+        assert seqs(box, "science") == [1, 2, 3]
+        # An ack of rows already gone deletes nothing and is no error.
+        assert box.ack("s1", "reading", [(2, 4)]) == 0
+        assert box.backlog == 12
+        st = box.stats()
+        assert st.backlog == 12
+        assert st.backlog_by_kind == {"reading": 9, "science": 3, "health": 0}
+        assert st.backlog_bytes == 12 * 100
+
+
+def test_the_bound_evicts_the_oldest_and_counts_them_with_their_ranges(tmp_path: Path) -> None:
+    # 10 rows of 100 bytes fit in 1000 bytes; the 11th pushes out the oldest.
+    mb = 1000 / (1024 * 1024)
+    with Outbox(tmp_path, max_mb=mb) as box:
+        box.append([rec(i) for i in range(1, 9)])
+        box.append([rec(1, "science"), rec(2, "science")])
+        assert box.stats().dropped == 0
+        result = box.append([rec(9), rec(10), rec(11)])
+        assert result.journaled
+        assert result.evicted == 3
+        assert seqs(box) == [4, 5, 6, 7, 8, 1, 2, 9, 10, 11]
+        box.ack("s1", "reading", [(5, 6)])
+        box.append([rec(i) for i in range(12, 17)])  # 8 + 5 rows: 3 go, 4, 7, 8
+        st = box.stats()
+        assert st.dropped == 6
+        assert st.dropped_by_kind["reading"] == 6
+        assert st.backlog_bytes <= 1000
+        report = box.sessions("s1")["s1"]
+        assert report.dropped_ranges["reading"] == [[1, 4], [7, 8]]
+        assert report.dropped == {"reading": 6, "science": 0, "health": 0}
+        assert report.last_seq == {"reading": 16, "science": 2, "health": 0}
+
+
+def test_everything_survives_a_reopen_drops_and_last_seq_too(tmp_path: Path) -> None:
+    mb = 500 / (1024 * 1024)
+    with Outbox(tmp_path, max_mb=mb) as box:
+        box.append([rec(i) for i in range(1, 8)])
+        box.ack("s1", "reading", [(6, 6)])
+    with Outbox(tmp_path, max_mb=mb) as box:
+        assert seqs(box) == [3, 4, 5, 7]
+        assert box.backlog == 4
+        assert box.stats().backlog_bytes == 400
+        report = box.sessions("s2")
+        assert set(report) == {"s1", "s2"}
+        assert report["s1"].dropped_ranges["reading"] == [[1, 2]]
+        assert report["s1"].last_seq["reading"] == 7
+        assert report["s1"].backlog["reading"] == 4
+        assert report["s2"].last_seq == {"reading": 0, "science": 0, "health": 0}
+
+
+def test_a_session_with_nothing_left_is_forgotten_at_the_next_open(tmp_path: Path) -> None:
+    with Outbox(tmp_path) as box:
+        box.append([rec(1), rec(1, session="s2")])
+        box.ack("s1", "reading", [(1, 1)])
+        assert set(box.sessions()) == {"s2"}
+    with Outbox(tmp_path) as box:
+        assert set(box.sessions("s3")) == {"s2", "s3"}
+
+
+def test_a_second_owner_is_refused_in_this_process_and_in_another(tmp_path: Path) -> None:
+    with Outbox(tmp_path):
+        with pytest.raises(OutboxLocked):
+            Outbox(tmp_path)
+        code = (
+            "import sys\nfrom jaiabot_sensors.fleet.outbox import Outbox, OutboxLocked\n"
+            "try:\n    Outbox(sys.argv[1])\nexcept OutboxLocked:\n    sys.exit(7)\n"
+        )
+        done = subprocess.run(
+            [sys.executable, "-c", code, str(tmp_path)], check=False, env=os.environ.copy()
+        )
+        assert done.returncode == 7
+    with Outbox(tmp_path) as box:  # released on close
+        assert box.backlog == 0
+
+
+def test_an_unwritable_directory_and_a_newer_schema_are_typed_errors(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OutboxError):
+        Outbox(blocker / "outbox")
+    import sqlite3
+
+    (tmp_path / "new").mkdir()
+    db = sqlite3.connect(tmp_path / "new" / "outbox.sqlite3")
+    db.execute("PRAGMA user_version=99")
+    db.close()
+    with pytest.raises(OutboxError, match="schema 99"):
+        Outbox(tmp_path / "new")
+    Outbox(tmp_path / "new2").close()  # the lock of the refused one was released
+    with pytest.raises(ValueError, match="sync"):
+        Outbox(tmp_path / "x", sync="fast")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("sync", ["normal", "full"])
+def test_the_sync_setting_reaches_sqlite(tmp_path: Path, sync: str) -> None:
+    with Outbox(tmp_path, sync=sync) as box:  # type: ignore[arg-type]
+        level = box._writer.execute("PRAGMA synchronous").fetchone()[0]
+        assert level == {"normal": 1, "full": 2}[sync]
+        assert box._writer.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert box.stats().sync == sync
+
+
+# ---------------------------------------------------------------------- a full disk
+
+
+@contextlib.contextmanager
+def small_disk(directory: Path) -> Iterator[str]:
+    """A 512 KiB tmpfs at ``directory`` (as root); ``"max_page_count"`` where
+    mounting is refused, and the test caps the database instead."""
+    directory.mkdir()
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(directory)],
+        capture_output=True,
+        check=False,
+    )
+    if done.returncode != 0:
+        yield "max_page_count"
+        return
+    try:
+        yield "tmpfs"
+    finally:
+        subprocess.run(["umount", "-l", str(directory)], check=True)
+
+
+def _fill_until_refused(box: Outbox) -> int:
+    seq = 0
+    for _ in range(10_000):
+        batch = [rec(seq + i, size=2000) for i in range(1, 6)]
+        if not box.append(batch).journaled:
+            return seq
+        seq += 5
+    raise AssertionError("the disk never filled")
+
+
+def test_a_full_disk_is_counted_never_raised_and_journaling_comes_back(
+    tmp_path: Path, record_property: Callable[[str, object], None]
+) -> None:
+    clock = Clock()
+    directory = tmp_path / "disk"
+    with small_disk(directory) as how:
+        record_property("disk_full_by", how)
+        print(f"disk full by {how}")
+        filler = directory / "filler"
+        cap = None
+        if how == "tmpfs":
+            # Most of the space taken by someone else: the outbox fills it fast.
+            filler.write_bytes(b"\0" * 300 * 1024)
+        else:
+            cap = 40
+        with Outbox(directory, clock=clock, max_page_count=cap) as box:
+            kept = _fill_until_refused(box)
+            assert kept > 0
+            st = box.stats()
+            assert st.unjournaled == 5
+            assert st.error is not None
+            assert "disk full" in st.error
+            assert seqs(box) == list(range(1, kept + 1))  # the refused batch left nothing
+            # Within the back-off nothing is tried: counted at once.
+            assert not box.append([rec(kept + 6)]).journaled
+            assert box.unjournaled == 6
+            # Space comes back (someone deletes a file; the hub acks rows).
+            if how == "tmpfs":
+                filler.unlink()
+            box.ack("s1", "reading", [(1, kept)])
+            clock.now += 1.0
+            result = box.append([rec(kept + 7, size=2000)])
+            assert result.journaled
+            st = box.stats()
+            assert st.error is None
+            assert st.unjournaled == 6
+            assert seqs(box) == [kept + 7]
+
+
+def test_the_back_off_doubles_while_the_disk_stays_full(tmp_path: Path) -> None:
+    clock = Clock()
+    with Outbox(tmp_path, clock=clock, max_page_count=30) as box:
+        kept = _fill_until_refused(box)
+        batch = [rec(kept + i, size=2000) for i in range(1, 6)]
+        for wait in (1.0, 2.0, 4.0):
+            clock.now += wait - 0.01
+            assert not box.append(batch).journaled  # inside the back-off: not tried
+            clock.now += 0.01
+            assert not box.append(batch).journaled  # tried, refused again
+        assert box.unjournaled == 5 * 7
+        assert box._retry_delay == 16.0  # four refusals: 1 -> 2 -> 4 -> 8 -> 16 s
+
+
+# ---------------------------------------------------------------------- kill -9
+
+
+_WRITER = textwrap.dedent(
+    """
+    import sys
+    from jaiabot_sensors.fleet.outbox import Outbox, OutboxRecord
+    box = Outbox(sys.argv[1], sync="normal")
+    seq = 0
+    while True:
+        batch = [OutboxRecord("s", "reading", seq + i, "t", b"x" * 300) for i in range(1, 21)]
+        box.append(batch)
+        seq += 20
+        sys.stdout.write(f"{seq}\\n")
+        sys.stdout.flush()
+    """
+)
+
+
+def test_kill_9_mid_append_loses_no_committed_batch(tmp_path: Path) -> None:
+    child = subprocess.Popen(
+        [sys.executable, "-c", _WRITER, str(tmp_path)],
+        stdout=subprocess.PIPE,
+        env=os.environ.copy(),
+    )
+    assert child.stdout is not None
+    committed = 0
+    for line in child.stdout:
+        committed = int(line)
+        if committed >= 4000:
+            break
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    child.stdout.close()
+    with Outbox(tmp_path) as box:
+        got = seqs(box)
+    # Every batch reported committed is there, whole; at most the batch being
+    # written when the signal came is there too (committed, not yet reported).
+    assert got[:committed] == list(range(1, committed + 1))
+    assert len(got) - committed in (0, 20)
+    assert len(got) % 20 == 0
