@@ -448,16 +448,14 @@ class Publisher:
 
     def _turn(self, now: float) -> None:
         """One wake: the network, the acks, what is due; then wait for the next."""
-        sock = self._client.socket()
-        if sock is None:
+        if self._client.socket() is None:
             self._connected = False
             if now >= self._next_attempt:
                 self._connect(now)
-                sock = self._client.socket()
         self._after_network(now)
         if self._connected:
             self._send(now)
-        self._wait(sock, now)
+        self._wait(now)
 
     def _connect(self, now: float) -> None:
         props = Properties(PacketTypes.CONNECT)  # type: ignore[no-untyped-call]
@@ -590,7 +588,7 @@ class Publisher:
             return True
         return bool(self._room(0.5)) and self._back_pos < self._back_end
 
-    def _wait(self, sock: Any, now: float) -> None:
+    def _wait(self, now: float) -> None:
         if self._more_due():
             timeout = 0.0
         else:
@@ -636,4 +634,4 @@ class Publisher:
             if status_sent and self._puback_pending == 0 and not live_left:
                 # Everything is with the broker; a little longer for the hub's acks.
                 end = min(end, now + 0.5)
-            self._wait(self._client.socket(), now)
+            self._wait(now)
