@@ -195,6 +195,13 @@ def small_disk(directory: Path) -> Iterator[str]:
         subprocess.run(["umount", "-l", str(directory)], check=True)
 
 
+def _fill(path: Path) -> None:
+    with path.open("wb") as out:
+        while True:
+            out.write(b"\0" * 4096)
+            out.flush()
+
+
 def _fill_until_refused(box: Outbox) -> int:
     seq = 0
     for _ in range(10_000):
@@ -231,6 +238,16 @@ def test_a_full_disk_is_counted_never_raised_and_journaling_comes_back(
             # Within the back-off nothing is tried: counted at once.
             assert not box.append([rec(kept + 6)]).journaled
             assert box.unjournaled == 6
+            # A delete needs room too: an ack on the full disk deletes
+            # nothing, is counted, and is not raised (the publisher's thread).
+            if how == "tmpfs":
+                rest = directory / "rest"
+                with pytest.raises(OSError, match="No space"):
+                    _fill(rest)  # the last free blocks too
+                assert box.ack("s1", "reading", [(1, kept)]) == 0
+                assert box.stats().ack_failures == 1
+                assert seqs(box) == list(range(1, kept + 1))
+                rest.unlink()
             # Space comes back (someone deletes a file; the hub acks rows).
             if how == "tmpfs":
                 filler.unlink()
@@ -291,6 +308,9 @@ def test_kill_9_mid_append_loses_no_committed_batch(tmp_path: Path) -> None:
             break
     child.send_signal(signal.SIGKILL)
     child.wait()
+    # What it reported before the signal, past the line read above.
+    for line in child.stdout.read().splitlines():
+        committed = int(line)
     child.stdout.close()
     with Outbox(tmp_path) as box:
         got = seqs(box)

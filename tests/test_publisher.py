@@ -33,7 +33,6 @@ from jaiabot_sensors.fleet.topics import (
     bot_filter,
     parse_topic,
     record_topic,
-    status_topic,
 )
 from jaiabot_sensors.jsonform import JSON_VERSION, dumps
 
@@ -80,7 +79,7 @@ class TestHub:
         self.client = mqtt.Client(
             CallbackAPIVersion.VERSION2, client_id="", protocol=MQTTProtocolVersion.MQTTv5
         )
-        self.client.reconnect_delay_set(0.1, 0.5)
+        self.client.reconnect_delay_set(1, 1)
         self.client.on_connect = self._on_connect
         self.client.on_message = self._on_message
         self.subscribed = threading.Event()
@@ -334,11 +333,29 @@ def test_broker_urls_and_settings_are_checked(outbox: Outbox) -> None:
     assert parse_broker_url("mqtt://example.org") == ("example.org", 1883)
     assert parse_broker_url("mqtt://127.0.0.1:1884") == ("127.0.0.1", 1884)
     for bad in ("tcp://h:1", "mqtt://", "mqtt://h:x"):
-        with pytest.raises(ValueError, match="mqtt|port"):
+        with pytest.raises(ValueError, match=r"mqtt|port"):
             parse_broker_url(bad)
     with pytest.raises(ValueError, match="resend_after"):
         Publisher(f"mqtt://127.0.0.1:{free_port()}", BOT, outbox, session=SESSION, resend_after=0)
+    p = Publisher(f"mqtt://127.0.0.1:{free_port()}", BOT, outbox, session=SESSION)
+    p.stop()
     with pytest.raises(RuntimeError, match="stopped"):
-        p = Publisher(f"mqtt://127.0.0.1:{free_port()}", BOT, outbox, session=SESSION)
-        p.stop()
         p.start()
+
+
+def test_records_the_outbox_could_not_journal_are_published_once(
+    mosquitto: Mosquitto, hub: TestHub, outbox: Outbox
+) -> None:
+    pub = started(mosquitto.url, outbox, resend_after=0.2)
+    try:
+        volatile = records(range(1, 6), session="0000000000000ddd")
+        pub.notify(unjournaled=[(r.topic, r.payload) for r in volatile])
+        outbox.append(records(range(1, 3)))
+        pub.notify()
+        wait_for(lambda: keys_of(volatile) <= hub.keys(), why="published live")
+        wait_for(lambda: outbox.backlog == 0, why="the journaled ones acked")
+        assert pub.health().unjournaled_published == 5
+        time.sleep(0.5)  # past resend_after: nothing of them is sent again
+        assert all(hub.count(k) == 1 for k in keys_of(volatile))
+    finally:
+        pub.stop()

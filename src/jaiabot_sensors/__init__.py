@@ -69,6 +69,16 @@ if TYPE_CHECKING:
         StopCalibration,
         UnknownSensor,
     )
+    from jaiabot_sensors.fleet.outbox import (
+        Outbox,
+        OutboxError,
+        OutboxLocked,
+    )
+    from jaiabot_sensors.fleet.publisher import (
+        Publisher,
+        PublisherFailure,
+        PublisherHealth,
+    )
     from jaiabot_sensors.jsonform import (
         JSON_VERSION,
     )
@@ -124,9 +134,15 @@ __all__ = [
     "LinkHealth",
     "McuCommandSent",
     "MetadataRequest",
+    "Outbox",
+    "OutboxError",
+    "OutboxLocked",
     "ProcessingSettings",
     "Processor",
     "ProtocolStateError",
+    "Publisher",
+    "PublisherFailure",
+    "PublisherHealth",
     "Reading",
     "ResetCause",
     "Sample",
@@ -176,9 +192,15 @@ _EXPORTS: dict[str, str] = {
     "LinkHealth": "jaiabot_sensors.runtime",
     "McuCommandSent": "jaiabot_sensors.events",
     "MetadataRequest": "jaiabot_sensors.events",
+    "Outbox": "jaiabot_sensors.fleet.outbox",
+    "OutboxError": "jaiabot_sensors.fleet.outbox",
+    "OutboxLocked": "jaiabot_sensors.fleet.outbox",
     "ProcessingSettings": "jaiabot_sensors.processing",
     "Processor": "jaiabot_sensors.processing",
     "ProtocolStateError": "jaiabot_sensors.machines",
+    "Publisher": "jaiabot_sensors.fleet.publisher",
+    "PublisherFailure": "jaiabot_sensors.fleet.publisher",
+    "PublisherHealth": "jaiabot_sensors.fleet.publisher",
     "Reading": "jaiabot_sensors.processing",
     "ResetCause": "jaiabot_sensors.events",
     "Sample": "jaiabot_sensors.events",

@@ -172,6 +172,7 @@ class OutboxStats:
     unjournaled: int
     error: str | None
     max_bytes: int
+    ack_failures: int
     sync: str
     evicting: bool = False
     directory: str = field(default="")
@@ -188,6 +189,7 @@ class OutboxStats:
             "unjournaled": self.unjournaled,
             "error": self.error,
             "max_bytes": self.max_bytes,
+            "ack_failures": self.ack_failures,
             "sync": self.sync,
             "evicting": self.evicting,
         }
@@ -261,6 +263,7 @@ class Outbox:
         row = self._reader.execute("SELECT COUNT(*), COALESCE(SUM(length(payload)), 0) FROM rows")
         self._rows, self._bytes = row.fetchone()
         self._unjournaled = 0
+        self._ack_failures = 0
         self._error: str | None = None
         self._retry_at: float | None = None
         self._retry_delay = _RETRY_FIRST
@@ -510,6 +513,9 @@ class Outbox:
         """Delete exactly the rows of ``session``/``kind`` whose seq is in ``ranges``.
 
         Returns the number of rows deleted (0 for an ack of rows already gone).
+        A delete needs room in the WAL too: on a full disk nothing is deleted,
+        the failure is counted (``ack_failures``) and 0 returned; the rows are
+        sent again and the hub acks them again.
         """
         spans = [(int(lo), int(hi)) for lo, hi in ranges]
         if not spans:
@@ -517,8 +523,8 @@ class Outbox:
         db = self._reader
         deleted = freed = 0
         with self._read_lock:
-            db.execute("BEGIN IMMEDIATE")
             try:
+                db.execute("BEGIN IMMEDIATE")
                 for lo, hi in spans:
                     for (size,) in db.execute(
                         "DELETE FROM rows WHERE session = ? AND kind = ? AND seq BETWEEN ? AND ?"
@@ -528,6 +534,15 @@ class Outbox:
                         deleted += 1
                         freed += size
                 db.execute("COMMIT")
+            except (sqlite3.Error, OSError) as exc:
+                if db.in_transaction:
+                    db.execute("ROLLBACK")
+                if not _disk_full(exc):
+                    raise
+                self._ack_failures += 1
+                if self._ack_failures == 1:
+                    _log.warning("outbox_ack_failed", directory=str(self.directory), error=str(exc))
+                return 0
             except BaseException:
                 if db.in_transaction:
                     db.execute("ROLLBACK")
@@ -565,6 +580,7 @@ class Outbox:
             unjournaled=self._unjournaled,
             error=self._error,
             max_bytes=self.max_bytes,
+            ack_failures=self._ack_failures,
             sync=self.sync,
             evicting=self._evicting,
             directory=str(self.directory),
