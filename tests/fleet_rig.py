@@ -191,21 +191,25 @@ class Fleet:
         return bot
 
     def start_bot(
-        self, bot: Bot, *, prefix: tuple[str, ...] = (), outbox: Path | None = None
+        self,
+        bot: Bot,
+        *,
+        prefix: tuple[str, ...] = (),
+        outbox: Path | None = None,
+        publish: bool = True,
     ) -> None:
-        """Start a run of ``bot`` (``prefix``: e.g. ``("faketime", "+5h")``)."""
+        """Start a run of ``bot`` (``prefix``: e.g. ``("faketime", "-f", "+5h")``;
+        ``publish=False``: the same run without ``--publish``)."""
+        fleet = ("--publish", self.bot_url, "--outbox", str(outbox or bot.outbox))
         args = _cli(
             "--config",
             str(bot.config),
             "--port",
             str(bot.link),
             "--json",
-            "--publish",
-            self.bot_url,
             "--bot-id",
             str(bot.bot_id),
-            "--outbox",
-            str(outbox or bot.outbox),
+            *(fleet if publish else ()),
         )
         proc = subprocess.Popen(
             [*prefix, *args],
