@@ -3,6 +3,7 @@
     python bench/fleet.py ten-bots [--bots 10] [--seconds 60]
     python bench/fleet.py drain [--minutes 10]
     python bench/fleet.py cpu [--seconds 60]
+    python bench/fleet.py faults [--only NAME]
 
 ``ten-bots``: N simulated bots at their full default rates into one hub;
 prints readings printed, archived, duplicates and missing, the rate, and the
@@ -17,6 +18,10 @@ printed during the drain (not starved: p50/p99 beside the healthy ones).
 ``cpu``: two bots side by side in one run on the same machine, one
 publishing (broker + hub up), one not: the CPU seconds of each bot process
 over the same interval, and their ratio.
+
+``faults``: every fault scenario of tests/fleet_faults.py (the five-minute
+dropout too), one fleet each: the fault table (readings sent, in the archive,
+duplicates, missing).
 
 The end-to-end latency includes the run's batch window (0.2 s by default:
 a reading waits up to that long in the reader, runtime.py) and the hub's
@@ -215,6 +220,22 @@ def cpu(seconds: float) -> int:
         return 0
 
 
+def faults(only: str | None) -> int:
+    from fleet_faults import SCENARIOS, run
+
+    print("| fault | readings sent | in the archive | duplicates | missing |")
+    print("|---|---|---|---|---|")
+    bad = 0
+    for name in SCENARIOS:
+        if only is not None and only != name:
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            outcome = run(Path(tmp), name)
+        print(outcome.row(), flush=True)
+        bad += not outcome.clean
+    return 1 if bad else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="what", required=True)
@@ -225,7 +246,11 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--minutes", type=float, default=10.0)
     c = sub.add_parser("cpu")
     c.add_argument("--seconds", type=float, default=60.0)
+    fa = sub.add_parser("faults")
+    fa.add_argument("--only", help="one scenario, by its name in the table")
     args = p.parse_args(argv)
+    if args.what == "faults":
+        return faults(args.only)
     if args.what == "ten-bots":
         return ten_bots(args.bots, args.seconds)
     if args.what == "drain":
