@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from jaiabot_sensors import binding
 from jaiabot_sensors import config as config_module
 from jaiabot_sensors.config import Config, ConfigError, load_config, parse_config
+from jaiabot_sensors.fleet.settings import FleetSettings
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.processing import ProcessingSettings
 from jaiabot_sensors.science_settings import ScienceSettings
@@ -120,6 +121,8 @@ def _schema_default(path: tuple[str, ...], key: str) -> object:
             return DEFAULT_ATTRIBUTES[key]
         case ("qc", variable, "qartod"):
             return DEFAULTS[variable].to_ioos()[key]
+        case ("fleet",):
+            return of(FleetSettings())
     raise KeyError(".".join(path))
 
 

@@ -69,6 +69,8 @@ if TYPE_CHECKING:
         StopCalibration,
         UnknownSensor,
     )
+    from jaiabot_sensors.fleet.identity import Session
+    from jaiabot_sensors.fleet.settings import FleetSettings
     from jaiabot_sensors.jsonform import (
         JSON_VERSION,
     )
@@ -115,6 +117,7 @@ __all__ = [
     "EngineHealth",
     "EngineSettings",
     "Event",
+    "FleetSettings",
     "FluorometerCoefficients",
     "FrameRejected",
     "HostState",
@@ -138,6 +141,7 @@ __all__ = [
     "SensorSettings",
     "SensorState",
     "SensorStateChanged",
+    "Session",
     "SettingsError",
     "StopCalibration",
     "UnknownSensor",
@@ -166,6 +170,7 @@ _EXPORTS: dict[str, str] = {
     "EngineHealth": "jaiabot_sensors.engine",
     "EngineSettings": "jaiabot_sensors.settings",
     "Event": "jaiabot_sensors.events",
+    "FleetSettings": "jaiabot_sensors.fleet.settings",
     "FluorometerCoefficients": "jaiabot_sensors.settings",
     "FrameRejected": "jaiabot_sensors.events",
     "HostState": "jaiabot_sensors.events",
@@ -190,6 +195,7 @@ _EXPORTS: dict[str, str] = {
     "SensorSettings": "jaiabot_sensors.settings",
     "SensorState": "jaiabot_sensors.events",
     "SensorStateChanged": "jaiabot_sensors.events",
+    "Session": "jaiabot_sensors.fleet.identity",
     "SettingsError": "jaiabot_sensors.binding",
     "StopCalibration": "jaiabot_sensors.events",
     "UnknownSensor": "jaiabot_sensors.events",

@@ -292,12 +292,16 @@ class CaptureMeta:
         library_version: the version of this library that wrote it.
         processing: the live run's processing settings (JSON, see
             :func:`decode_processing`), or None when none were given.
+        bot: the bot the live run was (``--bot-id``), or None: with
+            ``session``, the identity replay gives the run's records again
+            (``specs/json.md`` §9).
     """
 
     session: str
     file: int
     library_version: str
     processing: Mapping[str, Any] | None = None
+    bot: int | None = None
 
     def to_json(self) -> bytes:
         doc = {
@@ -305,6 +309,7 @@ class CaptureMeta:
             "file": self.file,
             "library_version": self.library_version,
             "processing": self.processing,
+            "bot": self.bot,
         }
         return json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
 
@@ -316,11 +321,15 @@ class CaptureMeta:
             processing = doc.get("processing")
             if processing is not None and not isinstance(processing, dict):
                 raise ValueError("processing is not an object")
+            bot = doc.get("bot")  # absent before identities (specs/json.md §9)
+            if bot is not None and (not isinstance(bot, int) or isinstance(bot, bool) or bot < 0):
+                raise ValueError(f"bot is not an integer >= 0: {bot!r}")
             return cls(
                 session=str(doc["session"]),
                 file=int(doc["file"]),
                 library_version=str(doc.get("library_version", "")),
                 processing=processing,
+                bot=bot,
             )
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
             raise ValueError(f"bad header meta: {exc}") from exc
@@ -509,6 +518,7 @@ class CaptureWriter(Closing):
         processing: the live run's processing settings, kept in every file's
             header for replay (:attr:`CaptureReader.meta`).
         session: the id in every file's header; a random one by default.
+        bot: the bot's number in every file's header, or None.
 
     Raises:
         ValueError: for ``max_bytes`` below 4096, a negative ``backups`` or a
@@ -526,6 +536,7 @@ class CaptureWriter(Closing):
         flush_interval: float = 1.0,
         processing: ProcessingSettings | None = None,
         session: str | None = None,
+        bot: int | None = None,
     ) -> None:
         if max_bytes < _MIN_MAX_BYTES:
             raise ValueError(f"max_bytes must be >= {_MIN_MAX_BYTES}, got {max_bytes}")
@@ -541,6 +552,7 @@ class CaptureWriter(Closing):
                 f"session must be 1-64 of [0-9A-Za-z_-] (it names files), got {session!r}"
             )
         self._processing = encode_processing(processing) if processing is not None else None
+        self._bot = bot
         self._lock = threading.Lock()
         self._file: IO[bytes] | None = None
         self._size = 0
@@ -650,7 +662,7 @@ class CaptureWriter(Closing):
         self._ident = (info.st_dev, info.st_ino)
         with contextlib.suppress(OSError):  # a second writer on this path sees it in use
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        meta = CaptureMeta(self._session, self._rotations, __version__, self._processing)
+        meta = CaptureMeta(self._session, self._rotations, __version__, self._processing, self._bot)
         prologue = _header(meta.to_json())
         if resume is not None:
             if self._engine_record is not None:

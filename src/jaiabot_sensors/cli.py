@@ -36,7 +36,9 @@ from jaiabot_sensors.dryrun import DryRunReport, format_report, run_dry
 from jaiabot_sensors.events import (
     Sample,
 )
-from jaiabot_sensors.feed import Emitted, Epoch, ItemFeed
+from jaiabot_sensors.feed import Emitted, ItemFeed, Label
+from jaiabot_sensors.fleet.identity import Session
+from jaiabot_sensors.fleet.settings import FleetSettings
 from jaiabot_sensors.jsonform import dumps
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.output import ReadingWriter
@@ -159,38 +161,40 @@ class _Printer:
         readings: bool = True,
         writer: ReadingWriter | None = None,
         science: ScienceRecorder | None = None,
+        session: Session | None = None,
     ) -> None:
         self.as_json = as_json
         self.out = out
         self.readings = readings
         self.writer = writer
-        # Readings with their board epochs; the merged record (with a
-        # ScienceRecorder) after the reading that completes it.
-        self.feed = ItemFeed(science)
+        # Readings with their identities and board epochs; the merged record
+        # (with a ScienceRecorder) after the reading that completes it.
+        self.feed = ItemFeed(science, session)
 
     def emit(self, item: Item) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
         if isinstance(item, Sample):
             return  # never printed: its reading is (one per sample)
-        for emitted, epoch in self.feed.add(item):
-            self._emit(emitted, epoch)
+        for emitted, label in self.feed.add(item):
+            self._emit(emitted, label)
 
     def finish(self) -> None:
         """The end of the input: emit the merged records still held (``specs/time.md``)."""
-        for record, epoch in self.feed.finish():
-            self._emit(record, epoch)
+        for record, label in self.feed.finish():
+            self._emit(record, label)
 
-    def _emit(self, item: Emitted, epoch: Epoch | None) -> None:
+    def _emit(self, item: Emitted, label: Label | None) -> None:
         reading = isinstance(item, Reading)
         data = item.to_json()
-        if epoch is not None:
-            data.update(epoch.to_json())
+        identity = label.to_json() if label is not None else None
+        if identity is not None:
+            data.update(identity)
         # One JSON text for --output and --json alike.
         text = None
         if self.writer is not None and isinstance(item, Reading):
             if self.writer.json_lines:
                 text = dumps(data)
-            self.writer.write(item, text)
+            self.writer.write(item, text, identity)
         # readings=False: no reading, and no merged record either on a terminal.
         if not self.readings and (
             reading or (not self.as_json and isinstance(item, ScienceRecord))
@@ -219,6 +223,10 @@ class _Printer:
 
     def emit_obj(self, data: dict[str, Any]) -> None:
         self._write(dumps(data) + "\n", flush=True)
+
+    def emit_health(self, data: dict[str, Any]) -> None:
+        """A health snapshot, with its identity (the next of the health series)."""
+        self.emit_obj(data | self.feed.health().to_json())
 
 
 def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
@@ -309,6 +317,21 @@ class _Main(click.Group):
     "(a line is up to this late; less is more CPU; 0: each read at once).",
 )
 @click.option(
+    "--bot-id",
+    type=click.IntRange(min=0),
+    help="This bot's number, in every record (specs/json.md §9; overrides [fleet] bot_id).",
+)
+@click.option(
+    "--publish",
+    metavar="URL",
+    help="Publish every record to the broker at mqtt://HOST[:PORT] (needs a bot id).",
+)
+@click.option(
+    "--outbox",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Directory of the outbox of records not yet acknowledged (with --publish).",
+)
+@click.option(
     "--log-format", type=click.Choice(["console", "json"]), default="console", show_default=True
 )
 @click.option("-v", "--verbose", count=True, help="More logging on stderr (-v info, -vv debug).")
@@ -328,6 +351,9 @@ def main(
     record: Path | None,
     record_max_mb: int,
     batch_window: float,
+    bot_id: int | None,
+    publish: str | None,
+    outbox: Path | None,
     log_format: str,
     verbose: int,
 ) -> None:
@@ -358,15 +384,43 @@ def main(
     if port is None and not dry_run:
         # Before --record makes its file: a usage error leaves nothing behind.
         raise click.UsageError("give --port PATH (or --dry-run to check against a simulated board)")
-    recorder = _recorder(record, record_max_mb, config)
+    fleet = _fleet(config.fleet, bot_id, publish, outbox)
+    if dry_run and (publish is not None or outbox is not None):
+        raise click.UsageError("--publish and --outbox do not apply to --dry-run")
+    # The one identity of this run: its records and its capture carry it.
+    session = Session.new(fleet.bot_id)
+    recorder = _recorder(record, record_max_mb, config, session)
     if dry_run:
         ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder, verbose))
     assert port is not None
-    ctx.exit(_run(port, baud, duration, as_json, config, output, recorder, batch_window))
+    ctx.exit(
+        _run(
+            port,
+            baud,
+            duration,
+            as_json,
+            config,
+            output,
+            recorder,
+            batch_window,
+            fleet=fleet,
+            session=session,
+        )
+    )
 
 
 #: Options of the run and the dry run (no command): a command never reads them.
-_RUN_ONLY = ("dry_run", "duration", "profile", "timeout", "output", "batch_window")
+_RUN_ONLY = (
+    "dry_run",
+    "duration",
+    "profile",
+    "timeout",
+    "output",
+    "batch_window",
+    "bot_id",
+    "publish",
+    "outbox",
+)
 #: And those `simulate` has no use for: it serves a board, it talks to none.
 _NOT_FOR_SIMULATE = ("port", "baud", "as_json", "config_path", "record", "record_max_mb")
 
@@ -391,7 +445,25 @@ def _command_params(ctx: click.Context, command: str) -> list[click.Parameter]:
     return list(sub.params) if sub is not None else []
 
 
-def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> CaptureWriter | None:
+def _fleet(
+    settings: FleetSettings, bot_id: int | None, publish: str | None, outbox: Path | None
+) -> FleetSettings:
+    """The [fleet] settings with the command line's over them; a usage error
+    for a --publish that is no mqtt:// URL or has no bot id to publish as."""
+    given: dict[str, Any] = {"bot_id": bot_id, "publish": publish}
+    given["outbox"] = str(outbox) if outbox is not None else None
+    try:
+        fleet = replace(settings, **{k: v for k, v in given.items() if v is not None})
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--publish") from None
+    if fleet.publish is not None and fleet.bot_id is None:
+        raise click.UsageError("--publish needs a bot id: give --bot-id N (or [fleet] bot_id)")
+    return fleet
+
+
+def _recorder(
+    path: Path | None, max_mb: int, config: Config | None = None, session: Session | None = None
+) -> CaptureWriter | None:
     if path is None:
         return None
     from jaiabot_sensors.capture import CaptureWriter
@@ -401,6 +473,10 @@ def _recorder(path: Path | None, max_mb: int, config: Config | None = None) -> C
             path,
             max_bytes=max_mb * 1024 * 1024,
             processing=config.processing if config is not None else None,
+            # The capture's session is the run's: replay gives its records
+            # the same identities (specs/capture.md §4.1).
+            session=session.session_id if session is not None else None,
+            bot=session.bot if session is not None else None,
         )
     except OSError as exc:
         raise click.BadParameter(str(exc), param_hint="--record") from None
@@ -499,12 +575,17 @@ def _run(
     output: Path | None,
     recorder: CaptureWriter | None = None,
     batch_window: float = CLI_BATCH_WINDOW,
+    *,
+    fleet: FleetSettings | None = None,
+    session: Session | None = None,
 ) -> int:
+    # fleet: the merged [fleet] settings; only their bot_id (in ``session``)
+    # is acted on here so far.
     writer = _reading_writer(output)
     # The merged record only when asked for ([science] live_record): export
     # and replay rebuild it from the readings.
     science = recorder_for(config) if config.science.live_record else None
-    printer = _Printer(as_json, sys.stdout, writer=writer, science=science)
+    printer = _Printer(as_json, sys.stdout, writer=writer, science=science, session=session)
     with _signals() as stop, contextlib.ExitStack() as stack:
         if writer is not None:
             stack.callback(writer.close)
@@ -526,9 +607,9 @@ def _run(
                 watch.check(link)
                 if as_json and time.monotonic() - last_health >= 10.0:
                     last_health = time.monotonic()
-                    printer.emit_obj(_health_json(link, writer))
+                    printer.emit_health(_health_json(link, writer))
             if as_json:
-                printer.emit_obj(_health_json(link, writer))
+                printer.emit_health(_health_json(link, writer))
         _drain(link, printer)  # what the link said on its way down (port closed)
         printer.finish()
         printer.flush()
@@ -1274,7 +1355,7 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
     settings = run.processing(config.processing, given=config.source is not None)
     # The merged records rest on the settings the readings were made with.
     science = recorder_for(replace(config, processing=settings))
-    printer = _Printer(as_json, sys.stdout, science=science)
+    printer = _Printer(as_json, sys.stdout, science=science, session=run.identity())
     for item in run.items(Processor(settings)):
         printer.emit(item)
     printer.finish()

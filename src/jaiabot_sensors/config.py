@@ -71,6 +71,17 @@ shows every key with its default)::
     cast_min_span = 1.0             # a shorter run is no cast (dbar; >= 0)
     cast_window = 2.0               # over which the vertical speed is taken (s; > 0)
     [science.attributes]            # NetCDF global attributes (ACDD-1.3), strings
+
+    [fleet]                         # identity, publishing, outbox (FleetSettings)
+    # bot_id = 0                    # the bot's number, in every record; unset: null (>= 0)
+    # publish = "mqtt://127.0.0.1"  # the broker; unset: no publishing (mqtt://HOST[:PORT])
+    # outbox = "/var/lib/jaiabot-sensors"  # the outbox directory; unset: in $XDG_STATE_HOME
+    outbox_max_mb = 512             # payload the outbox holds; over it the oldest go (MiB; >= 1)
+    outbox_sync = "normal"          # a commit survives kill -9; "full": power loss too (normal or
+                                    #   full)
+    health_every = 5.0              # between health snapshots (s; > 0)
+    resend_after = 30.0             # an unacknowledged record is sent again after (s; > 0)
+    status_every = 5.0              # between the bot's retained status messages (s; > 0)
     # END SCHEMA
 
 The file's own layout adds a table per sensor, named by its ``Sensor`` enum
@@ -134,6 +145,7 @@ from jaiabot_sensors.binding import (
     unbind,
 )
 from jaiabot_sensors.calibration import CalibrationSettings
+from jaiabot_sensors.fleet.settings import FleetSettings
 from jaiabot_sensors.processing.settings import MAX_ANALYTE_BYTES, ProcessingSettings, check_analyte
 from jaiabot_sensors.qc.config import QcSettings, parse_qc
 from jaiabot_sensors.science_settings import ScienceSettings
@@ -154,7 +166,7 @@ _C_FLUOR = catalog.C_FLUOR.sensor
 _OEM_EC = catalog.OEM_EC.sensor
 
 #: The file's top-level tables.
-TABLES = ("link", "sensor_defaults", "sensors", "processing", "qc", "science")
+TABLES = ("link", "sensor_defaults", "sensors", "processing", "qc", "science", "fleet")
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,6 +177,7 @@ class Config:
         engine: the protocol engine's settings.
         processing: the processing pipeline's settings.
         science: the merged record, casts and export ([science]).
+        fleet: the bot's identity, publishing and outbox ([fleet]).
         calibration: what ``calibrate`` knows of the probes (the EC probe's
             K: ``[sensors.ATLAS_SCIENTIFIC__OEM_EC] probe_k``).
         source: the file it was read from, or None for the defaults.
@@ -173,6 +186,7 @@ class Config:
     engine: EngineSettings = field(default_factory=EngineSettings)
     processing: ProcessingSettings = field(default_factory=ProcessingSettings)
     science: ScienceSettings = field(default_factory=ScienceSettings)
+    fleet: FleetSettings = field(default_factory=FleetSettings)
     calibration: CalibrationSettings = field(default_factory=CalibrationSettings)
     source: Path | None = None
 
@@ -280,10 +294,12 @@ def config_from(data: Mapping[str, Any], source: Path | None = None) -> Config:
     processing = _processing(_table(data, "processing"), analytes)
     qc = _qc(_table(data, "qc"), engine)
     science = bind(ScienceSettings, _table(data, "science"), key="science")
+    fleet = bind(FleetSettings, _table(data, "fleet"), key="fleet")
     return Config(
         engine=engine,
         processing=dataclasses.replace(processing, qc=qc),
         science=science,
+        fleet=fleet,
         calibration=calibration,
         source=source,
     )
@@ -366,6 +382,7 @@ _SCHEMA_TABLES: tuple[tuple[str, type, str], ...] = (
     ("sensors.TURNER__C_FLUOR.fluorometer", FluorometerCoefficients, "sent in a C-FLUOR's cfg"),
     ("processing", ProcessingSettings, "the processing pipeline"),
     ("science", ScienceSettings, "merged record, casts, export"),
+    ("fleet", FleetSettings, "identity, publishing, outbox"),
 )
 
 _KEY_COLUMN = 32

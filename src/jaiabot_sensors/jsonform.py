@@ -18,8 +18,9 @@ __all__ = ["JSON_VERSION", "dumps", "json_safe"]
 
 #: The version of every JSON form (``"v"``). It rises when a key changes its
 #: meaning, type or unit or goes away; a new key does not raise it
-#: (``specs/json.md`` §1): a reader ignores keys it does not know.
-JSON_VERSION = 1
+#: (``specs/json.md`` §1): a reader ignores keys it does not know. 2: a
+#: reading's ``run`` became ``session`` (``specs/json.md`` §9).
+JSON_VERSION = 2
 
 # NaN and infinities are not JSON: they are written as null. Almost no object
 # has one, so the walk through every value (json_safe) runs only when the

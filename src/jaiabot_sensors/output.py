@@ -25,6 +25,7 @@ import io
 import json
 import os
 import stat
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -34,7 +35,11 @@ from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.jsonform import dumps
 from jaiabot_sensors.processing import csv_header
 
-__all__ = ["OutputStats", "ReadingWriter"]
+__all__ = ["IDENTITY_COLUMNS", "OutputStats", "ReadingWriter"]
+
+#: The CSV's first columns: the reading's identity (``specs/json.md`` §9),
+#: empty when the caller gave none (a ``bot`` of null is empty too).
+IDENTITY_COLUMNS = ("bot", "session", "seq")
 
 _log = get_logger("jaiabot_sensors.output")
 
@@ -112,7 +117,10 @@ class ReadingWriter(Closing):
         self._pending: list[str] = []
         self._line = io.StringIO()
         self._rows_csv = csv.DictWriter(
-            self._line, fieldnames=csv_header(), extrasaction="ignore", lineterminator="\r\n"
+            self._line,
+            fieldnames=IDENTITY_COLUMNS + csv_header(),
+            extrasaction="ignore",
+            lineterminator="\r\n",
         )
         self.rows = 0
         self._dropped = 0
@@ -135,22 +143,39 @@ class ReadingWriter(Closing):
         """The file is JSON Lines (else CSV)."""
         return not self._csv
 
-    def write(self, reading: _Reading, text: str | None = None) -> None:
+    def write(
+        self,
+        reading: _Reading,
+        text: str | None = None,
+        identity: Mapping[str, Any] | None = None,
+    ) -> None:
         """Queue one reading's row; writes the batch when it is full. Never raises OSError.
 
         ``text``: the reading's JSON line (no newline) when the caller has
-        made it already, with more keys (the CLI's ``run``, ``epoch`` and
-        ``reboots``, ``specs/time.md`` §3); a CSV row ignores it.
+        made it already, with more keys (the CLI's ``bot``, ``session``,
+        ``seq``, ``epoch`` and ``reboots``, ``specs/json.md`` §9); a CSV row
+        ignores it. ``identity``: the reading's ``bot``, ``session`` and
+        ``seq``, for the CSV's first columns; a JSON line without ``text``
+        gets them too.
         """
         if self._csv:
             line = self._line
             line.seek(0)
             line.truncate()
-            self._rows_csv.writerow(reading.csv_row())
+            row = reading.csv_row()
+            if identity is not None:
+                row.update(
+                    (k, "" if identity.get(k) is None else str(identity[k]))
+                    for k in IDENTITY_COLUMNS
+                )
+            self._rows_csv.writerow(row)
             self._pending.append(line.getvalue())
         else:
             if text is None:
-                text = dumps(reading.to_json())
+                data = reading.to_json()
+                if identity is not None:
+                    data.update(identity)
+                text = dumps(data)
             self._pending.append(text + "\n")
         if len(self._pending) >= self._flush_every:
             self.flush()

@@ -47,6 +47,7 @@ from jaiabot_sensors.capture import (
 )
 from jaiabot_sensors.engine import CommandRefused, Engine
 from jaiabot_sensors.events import Event, HostState, Sample, restarts_ticks
+from jaiabot_sensors.fleet.identity import Session, is_session_id
 from jaiabot_sensors.jsonform import JSON_VERSION
 from jaiabot_sensors.machines import ProtocolStateError
 from jaiabot_sensors.messages import SensorRequest
@@ -473,6 +474,21 @@ class CaptureReplay:
         run = cls(base, files, skipped, meta, resync=resync)
         run.notes += [f"skipped {p}: another session (an earlier run)" for p in skipped]
         return run
+
+    def identity(self) -> Session | None:
+        """The live run's bot and session, from the capture's header, so that a
+        replay gives every record the identity the live run gave it
+        (``specs/json.md`` §9); None for a capture that holds none (version 1,
+        or written before identities: its session id is not of that form).
+
+        The ``seq`` numbers are the live run's when the replay starts at the
+        session's first file; a replay whose first files are gone counts
+        from 1 at its first reading (``specs/capture.md`` §4.1).
+        """
+        meta = self.meta
+        if meta is None or not is_session_id(meta.session):
+            return None
+        return Session(meta.bot, meta.session)
 
     def processing(self, config: ProcessingSettings, *, given: bool) -> ProcessingSettings:
         """The processing settings of every offline read of a capture (replay,

@@ -12,8 +12,9 @@
   ``replay``, ``export`` and ``plot``.
 * A JSON Lines file (``--json`` output or ``--output FILE.jsonl``): its
   ``reading`` objects feed the recorder the same way, with the host receive
-  time they carry; a new ``run``/``epoch`` label on a reading restarts it
-  where the live run restarted it (``specs/time.md`` §3); in a file without
+  time they carry; a new ``session``/``epoch`` label on a reading (``run``
+  in a version-1 file) restarts it where the live run restarted it
+  (``specs/time.md`` §3, ``specs/json.md`` §9); in a file without
   labels, ``board_reset`` objects and a ``host_state`` leaving ``idle`` (the
   port opened) do. Lines that are not JSON objects are counted and skipped.
 
@@ -125,7 +126,7 @@ def _from_capture(path: Path, config: Config) -> Loaded:
     # settings as the readings' (its temperature source, its latitude).
     # The same feed as a live run's: a reset or a port opening ends the held
     # records of its epoch, each reading goes to the recorder.
-    feed = ItemFeed(recorder_for(replace(config, processing=settings)))
+    feed = ItemFeed(recorder_for(replace(config, processing=settings)), run.identity())
     for item in run.items(Processor(settings)):
         for emitted, _ in feed.add(item):
             if isinstance(emitted, Reading):
@@ -167,7 +168,7 @@ def _number(v: Any) -> Any:
 def _from_jsonl(path: Path, config: Config) -> Loaded:
     loaded = Loaded(kind="jsonl")
     recorder = recorder_for(config)
-    label: tuple[Any, Any] | None = None  # the (run, epoch) of the readings so far
+    label: tuple[Any, Any] | None = None  # the (session, epoch) of the readings so far
     label_reboots: Any = None  # and the run's count of board resets then
     for line in _lines(path):
         if not line.strip():
@@ -195,7 +196,8 @@ def _from_jsonl(path: Path, config: Config) -> Loaded:
         if event != "reading":
             continue
         if "epoch" in obj:
-            here = (obj.get("run"), obj["epoch"])
+            # Version 1 named the program's run "run" (8 hex digits), 2 "session".
+            here = (obj.get("session", obj.get("run")), obj["epoch"])
             reboots = obj.get("reboots")
             if label is not None and here[0] != label[0]:
                 # Another run appended to the file: it began with nothing known,
