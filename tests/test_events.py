@@ -75,7 +75,7 @@ def test_every_event_has_a_versioned_json_form_documented_in_the_specs(event: An
 
 def test_the_json_lines_keep_the_bytes_they_had_with_the_version_key_added() -> None:
     assert dumps(EVENTS[0].to_json()) == (
-        '{"event":"host_state","v":1,"t":1.5,"old":"idle","new":"discovery","reason":"port opened"}'
+        '{"event":"host_state","v":2,"t":1.5,"old":"idle","new":"discovery","reason":"port opened"}'
     )
     assert FrameRejected(0.0, FrameError(FrameErrorKind.COBS, 7, b"")).to_json()["detail"] == (
         "7 bytes"

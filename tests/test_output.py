@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from jaiabot_sensors.output import ReadingWriter
+from jaiabot_sensors.output import IDENTITY_COLUMNS, ReadingWriter
 from jaiabot_sensors.processing import csv_header
 
 REAL_WRITE = os.write
@@ -104,7 +104,8 @@ def test_a_partial_write_is_cut_back_to_the_last_whole_row(
         writer.write(FakeReading(n))
     writer.close()
     rows = read_rows(path)
-    assert all(set(r) == set(csv_header()) and None not in r.values() for r in rows)
+    columns = {*IDENTITY_COLUMNS, *csv_header()}  # the identity's, empty when none was given
+    assert all(set(r) == columns and None not in r.values() for r in rows)
     assert [int(r["sensor"].split("-")[0]) for r in rows][-10:] == list(range(20, 30))
     assert writer.stats().rows == len(rows)
     assert writer.stats().error is None
@@ -247,3 +248,27 @@ def test_a_second_run_on_one_output_is_refused_not_interleaved(tmp_path: Path) -
     text = path.read_text()
     assert text.count("host_time,sensor,") == 1
     assert [r["sensor"] for r in read_rows(path)] == ["0-sensor", "1-sensor", "2-sensor"]
+
+
+def test_a_csv_row_carries_the_readings_identity_in_its_first_columns(tmp_path: Path) -> None:
+    path = tmp_path / "readings.csv"
+    with ReadingWriter(path, flush_every=1) as writer:
+        session = "65f0a1b2c3d4e5f6"
+        writer.write(FakeReading(0), identity={"bot": 7, "session": session, "seq": 1})
+        writer.write(FakeReading(1), identity={"bot": None, "session": session, "seq": 2})
+    header = path.read_text().splitlines()[0].split(",")
+    assert header[:3] == ["bot", "session", "seq"]
+    rows = read_rows(path)
+    assert [(r["bot"], r["session"], r["seq"]) for r in rows] == [
+        ("7", "65f0a1b2c3d4e5f6", "1"),
+        ("", "65f0a1b2c3d4e5f6", "2"),  # no bot id: empty, as JSON's null
+    ]
+
+
+def test_a_json_line_without_text_gets_the_identity_keys(tmp_path: Path) -> None:
+    path = tmp_path / "readings.jsonl"
+    with ReadingWriter(path, flush_every=1) as writer:
+        writer.write(FakeReading(0), identity={"bot": 3, "session": "65f0a1b2c3d4e5f6", "seq": 9})
+    (line,) = path.read_text().splitlines()
+    obj = json.loads(line)
+    assert (obj["n"], obj["bot"], obj["session"], obj["seq"]) == (0, 3, "65f0a1b2c3d4e5f6", 9)
