@@ -19,7 +19,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from jaiabot_sensors.capture import read_capture
 from jaiabot_sensors.config import Config, load_config
+from jaiabot_sensors.fleet.identity import is_session_id
 from jaiabot_sensors.products.series import SeriesBuilder, build_series
 from jaiabot_sensors.products.source import load_records
 from jaiabot_sensors.record import ScienceRecord, ScienceRecorder
@@ -303,6 +305,36 @@ def _products(records: Iterable[ScienceRecord] | SeriesBuilder, config: Config) 
     }
 
 
+def _identified(lines: list[dict[str, Any]], kind: str) -> dict[tuple[Any, Any, Any], Any]:
+    """(bot, session, seq) -> the record's own keys, for the records of ``kind``."""
+    out = {}
+    for o in lines:
+        if o.get("event") == kind:
+            key = (o["bot"], o["session"], o["seq"])
+            assert key not in out, key  # one record per seq
+            out[key] = (o.get("sensor"), o.get("instance"), o["mcu_time_ms"], o["values"])
+    return out
+
+
+def _check_identities(live: list[dict[str, Any]], output: list[dict[str, Any]], cap: Path) -> None:
+    """One session and bot 7 in every record, each kind's seq 1, 2, 3 … with
+    no gap through the reset, the unplug and the pause; the --output file's
+    readings are the --json ones; the capture's header names the session."""
+    sessions = {o["session"] for o in live if o.get("event") in ("reading", "science", "health")}
+    assert len(sessions) == 1
+    (session,) = sessions
+    assert is_session_id(session)
+    for kind in ("reading", "science", "health"):
+        mine = [o for o in live if o.get("event") == kind]
+        assert {o["bot"] for o in mine} == {7}, kind
+        assert [o["seq"] for o in mine] == list(range(1, len(mine) + 1)), kind
+    assert len([o for o in live if o.get("event") == "health"]) >= 2  # every 10 s, and at the end
+    assert output == [o for o in live if o.get("event") == "reading"]
+    with read_capture(cap) as reader:
+        assert reader.meta is not None
+        assert (reader.meta.bot, reader.meta.session) == (7, session)
+
+
 @pytest.mark.pty
 def test_a_session_with_a_reset_and_an_unplug_gives_one_product_every_way(tmp_path: Path) -> None:
     sensors = tuple(
@@ -345,6 +377,8 @@ def test_a_session_with_a_reset_and_an_unplug_gives_one_product_every_way(tmp_pa
                 str(cap),
                 "--output",
                 str(out),
+                "--bot-id",
+                "7",
             ],
             stdout=stdout_file,  # a file: a pipe nobody reads would stall the run
             stderr=stderr_file,
@@ -373,9 +407,10 @@ def test_a_session_with_a_reset_and_an_unplug_gives_one_product_every_way(tmp_pa
     live_lines = _jsonl(stdout)
     assert any(o.get("event") == "board_reset" for o in live_lines)
     epochs = {
-        (o["run"], o["epoch"]) for o in _jsonl(out.read_text()) if o.get("event") == "reading"
+        (o["session"], o["epoch"]) for o in _jsonl(out.read_text()) if o.get("event") == "reading"
     }
     assert len(epochs) >= 3
+    _check_identities(live_lines, _jsonl(out.read_text()), cap)
 
     live = [ScienceRecord.from_json(o) for o in live_lines if o.get("event") == "science"]
     from_capture = load_records(cap, config)
@@ -388,6 +423,9 @@ def test_a_session_with_a_reset_and_an_unplug_gives_one_product_every_way(tmp_pa
         check=False,
     )
     assert replay.returncode == 0, replay.stderr[-3000:]
+    # Replay gives every record the live run's identity: each seq is the same record's.
+    assert _identified(_jsonl(replay.stdout), "reading") == _identified(live_lines, "reading")
+    assert _identified(_jsonl(replay.stdout), "science") == _identified(live_lines, "science")
     replayed = [
         ScienceRecord.from_json(o) for o in _jsonl(replay.stdout) if o.get("event") == "science"
     ]
