@@ -489,36 +489,46 @@ def test_an_empty_profile_panel_says_why(dive_series: Series) -> None:
 
 
 def _reading_line(run: str, epoch: int, reboots: int, sensor: str, tick: int, host: float,
-                  values: dict[str, Any]) -> str:  # fmt: skip
-    obj = {"event": "reading", "sensor": sensor, "instance": 1, "mcu_time_ms": tick,
-           "host_time": host, "values": values, "run": run, "epoch": epoch,
-           "reboots": reboots}  # fmt: skip
+                  values: dict[str, Any], version: int = 1) -> str:  # fmt: skip
+    # Version 1 names the program's run "run"; 2 names it "session" (specs/json.md §9).
+    label = {"run": run} if version == 1 else {"bot": None, "session": run, "seq": tick}
+    obj = {"event": "reading", "v": version, "sensor": sensor, "instance": 1,
+           "mcu_time_ms": tick, "host_time": host, "values": values, **label,
+           "epoch": epoch, "reboots": reboots}  # fmt: skip
     return json.dumps(obj)
 
 
-def _runs_jsonl(path: Path, runs: list[tuple[str, int, int, float]]) -> None:
+def _runs_jsonl(path: Path, runs: list[tuple[str, int, int, float]],
+                versions: tuple[int, ...] | None = None) -> None:  # fmt: skip
     lines, t = [], 1_700_000_000.0
-    for run, epoch, reboots, pressure in runs:
+    versions = versions if versions is not None else (1,) * len(runs)
+    for (run, epoch, reboots, pressure), v in zip(runs, versions, strict=True):
         for i in range(30):
             bar30 = {"pressure": pressure, "temperature": 10.0}
             ec = {"conductivity": 40000.0}
             lines.append(_reading_line(run, epoch, reboots, "BLUE_ROBOTICS__BAR30", 1000 + i * 100,
-                                       t, bar30))  # fmt: skip
+                                       t, bar30, v))  # fmt: skip
             lines.append(_reading_line(run, epoch, reboots, "ATLAS_SCIENTIFIC__OEM_EC",
-                                       1005 + i * 100, t + 0.005, ec))  # fmt: skip
+                                       1005 + i * 100, t + 0.005, ec, v))  # fmt: skip
             t += 0.1
         t += 5.0
     path.write_text("\n".join(lines) + "\n")
 
 
+@pytest.mark.parametrize(
+    "versions",
+    [(1, 1, 1), (2, 2, 2), (1, 1, 2)],
+    ids=["v1 run", "v2 session", "v1 then v2"],
+)
 def test_a_run_appended_to_a_jsonl_file_starts_with_no_datum_of_the_run_before(
-    tmp_path: Path,
+    tmp_path: Path, versions: tuple[int, int, int]
 ) -> None:
     # Run "a": a board reset at 20 dbar moves the datum (its next epoch is
     # suspect). Run "b", appended to the same --output file, is a new program
     # start: its live run and its capture knew no datum, nor may its export.
+    # A version-1 file labels the run "run", version 2 "session": both are read.
     jsonl = tmp_path / "two-runs.jsonl"
-    _runs_jsonl(jsonl, [("a", 1, 0, 20.0), ("a", 2, 1, 0.0), ("b", 1, 0, 0.0)])
+    _runs_jsonl(jsonl, [("a", 1, 0, 20.0), ("a", 2, 1, 0.0), ("b", 1, 0, 0.0)], versions)
     flags = build_series(load_records(jsonl).records).flags["pressure"]["aggregate"]
     assert len(flags) == 90
     assert set(flags[30:60]) == {3}  # after the reset at 20 dbar
