@@ -139,6 +139,12 @@ def test_json_readings_carry_derived_values_equal_to_the_reference(
         rows = list(csv.DictReader(f))
     assert len(rows) == len(readings)
     assert {row["sensor"] for row in rows} == {k[0] for k in latest}
+    # Each row carries its reading's identity: no --bot-id, so no bot (specs/json.md §9).
+    assert [(row["bot"], row["session"], row["seq"]) for row in rows] == [
+        ("", r["session"], str(r["seq"])) for r in readings
+    ]
+    assert {r["bot"] for r in readings} == {None}
+    assert [r["seq"] for r in readings] == list(range(1, len(readings) + 1))
 
 
 def test_calibrate_runs_every_step_and_surfaces_confirmations() -> None:

@@ -67,6 +67,15 @@ def invoke(runner: CliRunner, *args: str) -> tuple[int, str]:
         (["--duration", "5", "simulate"], "--duration"),
         (["--profile", "p2", "simulate"], "--profile"),
         (["--dry-run", "replay", "x.jsc"], "--dry-run"),
+        # Publishing names the bot in its topics: no bot id, no publishing.
+        (["--port", "/dev/x", "--publish", "mqtt://127.0.0.1"], "--bot-id"),
+        (["--port", "/dev/x", "--bot-id", "1", "--publish", "tcp://hub:1883"], "--publish"),
+        (["--port", "/dev/x", "--bot-id", "1", "--publish", "mqtt://hub:99999"], "--publish"),
+        (["--port", "/dev/x", "--bot-id", "-1"], "--bot-id"),
+        (["--dry-run", "--bot-id", "1", "--publish", "mqtt://hub"], "--publish"),
+        (["--bot-id", "3", "replay", "x.jsc"], "--bot-id"),  # the run's options only
+        (["--publish", "mqtt://hub", "simulate"], "--publish"),
+        (["--outbox", "/tmp/o", "export", "x.jsonl"], "--outbox"),
     ],
 )
 def test_a_bad_option_is_a_usage_error_naming_it(
@@ -213,8 +222,10 @@ def _value(option: str) -> st.SearchStrategy[str]:
         return st.tuples(_SAFE_NAME, st.sampled_from([".csv", ".jsonl", ".nc", ".png", ""])).map(
             "".join
         )
-    if option == "--link":
+    if option in ("--link", "--outbox"):
         return _SAFE_NAME
+    if option == "--publish":
+        return st.one_of(_TEXT, st.sampled_from(["mqtt://127.0.0.1", "mqtt://h:1884", "tcp://h"]))
     if option == "--config":
         return st.sampled_from(["good.toml", "deep.toml", "bad.toml", "missing.toml"])
     return _TEXT
@@ -222,7 +233,7 @@ def _value(option: str) -> st.SearchStrategy[str]:
 
 _MAIN = [
     "--port", "--baud", "--duration", "--profile", "--timeout", "--config", "--output",
-    "--record", "--record-max-mb", "--batch-window",
+    "--record", "--record-max-mb", "--batch-window", "--bot-id", "--publish", "--outbox",
 ]  # fmt: skip
 _FLAGS = ["--dry-run", "--json"]
 _SIMULATE = [
@@ -285,7 +296,7 @@ def stubbed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     def no_link(ctx: Any, settings: Any = None) -> Any:
         raise click.UsageError("no board in this test")
 
-    def passes(*args: Any) -> int:
+    def passes(*args: Any, **kwargs: Any) -> int:
         for arg in args:
             if isinstance(arg, CaptureWriter):
                 arg.close()  # the link would have
@@ -406,3 +417,17 @@ def test_any_qc_table_gives_a_config_or_a_config_error(text: str) -> None:
         return
     assert message.startswith("qc."), message
     assert "expected expected" not in message
+
+
+def test_the_fleet_table_is_checked_with_the_command_line_over_it(
+    runner: CliRunner, tmp_path: Path
+) -> None:
+    cfg = tmp_path / "fleet.toml"
+    cfg.write_text('[fleet]\npublish = "mqtt://127.0.0.1"\n')
+    code, output = invoke(runner, "--port", "/dev/x", "--config", str(cfg))
+    assert code == 2, output
+    assert "--bot-id" in output  # the file's publish needs a bot id too
+    cfg.write_text('[fleet]\nbot_id = 2\npublish = "udp://127.0.0.1"\n')
+    code, output = invoke(runner, "--port", "/dev/x", "--config", str(cfg))
+    assert code == 2, output
+    assert "fleet.publish" in output
