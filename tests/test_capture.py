@@ -623,3 +623,28 @@ def test_a_file_swapped_in_at_path_stops_the_capture_untouched(tmp_path: Path) -
     error = w.stats().error
     assert error is not None
     assert "replaced" in error
+
+
+def test_every_file_of_a_rotated_capture_carries_the_runs_bot_and_session(tmp_path: Path) -> None:
+    # The CLI's --record gives the writer the run's identity (specs/json.md §9).
+    path = tmp_path / "c.capture"
+    recs = [("rx", 0.01 * i, 0.0, b"\x01" * 100) for i in range(200)]
+    write(path, recs, max_bytes=4096, backups=3, session="65f0a1b2c3d4e5f6", bot=3)
+    metas = []
+    for f in capture_files(path):
+        with read_capture(f) as reader:
+            list(reader)
+            assert reader.meta is not None
+            metas.append(reader.meta)
+    assert len(metas) == 4
+    assert {(m.bot, m.session) for m in metas} == {(3, "65f0a1b2c3d4e5f6")}
+    # A writer given no bot writes null; a header from before identities has no key.
+    write(tmp_path / "n.capture", [], session="65f0a1b2c3d4e5f6")
+    with read_capture(tmp_path / "n.capture") as reader:
+        assert reader.meta is not None
+        assert reader.meta.bot is None
+    old = b'{"file":0,"library_version":"0.1.0","processing":null,"session":"' + b"0" * 32 + b'"}'
+    assert CaptureMeta.from_json(old).bot is None
+    for bad in (b"-1", b"true", b'"3"'):
+        with pytest.raises(ValueError, match="bot"):
+            CaptureMeta.from_json(old[:-1] + b',"bot":' + bad + b"}")

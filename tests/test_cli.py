@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import fcntl
+import io
 import json
 import logging
 import os
@@ -1227,3 +1228,40 @@ def test_the_calibration_handler_once_quiet_writes_no_python_stream() -> None:
         assert pipe.read() == b"(ending the calibration first: sending STOP_CALIBRATION)\n"
     assert signals.caught == [signal.SIGTERM]
     assert calls == ["_CalibrationSignals._handler", "_say_from_handler"]
+
+
+@pytest.mark.parametrize("suffix", [".jsonl", ".csv"])
+def test_the_seq_runs_on_through_an_output_file_deleted_under_the_run(
+    tmp_path: Path, suffix: str
+) -> None:
+    # A log rotator (or a person) removes the --output file: the writer makes
+    # it again, and the session's series goes on in it (specs/json.md §9).
+    from jaiabot_sensors.cli import _Printer
+    from jaiabot_sensors.fleet.identity import Session
+    from jaiabot_sensors.output import ReadingWriter
+    from jaiabot_sensors.processing import Reading
+    from jaiabot_sensors.settings import SensorKey
+
+    ec = SensorKey.parse("ATLAS_SCIENTIFIC__OEM_EC")
+    path = tmp_path / f"readings{suffix}"
+    writer = ReadingWriter(path, flush_every=1)
+    out = io.StringIO()
+    printer = _Printer(True, out, writer=writer, session=Session(9, "65f0a1b2c3d4e5f6"))
+
+    def seqs() -> list[int]:
+        if suffix == ".csv":
+            with path.open(newline="") as f:
+                return [int(row["seq"]) for row in csv.DictReader(f)]
+        return [json.loads(line)["seq"] for line in path.read_text().splitlines()]
+
+    for tick in range(5):
+        printer.emit(Reading(key=ec, mcu_time_ms=tick, host_time=0.0))
+    assert seqs() == [1, 2, 3, 4, 5]
+    path.unlink()
+    for tick in range(5, 9):
+        printer.emit(Reading(key=ec, mcu_time_ms=tick, host_time=0.0))
+    writer.close()
+    assert seqs() == [6, 7, 8, 9]
+    printer.flush()
+    printed = [json.loads(line) for line in out.getvalue().splitlines()]
+    assert [(o["bot"], o["seq"]) for o in printed] == [(9, n) for n in range(1, 10)]

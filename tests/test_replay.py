@@ -569,3 +569,19 @@ def test_a_sample_the_processor_raises_on_is_counted_and_skipped_as_live(
     assert len(warned) == 1
     assert warned[0].exc_info is None
     assert warned[0].__dict__["sensor"] == "TSYS01__SENSOR/1"
+
+
+def test_a_capture_replays_under_the_identity_its_header_names(tmp_path: Path) -> None:
+    from jaiabot_sensors.capture import CaptureWriter
+    from jaiabot_sensors.fleet.identity import Session
+    from jaiabot_sensors.replay import CaptureReplay
+
+    path = tmp_path / "run.capture"
+    with CaptureWriter(path, session="65f0a1b2c3d4e5f6", bot=4) as w:
+        w.record("open", 0.0, WALL0)
+    assert CaptureReplay.open(path).identity() == Session(4, "65f0a1b2c3d4e5f6")
+    # Written before identities (a 32-digit session): no identity to give again.
+    old = tmp_path / "old.capture"
+    with CaptureWriter(old) as w:
+        w.record("open", 0.0, WALL0)
+    assert CaptureReplay.open(old).identity() is None
