@@ -76,6 +76,7 @@ def invoke(runner: CliRunner, *args: str) -> tuple[int, str]:
         (["--bot-id", "3", "replay", "x.jsc"], "--bot-id"),  # the run's options only
         (["--publish", "mqtt://hub", "simulate"], "--publish"),
         (["--outbox", "/tmp/o", "export", "x.jsonl"], "--outbox"),
+        (["--port", "/dev/x", "--outbox", " "], "--outbox"),
     ],
 )
 def test_a_bad_option_is_a_usage_error_naming_it(

@@ -455,7 +455,9 @@ def _fleet(
     try:
         fleet = replace(settings, **{k: v for k, v in given.items() if v is not None})
     except ValueError as exc:
-        raise click.BadParameter(str(exc), param_hint="--publish") from None
+        # FleetSettings names the field first: bot_id, publish or outbox.
+        hint = "--" + str(exc).partition(" ")[0].replace("_", "-")
+        raise click.BadParameter(str(exc), param_hint=hint) from None
     if fleet.publish is not None and fleet.bot_id is None:
         raise click.UsageError("--publish needs a bot id: give --bot-id N (or [fleet] bot_id)")
     return fleet
