@@ -585,3 +585,14 @@ def test_a_capture_replays_under_the_identity_its_header_names(tmp_path: Path) -
     with CaptureWriter(old) as w:
         w.record("open", 0.0, WALL0)
     assert CaptureReplay.open(old).identity() is None
+    # Rotated with every file kept: the live run's; its first files gone: its
+    # seq would not be the live run's, so no identity.
+    for backups, identity in ((20, Session(4, "65f0a1b2c3d4e5f6")), (1, None)):
+        rotated = tmp_path / f"rotated-{backups}.capture"
+        with CaptureWriter(
+            rotated, max_bytes=4096, backups=backups, session="65f0a1b2c3d4e5f6", bot=4
+        ) as w:
+            for i in range(200):
+                w.record("rx", 0.01 * i, WALL0, b"\x01" * 100)
+            assert 2 <= w.stats().rotations < 20
+        assert CaptureReplay.open(rotated).identity() == identity, backups

@@ -481,12 +481,20 @@ class CaptureReplay:
         (``specs/json.md`` §9); None for a capture that holds none (version 1,
         or written before identities: its session id is not of that form).
 
-        The ``seq`` numbers are the live run's when the replay starts at the
-        session's first file; a replay whose first files are gone counts
-        from 1 at its first reading (``specs/capture.md`` §4.1).
+        Only a replay from the session's first file counts every record the
+        live run counted: one whose first files are gone (rotated away) would
+        number its records from 1 again, records the live run numbered
+        otherwise, so it claims no identity either (None).
         """
         meta = self.meta
-        if meta is None or not is_session_id(meta.session):
+        if meta is None or not is_session_id(meta.session) or not self.files:
+            return None
+        try:
+            with read_capture(self.files[0]) as oldest:
+                first = oldest.meta
+        except (CaptureError, OSError):
+            return None
+        if first is None or first.file != 0 or first.session != meta.session:
             return None
         return Session(meta.bot, meta.session)
 
