@@ -69,6 +69,7 @@ if TYPE_CHECKING:
         StopCalibration,
         UnknownSensor,
     )
+    from jaiabot_sensors.fleet.identity import Session
     from jaiabot_sensors.fleet.outbox import (
         Outbox,
         OutboxError,
@@ -79,6 +80,7 @@ if TYPE_CHECKING:
         PublisherFailure,
         PublisherHealth,
     )
+    from jaiabot_sensors.fleet.settings import FleetSettings
     from jaiabot_sensors.jsonform import (
         JSON_VERSION,
     )
@@ -125,6 +127,7 @@ __all__ = [
     "EngineHealth",
     "EngineSettings",
     "Event",
+    "FleetSettings",
     "FluorometerCoefficients",
     "FrameRejected",
     "HostState",
@@ -154,6 +157,7 @@ __all__ = [
     "SensorSettings",
     "SensorState",
     "SensorStateChanged",
+    "Session",
     "SettingsError",
     "StopCalibration",
     "UnknownSensor",
@@ -182,6 +186,7 @@ _EXPORTS: dict[str, str] = {
     "EngineHealth": "jaiabot_sensors.engine",
     "EngineSettings": "jaiabot_sensors.settings",
     "Event": "jaiabot_sensors.events",
+    "FleetSettings": "jaiabot_sensors.fleet.settings",
     "FluorometerCoefficients": "jaiabot_sensors.settings",
     "FrameRejected": "jaiabot_sensors.events",
     "HostState": "jaiabot_sensors.events",
@@ -212,6 +217,7 @@ _EXPORTS: dict[str, str] = {
     "SensorSettings": "jaiabot_sensors.settings",
     "SensorState": "jaiabot_sensors.events",
     "SensorStateChanged": "jaiabot_sensors.events",
+    "Session": "jaiabot_sensors.fleet.identity",
     "SettingsError": "jaiabot_sensors.binding",
     "StopCalibration": "jaiabot_sensors.events",
     "UnknownSensor": "jaiabot_sensors.events",
