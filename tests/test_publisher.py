@@ -24,8 +24,8 @@ from jaiabot_sensors.fleet.publisher import (
     Publisher,
     PublisherFailure,
     bot_client_id,
-    parse_broker_url,
 )
+from jaiabot_sensors.fleet.settings import parse_mqtt_url
 from jaiabot_sensors.fleet.topics import (
     Ack,
     Kind,
@@ -75,7 +75,7 @@ class TestHub:
         self.lock = threading.Lock()
         self.received: list[tuple[str, str, int]] = []
         self.status: list[dict[str, Any]] = []
-        host, port = parse_broker_url(url)
+        host, port = parse_mqtt_url(url)
         self.client = mqtt.Client(
             CallbackAPIVersion.VERSION2, client_id="", protocol=MQTTProtocolVersion.MQTTv5
         )
@@ -329,12 +329,9 @@ def test_a_failing_thread_is_reraised_from_check_and_stop(
         pub.stop()
 
 
-def test_broker_urls_and_settings_are_checked(outbox: Outbox) -> None:
-    assert parse_broker_url("mqtt://example.org") == ("example.org", 1883)
-    assert parse_broker_url("mqtt://127.0.0.1:1884") == ("127.0.0.1", 1884)
-    for bad in ("tcp://h:1", "mqtt://", "mqtt://h:x"):
-        with pytest.raises(ValueError, match=r"mqtt|port"):
-            parse_broker_url(bad)
+def test_the_url_and_settings_are_checked(outbox: Outbox) -> None:
+    with pytest.raises(ValueError, match="mqtt://HOST"):
+        Publisher("tcp://127.0.0.1:1", BOT, outbox, session=SESSION)
     with pytest.raises(ValueError, match="resend_after"):
         Publisher(f"mqtt://127.0.0.1:{free_port()}", BOT, outbox, session=SESSION, resend_after=0)
     p = Publisher(f"mqtt://127.0.0.1:{free_port()}", BOT, outbox, session=SESSION)

@@ -50,6 +50,7 @@ from jaiabot_sensors.settings import EngineSettings
 if TYPE_CHECKING:
     from jaiabot_sensors.calibration import CalibrationProcedure
     from jaiabot_sensors.capture import CaptureWriter
+    from jaiabot_sensors.fleet.outbox import OutboxRecord
 
 EXIT_PASS = 0
 EXIT_FAIL = 1
@@ -150,8 +151,84 @@ def _human(data: dict[str, Any]) -> str | None:
     return None
 
 
+class _Journal:
+    """The run's fleet path: its outbox and its publisher (specs/outbox.md).
+
+    Opened before anything runs: an outbox another run holds, or a directory
+    that cannot be written, is a usage error (exit 2).
+    """
+
+    def __init__(self, fleet: FleetSettings, session: Session) -> None:
+        from jaiabot_sensors.fleet.outbox import Outbox, OutboxError, OutboxLocked
+        from jaiabot_sensors.fleet.publisher import Publisher
+
+        assert fleet.publish is not None
+        assert fleet.bot_id is not None
+        where = fleet.outbox_dir
+        try:
+            self.outbox = Outbox(
+                where,
+                max_mb=fleet.outbox_max_mb,
+                sync="full" if fleet.outbox_sync == "full" else "normal",
+            )
+        except OutboxLocked:
+            raise click.BadParameter(
+                f"{where} is in use by another run (one run per outbox)", param_hint="--outbox"
+            ) from None
+        except OutboxError as exc:
+            raise click.BadParameter(str(exc), param_hint="--outbox") from None
+        try:
+            self.publisher = Publisher(
+                fleet.publish,
+                fleet.bot_id,
+                self.outbox,
+                session=session.session_id,
+                resend_after=fleet.resend_after,
+                status_every=fleet.status_every,
+            )
+        except BaseException:
+            self.outbox.close()
+            raise
+        self.health_every = fleet.health_every
+        self._unjournaled: list[tuple[str, bytes]] = []
+
+    def start(self) -> None:
+        self.publisher.start()
+
+    def commit(self, records: list[OutboxRecord]) -> None:
+        """Journal one batch (before it is written anywhere); a batch the outbox
+        refused (a full disk) is handed to the publisher to send live, once."""
+        if records and not self.outbox.append(records).journaled:
+            self._unjournaled += [(r.topic, r.payload) for r in records]
+
+    def notify(self) -> None:
+        unjournaled, self._unjournaled = self._unjournaled, []
+        self.publisher.notify(unjournaled)
+
+    def check(self) -> None:
+        self.publisher.check()
+
+    def health_json(self) -> dict[str, Any]:
+        return {
+            "outbox": self.outbox.stats().to_json(),
+            "publisher": self.publisher.health().to_json(),
+        }
+
+    def close(self) -> None:
+        """Stop the publisher (it sends what it can, briefly), then close the outbox."""
+        try:
+            self.publisher.stop()
+        finally:
+            self.outbox.close()
+
+
 class _Printer:
-    """Writes items as JSON lines or text; flushes once per batch (:meth:`flush`)."""
+    """Writes items as JSON lines or text; one batch per :meth:`flush`.
+
+    Items wait in the batch until :meth:`flush`; with a journal, the batch's
+    records are committed to the outbox there, before anything of it is
+    written to ``out`` or the ``--output`` file (specs/outbox.md §1).
+    """
 
     def __init__(
         self,
@@ -162,14 +239,27 @@ class _Printer:
         writer: ReadingWriter | None = None,
         science: ScienceRecorder | None = None,
         session: Session | None = None,
+        journal: _Journal | None = None,
     ) -> None:
         self.as_json = as_json
         self.out = out
         self.readings = readings
         self.writer = writer
+        self.journal = journal
         # Readings with their identities and board epochs; the merged record
         # (with a ScienceRecorder) after the reading that completes it.
         self.feed = ItemFeed(science, session)
+        # (record for the outbox, reading for --output, its JSON text, its
+        # identity, the line for out), in the order of the items.
+        self._batch: list[
+            tuple[
+                OutboxRecord | None,
+                Reading | None,
+                str | None,
+                dict[str, Any] | None,
+                str | None,
+            ]
+        ] = []
 
     def emit(self, item: Item) -> None:
         """Write one item; it reaches ``out`` at the next :meth:`flush`."""
@@ -189,28 +279,22 @@ class _Printer:
         identity = label.to_json() if label is not None else None
         if identity is not None:
             data.update(identity)
-        # One JSON text for --output and --json alike.
-        text = None
-        if self.writer is not None and isinstance(item, Reading):
-            if self.writer.json_lines:
-                text = dumps(data)
-            self.writer.write(item, text, identity)
+        # One JSON text for the outbox, --output and --json alike.
+        journaled = self.journal is not None and identity is not None
+        wants_text = self.as_json or journaled
+        text = dumps(data) if wants_text or (self.writer and self.writer.json_lines) else None
+        record = _outbox_record(data, text) if journaled and text is not None else None
+        line = None
         # readings=False: no reading, and no merged record either on a terminal.
-        if not self.readings and (
-            reading or (not self.as_json and isinstance(item, ScienceRecord))
-        ):
-            return
-        if self.as_json:
-            self._write((text if text is not None else dumps(data)) + "\n")
-        else:
-            line = _human(data)
-            if line is not None:
-                self._write(line + "\n")
+        if self.readings or not (reading or (not self.as_json and isinstance(item, ScienceRecord))):
+            line = text + "\n" if self.as_json and text is not None else _human_line(data)
+        for_writer = item if self.writer is not None and isinstance(item, Reading) else None
+        self._batch.append((record, for_writer, text, identity, line))
 
     def _write(self, text: str, *, flush: bool = False) -> None:
         # A terminal that hung up (EIO) or a closed pipe: nobody reads this
         # stream any more, but --output still gets every reading (written
-        # first, in _emit) and the run still ends cleanly.
+        # first, in flush) and the run still ends cleanly.
         try:
             self.out.write(text)
             if flush:
@@ -219,14 +303,42 @@ class _Printer:
             self.out = open(os.devnull, "w")  # noqa: SIM115 - replaces the stream for good
 
     def flush(self) -> None:
+        """The batch: to the outbox first, then --output and ``out``, then the publisher."""
+        batch, self._batch = self._batch, []
+        if self.journal is not None:
+            self.journal.commit([record for record, *_ in batch if record is not None])
+        for _, reading, text, identity, line in batch:
+            if reading is not None and self.writer is not None:
+                self.writer.write(reading, text if self.writer.json_lines else None, identity)
+            if line is not None:
+                self._write(line)
         self._write("", flush=True)
+        if self.journal is not None and batch:
+            self.journal.notify()
 
     def emit_obj(self, data: dict[str, Any]) -> None:
+        self.flush()
         self._write(dumps(data) + "\n", flush=True)
 
-    def emit_health(self, data: dict[str, Any]) -> None:
-        """A health snapshot, with its identity (the next of the health series)."""
-        self.emit_obj(data | self.feed.health().to_json())
+    def emit_health(self, data: dict[str, Any], *, show: bool = True) -> None:
+        """A health snapshot, with its identity (the next of the health series);
+        journaled with a journal, printed when ``show``."""
+        obj = data | self.feed.health().to_json()
+        text = dumps(obj)
+        record = _outbox_record(obj, text) if self.journal is not None else None
+        self._batch.append((record, None, text, None, text + "\n" if show else None))
+        self.flush()
+
+
+def _human_line(data: dict[str, Any]) -> str | None:
+    line = _human(data)
+    return line + "\n" if line is not None else None
+
+
+def _outbox_record(data: dict[str, Any], text: str) -> OutboxRecord:
+    from jaiabot_sensors.fleet.outbox import outbox_record
+
+    return outbox_record(data, text)
 
 
 def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
@@ -240,7 +352,7 @@ def _drain(link: SensorLink, printer: _Printer, timeout: float = 0.0) -> None:
                 for item in link.get_batch(timeout=0):
                     printer.emit(item)
     finally:
-        printer.flush()
+        printer.flush()  # with a journal: one outbox transaction per call
 
 
 # --------------------------------------------------------------------------- commands
@@ -389,7 +501,14 @@ def main(
         raise click.UsageError("--publish and --outbox do not apply to --dry-run")
     # The one identity of this run: its records and its capture carry it.
     session = Session.new(fleet.bot_id)
-    recorder = _recorder(record, record_max_mb, config, session)
+    # The outbox before --record makes its file: a usage error leaves nothing behind.
+    journal = _Journal(fleet, session) if fleet.publish is not None and not dry_run else None
+    try:
+        recorder = _recorder(record, record_max_mb, config, session)
+    except BaseException:
+        if journal is not None:
+            journal.outbox.close()
+        raise
     if dry_run:
         ctx.exit(_dry_run(port, baud, as_json, profile, timeout, config, recorder, verbose))
     assert port is not None
@@ -403,8 +522,8 @@ def main(
             output,
             recorder,
             batch_window,
-            fleet=fleet,
             session=session,
+            journal=journal,
         )
     )
 
@@ -578,17 +697,30 @@ def _run(
     recorder: CaptureWriter | None = None,
     batch_window: float = CLI_BATCH_WINDOW,
     *,
-    fleet: FleetSettings | None = None,
     session: Session | None = None,
+    journal: _Journal | None = None,
 ) -> int:
-    # fleet: the merged [fleet] settings; only their bot_id (in ``session``)
-    # is acted on here so far.
-    writer = _reading_writer(output)
+    # journal: with --publish, the outbox (open) and the publisher (started
+    # here); every record goes to the outbox before anywhere else.
+    try:
+        writer = _reading_writer(output)
+    except BaseException:
+        if journal is not None:
+            journal.outbox.close()
+        raise
     # The merged record only when asked for ([science] live_record): export
     # and replay rebuild it from the readings.
     science = recorder_for(config) if config.science.live_record else None
-    printer = _Printer(as_json, sys.stdout, writer=writer, science=science, session=session)
+    printer = _Printer(
+        as_json, sys.stdout, writer=writer, science=science, session=session, journal=journal
+    )
+    # Health snapshots: every 10 s on a --json run; with a journal every
+    # [fleet] health_every s, journaled and published (printed with --json).
+    health_every = journal.health_every if journal is not None else 10.0
     with _signals() as stop, contextlib.ExitStack() as stack:
+        if journal is not None:
+            journal.start()
+            stack.callback(journal.close)  # last: after the final records are committed
         if writer is not None:
             stack.callback(writer.close)
         link = SensorLink(
@@ -607,11 +739,13 @@ def _run(
                 _drain(link, printer, timeout=min(0.5, max(0.0, end - time.monotonic())))
                 link.check()
                 watch.check(link)
-                if as_json and time.monotonic() - last_health >= 10.0:
+                if journal is not None:
+                    journal.check()
+                if (as_json or journal) and time.monotonic() - last_health >= health_every:
                     last_health = time.monotonic()
-                    printer.emit_health(_health_json(link, writer))
-            if as_json:
-                printer.emit_health(_health_json(link, writer))
+                    printer.emit_health(_health_json(link, writer, journal), show=as_json)
+            if as_json or journal:
+                printer.emit_health(_health_json(link, writer, journal), show=as_json)
         _drain(link, printer)  # what the link said on its way down (port closed)
         printer.finish()
         printer.flush()
@@ -708,11 +842,16 @@ def _summary(link: SensorLink) -> str:
     )
 
 
-def _health_json(link: SensorLink, writer: ReadingWriter | None = None) -> dict[str, Any]:
-    """The health line: the link's, and the --output file's when there is one."""
+def _health_json(
+    link: SensorLink, writer: ReadingWriter | None = None, journal: _Journal | None = None
+) -> dict[str, Any]:
+    """The health line: the link's, the --output file's when there is one, the
+    outbox's and the publisher's with --publish (specs/json.md §6)."""
     data = link.health().to_json()
     if writer is not None:
         data.update(writer.stats().to_json())
+    if journal is not None:
+        data.update(journal.health_json())
     return data
 
 

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, Final, Literal
 
 from jaiabot_sensors._log import get_logger
-from jaiabot_sensors.fleet.topics import KINDS, Kind, merge_ranges
+from jaiabot_sensors.fleet.topics import KINDS, Kind, merge_ranges, record_id, record_topic
 
 __all__ = [
     "DB_NAME",
@@ -48,6 +48,7 @@ __all__ = [
     "OutboxStats",
     "Row",
     "SessionReport",
+    "outbox_record",
 ]
 
 _log = get_logger(__name__)
@@ -193,6 +194,22 @@ class OutboxStats:
             "sync": self.sync,
             "evicting": self.evicting,
         }
+
+
+def outbox_record(obj: dict[str, Any], text: str) -> OutboxRecord:
+    """The outbox row of a record: ``obj`` its JSON object (with its identity,
+    specs/json.md §9), ``text`` that object's JSON line as printed (the payload).
+
+    Raises:
+        ProtocolError: ``obj`` has no identity (``bot`` null included), or is
+            a reading without its sensor and instance.
+    """
+    rid = record_id(obj)
+    if rid.kind == "reading":
+        topic = record_topic(rid.bot, "reading", obj.get("sensor"), obj.get("instance"))
+    else:
+        topic = record_topic(rid.bot, rid.kind)
+    return OutboxRecord(rid.session, rid.kind, rid.seq, topic, text.encode())
 
 
 def _disk_full(exc: BaseException) -> bool:

@@ -35,7 +35,6 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Final
-from urllib.parse import urlsplit
 
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion, MQTTErrorCode, MQTTProtocolVersion
@@ -44,6 +43,7 @@ from paho.mqtt.properties import Properties
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.fleet.outbox import Outbox, Row
+from jaiabot_sensors.fleet.settings import parse_mqtt_url
 from jaiabot_sensors.fleet.topics import (
     FLEET_VERSION,
     Ack,
@@ -58,7 +58,6 @@ __all__ = [
     "PublisherFailure",
     "PublisherHealth",
     "bot_client_id",
-    "parse_broker_url",
 ]
 
 _log = get_logger(__name__)
@@ -79,22 +78,6 @@ _RECONNECT_FIRST: Final = 0.5
 
 class PublisherFailure(RuntimeError):
     """The publisher's thread died; the cause is chained."""
-
-
-def parse_broker_url(url: str) -> tuple[str, int]:
-    """``mqtt://HOST[:PORT]`` → (host, port); the port defaults to 1883.
-
-    Raises:
-        ValueError: another scheme, no host, or a bad port.
-    """
-    parts = urlsplit(url)
-    if parts.scheme != "mqtt" or not parts.hostname:
-        raise ValueError(f"a broker is mqtt://HOST[:PORT]: {url!r}")
-    try:
-        port = parts.port or 1883
-    except ValueError:
-        raise ValueError(f"bad port in {url!r}") from None
-    return parts.hostname, port
 
 
 def bot_client_id(bot: int) -> str:
@@ -189,7 +172,7 @@ class Publisher:
         clock: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
     ) -> None:
-        self.host, self.port = parse_broker_url(url)
+        self.host, self.port = parse_mqtt_url(url)
         for name, value in (
             ("resend_after", resend_after),
             ("status_every", status_every),
