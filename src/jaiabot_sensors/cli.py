@@ -222,12 +222,18 @@ class _Journal:
             self.outbox.close()
 
 
+#: Records a journaled batch holds at most before it is committed and written.
+_MAX_BATCH = 1000
+
+
 class _Printer:
     """Writes items as JSON lines or text; one batch per :meth:`flush`.
 
-    Items wait in the batch until :meth:`flush`; with a journal, the batch's
-    records are committed to the outbox there, before anything of it is
-    written to ``out`` or the ``--output`` file (specs/outbox.md §1).
+    With a journal, items wait in the batch until :meth:`flush` (or until
+    it holds :data:`_MAX_BATCH`): the batch's records are committed to the
+    outbox first, before anything of it is written to ``out`` or the
+    ``--output`` file (specs/outbox.md §1). Without one, each is written at
+    once, as before.
     """
 
     def __init__(
@@ -290,6 +296,10 @@ class _Printer:
             line = text + "\n" if self.as_json and text is not None else _human_line(data)
         for_writer = item if self.writer is not None and isinstance(item, Reading) else None
         self._batch.append((record, for_writer, text, identity, line))
+        # Without a journal nothing waits (a replay's items stream out); with
+        # one, a batch is bounded all the same.
+        if self.journal is None or len(self._batch) >= _MAX_BATCH:
+            self._release(flush=False)
 
     def _write(self, text: str, *, flush: bool = False) -> None:
         # A terminal that hung up (EIO) or a closed pipe: nobody reads this
@@ -304,6 +314,9 @@ class _Printer:
 
     def flush(self) -> None:
         """The batch: to the outbox first, then --output and ``out``, then the publisher."""
+        self._release(flush=True)
+
+    def _release(self, *, flush: bool) -> None:
         batch, self._batch = self._batch, []
         if self.journal is not None:
             self.journal.commit([record for record, *_ in batch if record is not None])
@@ -312,7 +325,8 @@ class _Printer:
                 self.writer.write(reading, text if self.writer.json_lines else None, identity)
             if line is not None:
                 self._write(line)
-        self._write("", flush=True)
+        if flush:
+            self._write("", flush=True)
         if self.journal is not None and batch:
             self.journal.notify()
 
