@@ -32,7 +32,7 @@ OFFLINE: frozenset[str] = frozenset({"products"})
 #: ones alike (``export`` and ``plot`` import the products when run), and the
 #: package's face names every layer. Any unit may be imported by them, and
 #: none may import them.
-SHELL: frozenset[str] = frozenset({"", "__main__", "_entry", "cli", "cli_science"})
+SHELL: frozenset[str] = frozenset({"", "__main__", "_entry", "cli", "cli_hub", "cli_science"})
 
 
 def _module_name(path: Path) -> str:

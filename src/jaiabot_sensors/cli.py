@@ -1288,7 +1288,9 @@ def replay(ctx: click.Context, /, capture: Path, as_json: bool, **overrides: Any
 
 # --------------------------------------------------------------------------- science
 
+from jaiabot_sensors.cli_hub import hub  # noqa: E402
 from jaiabot_sensors.cli_science import export, plot  # noqa: E402 (the commands, registered here)
 
 main.add_command(export)
 main.add_command(plot)
+main.add_command(hub)

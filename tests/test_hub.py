@@ -1,0 +1,377 @@
+"""The hub (fleet/hub.py, archive.py, ledger.py) against a real Mosquitto: each record archived
+exactly once, acknowledged after the write, malformed input counted, the archive recovered."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from broker import Mosquitto
+from fleet_bot import SESSION, TestBot, record
+
+from jaiabot_sensors.fleet.archive import ArchiveLocked, file_name
+from jaiabot_sensors.fleet.hub import Hub, Message, Store, broker_address
+from jaiabot_sensors.fleet.ledger import (
+    LEDGER_NAME,
+    RangeSet,
+    StreamKey,
+    archive_status,
+    format_status,
+)
+from jaiabot_sensors.fleet.topics import Ack, record_topic, status_topic
+from jaiabot_sensors.jsonform import dumps
+
+
+def archived(directory: Path) -> list[dict[str, Any]]:
+    """Every line of every archive file, parsed, in file then line order."""
+    out = []
+    for path in sorted(directory.glob("*/*.jsonl")):
+        data = path.read_bytes()
+        assert data == b"" or data.endswith(b"\n"), path
+        out += [json.loads(line) for line in data.splitlines()]
+    return out
+
+
+def seqs_of(objs: list[dict[str, Any]], kind: str = "reading") -> list[int]:
+    return sorted(o["seq"] for o in objs if o["event"] == kind)
+
+
+@pytest.fixture
+def hub(mosquitto: Mosquitto, tmp_path: Path) -> Iterator[Hub]:
+    h = Hub(mosquitto.url, tmp_path / "archive", client_id="test-hub")
+    h.start()
+    assert h.wait_subscribed(10)
+    try:
+        yield h
+    finally:
+        h.stop()
+
+
+def _message(obj: dict[str, Any], topic: str | None = None) -> Message:
+    if topic is None:
+        topic = record_topic(obj["bot"], obj["event"], obj.get("sensor"), obj.get("instance"))
+    return Message(topic, dumps(obj).encode())
+
+
+# --------------------------------------------------------------------------- through the broker
+
+
+def test_each_record_is_archived_once_and_every_copy_is_acked(
+    hub: Hub, mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    with TestBot(mosquitto.port, 3) as bot:
+        sent = bot.send("reading", range(1, 51))
+        bot.send("science", range(1, 6))
+        bot.send("health", range(1, 4))
+        assert bot.wait_acked("reading", range(1, 51))
+        assert bot.wait_acked("science", range(1, 6))
+        assert bot.wait_acked("health", range(1, 4))
+        # Re-sends of records the hub holds: acked again, never written again.
+        bot.clear()
+        bot.send("reading", range(10, 21))
+        bot.send("reading", [50, 50, 1])
+        assert bot.wait_acked("reading", [*range(10, 21), 50, 1])
+    hub.stop()
+    objs = archived(tmp_path / "archive")
+    assert seqs_of(objs) == list(range(1, 51))
+    assert seqs_of(objs, "science") == list(range(1, 6))
+    assert seqs_of(objs, "health") == list(range(1, 4))
+    # Verbatim: the line is the payload the bot published.
+    lines = (tmp_path / "archive" / "3" / f"reading-{SESSION}-0001.jsonl").read_text().splitlines()
+    assert lines == [dumps(o) for o in sent]
+    assert hub.stats.duplicates == 14
+    assert hub.stats.archived == 58
+
+
+def test_an_ack_comes_only_for_what_the_archive_holds(hub: Hub, mosquitto: Mosquitto) -> None:
+    archive = hub.store.directory
+    with TestBot(mosquitto.port, 1) as bot:
+        for seq in range(1, 31):
+            bot.publish(record(1, "reading", seq))
+        assert bot.wait_acked("reading", range(1, 31))
+        # Every acked seq is in a file at the moment its ack is seen.
+        on_disk = seqs_of(archived(archive))
+        for a in list(bot.acks):
+            for lo, hi in a.ranges:
+                assert set(range(lo, hi + 1)) <= set(on_disk)
+
+
+def test_malformed_messages_are_counted_per_reason_and_the_hub_goes_on(
+    hub: Hub, mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    good = record(2, "reading", 1)
+    bad: list[tuple[str, bytes, str]] = [
+        ("jaiabot-sensors/v1/bot/x/reading/TSYS01__SENSOR/1", dumps(good).encode(), "topic"),
+        ("jaiabot-sensors/v1/bot/2/weird", dumps(good).encode(), "topic"),
+        (record_topic(2, "reading", "TSYS01__SENSOR", 1), b"not json{", "json"),
+        (record_topic(2, "reading", "TSYS01__SENSOR", 1), b"[1, 2]", "json"),
+        (record_topic(2, "reading", "TSYS01__SENSOR", 1), b"\xff\xfe", "json"),
+        (
+            record_topic(2, "reading", "TSYS01__SENSOR", 1),
+            dumps({**good, "seq": 0}).encode(),
+            "identity",
+        ),
+        (
+            record_topic(2, "reading", "TSYS01__SENSOR", 1),
+            dumps({**good, "v": 99}).encode(),
+            "identity",
+        ),
+        (
+            record_topic(2, "reading", "TSYS01__SENSOR", 1),
+            dumps({**good, "bot": 7}).encode(),
+            "bot_mismatch",
+        ),
+        (record_topic(2, "science"), dumps(good).encode(), "kind_mismatch"),
+        (
+            record_topic(2, "reading", "TSYS01__SENSOR", 1),
+            dumps({**good, "session": "../../etc"}).encode(),
+            "session",
+        ),
+        (
+            record_topic(2, "reading", "TSYS01__SENSOR", 1),
+            json.dumps(good, indent=1).encode(),
+            "multiline",
+        ),
+        (status_topic(2), b'{"event": "bot_status", "v": 1, "bot": 3, "sessions": {}}', "status"),
+        (status_topic(2), b"nonsense", "status"),
+    ]
+    expected: dict[str, int] = {}
+    with TestBot(mosquitto.port, 2) as bot:
+        for topic, payload, reason in bad:
+            bot.publish_raw(topic, payload)
+            expected[reason] = expected.get(reason, 0) + 1
+        bot.publish(good)  # after the garbage: still archived, still acked
+        assert bot.wait_acked("reading", [1])
+        # Only the good one was acked.
+        only = {(SESSION, "reading", ((1, 1),))}
+        assert {(a.session, a.kind, a.ranges) for a in bot.acks} == only
+        bot.client.publish(status_topic(2), b"", retain=True)  # clear the retained test status
+    hub.check()
+    assert hub.store.state.rejected == expected
+    hub.stop()
+    assert seqs_of(archived(tmp_path / "archive")) == [1]
+    assert archive_status(tmp_path / "archive")["rejected"] == dict(sorted(expected.items()))
+
+
+def test_the_hub_ignores_acks_and_keeps_the_bots_last_status(
+    hub: Hub, mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    with TestBot(mosquitto.port, 4) as bot:
+        bot.publish_raw("jaiabot-sensors/v1/bot/4/ack", Ack(SESSION, "reading", ((1, 5),)).encode())
+        bot.send("reading", [1, 2, 3, 4, 5, 8, 9, 10])
+        assert bot.wait_acked("reading", [1, 2, 3, 4, 5, 8, 9, 10])
+        bot.status(
+            {
+                SESSION: {
+                    "last_seq": {"reading": 14, "science": 0, "health": 2},
+                    "backlog": {"reading": 4, "science": 0, "health": 2},
+                    "dropped": {"reading": 2, "science": 0, "health": 0},
+                    "dropped_ranges": {"reading": [[6, 7]], "science": [], "health": []},
+                }
+            }
+        )
+        bot.send("reading", [5])  # after the status, in the same stream: once it is
+        assert bot.wait_acked("reading", [5])  # acked, the status before it is stored
+        bot.client.publish(status_topic(4), b"", retain=True)
+    hub.stop()
+    assert hub.stats.statuses == 1
+    assert hub.stats.rejected == 0
+    st = archive_status(tmp_path / "archive")
+    (b,) = st["bots"]
+    assert b["bot"] == 4
+    assert b["status"]["session"] == SESSION
+    (s,) = b["sessions"]
+    assert s["session"] == SESSION
+    assert s["received"] == 8
+    assert (s["first_seq"], s["last_seq"], s["reported_last_seq"]) == (1, 10, 14)
+    assert s["gaps"] == [[6, 7], [11, 14]]
+    assert s["missing"] == 6
+    assert s["backlog"] == 4
+    assert s["dropped"] == 2
+    assert s["dropped_ranges"] == [[6, 7]]
+    assert s["kinds"]["reading"] == {k: v for k, v in s.items() if k not in ("session", "kinds")}
+    # Health: nothing received, the bot says it made 2 and holds 2.
+    assert s["kinds"]["health"]["received"] == 0
+    assert s["kinds"]["health"]["missing"] == 2
+    assert s["kinds"]["health"]["backlog"] == 2
+    assert "bot 4" in format_status(st)
+
+
+def test_a_broker_killed_and_restarted_under_a_running_hub(
+    hub: Hub, mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    with TestBot(mosquitto.port, 5) as bot:
+        bot.send_until_acked("reading", range(1, 21))
+        connects = hub.stats.connects
+        mosquitto.kill()
+        mosquitto.start()
+        # The bot re-sends what has no ack; the hub reconnects, subscribes
+        # again (the broker's snapshot may not have its session) and goes on.
+        bot.send_until_acked("reading", range(21, 41))
+        assert hub.stats.connects > connects
+    hub.check()
+    hub.stop()
+    assert seqs_of(archived(tmp_path / "archive")) == list(range(1, 41))
+
+
+def test_a_hub_restarted_on_its_archive_knows_what_it_holds(
+    mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    archive = tmp_path / "archive"
+    with Hub(mosquitto.url, archive, client_id="h") as h, TestBot(mosquitto.port, 6) as bot:
+        assert h.wait_subscribed(10)
+        bot.send_until_acked("reading", range(1, 11))
+    with Hub(mosquitto.url, archive, client_id="h") as h, TestBot(mosquitto.port, 6) as bot:
+        assert h.wait_subscribed(10)
+        bot.send_until_acked("reading", range(1, 16))
+        assert h.stats.duplicates >= 10
+    assert seqs_of(archived(archive)) == list(range(1, 16))
+
+
+def test_one_hub_per_archive(mosquitto: Mosquitto, hub: Hub) -> None:
+    second = Hub(mosquitto.url, hub.store.directory, client_id="other")
+    with pytest.raises(ArchiveLocked):
+        second.start()
+
+
+def test_rotation_by_size(mosquitto: Mosquitto, tmp_path: Path) -> None:
+    archive = tmp_path / "archive"
+    with Hub(mosquitto.url, archive, client_id="r", rotate_bytes=1000) as h:
+        assert h.wait_subscribed(10)
+        with TestBot(mosquitto.port, 7) as bot:
+            bot.send_until_acked("reading", range(1, 101))
+    files = sorted((archive / "7").glob("reading-*.jsonl"))
+    assert len(files) > 5
+    assert [f.name for f in files] == [
+        file_name(StreamKey(7, SESSION, "reading"), i + 1).split("/")[1] for i in range(len(files))
+    ]
+    assert all(f.stat().st_size <= 1000 for f in files)
+    assert seqs_of(archived(archive)) == list(range(1, 101))
+
+
+# --------------------------------------------------------------------------- the store alone
+
+
+def test_a_crash_between_fsync_and_ledger_commit_writes_nothing_twice(tmp_path: Path) -> None:
+    store = Store(tmp_path, rotate_bytes=1 << 20)
+    store.open()
+    store.accept([_message(record(1, "reading", s)) for s in range(1, 6)])
+    store.close()
+    name = file_name(StreamKey(1, SESSION, "reading"), 1)
+    path = tmp_path / name
+    committed = path.stat().st_size
+    # Lines fsynced but never entered in the ledger (the hub died between
+    # the two), then a torn one (it died inside a write).
+    with path.open("ab") as f:
+        for s in (6, 7):
+            f.write(dumps(record(1, "reading", s)).encode() + b"\n")
+        f.write(b'{"event": "reading", "v": 1, "bo')
+    full = len(path.read_bytes()) - len(b'{"event": "reading", "v": 1, "bo')
+    store = Store(tmp_path, rotate_bytes=1 << 20)
+    store.open()
+    assert path.stat().st_size == full > committed
+    assert store.state.files[name] == full
+    assert store.held(StreamKey(1, SESSION, "reading")) == [(1, 7)]
+    result = store.accept([_message(record(1, "reading", s)) for s in range(5, 10)])
+    assert (result.archived, result.duplicates) == (2, 3)
+    assert result.acks == [(1, Ack(SESSION, "reading", ((5, 9),)))]
+    store.close()
+    assert seqs_of(archived(tmp_path)) == list(range(1, 10))
+
+
+def test_the_ledger_is_rebuilt_from_the_archive(tmp_path: Path) -> None:
+    store = Store(tmp_path)
+    store.open()
+    store.accept([_message(record(1, "reading", s)) for s in [1, 2, 3, 7]])
+    store.accept([_message(record(2, "science", s)) for s in [1, 2]])
+    store.close()
+    for p in tmp_path.glob(LEDGER_NAME + "*"):
+        p.unlink()
+    store = Store(tmp_path)
+    store.open()
+    assert store.held(StreamKey(1, SESSION, "reading")) == [(1, 3), (7, 7)]
+    assert store.held(StreamKey(2, SESSION, "science")) == [(1, 2)]
+    store.close()
+
+
+def test_a_batch_with_the_same_record_twice_writes_it_once(tmp_path: Path) -> None:
+    store = Store(tmp_path)
+    store.open()
+    m = _message(record(1, "reading", 4))
+    result = store.accept([m, m, m])
+    assert (result.archived, result.duplicates) == (1, 2)
+    assert result.acks == [(1, Ack(SESSION, "reading", ((4, 4),)))]
+    store.close()
+    assert seqs_of(archived(tmp_path)) == [4]
+
+
+def test_a_write_that_fails_is_cut_back_and_not_acked(tmp_path: Path) -> None:
+    store = Store(tmp_path)
+    store.open()
+    store.accept([_message(record(1, "reading", 1))])
+    before = (tmp_path / file_name(StreamKey(1, SESSION, "reading"), 1)).read_bytes()
+    # The file's descriptor closed under the store: its write fails (EBADF).
+    fd = next(iter(store.archive._fds.values()))
+    os.close(fd)
+    result = store.accept([_message(record(1, "reading", s)) for s in (1, 2, 3)])
+    assert result.write_error is not None
+    assert result.archived == 0
+    assert result.acks == [(1, Ack(SESSION, "reading", ((1, 1),)))]  # the duplicate only
+    assert (tmp_path / file_name(StreamKey(1, SESSION, "reading"), 1)).read_bytes() == before
+    result = store.accept([_message(record(1, "reading", s)) for s in (2, 3)])
+    assert result.write_error is None
+    assert result.archived == 2
+    store.close()
+    assert seqs_of(archived(tmp_path)) == [1, 2, 3]
+
+
+def test_an_older_status_does_not_replace_a_newer_one(tmp_path: Path) -> None:
+    store = Store(tmp_path)
+    store.open()
+
+    def status(last: int, t: float) -> Message:
+        obj = {
+            "event": "bot_status",
+            "v": 1,
+            "bot": 1,
+            "session": SESSION,
+            "time": t,
+            "sessions": {SESSION: {"last_seq": {"reading": last}, "backlog": {"reading": 1}}},
+        }
+        return Message(status_topic(1), dumps(obj).encode())
+
+    store.accept([status(10, 100.0)])
+    store.accept([status(5, 50.0)])
+    assert store.state.status[1][0]["sessions"][SESSION]["last_seq"]["reading"] == 10
+    store.accept([status(12, 40.0)])  # a bot clock stepped back: the seqs say newer
+    assert store.state.status[1][0]["sessions"][SESSION]["last_seq"]["reading"] == 12
+    store.close()
+
+
+# --------------------------------------------------------------------------- small parts
+
+
+def test_range_set() -> None:
+    r = RangeSet()
+    for s in [5, 1, 3, 2, 9, 4, 10]:
+        r.add(s)
+    assert r.ranges() == [(1, 5), (9, 10)]
+    assert len(r) == 7
+    assert 4 in r
+    assert 6 not in r
+    assert r.gaps(12) == [(6, 8), (11, 12)]
+    assert r.gaps(3) == []
+    assert RangeSet([(3, 4), (1, 2), (8, 8)]).ranges() == [(1, 4), (8, 8)]
+    assert RangeSet().gaps(2) == [(1, 2)]
+
+
+def test_broker_address() -> None:
+    assert broker_address("mqtt://example.org") == ("example.org", 1883)
+    assert broker_address("mqtt://127.0.0.1:1884") == ("127.0.0.1", 1884)
+    for bad in ("tcp://h:1", "mqtt://", "mqtt://h:port", "h:1883"):
+        with pytest.raises(ValueError, match=r"mqtt://HOST:PORT|bad port"):
+            broker_address(bad)
