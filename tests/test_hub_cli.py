@@ -298,3 +298,47 @@ def test_file_names_sort_by_kind_then_session_then_part() -> None:
     ]
     assert names[0] == "1/reading-65f0a1b2c3d4e5f6-0002.jsonl"
     assert sorted(names) == names
+
+
+# --------------------------------------------------------------------------- the broker config
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_recommended_broker_config_runs_a_broker_the_hub_uses(tmp_path: Path) -> None:
+    conf = (ROOT / "specs" / "mosquitto-hub.conf").read_text()
+    lines = [ln for ln in conf.splitlines() if ln and not ln.startswith("#")]
+    assert lines == _spec_block("specs/fleet.md", "listener 1883")
+    # Its own port and directory; every other line as written.
+    broker = Mosquitto(
+        tmp_path,
+        extra=tuple(ln for ln in lines if not ln.startswith(("listener", "persistence_location"))),
+    )
+    broker.start()
+    try:
+        hub = HubProcess(broker, tmp_path / "a", tmp_path / "hub.log").start()
+        hub.wait_for("hub_subscribed")
+        with TestBot(broker.port, 1) as bot:
+            bot.send_until_acked("reading", range(1, 11))
+        assert hub.stop() == 0
+    finally:
+        broker.kill()
+    assert "Unknown configuration" not in broker.log.read_text()
+
+
+def _spec_block(path: str, first: str) -> list[str]:
+    """The lines of the fenced block of ``path`` that starts with ``first``."""
+    text = (ROOT / path).read_text()
+    start = text.index("```\n" + first) + 4
+    return text[start : text.index("```", start)].strip().splitlines()
+
+
+def test_the_readme_quick_start_is_the_specs() -> None:
+    def commands(path: str) -> list[str]:
+        text = (ROOT / path).read_text()
+        start = text.index("```sh\nmosquitto -c") + 6
+        return text[start : text.index("```", start)].strip().splitlines()
+
+    assert commands("README.md") == commands("specs/fleet.md")
+    assert commands("README.md")[0] == "mosquitto -c specs/mosquitto-hub.conf"

@@ -69,6 +69,8 @@ if TYPE_CHECKING:
         StopCalibration,
         UnknownSensor,
     )
+    from jaiabot_sensors.fleet.hub import Hub, HubFailure
+    from jaiabot_sensors.fleet.ledger import archive_status
     from jaiabot_sensors.jsonform import (
         JSON_VERSION,
     )
@@ -119,6 +121,8 @@ __all__ = [
     "FrameRejected",
     "HostState",
     "HostStateChanged",
+    "Hub",
+    "HubFailure",
     "Item",
     "LinkFailure",
     "LinkHealth",
@@ -142,6 +146,7 @@ __all__ = [
     "StopCalibration",
     "UnknownSensor",
     "__version__",
+    "archive_status",
     "load_config",
 ]
 
@@ -170,6 +175,8 @@ _EXPORTS: dict[str, str] = {
     "FrameRejected": "jaiabot_sensors.events",
     "HostState": "jaiabot_sensors.events",
     "HostStateChanged": "jaiabot_sensors.events",
+    "Hub": "jaiabot_sensors.fleet.hub",
+    "HubFailure": "jaiabot_sensors.fleet.hub",
     "Item": "jaiabot_sensors.runtime",
     "JSON_VERSION": "jaiabot_sensors.jsonform",
     "LinkFailure": "jaiabot_sensors.runtime",
@@ -193,6 +200,7 @@ _EXPORTS: dict[str, str] = {
     "SettingsError": "jaiabot_sensors.binding",
     "StopCalibration": "jaiabot_sensors.events",
     "UnknownSensor": "jaiabot_sensors.events",
+    "archive_status": "jaiabot_sensors.fleet.ledger",
     "load_config": "jaiabot_sensors.config",
 }
 

@@ -145,7 +145,8 @@ def _run(broker: str, archive: Path, client_id: str, rotate_bytes: int) -> int:
         s = the_hub.stats
         _say(
             f"stopped: {s.received} messages, {s.archived} archived, "
-            f"{s.duplicates} duplicates, {s.rejected} rejected, {s.acks_sent} acks"
+            f"{s.duplicates} duplicates, {s.rejected} rejected, {s.batches} batches, "
+            f"{s.acks_sent} acks"
         )
         if failure is not None:
             _say(f"failed: {failure.__cause__!r}")
