@@ -150,6 +150,7 @@ class TestBot:
         session: str = SESSION,
         timeout: float = 60.0,
         resend_after: float = 1.0,
+        **extra: Any,
     ) -> None:
         """Publish, and publish again what has no ack after ``resend_after``
         s, as the real publisher does (specs/fleet.md §6), until all are acked."""
@@ -164,7 +165,7 @@ class TestBot:
                 raise TimeoutError(f"{len(todo)} {kind} records never acked: {todo[:10]}…")
             for s in todo:
                 try:
-                    self.publish(record(self.bot, kind, s, session))
+                    self.publish(record(self.bot, kind, s, session, **extra))
                 except (RuntimeError, ValueError):
                     break  # not connected: paho's wait_for_publish refuses; next round
             self.wait_acked(kind, todo, session, timeout=resend_after)

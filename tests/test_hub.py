@@ -12,6 +12,8 @@ from typing import Any
 import pytest
 from broker import Mosquitto
 from fleet_bot import SESSION, TestBot, record
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from jaiabot_sensors.fleet.archive import ArchiveLocked, file_name
 from jaiabot_sensors.fleet.hub import Hub, Message, Store, broker_address
@@ -174,8 +176,11 @@ def test_the_hub_ignores_acks_and_keeps_the_bots_last_status(
                 }
             }
         )
-        bot.send("reading", [5])  # after the status, in the same stream: once it is
-        assert bot.wait_acked("reading", [5])  # acked, the status before it is stored
+        # A record after the status (the broker keeps one client's order):
+        # once its ack comes, the status before it is stored.
+        bot.clear()
+        bot.send("reading", [5])
+        assert bot.wait_acked("reading", [5])
         bot.client.publish(status_topic(4), b"", retain=True)
     hub.stop()
     assert hub.stats.statuses == 1
@@ -349,6 +354,94 @@ def test_an_older_status_does_not_replace_a_newer_one(tmp_path: Path) -> None:
     assert store.state.status[1][0]["sessions"][SESSION]["last_seq"]["reading"] == 10
     store.accept([status(12, 40.0)])  # a bot clock stepped back: the seqs say newer
     assert store.state.status[1][0]["sessions"][SESSION]["last_seq"]["reading"] == 12
+    store.close()
+
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-3, 2**70) | st.floats() | st.text(max_size=20),
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3)
+    ),
+    max_leaves=10,
+)
+_KEYS = ["event", "v", "bot", "session", "seq", "sessions", "last_seq", "backlog", "dropped",
+         "dropped_ranges", "time"]  # fmt: skip
+_OBJECTS = st.fixed_dictionaries(
+    {},
+    optional={
+        "event": st.sampled_from(["reading", "science", "health", "bot_status", "ack"]) | _JSON,
+        "v": st.sampled_from([1, 0, 2, 99]) | _JSON,
+        "bot": st.integers(0, 3) | _JSON,
+        "session": st.sampled_from([SESSION, "", "../x", "a b"]) | _JSON,
+        "seq": st.integers(0, 5) | _JSON,
+        "time": _JSON,
+        "sessions": st.dictionaries(
+            st.sampled_from([SESSION, "x"]) | st.text(max_size=4),
+            st.dictionaries(
+                st.sampled_from(_KEYS),
+                _JSON
+                | st.dictionaries(
+                    st.sampled_from(["reading", "science", "health"]), _JSON, max_size=3
+                ),
+            ),
+            max_size=2,
+        )
+        | _JSON,
+    },
+)
+_TOPICS = st.sampled_from(
+    [
+        record_topic(1, "reading", "TSYS01__SENSOR", 1),
+        record_topic(1, "science"),
+        record_topic(1, "health"),
+        status_topic(1),
+        "jaiabot-sensors/v1/bot/1/ack",
+        "jaiabot-sensors/v1/bot/1",
+        "jaiabot-sensors/v1/bot//reading",
+        "other/topic",
+    ]
+)
+
+
+@settings(max_examples=300, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    batch=st.lists(
+        st.tuples(_TOPICS, _OBJECTS.map(lambda o: dumps(o).encode()) | st.binary(max_size=40)),
+        max_size=6,
+    )
+)
+def test_any_message_is_stored_acked_or_counted_never_a_crash(
+    tmp_path: Path, batch: list[tuple[str, bytes]]
+) -> None:
+    store = Store(tmp_path)
+    store.open()
+    try:
+        before = sum(store.state.rejected.values())
+        result = store.accept([Message(t, p) for t, p in batch])
+        assert sum(store.state.rejected.values()) - before == sum(result.rejected.values())
+        stored = result.archived + result.duplicates + result.statuses
+        ignored = sum(
+            1 for t, p in batch if t.endswith("/ack") or (t.endswith("/status") and not p)
+        )
+        # Every message is accounted for once; a late, older status is kept out silently.
+        assert stored + sum(result.rejected.values()) + ignored <= len(batch)
+        for _bot, ack in result.acks:
+            assert ack.ranges
+    finally:
+        store.close()
+
+
+def test_a_status_with_odd_sessions_is_kept_without_a_crash(tmp_path: Path) -> None:
+    store = Store(tmp_path)
+    store.open()
+    for sessions in (
+        {SESSION: 5},
+        {SESSION: {"last_seq": 3}},
+        {SESSION: {"last_seq": {"reading": "x"}}},
+    ):
+        obj = {"event": "bot_status", "v": 1, "bot": 1, "session": SESSION, "sessions": sessions}
+        result = store.accept([Message(status_topic(1), dumps(obj).encode())])
+        assert result.statuses == 1
     store.close()
 
 

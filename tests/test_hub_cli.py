@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -49,16 +50,28 @@ class HubProcess:
         self.log = log
         self.process: subprocess.Popen[bytes] | None = None
 
-    def start(self) -> HubProcess:
+    def start(self, max_file_bytes: int | None = None) -> HubProcess:
+        """Start it; ``max_file_bytes``: no file of its can grow past this
+        (RLIMIT_FSIZE: a write beyond fails with EFBIG, as on a full disk;
+        Python ignores SIGXFSZ)."""
         env = {
             **os.environ,
             "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]),
         }
         self.mark = self.log.stat().st_size if self.log.exists() else 0
+        args = self.args
+        if max_file_bytes is not None:
+            # A small Python that sets the limit and becomes the hub (exec).
+            args = [
+                sys.executable,
+                "-c",
+                "import os, resource, sys; "
+                f"resource.setrlimit(resource.RLIMIT_FSIZE, ({max_file_bytes}, "
+                "resource.RLIM_INFINITY)); os.execv(sys.executable, sys.argv[1:])",
+                *self.args,
+            ]
         with self.log.open("ab") as err:
-            self.process = subprocess.Popen(
-                self.args, stderr=err, stdout=subprocess.DEVNULL, env=env
-            )
+            self.process = subprocess.Popen(args, stderr=err, stdout=subprocess.DEVNULL, env=env)
         return self
 
     def stderr(self) -> str:
@@ -119,6 +132,33 @@ def test_kill_9_of_the_hub_loses_nothing_acked_and_a_restart_writes_nothing_twic
         assert hub.stop() == 0
     objs = archived(archive)
     assert seqs_of(objs) == list(range(1, n + 1))  # each once: no line twice
+
+
+def test_a_full_disk_under_the_archive_acks_nothing_new_and_the_hub_goes_on(
+    mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    archive = tmp_path / "archive"
+    hub = HubProcess(mosquitto, archive, tmp_path / "hub.log").start(max_file_bytes=512 * 1024)
+    hub.wait_for("hub_subscribed")
+    n = 1500  # about 1.2 MB of readings: far past the limit
+    pad = "x" * 700
+    with TestBot(mosquitto.port, 1) as bot:
+        bot.send("reading", range(1, n + 1), pad=pad)
+        hub.wait_for("archive_write_failed")
+        time.sleep(1.0)  # what the hub acks while its disk is full: nothing new
+        acked = bot.acked("reading")
+        assert 0 < len(acked) < n
+        on_disk = seqs_of(archived(archive))  # whole lines only, each once
+        assert len(on_disk) == len(set(on_disk))
+        assert all(s in set(on_disk) for lo, hi in acked.ranges() for s in range(lo, hi + 1))
+        assert hub.process is not None
+        assert hub.process.poll() is None  # still running
+        # Space again: the bot's re-sends go in.
+        resource.prlimit(hub.process.pid, resource.RLIMIT_FSIZE, (resource.RLIM_INFINITY,) * 2)
+        bot.send_until_acked("reading", range(1, n + 1), pad=pad)
+        assert hub.stop() == 0
+    assert "archive_write_resumed" in hub.stderr()
+    assert seqs_of(archived(archive)) == list(range(1, n + 1))
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])

@@ -141,8 +141,10 @@ def _status_key(payload: dict[str, Any]) -> tuple[str, int, float]:
     (a bot clock stepped back does not freeze the status)."""
     session = payload.get("session")
     session = session if isinstance(session, str) else ""
-    mine = payload.get("sessions", {}).get(session, {})
-    total = sum(v for v in mine.get("last_seq", {}).values() if isinstance(v, int))
+    sessions = payload.get("sessions")
+    mine = sessions.get(session) if isinstance(sessions, dict) else None
+    last = mine.get("last_seq") if isinstance(mine, dict) else None
+    total = sum(_count(v) for v in last.values()) if isinstance(last, dict) else 0
     t = payload.get("time")
     return session, total, float(t) if isinstance(t, int | float) else -math.inf
 
@@ -375,9 +377,10 @@ class Store:
                     self.state.files[name] = offset
                     self._dirty_files.add(name)
                 result.archived = len(fresh)
-        for key, stream in self.state.streams.items():
-            if key in valid and key not in self._dirty_streams:
+        for key in valid:
+            if key not in self._dirty_streams:
                 # A duplicate is a sign of life too.
+                stream = self.state.streams[key]
                 stream.last_seen = max(stream.last_seen, now)
                 self._dirty_streams.add(key)
         self._commit()

@@ -20,6 +20,7 @@ is its text.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import json
 import math
 import sqlite3
@@ -329,7 +330,11 @@ class Ledger:
             )
             db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            # SQLite may have rolled back already (an I/O error does): the
+            # error to raise is the first one, not the rollback's.
+            if db.in_transaction:
+                with contextlib.suppress(sqlite3.Error):
+                    db.execute("ROLLBACK")
             raise
 
 
