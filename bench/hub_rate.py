@@ -106,6 +106,12 @@ class Bot:
             return [s for s in range(1, self.n + 1) if s not in self.acked]
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU of a process so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bots", type=int, default=10)
@@ -150,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         for b in bots:
             b.client.loop_stop()
             b.client.disconnect()
+        cpu = _cpu_seconds(hub.pid)
     finally:
         hub.terminate()
         hub.wait(30)
@@ -171,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.bots} bots x {args.records} readings = {total} records, {resent} re-sent")
     print(f"first publish to last ack: {elapsed:.2f} s = {total / elapsed:.0f} records/s")
     print(f"archive: {lines} lines, {len(seen)} distinct, {total - len(seen)} missing")
+    print(f"hub CPU: {cpu:.2f} s ({1000 * cpu / total:.2f} ms per record, start-up included)")
     print(stopped[-1] if stopped else "(no hub summary)")
     return 0 if lines == len(seen) == total else 1
 
