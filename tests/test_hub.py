@@ -371,7 +371,7 @@ _OBJECTS = st.fixed_dictionaries(
     optional={
         "event": st.sampled_from(["reading", "science", "health", "bot_status", "ack"]) | _JSON,
         "v": st.sampled_from([1, 0, 2, 99]) | _JSON,
-        "bot": st.integers(0, 3) | _JSON,
+        "bot": st.integers(0, 3) | st.just(2**63) | _JSON,
         "session": st.sampled_from([SESSION, "", "../x", "a b"]) | _JSON,
         "seq": st.integers(0, 5) | _JSON,
         "time": _JSON,
@@ -396,6 +396,7 @@ _TOPICS = st.sampled_from(
         record_topic(1, "health"),
         status_topic(1),
         "jaiabot-sensors/v1/bot/1/ack",
+        f"jaiabot-sensors/v1/bot/{2**64}/health",
         "jaiabot-sensors/v1/bot/1",
         "jaiabot-sensors/v1/bot//reading",
         "other/topic",
@@ -427,8 +428,32 @@ def test_any_message_is_stored_acked_or_counted_never_a_crash(
         assert stored + sum(result.rejected.values()) + ignored <= len(batch)
         for _bot, ack in result.acks:
             assert ack.ranges
+        assert store.ledger_error is None  # whatever came, the ledger can hold it
     finally:
         store.close()
+
+
+def test_numbers_past_what_json_and_sqlite_hold_are_refused(tmp_path: Path) -> None:
+    store = Store(tmp_path)
+    store.open()
+    huge = 2**64
+    status = {"event": "bot_status", "v": 1, "bot": 1, "session": SESSION,
+              "sessions": {SESSION: {"last_seq": {"reading": huge}, "dropped_ranges":
+                                     {"reading": [[1, huge]]}}}}  # fmt: skip
+    result = store.accept(
+        [
+            _message(record(1, "reading", 2**63)),
+            Message(
+                f"jaiabot-sensors/v1/bot/{huge}/health", dumps(record(huge, "health", 1)).encode()
+            ),
+            Message(status_topic(1), dumps(status).encode()),
+            _message(record(1, "reading", 2**53 - 1)),
+        ]
+    )
+    assert result.rejected == {"identity": 1, "topic": 1}
+    assert (result.archived, result.statuses) == (1, 1)
+    assert store.ledger_error is None
+    store.close()
 
 
 def test_a_status_with_odd_sessions_is_kept_without_a_crash(tmp_path: Path) -> None:

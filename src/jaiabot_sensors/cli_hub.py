@@ -17,6 +17,7 @@ from pathlib import Path
 
 import click
 
+from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.fleet.archive import ArchiveLocked
 from jaiabot_sensors.fleet.hub import DEFAULT_CLIENT_ID, Hub, HubFailure, broker_address
 from jaiabot_sensors.fleet.ledger import LEDGER_NAME, LedgerError, archive_status, format_status
@@ -30,6 +31,10 @@ EXIT_USAGE = 2
 
 #: Seconds between the writer's health checks (and how late a signal is seen).
 _POLL = 0.2
+#: Seconds between two ``hub_stats`` lines in the log (``-v``): a hub runs for days.
+_STATS_EVERY = 60.0
+
+log = get_logger("jaiabot_sensors.cli_hub")
 
 
 class _Stop:
@@ -132,9 +137,13 @@ def _run(broker: str, archive: Path, client_id: str, rotate_bytes: int) -> int:
         _say(f"archiving {broker} into {archive} as {client_id!r}")
         failure: HubFailure | None = None
         try:
+            last_stats = time.monotonic()
             while stop.signum is None:
                 time.sleep(_POLL)
                 the_hub.check()
+                if time.monotonic() - last_stats >= _STATS_EVERY:
+                    last_stats = time.monotonic()
+                    log.info("hub_stats", **the_hub.stats.to_json())
         except HubFailure as exc:
             failure = exc
         finally:

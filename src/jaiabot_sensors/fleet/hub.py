@@ -56,6 +56,7 @@ from jaiabot_sensors.fleet.topics import (
 
 __all__ = [
     "DEFAULT_CLIENT_ID",
+    "MAX_NUMBER",
     "MAX_PAYLOAD",
     "BatchResult",
     "Hub",
@@ -149,8 +150,14 @@ def _status_key(payload: dict[str, Any]) -> tuple[str, int, float]:
     return session, total, float(t) if isinstance(t, int | float) else -math.inf
 
 
+#: The largest bot id, seq or count the hub takes: the largest integer a
+#: JSON reader keeps exactly (a double's 53 bits), far inside SQLite's 64.
+MAX_NUMBER: Final = 2**53 - 1
+
+
 def _count(raw: object) -> int:
-    return raw if isinstance(raw, int) and not isinstance(raw, bool) and raw >= 0 else 0
+    ok = isinstance(raw, int) and not isinstance(raw, bool) and 0 <= raw <= MAX_NUMBER
+    return raw if ok else 0  # type: ignore[return-value]  # an int, checked above
 
 
 def _reported(sessions: dict[str, Any], bot: int) -> dict[StreamKey, Reported]:
@@ -316,6 +323,9 @@ class Store:
         except ProtocolError as exc:
             self._reject(result, "identity", msg, str(exc))
             return None
+        if rid.bot > MAX_NUMBER or rid.seq > MAX_NUMBER:
+            self._reject(result, "identity", msg, f"bot or seq over {MAX_NUMBER}")
+            return None
         if rid.bot != bot:
             self._reject(result, "bot_mismatch", msg, f"payload bot {rid.bot}")
             return None
@@ -345,6 +355,9 @@ class Store:
                 self._reject(result, "topic", msg, str(exc))
                 continue
             if parts.kind == ACK:
+                continue
+            if parts.bot > MAX_NUMBER:
+                self._reject(result, "topic", msg, f"bot over {MAX_NUMBER}")
                 continue
             if parts.kind == STATUS:
                 if msg.payload:  # empty: a retained status being cleared
@@ -444,7 +457,6 @@ class HubStats:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "event": "hub_stats",
             "connected": self.connected,
             "connects": self.connects,
             "received": self.received,
