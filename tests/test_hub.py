@@ -493,3 +493,17 @@ def test_broker_address() -> None:
     for bad in ("tcp://h:1", "mqtt://", "mqtt://h:port", "h:1883"):
         with pytest.raises(ValueError, match=r"mqtt://HOST:PORT|bad port"):
             broker_address(bad)
+
+
+def test_a_batch_over_more_files_than_stay_open(tmp_path: Path) -> None:
+    from jaiabot_sensors.fleet.archive import MAX_OPEN_FILES
+
+    store = Store(tmp_path)
+    store.open()
+    bots = range(MAX_OPEN_FILES + 10)
+    result = store.accept([_message(record(b, "reading", 1)) for b in bots])
+    assert result.write_error is None
+    assert result.archived == len(bots)
+    assert len(store.archive._fds) <= MAX_OPEN_FILES
+    store.close()
+    assert len(archived(tmp_path)) == len(bots)

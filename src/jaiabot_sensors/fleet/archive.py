@@ -251,9 +251,11 @@ class Archive:
             series.size += len(line)
         try:
             for name, data in chunks.items():
-                self._write_all(self._fd(name), data)
-            for name in chunks:
-                os.fsync(self._fds[name])
+                # Each file fsynced right after its write: the open-file cache
+                # may close it to open the next one.
+                fd = self._fd(name)
+                self._write_all(fd, data)
+                os.fsync(fd)
             for d in sorted(new_dirs):
                 _fsync_dir(d)
                 if d.parent != d:
