@@ -319,9 +319,10 @@ def test_a_write_that_fails_is_cut_back_and_not_acked(tmp_path: Path) -> None:
     store.open()
     store.accept([_message(record(1, "reading", 1))])
     before = (tmp_path / file_name(StreamKey(1, SESSION, "reading"), 1)).read_bytes()
-    # The file's descriptor closed under the store: its write fails (EBADF).
-    fd = next(iter(store.archive._fds.values()))
-    os.close(fd)
+    # The file's descriptor swapped for a read-only one: its write fails (EBADF).
+    (name,) = store.archive._fds
+    os.close(store.archive._fds[name])
+    store.archive._fds[name] = os.open(os.devnull, os.O_RDONLY)
     result = store.accept([_message(record(1, "reading", s)) for s in (1, 2, 3)])
     assert result.write_error is not None
     assert result.archived == 0
@@ -507,3 +508,36 @@ def test_a_batch_over_more_files_than_stay_open(tmp_path: Path) -> None:
     assert len(store.archive._fds) <= MAX_OPEN_FILES
     store.close()
     assert len(archived(tmp_path)) == len(bots)
+
+
+def test_a_failed_write_that_cannot_be_cut_back_stops_the_store(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from jaiabot_sensors.fleet import archive as archive_module
+    from jaiabot_sensors.fleet.archive import ArchiveInconsistent
+
+    store = Store(tmp_path)
+    store.open()
+    store.accept([_message(record(1, "reading", 1))])
+
+    def fsync_fails(fd: int) -> None:
+        raise OSError(5, "Input/output error")
+
+    def truncate_fails(path: object, length: int) -> None:
+        raise OSError(5, "Input/output error")
+
+    monkeypatch.setattr(archive_module.os, "fsync", fsync_fails)
+    monkeypatch.setattr(archive_module.os, "truncate", truncate_fails)
+    with pytest.raises(ArchiveInconsistent) as caught:
+        store.accept([_message(record(1, "reading", s)) for s in (2, 3)])
+    assert isinstance(caught.value.__cause__, OSError)
+    monkeypatch.undo()
+    store.close()
+    # The lines the failed batch left are read back at the next start: held once.
+    store = Store(tmp_path)
+    store.open()
+    assert store.held(StreamKey(1, SESSION, "reading")) == [(1, 3)]
+    result = store.accept([_message(record(1, "reading", s)) for s in (2, 3)])
+    assert (result.archived, result.duplicates) == (0, 2)
+    store.close()
+    assert seqs_of(archived(tmp_path)) == [1, 2, 3]

@@ -37,6 +37,7 @@ from jaiabot_sensors.fleet.topics import KINDS, Kind, ProtocolError, record_id
 __all__ = [
     "LOCK_NAME",
     "Archive",
+    "ArchiveInconsistent",
     "ArchiveLocked",
     "Recovery",
     "file_name",
@@ -58,6 +59,12 @@ MAX_OPEN_FILES: Final = 64
 
 class ArchiveLocked(RuntimeError):
     """Another hub holds this archive (one hub per archive)."""
+
+
+class ArchiveInconsistent(RuntimeError):
+    """A failed batch could not be cut back (its ``__cause__``): a file may
+    hold lines the hub does not know of. The hub must stop; the next start
+    reads them back (specs/fleet.md §9)."""
 
 
 def safe_session(session: str) -> bool:
@@ -223,9 +230,8 @@ class Archive:
 
         Raises:
             OSError: a write or fsync failed; every file is cut back to its
-                size before the batch (:meth:`rollback` already done), or,
-                if even that failed, the OSError of the cut (the archive
-                may now hold a partial batch: the hub must stop).
+                size before the batch.
+            ArchiveInconsistent: and the cut failed too.
         """
         chunks: dict[str, bytearray] = {}
         before: dict[str, int] = {}
@@ -261,7 +267,10 @@ class Archive:
                 if d.parent != d:
                     _fsync_dir(d.parent)  # the bot's directory may be new too
         except OSError:
-            self.rollback(before)
+            try:
+                self.rollback(before)
+            except OSError as exc:
+                raise ArchiveInconsistent(f"a failed batch could not be cut back: {exc}") from exc
             for key, old in series_before.items():
                 if old is None:
                     del self._series[key]

@@ -209,7 +209,7 @@ class Store:
         self.ledger_error: Exception | None = None
         self._logged_reasons: set[str] = set()
 
-    def open(self, now: float | None = None) -> None:
+    def open(self) -> None:
         """Lock the archive, load the ledger, read back what the files hold
         past its committed offsets, cut a torn line, and commit that.
 
@@ -268,7 +268,10 @@ class Store:
                 "message_rejected", reason=reason, topic=msg.topic[:200], detail=detail[:200]
             )
 
-    def _status(self, result: BatchResult, msg: Message, bot: int) -> None:
+    def _status(self, result: BatchResult, msg: Message, bot: int, now: float) -> None:
+        if len(msg.payload) > MAX_PAYLOAD:
+            self._reject(result, "status", msg, f"{len(msg.payload)} bytes")
+            return
         try:
             obj = json.loads(msg.payload.decode("utf-8"))
         except (ValueError, UnicodeDecodeError) as exc:
@@ -286,7 +289,7 @@ class Store:
         old = self.state.status.get(bot)
         if old is not None and _status_key(obj) < _status_key(old[0]):
             return  # an older one, delivered late (a queued copy after the retained one)
-        self.state.status[bot] = (obj, time.time())
+        self.state.status[bot] = (obj, now)
         reported = _reported(obj["sessions"], bot)
         for key, rep in list(self.state.reported.items()):
             if key.bot == bot and key not in reported:
@@ -341,9 +344,11 @@ class Store:
         """Store a batch: validate, de-duplicate, append, fsync, commit.
 
         Returns the acks to publish (bot, Ack) for every valid record of the
-        batch, new ones only when their write succeeded. Raises OSError only
-        when a failed write could not be cut back (the archive must be
-        recovered: stop, restart).
+        batch, new ones only when their write succeeded.
+
+        Raises:
+            ArchiveInconsistent: a failed write could not be cut back; the
+                store must not take another batch (a restart recovers).
         """
         now = time.time() if now is None else now
         result = BatchResult()
@@ -361,7 +366,7 @@ class Store:
                 continue
             if parts.kind == STATUS:
                 if msg.payload:  # empty: a retained status being cleared
-                    self._status(result, msg, parts.bot)
+                    self._status(result, msg, parts.bot, now)
                 continue
             rec = self._record(result, msg, parts.bot, parts.kind)
             if rec is not None:
