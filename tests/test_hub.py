@@ -513,7 +513,6 @@ def test_a_batch_over_more_files_than_stay_open(tmp_path: Path) -> None:
 def test_a_failed_write_that_cannot_be_cut_back_stops_the_store(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from jaiabot_sensors.fleet import archive as archive_module
     from jaiabot_sensors.fleet.archive import ArchiveInconsistent
 
     store = Store(tmp_path)
@@ -526,8 +525,8 @@ def test_a_failed_write_that_cannot_be_cut_back_stops_the_store(
     def truncate_fails(path: object, length: int) -> None:
         raise OSError(5, "Input/output error")
 
-    monkeypatch.setattr(archive_module.os, "fsync", fsync_fails)
-    monkeypatch.setattr(archive_module.os, "truncate", truncate_fails)
+    monkeypatch.setattr(os, "fsync", fsync_fails)
+    monkeypatch.setattr(os, "truncate", truncate_fails)
     with pytest.raises(ArchiveInconsistent) as caught:
         store.accept([_message(record(1, "reading", s)) for s in (2, 3)])
     assert isinstance(caught.value.__cause__, OSError)
