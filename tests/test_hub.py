@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterator
+import threading
+import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from jaiabot_sensors.fleet.archive import ArchiveLocked, file_name
-from jaiabot_sensors.fleet.hub import Hub, Message, Store, broker_address
+from jaiabot_sensors.fleet.hub import BatchResult, Hub, Message, Store, broker_address
 from jaiabot_sensors.fleet.ledger import (
     LEDGER_NAME,
     RangeSet,
@@ -540,3 +542,38 @@ def test_a_failed_write_that_cannot_be_cut_back_stops_the_store(
     assert (result.archived, result.duplicates) == (0, 2)
     store.close()
     assert seqs_of(archived(tmp_path)) == [1, 2, 3]
+
+
+def test_the_broker_delivers_again_what_the_hub_took_but_never_made_durable(
+    mosquitto: Mosquitto, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # paho's manual_ack: the PUBACK waits for the write. A hub that took
+    # messages and died before writing them gets them again from the broker,
+    # though the bot sent each once (with automatic PUBACKs the broker would
+    # have dropped them on receipt).
+    first = Hub(mosquitto.url, tmp_path / "a1", client_id="hub-x").start()
+    gate = threading.Event()
+    real_accept = first.store.accept
+
+    def stuck(messages: Iterable[Message], now: float | None = None) -> BatchResult:
+        gate.wait()
+        return real_accept(messages, now)
+
+    monkeypatch.setattr(first.store, "accept", stuck)
+    try:
+        assert first.wait_subscribed(10)
+        with TestBot(mosquitto.port, 8) as bot:
+            bot.send("reading", range(1, 11))
+            end = time.monotonic() + 10
+            while first._queue.qsize() < 9 and time.monotonic() < end:
+                time.sleep(0.01)  # one batch in the stuck writer, the rest queued
+            assert first._queue.qsize() == 9
+            first._client.loop_stop()
+            first._client._sock_close()  # the connection dies, nothing PUBACKed
+            with Hub(mosquitto.url, tmp_path / "a2", client_id="hub-x") as second:
+                assert bot.wait_acked("reading", range(1, 11))
+            assert second.stats.archived == 10
+    finally:
+        gate.set()
+        first.stop()
+    assert seqs_of(archived(tmp_path / "a2")) == list(range(1, 11))
