@@ -7,10 +7,13 @@ publishing ``--records`` readings (QoS 1, about 400 bytes each, the size of a
 reading's JSON) as fast as its client lets it. Every record the hub has not
 acknowledged after ``--resend-after`` s is published again, as a bot does
 (specs/fleet.md §6). Prints the time from the first publish to the last ack,
-the rate, the hub's batches (one fsync per file per batch) and checks the
-archive holds each record once.
+the rate, the hub's batches (one fsync per file per batch), its CPU, the
+time from each record's publish to its ack (p50, p99), and checks the
+archive holds each record once. ``--rate`` paces each bot (80 readings/s is a
+bot at full rate) instead of publishing all at once.
 
     python bench/hub_rate.py [--bots 10] [--records 3000] [--broker-config default|hub]
+    python bench/hub_rate.py --rate 80 --records 2400     # ten bots at full rate, 30 s
 
 ``--broker-config hub`` uses specs/fleet.md §11's lines (in-flight and queue
 limits raised); ``default`` is Mosquitto's defaults (20 in flight, 1000 queued).
@@ -72,6 +75,9 @@ class Bot:
     def __init__(self, port: int, bot: int, n: int) -> None:
         self.bot, self.n = bot, n
         self.acked = RangeSet()
+        #: seq -> monotonic time of its first publish, and of its first ack.
+        self.sent_at: dict[int, float] = {}
+        self.acked_at: dict[int, float] = {}
         self.done = threading.Event()
         self.lock = threading.Lock()
         c = mqtt.Client(
@@ -89,16 +95,23 @@ class Bot:
 
     def _on_ack(self, client: mqtt.Client, u: object, msg: mqtt.MQTTMessage) -> None:
         ack = Ack.decode(bytes(msg.payload))
+        now = time.monotonic()
         with self.lock:
             for lo, hi in ack.ranges:
                 for s in range(lo, hi + 1):
                     self.acked.add(s)
+                    self.acked_at.setdefault(s, now)
             if len(self.acked) == self.n:
                 self.done.set()
 
-    def send(self, seqs: list[int]) -> None:
+    def send(self, seqs: list[int], rate: float | None = None) -> None:
+        """Publish ``seqs``, at ``rate`` per second when given (else at once)."""
         topic = record_topic(self.bot, "reading", "ATLAS_SCIENTIFIC__OEM_EC", 1)
-        for s in seqs:
+        t0 = time.monotonic()
+        for i, s in enumerate(seqs):
+            if rate is not None:
+                time.sleep(max(0.0, t0 + i / rate - time.monotonic()))
+            self.sent_at.setdefault(s, time.monotonic())
             self.client.publish(topic, _payload(self.bot, s), qos=1)
 
     def missing(self) -> list[int]:
@@ -118,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--records", type=int, default=3000, help="per bot")
     parser.add_argument("--broker-config", choices=("default", "hub"), default="hub")
     parser.add_argument("--resend-after", type=float, default=30.0)
+    parser.add_argument(
+        "--rate", type=float, help="readings/s per bot (paced; default: all at once)"
+    )
     args = parser.parse_args(argv)
 
     tmp = Path(tempfile.mkdtemp(prefix="hub-rate-"))
@@ -137,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
         bots = [Bot(broker.port, b, args.records) for b in range(1, args.bots + 1)]
         t0 = time.monotonic()
         senders = [
-            threading.Thread(target=b.send, args=(list(range(1, args.records + 1)),)) for b in bots
+            threading.Thread(target=b.send, args=(list(range(1, args.records + 1)), args.rate))
+            for b in bots
         ]
         for t in senders:
             t.start()
@@ -179,6 +196,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"first publish to last ack: {elapsed:.2f} s = {total / elapsed:.0f} records/s")
     print(f"archive: {lines} lines, {len(seen)} distinct, {total - len(seen)} missing")
     print(f"hub CPU: {cpu:.2f} s ({1000 * cpu / total:.2f} ms per record, start-up included)")
+    waits = sorted(b.acked_at[s] - b.sent_at[s] for b in bots for s in b.acked_at)
+    if waits:
+        p50, p99 = waits[len(waits) // 2], waits[int(len(waits) * 0.99)]
+        print(
+            f"publish to ack: p50 {1000 * p50:.1f} ms, p99 {1000 * p99:.1f} ms, "
+            f"max {1000 * waits[-1]:.1f} ms"
+        )
     print(stopped[-1] if stopped else "(no hub summary)")
     return 0 if lines == len(seen) == total else 1
 
