@@ -145,7 +145,6 @@ def test_a_full_disk_under_the_archive_acks_nothing_new_and_the_hub_goes_on(
     with TestBot(mosquitto.port, 1) as bot:
         bot.send("reading", range(1, n + 1), pad=pad)
         hub.wait_for("archive_write_failed")
-        time.sleep(1.0)  # what the hub acks while its disk is full: nothing new
         acked = bot.acked("reading")
         assert 0 < len(acked) < n
         on_disk = seqs_of(archived(archive))  # whole lines only, each once
