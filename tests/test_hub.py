@@ -555,9 +555,12 @@ def test_the_broker_delivers_again_what_the_hub_took_but_never_made_durable(
     gate = threading.Event()
     real_accept = first.store.accept
 
+    taken: list[Message] = []
+
     def stuck(messages: Iterable[Message], now: float | None = None) -> BatchResult:
+        taken.extend(messages)
         gate.wait()
-        return real_accept(messages, now)
+        return real_accept(taken, now)
 
     monkeypatch.setattr(first.store, "accept", stuck)
     try:
@@ -565,9 +568,9 @@ def test_the_broker_delivers_again_what_the_hub_took_but_never_made_durable(
         with TestBot(mosquitto.port, 8) as bot:
             bot.send("reading", range(1, 11))
             end = time.monotonic() + 10
-            while first._queue.qsize() < 9 and time.monotonic() < end:
+            while len(taken) + first._queue.qsize() < 10 and time.monotonic() < end:
                 time.sleep(0.01)  # one batch in the stuck writer, the rest queued
-            assert first._queue.qsize() == 9
+            assert len(taken) + first._queue.qsize() == 10
             first._client.loop_stop()
             first._client._sock_close()  # the connection dies, nothing PUBACKed
             with Hub(mosquitto.url, tmp_path / "a2", client_id="hub-x") as second:
