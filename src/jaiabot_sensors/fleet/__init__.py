@@ -5,5 +5,7 @@
 * :mod:`.identity`: who made a record: bot, session, sequence number.
 * :mod:`.outbox`: the bot's durable journal (SQLite, WAL).
 * :mod:`.publisher`: the bot's MQTT client, draining the outbox.
-* :mod:`.hub`: the hub's subscriber, archive, ledger and status.
+* :mod:`.hub`: the hub: its MQTT client, and the store that validates,
+  de-duplicates and archives; :mod:`.archive` (its files, their recovery)
+  and :mod:`.ledger` (what it holds of each bot, and ``hub status``).
 """

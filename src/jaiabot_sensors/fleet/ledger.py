@@ -92,7 +92,7 @@ class RangeSet:
     def __init__(self, ranges: Iterable[tuple[int, int]] = ()) -> None:
         self._los: list[int] = []
         self._his: list[int] = []
-        for lo, hi in merge_ranges_of(ranges):
+        for lo, hi in _merged(ranges):
             self._los.append(lo)
             self._his.append(hi)
 
@@ -146,7 +146,7 @@ class RangeSet:
         return out
 
 
-def merge_ranges_of(ranges: Iterable[tuple[int, int]]) -> list[tuple[int, int]]:
+def _merged(ranges: Iterable[tuple[int, int]]) -> list[tuple[int, int]]:
     """Overlapping or touching ranges merged, sorted."""
     out: list[tuple[int, int]] = []
     for lo, hi in sorted(ranges):
