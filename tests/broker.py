@@ -23,7 +23,19 @@ import subprocess
 import time
 from pathlib import Path
 
-__all__ = ["Mosquitto", "free_port", "wait_listening"]
+__all__ = ["HUB_CONFIG", "Mosquitto", "free_port", "hub_config", "wait_listening"]
+
+
+#: The broker config specs/fleet.md §11 recommends for a hub.
+HUB_CONFIG = Path(__file__).resolve().parent.parent / "specs" / "mosquitto-hub.conf"
+
+
+def hub_config() -> tuple[str, ...]:
+    """The recommended config's lines that a test broker can take as they are: all but
+    where it listens and keeps its files, and its autosave interval (the test's own)."""
+    own = ("listener", "persistence", "autosave_interval", "allow_anonymous")
+    lines = (ln.strip() for ln in HUB_CONFIG.read_text().splitlines())
+    return tuple(ln for ln in lines if ln and not ln.startswith("#") and not ln.startswith(own))
 
 
 def free_port() -> int:

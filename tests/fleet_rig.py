@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from broker import Mosquitto
+from broker import Mosquitto, hub_config
 from netfault import DropoutProxy
 
 __all__ = ["Bot", "Fleet"]
@@ -110,6 +110,10 @@ class Fleet:
         resend_after, status_every, health_every: the bots' ``[fleet]`` settings
             (short, so that a test sees a re-send within seconds).
         proxy: put a :class:`DropoutProxy` between the bots and the broker.
+        autosave_interval: the broker's (mosquitto's default: a kill -9 loses
+            everything it took since it started).
+        recommended: the broker runs specs/fleet.md §11's config (in flight,
+            queue for an absent hub); False: mosquitto's defaults.
     """
 
     def __init__(
@@ -121,9 +125,14 @@ class Fleet:
         health_every: float = 2.0,
         proxy: bool = True,
         autosave_interval: int = 1800,
+        recommended: bool = True,
     ) -> None:
         self.root = root
-        self.broker = Mosquitto(root / "broker", autosave_interval=autosave_interval)
+        self.broker = Mosquitto(
+            root / "broker",
+            autosave_interval=autosave_interval,
+            extra=hub_config() if recommended else (),
+        )
         self.broker.start()
         self.proxy = DropoutProxy(self.broker.port).start() if proxy else None
         self.archive = root / "archive"
