@@ -111,6 +111,10 @@ class TestHub:
         with self.lock:
             return set(self.received)
 
+    def has_at_least(self, n: int) -> Callable[[], bool]:
+        """A condition for :func:`wait_for`: ``n`` different records received."""
+        return lambda: len(self.keys()) >= n
+
     def count(self, key: tuple[str, str, int]) -> int:
         with self.lock:
             return self.received.count(key)
@@ -243,7 +247,7 @@ def test_live_rows_overtake_a_backlog_being_drained(
     backlog = records(range(1, 5001), session="0000000000000bbb")
     for i in range(0, len(backlog), 500):
         outbox.append(backlog[i : i + 500])
-    max_queued, budget = 64, 50
+    max_queued = 64
     pub = Publisher(
         mosquitto.url,
         BOT,
@@ -251,31 +255,66 @@ def test_live_rows_overtake_a_backlog_being_drained(
         session=SESSION,
         max_inflight=16,
         max_queued=max_queued,
-        backlog_budget=budget,
+        backlog_budget=50,
     )
-    first = records(range(1, 11))
-    outbox.append(first)  # appended after the publisher was made: live
     pub.start()
     try:
-        wait_for(lambda: len(hub.keys()) >= 1000, why="the drain under way")
-        with hub.lock:
-            ahead = len(hub.received)
-        second = records(range(11, 21))
-        outbox.append(second)
-        pub.notify()
+        # Rows appended once the drain is under way are live: each batch waits
+        # behind at most what paho had queued, never behind the backlog.
+        batches: list[tuple[int, range]] = []
+        for n, at_least in enumerate((100, 1500)):
+            wait_for(hub.has_at_least(at_least), why="the drain under way")
+            with hub.lock:
+                ahead = len(hub.received)
+            seqs = range(10 * n + 1, 10 * n + 11)
+            outbox.append(records(seqs))
+            pub.notify()
+            batches.append((ahead, seqs))
         wait_for(lambda: outbox.backlog == 0, timeout=120, why="drained")
         with hub.lock:
             order = list(hub.received)
         last_backlog = max(i for i, k in enumerate(order) if k[0] == "0000000000000bbb")
         at = {k: i for i, k in reversed(list(enumerate(order)))}  # first arrival
-        # The first live rows went before the backlog's first budget was done.
-        assert max(at[(SESSION, "reading", s)] for s in range(1, 11)) < budget + 10
-        # Rows appended mid-drain waited behind at most what paho had queued.
-        second_at = max(at[(SESSION, "reading", s)] for s in range(11, 21))
-        assert second_at < last_backlog
-        assert second_at - ahead <= max_queued + 10
+        for ahead, seqs in batches:
+            arrived = max(at[(SESSION, "reading", s)] for s in seqs)
+            assert arrived < last_backlog
+            assert arrived - ahead <= max_queued + 10
     finally:
         pub.stop()
+
+
+def test_rows_piled_up_while_the_link_was_down_do_not_delay_the_live_ones(
+    tmp_path: Path, outbox: Outbox
+) -> None:
+    broker = Mosquitto(tmp_path / "broker")  # down: a dropout from the start
+    max_queued = 64
+    pub = started(broker.url, outbox, max_inflight=16, max_queued=max_queued, backlog_budget=50)
+    try:
+        down = records(range(1, 3001))
+        for i in range(0, len(down), 100):
+            outbox.append(down[i : i + 100])  # appended live, while nobody listens
+            pub.notify()
+        broker.start()
+        hub = TestHub(broker.url)
+        try:
+            wait_for(lambda: len(hub.keys()) >= 100, why="the link back, the pile draining")
+            with hub.lock:
+                ahead = len(hub.received)
+            live = records(range(3001, 3011))
+            outbox.append(live)
+            pub.notify()
+            wait_for(lambda: outbox.backlog == 0, timeout=120, why="drained")
+            with hub.lock:
+                order = list(hub.received)
+            at = {k: i for i, k in reversed(list(enumerate(order)))}
+            arrived = max(at[k] for k in keys_of(live))
+            assert arrived < at[(SESSION, "reading", 3000)]
+            assert arrived - ahead <= max_queued + 10
+        finally:
+            hub.close()
+    finally:
+        pub.stop()
+        broker.kill()
 
 
 def test_the_retained_status_names_sessions_seqs_backlog_and_drops(

@@ -16,9 +16,10 @@ What is sent, at each wake (specs/outbox.md §7):
 3. a budgeted batch of the *backlog*: rows already due again, oldest first,
    using at most half of paho's bounded queue so live rows always find room.
 
-The backlog window opens on each (re)connect (every row published so far,
-and the previous runs' rows, are due again: the broker may have lost them)
-and again, once a pass is done, for the rows published at least
+The backlog window opens on each (re)connect over every row in the outbox
+then (published ones are due again: the broker may have lost them; and what
+piled up while the link was down), so that only rows appended after the
+connect count as live; and again, once a pass is done, for the rows published at least
 ``resend_after`` seconds ago and still not acknowledged. The hub
 de-duplicates. A row leaves the outbox only on the hub's ack, never on the
 broker's PUBACK.
@@ -470,10 +471,15 @@ class Publisher:
             self._reconnect_delay = _RECONNECT_FIRST
             self._last_error = None
             self._client.subscribe(self._ack_topic, qos=1)
-            # Everything published so far is due again: the broker may have
-            # lost it (kill -9), the hub de-duplicates.
+            # Everything in the outbox now is backlog, due again oldest first:
+            # what was published (the broker may have lost it: kill -9; the
+            # hub de-duplicates) and what piled up while the link was down.
+            # Only rows appended from now on are live, and they go first: a
+            # dropout's backlog never stands in front of the live stream.
+            end = max(self._outbox.last_id(), self._live_pos)
             self._back_pos = 0
-            self._back_end = max(self._back_end, self._live_pos)
+            self._back_end = end
+            self._live_pos = end
             self._pass_started = now
             self._next_status = now
             _log.info("publisher_connected", url=self.url, connects=self._connects)
