@@ -317,6 +317,28 @@ def test_rows_piled_up_while_the_link_was_down_do_not_delay_the_live_ones(
         broker.kill()
 
 
+def test_the_backlog_waits_for_the_hubs_acks_beyond_its_window(
+    mosquitto: Mosquitto, outbox: Outbox
+) -> None:
+    old = records(range(1, 2001), session="0000000000000eee")
+    for i in range(0, len(old), 500):
+        outbox.append(old[i : i + 500])
+    hub = TestHub(mosquitto.url, acking=False)
+    pub = started(mosquitto.url, outbox, backlog_window=300)
+    try:
+        wait_for(hub.has_at_least(300), why="one window out")
+        wait_for(lambda: pub.health().puback_pending == 0, why="with the broker")
+        assert pub.health().published == 300  # and no more until the hub acks
+        hub.acking = True  # for what comes next; and now for what it has
+        late = Ack("0000000000000eee", "reading", ((1, 300),))
+        hub.client.publish(ack_topic(BOT), late.encode(), qos=1)
+        wait_for(hub.has_at_least(2000), why="the window moved on with the acks")
+        wait_for(lambda: outbox.backlog == 0, why="all acked")
+    finally:
+        pub.stop()
+        hub.close()
+
+
 def test_the_retained_status_names_sessions_seqs_backlog_and_drops(
     mosquitto: Mosquitto, tmp_path: Path
 ) -> None:

@@ -534,21 +534,26 @@ class Outbox:
         the failure is counted (``ack_failures``) and 0 returned; the rows are
         sent again and the hub acks them again.
         """
+        return len(self.ack_rows(session, kind, ranges))
+
+    def ack_rows(self, session: str, kind: str, ranges: Iterable[tuple[int, int]]) -> list[int]:
+        """:meth:`ack`, returning the ids of the rows deleted (the publisher's window)."""
         spans = [(int(lo), int(hi)) for lo, hi in ranges]
         if not spans:
-            return 0
+            return []
         db = self._reader
-        deleted = freed = 0
+        ids: list[int] = []
+        freed = 0
         with self._read_lock:
             try:
                 db.execute("BEGIN IMMEDIATE")
                 for lo, hi in spans:
-                    for (size,) in db.execute(
+                    for rid, size in db.execute(
                         "DELETE FROM rows WHERE session = ? AND kind = ? AND seq BETWEEN ? AND ?"
-                        " RETURNING length(payload)",
+                        " RETURNING id, length(payload)",
                         (session, kind, lo, hi),
                     ).fetchall():
-                        deleted += 1
+                        ids.append(rid)
                         freed += size
                 db.execute("COMMIT")
             except (sqlite3.Error, OSError) as exc:
@@ -559,15 +564,15 @@ class Outbox:
                 self._ack_failures += 1
                 if self._ack_failures == 1:
                     _log.warning("outbox_ack_failed", directory=str(self.directory), error=str(exc))
-                return 0
+                return []
             except BaseException:
                 if db.in_transaction:
                     db.execute("ROLLBACK")
                 raise
         with self._counts_lock:
-            self._rows -= deleted
+            self._rows -= len(ids)
             self._bytes -= freed
-        return deleted
+        return ids
 
     # ------------------------------------------------------------------ reporting
 

@@ -147,6 +147,13 @@ class Publisher:
         max_queued: paho's own queue (in flight included); the outbox is the
             real queue, this only smooths the hand-off.
         live_budget / backlog_budget: rows read from the outbox per wake.
+        backlog_window: backlog rows sent and not yet acknowledged by the hub,
+            at most, in a pass: a backlog never queues ahead of the live
+            stream at the broker or the hub by more than this.
+        reconnect_max: the longest wait between two connection attempts (s;
+            from 0.5 s, doubling): a radio that comes back is used within it.
+        connack_timeout: a CONNECT unanswered this long (s) is given up and
+            tried again (a black-holing link accepts the TCP connection).
         flush_timeout: what :meth:`stop` spends publishing what is left.
 
     Raises:
@@ -168,7 +175,9 @@ class Publisher:
         max_queued: int = 256,
         live_budget: int = 1000,
         backlog_budget: int = 200,
-        reconnect_max: float = 8.0,
+        backlog_window: int = 1000,
+        reconnect_max: float = 2.0,
+        connack_timeout: float = 2.0,
         flush_timeout: float = 2.0,
         clock: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
@@ -195,7 +204,10 @@ class Publisher:
         self._max_inflight = max_inflight
         self._live_budget = live_budget
         self._backlog_budget = backlog_budget
+        self._window = backlog_window
         self._reconnect_max = reconnect_max
+        self._connack_timeout = connack_timeout
+        self._attempt_at: float | None = None  # a CONNECT sent, no CONNACK yet
         self._flush_timeout = flush_timeout
         self._clock = clock
         self._wall = wall
@@ -208,6 +220,9 @@ class Publisher:
         self._back_pos = 0  # the backlog window is (back_pos, back_end]
         self._back_end = start
         self._pass_started = clock()
+        self._pass_sent = 0  # backlog rows published in this pass
+        self._pass_acked = 0  # rows of the window acked since it opened
+        self._last_ack_at = clock()
         self._high = 0  # the highest id published this run (resent = at or below it)
         self._checkpoints: collections.deque[tuple[float, int]] = collections.deque(
             maxlen=_MAX_CHECKPOINTS
@@ -436,6 +451,16 @@ class Publisher:
             self._connected = False
             if now >= self._next_attempt:
                 self._connect(now)
+        elif (
+            not self._connected
+            and self._attempt_at is not None
+            and now - self._attempt_at >= self._connack_timeout
+        ):
+            # A link that black-holes takes the CONNECT and never answers:
+            # try again rather than wait for the keepalive, so that the bot
+            # is back within seconds of the radio (reconnect() closes this one).
+            self._last_error = f"no CONNACK from {self.url} within {self._connack_timeout:g} s"
+            self._connect(now)
         self._after_network(now)
         if self._connected:
             self._send(now)
@@ -461,12 +486,14 @@ class Publisher:
             self._next_attempt = now + self._reconnect_delay
             self._reconnect_delay = min(self._reconnect_delay * 2, self._reconnect_max)
             return
-        # Until CONNACK: if it never comes, the keepalive check closes the socket.
+        # Until CONNACK (or connack_timeout, _turn).
+        self._attempt_at = now
         self._next_attempt = now + self._reconnect_delay
 
     def _after_network(self, now: float) -> None:
         if self._just_connected:
             self._just_connected = False
+            self._attempt_at = None
             self._connects += 1
             self._reconnect_delay = _RECONNECT_FIRST
             self._last_error = None
@@ -480,7 +507,7 @@ class Publisher:
             self._back_pos = 0
             self._back_end = end
             self._live_pos = end
-            self._pass_started = now
+            self._open_pass(now)
             self._next_status = now
             _log.info("publisher_connected", url=self.url, connects=self._connects)
         while self._acks:
@@ -494,7 +521,11 @@ class Publisher:
             _log.warning("bad_ack", error=str(exc))
             return
         self._ack_count += 1
-        self._acked += self._outbox.ack(ack.session, ack.kind, ack.ranges)
+        ids = self._outbox.ack_rows(ack.session, ack.kind, ack.ranges)
+        self._acked += len(ids)
+        if ids:
+            self._pass_acked += sum(1 for i in ids if i <= self._back_end)
+            self._last_ack_at = self._clock()
 
     def _room(self, share: float = 1.0) -> int:
         return max(0, int(self._max_queued * share) - self._puback_pending)
@@ -538,7 +569,7 @@ class Publisher:
         # 3. the backlog, within half the queue.
         if self._back_pos >= self._back_end:
             self._maybe_open_resend(now)
-        room = min(self._room(0.5), self._backlog_budget)
+        room = min(self._room(0.5), self._backlog_budget, self._window_room(now))
         if room and self._back_pos < self._back_end:
             rows = self._outbox.rows(self._back_pos, room, upto=self._back_end)
             if not rows:
@@ -547,6 +578,7 @@ class Publisher:
                 if not self._publish_row(row):
                     break
                 self._back_pos = row.id
+                self._pass_sent += 1
         # 4. the status.
         if now >= self._next_status:
             self._publish_status()
@@ -564,21 +596,39 @@ class Publisher:
         if self._outbox.rows(0, 1, upto=end):
             self._back_pos = 0
             self._back_end = end
-            self._pass_started = now
+            self._open_pass(now)
+
+    def _open_pass(self, now: float) -> None:
+        self._pass_started = now
+        self._pass_sent = self._pass_acked = 0
+        self._last_ack_at = now
+
+    def _window_room(self, now: float) -> int:
+        """Backlog rows the window lets out now. Acks that never come (the
+        hub lost the rows) would close it for good: after ``resend_after``
+        without one, the rows out are written off (the next pass sends them)."""
+        out = self._pass_sent - self._pass_acked
+        if out >= self._window and now - self._last_ack_at >= self._resend_after:
+            self._pass_acked = self._pass_sent
+            self._last_ack_at = now
+            out = 0
+        return max(0, self._window - out)
 
     def _publish_status(self) -> None:
         if self._publish(self._status_topic, dumps(self.status_json()).encode(), retain=True):
             self._status_published += 1
 
-    def _more_due(self) -> bool:
+    def _more_due(self, now: float) -> bool:
         if not self._connected:
             return False
         if self._room() and self._outbox.rows(self._live_pos, 1):
             return True
-        return bool(self._room(0.5)) and self._back_pos < self._back_end
+        return (
+            bool(self._room(0.5)) and self._back_pos < self._back_end and self._window_room(now) > 0
+        )
 
     def _wait(self, now: float) -> None:
-        if self._more_due():
+        if self._more_due(now):
             timeout = 0.0
         else:
             deadline = min(self._next_status if self._connected else self._next_attempt, now + 1.0)
