@@ -342,51 +342,49 @@ def __getattr__(name: str) -> Any:
 _KEPT = (HostStateChanged, SensorStateChanged, SensorAnnounced, BoardReset, UnknownSensor)
 
 
-class _ItemQueue(Generic[_T]):
-    """A bounded FIFO of items, filled one batch (one read) at a time.
+class _BoundedItems(Generic[_T]):
+    """A bounded FIFO of items, filled one batch (one read) at a time; no locking.
 
-    Bounded in items. Over the bound, droppable items go first (the oldest
-    with ``drop_oldest``; with ``drop_newest`` the batch coming in loses its
-    own, and a kept event of that batch that still finds no room takes the
-    place of the oldest queued reading: state events always get room before
-    readings keep theirs), then, if only kept events remain, the oldest of
-    those. Kept events
-    found while dropping move to ``_head``: they are older than anything left
-    in ``_items``, so the order the consumer sees stays the order of events,
-    and no item is scanned twice.
+    The drop policy of both links' queues (the threaded :class:`_ItemQueue`
+    and the asyncio one in ``aio.py``), written once. Bounded in items. Over
+    the bound, droppable items go first (the oldest with ``drop_oldest``;
+    with ``drop_newest`` the batch coming in loses its own, and a kept event
+    of that batch that still finds no room takes the place of the oldest
+    queued reading: state events always get room before readings keep
+    theirs), then, if only kept events remain, the oldest of those. Kept
+    events found while dropping move to ``_head``: they are older than
+    anything left in ``_items``, so the order the consumer sees stays the
+    order of events, and no item is scanned twice.
     """
+
+    __slots__ = ("_head", "_items", "_maxsize", "_policy", "dropped", "events_dropped")
 
     def __init__(self, maxsize: int, policy: QueuePolicy) -> None:
         self._maxsize = maxsize
         self._policy = policy
-        self._cond = threading.Condition(threading.Lock())
         self._head: deque[_T] = deque()
         self._items: deque[_T] = deque()
         self.dropped = 0
         self.events_dropped = 0
-        #: Set when the reader has ended: nothing more will come.
-        self.closed = False
 
     def put_batch(self, batch: list[_T]) -> None:
-        with self._cond:
-            size = len(self._head) + len(self._items)
-            if self._policy == "drop_newest" and size + len(batch) > self._maxsize:
-                room = self._maxsize - size
-                kept: list[_T] = []
-                for item in batch:
-                    if room > 0:
-                        kept.append(item)
-                        room -= 1
-                    elif isinstance(item, _KEPT):
-                        kept.append(item)
-                    else:
-                        self.dropped += 1
-                batch = kept
-            self._items.extend(batch)
-            excess = len(self._head) + len(self._items) - self._maxsize
-            if excess > 0:
-                self._make_room(excess)
-            self._cond.notify()
+        size = len(self._head) + len(self._items)
+        if self._policy == "drop_newest" and size + len(batch) > self._maxsize:
+            room = self._maxsize - size
+            kept: list[_T] = []
+            for item in batch:
+                if room > 0:
+                    kept.append(item)
+                    room -= 1
+                elif isinstance(item, _KEPT):
+                    kept.append(item)
+                else:
+                    self.dropped += 1
+            batch = kept
+        self._items.extend(batch)
+        excess = len(self._head) + len(self._items) - self._maxsize
+        if excess > 0:
+            self._make_room(excess)
 
     def _make_room(self, excess: int) -> None:
         items, head = self._items, self._head
@@ -402,6 +400,43 @@ class _ItemQueue(Generic[_T]):
             self.events_dropped += 1
             excess -= 1
 
+    def __len__(self) -> int:
+        return len(self._head) + len(self._items)
+
+    def take_one(self) -> _T:
+        """The oldest item (the caller checked there is one)."""
+        return self._head.popleft() if self._head else self._items.popleft()
+
+    def take_all(self) -> list[_T]:
+        """Every item, oldest first."""
+        batch = [*self._head, *self._items]
+        self._head.clear()
+        self._items.clear()
+        return batch
+
+
+class _ItemQueue(Generic[_T]):
+    """:class:`_BoundedItems` shared between the reader thread and its consumers."""
+
+    def __init__(self, maxsize: int, policy: QueuePolicy) -> None:
+        self._cond = threading.Condition(threading.Lock())
+        self._buffer: _BoundedItems[_T] = _BoundedItems(maxsize, policy)
+        #: Set when the reader has ended: nothing more will come.
+        self.closed = False
+
+    @property
+    def dropped(self) -> int:
+        return self._buffer.dropped
+
+    @property
+    def events_dropped(self) -> int:
+        return self._buffer.events_dropped
+
+    def put_batch(self, batch: list[_T]) -> None:
+        with self._cond:
+            self._buffer.put_batch(batch)
+            self._cond.notify()
+
     def close(self) -> None:
         """No more items will come: wake every waiting consumer."""
         with self._cond:
@@ -410,26 +445,23 @@ class _ItemQueue(Generic[_T]):
 
     def _wait(self, timeout: float | None) -> None:
         # Once closed, an empty queue stays empty: no point in waiting.
-        self._cond.wait_for(lambda: self._head or self._items or self.closed, timeout)
-        if not (self._head or self._items):
+        self._cond.wait_for(lambda: len(self._buffer) > 0 or self.closed, timeout)
+        if not self._buffer:
             raise queue.Empty
 
     def get(self, timeout: float | None) -> _T:
         with self._cond:
             self._wait(timeout)
-            return self._head.popleft() if self._head else self._items.popleft()
+            return self._buffer.take_one()
 
     def get_batch(self, timeout: float | None) -> list[_T]:
         with self._cond:
             self._wait(timeout)
-            batch = [*self._head, *self._items]
-            self._head.clear()
-            self._items.clear()
-            return batch
+            return self._buffer.take_all()
 
     def qsize(self) -> int:
         with self._cond:
-            return len(self._head) + len(self._items)
+            return len(self._buffer)
 
 
 def _check_port(port: object) -> None:
@@ -452,6 +484,157 @@ def _check_backoff(backoff: object) -> tuple[float, float]:
             f"{backoff!r}"
         )
     return (float(first), float(most))
+
+
+def _check_link_args(
+    port: object,
+    baudrate: object,
+    *,
+    queue_size: int,
+    queue_policy: str,
+    batch_window: float,
+    reconnect_backoff: object,
+) -> tuple[float, float]:
+    """Refuse a link's bad arguments before anything runs; the checked backoff."""
+    if queue_policy not in ("drop_oldest", "drop_newest"):
+        raise ValueError(f"queue_policy must be 'drop_oldest' or 'drop_newest': {queue_policy!r}")
+    if not 0 <= batch_window <= 1.0:
+        raise ValueError(f"batch_window must be between 0 and 1 s: {batch_window!r}")
+    if queue_size < 0:
+        raise ValueError(f"queue_size must be >= 0: {queue_size!r}")
+    _check_port(port)
+    if isinstance(baudrate, bool) or not isinstance(baudrate, int):
+        raise TypeError(f"baudrate must be an integer: {baudrate!r}")
+    if not 1 <= baudrate <= MAX_BAUDRATE:
+        raise ValueError(f"baudrate must be 1..{MAX_BAUDRATE}: {baudrate!r}")
+    return _check_backoff(reconnect_backoff)
+
+
+def _read_timeout(deadline: float | None, now: float) -> float:
+    """How long a wait for data may last: until the engine's next deadline,
+    rounded up to one of a few steps (see _TIMEOUT_STEPS); an idle or silent
+    link wakes about once a second, a busy one as its data arrives."""
+    if deadline is None:
+        return _TIMEOUT_STEPS[-1]
+    wait = deadline - now
+    for step in _TIMEOUT_STEPS:
+        if wait <= step:
+            return step
+    return _TIMEOUT_STEPS[-1]
+
+
+def _open_serial(port: str, baudrate: int) -> serial.Serial:
+    """The port, opened as both links open it."""
+    return serial.Serial(
+        port,
+        baudrate,
+        timeout=READ_TIMEOUT,
+        write_timeout=1.0,
+        exclusive=True,  # a second reader would corrupt the framing
+    )
+
+
+class _PortOpens:
+    """A link's record of opening its port: failures classified and logged
+    once per cause, the reconnects, the last error (what :class:`LinkHealth`
+    reports)."""
+
+    __slots__ = (
+        "connected_once",
+        "last_open_error",
+        "open_failures",
+        "port",
+        "port_error",
+        "reconnects",
+    )
+
+    def __init__(self, port: str) -> None:
+        self.port = port
+        self.connected_once = False
+        self.reconnects = 0
+        self.open_failures = 0
+        self.last_open_error: str | None = None
+        self.port_error: PortError | None = None
+
+    def failed(self, exc: BaseException) -> PortError:
+        """Opening failed on ``exc``: classify it, count it, log a new cause."""
+        error = classify_open_error(exc, self.port, connected_before=self.connected_once)
+        self.open_failures += 1
+        previous = self.port_error
+        if previous is None or (previous.kind, previous.errno) != (error.kind, error.errno):
+            # Once per cause, not once per retry.
+            _log.warning(
+                "port_open_failed",
+                port=self.port,
+                cause=error.kind.value,
+                permanent=error.permanent,
+                error=error.message,
+            )
+        self.last_open_error = str(exc)
+        self.port_error = error
+        return error
+
+    def opened(self) -> None:
+        if self.connected_once:
+            self.reconnects += 1
+        self.connected_once = True
+        self.last_open_error = None
+        self.port_error = None
+        _log.info("port_open", port=self.port)
+
+    def lost_at_first_write(self) -> PortError:
+        """Opened, then lost at its first write: a transient cause to back off on."""
+        return PortError(
+            PortErrorKind.VANISHED, None, f"{self.port}: lost at its first write", False
+        )
+
+
+class _Handoff:
+    """Hands one read's events, with the readings the processor made of their
+    samples, to the callback and the queue: one batch per read."""
+
+    __slots__ = ("callback_errors", "on_item", "processing_errors", "processor", "put")
+
+    def __init__(
+        self,
+        processor: SampleProcessor | None,
+        on_item: Callable[[Item], None] | None,
+        put: Callable[[list[Item]], None] | None,
+    ) -> None:
+        self.processor = processor
+        self.on_item = on_item
+        self.put = put
+        self.processing_errors = 0
+        self.callback_errors = 0
+
+    def __call__(self, events: list[Event], wall: float) -> None:
+        if not events:
+            return
+        processor = self.processor
+        batch: list[Item] = []
+        for event in events:
+            batch.append(event)
+            if processor is None:
+                continue
+            if isinstance(event, Sample):
+                try:
+                    batch.append(processor.process(event, wall))
+                except Exception:
+                    # One bad sample must not take the link down; it is counted
+                    # and logged with its traceback.
+                    self.processing_errors += 1
+                    _log.exception("processing_failed", sensor=str(event.key))
+            elif restarts_ticks(event):
+                processor.reset()
+        if self.on_item is not None:
+            for item in batch:
+                try:
+                    self.on_item(item)
+                except Exception:
+                    self.callback_errors += 1
+                    _log.exception("callback_failed")
+        if self.put is not None:
+            self.put(batch)
 
 
 class SensorLink(Running):
@@ -513,20 +696,14 @@ class SensorLink(Running):
         wall_clock: Callable[[], float] = time.time,
         max_frame_size: int = DEFAULT_MAX_FRAME_SIZE,
     ) -> None:
-        if queue_policy not in ("drop_oldest", "drop_newest"):
-            raise ValueError(
-                f"queue_policy must be 'drop_oldest' or 'drop_newest': {queue_policy!r}"
-            )
-        if not 0 <= batch_window <= 1.0:
-            raise ValueError(f"batch_window must be between 0 and 1 s: {batch_window!r}")
-        if queue_size < 0:
-            raise ValueError(f"queue_size must be >= 0: {queue_size!r}")
-        _check_port(port)
-        if isinstance(baudrate, bool) or not isinstance(baudrate, int):
-            raise TypeError(f"baudrate must be an integer: {baudrate!r}")
-        if not 1 <= baudrate <= MAX_BAUDRATE:
-            raise ValueError(f"baudrate must be 1..{MAX_BAUDRATE}: {baudrate!r}")
-        reconnect_backoff = _check_backoff(reconnect_backoff)
+        reconnect_backoff = _check_link_args(
+            port,
+            baudrate,
+            queue_size=queue_size,
+            queue_policy=queue_policy,
+            batch_window=batch_window,
+            reconnect_backoff=reconnect_backoff,
+        )
         self.port = port
         self.baudrate = baudrate
         self._clock = clock
@@ -551,13 +728,10 @@ class SensorLink(Running):
         self._thread: threading.Thread | None = None
         self._serial: serial.Serial | None = None
         self._error: BaseException | None = None
-        self._reconnects = 0
-        self._open_failures = 0
-        self._last_open_error: str | None = None
-        self._port_error: PortError | None = None
-        self._callback_errors = 0
-        self._processing_errors = 0
-        self._connected_once = False
+        self._opens = _PortOpens(port)
+        self._handoff = _Handoff(
+            processor, on_item, self._queue.put_batch if self._queue is not None else None
+        )
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -667,14 +841,14 @@ class SensorLink(Running):
             engine=engine,
             port=self.port,
             connected=self._serial is not None,
-            reconnects=self._reconnects,
-            open_failures=self._open_failures,
-            last_open_error=self._last_open_error,
-            port_error=self._port_error,
+            reconnects=self._opens.reconnects,
+            open_failures=self._opens.open_failures,
+            last_open_error=self._opens.last_open_error,
+            port_error=self._opens.port_error,
             items_dropped=q.dropped if q is not None else 0,
             events_dropped=q.events_dropped if q is not None else 0,
-            callback_errors=self._callback_errors,
-            processing_errors=self._processing_errors,
+            callback_errors=self._handoff.callback_errors,
+            processing_errors=self._handoff.processing_errors,
             queue_size=q.qsize() if q is not None else 0,
             reader_alive=self.alive,
             error=repr(self._error) if self._error is not None else None,
@@ -827,53 +1001,20 @@ class SensorLink(Running):
             self._recorder.record(kind, now, wall, data)
 
     def _read_timeout(self) -> float:
-        # Block until the engine's next deadline (a command from the supervisor
-        # wakes the read at once through cancel_read): an idle or silent link
-        # wakes about once a second, a busy one as its data arrives.
+        # A command from the supervisor wakes the read at once (cancel_read).
         with self._lock:
             deadline = self._engine.next_deadline()
-        if deadline is None:
-            return _TIMEOUT_STEPS[-1]
-        wait = deadline - self._clock()
-        for step in _TIMEOUT_STEPS:
-            if wait <= step:
-                return step
-        return _TIMEOUT_STEPS[-1]
+        return _read_timeout(deadline, self._clock())
 
     def _open(self) -> PortError | None:
         """Open the port and tell the engine; the classified error if it failed
         (or if the port was lost at its first write)."""
         try:
-            port = serial.Serial(
-                self.port,
-                self.baudrate,
-                timeout=READ_TIMEOUT,
-                write_timeout=1.0,
-                exclusive=True,  # a second reader would corrupt the framing
-            )
+            port = _open_serial(self.port, self.baudrate)
         except (serial.SerialException, OSError, ValueError) as exc:
-            error = classify_open_error(exc, self.port, connected_before=self._connected_once)
-            self._open_failures += 1
-            previous = self._port_error
-            if previous is None or (previous.kind, previous.errno) != (error.kind, error.errno):
-                # Once per cause, not once per retry.
-                _log.warning(
-                    "port_open_failed",
-                    port=self.port,
-                    cause=error.kind.value,
-                    permanent=error.permanent,
-                    error=error.message,
-                )
-            self._last_open_error = str(exc)
-            self._port_error = error
-            return error
+            return self._opens.failed(exc)
         now = self._clock()
-        if self._connected_once:
-            self._reconnects += 1
-        self._connected_once = True
-        self._last_open_error = None
-        self._port_error = None
-        _log.info("port_open", port=self.port)
+        self._opens.opened()
         wall = self._wall()
         with self._lock:
             self._serial = port
@@ -888,9 +1029,7 @@ class SensorLink(Running):
             # Opened, then lost at its first write (the device vanished right
             # after the open): port lost, and a transient cause to back off on.
             self._close(PORT_LOST)
-            return PortError(
-                PortErrorKind.VANISHED, None, f"{self.port}: lost at its first write", False
-            )
+            return self._opens.lost_at_first_write()
         return None
 
     def _close(self, reason: str) -> None:
@@ -911,30 +1050,4 @@ class SensorLink(Running):
 
     def _dispatch(self, events: list[Event], wall: float) -> None:
         """Hand one read's events (and their readings) over: one batch."""
-        if not events:
-            return
-        processor = self._processor
-        batch: list[Item] = []
-        for event in events:
-            batch.append(event)
-            if processor is None:
-                continue
-            if isinstance(event, Sample):
-                try:
-                    batch.append(processor.process(event, wall))
-                except Exception:
-                    # One bad sample must not take the link down; it is counted
-                    # and logged with its traceback.
-                    self._processing_errors += 1
-                    _log.exception("processing_failed", sensor=str(event.key))
-            elif restarts_ticks(event):
-                processor.reset()
-        if self._on_item is not None:
-            for item in batch:
-                try:
-                    self._on_item(item)
-                except Exception:
-                    self._callback_errors += 1
-                    _log.exception("callback_failed")
-        if self._queue is not None:
-            self._queue.put_batch(batch)
+        self._handoff(events, wall)
