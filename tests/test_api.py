@@ -42,13 +42,13 @@ def test_an_unknown_name_is_an_attribute_error() -> None:
 
 
 def test_a_public_name_loads_only_its_own_modules() -> None:
-    # SensorLink without a processor needs no driver, numpy or gsw: looking
-    # it up on the package must not import them as a side effect.
+    # SensorLink (or AsyncSensorLink) without a processor needs no driver, numpy
+    # or gsw: looking it up on the package must not import them as a side effect.
     import subprocess
     import sys
 
     code = (
-        "import sys, jaiabot_sensors; jaiabot_sensors.SensorLink; "
+        "import sys, jaiabot_sensors; jaiabot_sensors.SensorLink; jaiabot_sensors.AsyncSensorLink; "
         "print('jaiabot_sensors.processing' in sys.modules, 'gsw' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -12,8 +12,8 @@ The public face, one import away::
 
 Layers, each usable on its own: :mod:`~jaiabot_sensors.wire` (framing, sans-I/O),
 :class:`Engine` (the protocol, sans-I/O), :class:`Processor` (drivers, QA/QC),
-:class:`SensorLink` (pyserial runtime), :mod:`~jaiabot_sensors.sim` (the
-simulated board).
+:class:`SensorLink` (pyserial runtime), :class:`AsyncSensorLink` (the same on an
+asyncio loop), :mod:`~jaiabot_sensors.sim` (the simulated board).
 
 The names below are imported on first use (PEP 562): ``import jaiabot_sensors``
 costs nothing, so the ``jaiabot-sensors`` command can catch a Ctrl-C that
@@ -30,6 +30,9 @@ from jaiabot_sensors._version import __version__
 # The public API is __all__. The imports below are its static face, for type
 # checkers (at run time each name is imported on first use, __getattr__).
 if TYPE_CHECKING:
+    from jaiabot_sensors.aio import (
+        AsyncSensorLink,
+    )
     from jaiabot_sensors.binding import SettingsError
     from jaiabot_sensors.calibration_session import (
         CalibrationPrompts,
@@ -99,6 +102,7 @@ if TYPE_CHECKING:
 __all__ = [
     "BOOTLOADER_CONFIRMATION",
     "JSON_VERSION",
+    "AsyncSensorLink",
     "BoardReset",
     "CalibrationCommand",
     "CalibrationPrompts",
@@ -149,6 +153,7 @@ __all__ = [
 #: name costs only its own module's imports (SensorLink loads no drivers,
 #: numpy or gsw). ``tests/test_api.py`` checks it against the imports above.
 _EXPORTS: dict[str, str] = {
+    "AsyncSensorLink": "jaiabot_sensors.aio",
     "BOOTLOADER_CONFIRMATION": "jaiabot_sensors.engine",
     "BoardReset": "jaiabot_sensors.events",
     "CalibrationCommand": "jaiabot_sensors.events",
