@@ -401,6 +401,53 @@ def test_a_line_at_full_rate_is_read_in_time_and_gives_no_false_reset() -> None:
         os.close(slave)
 
 
+@pytest.mark.pty
+def test_a_recorded_run_with_a_command_a_reset_and_an_unplug_replays_exactly(
+    tmp_path: Path,
+) -> None:
+    # The Recorder protocol as SensorLink drives it (specs/capture.md §3): every engine
+    # input with the `now` it was given, so a fresh engine gives the same events.
+    from jaiabot_sensors.capture import CaptureWriter, RecordKind, read_capture
+    from jaiabot_sensors.replay import Replayer
+
+    board = SimulatedBoard(SMALL, now=time.monotonic())
+    path = tmp_path / "live.capture"
+    live: list[Any] = []
+
+    def samples() -> int:
+        return sum(isinstance(i, Sample) for i in live)
+
+    async def main() -> None:
+        link = AsyncSensorLink(
+            str(tmp_path / "bio-payload"),
+            on_item=live.append,
+            queue_size=0,
+            reconnect_backoff=(0.05, 0.2),
+            recorder=CaptureWriter(path),
+        )
+        async with link:
+            assert await until(lambda: samples() >= 20, 15)
+            link.request_metadata()  # a "call" record
+            pty.reset()
+            n = samples()
+            assert await until(lambda: samples() >= n + 20, 15)
+            pty.unplug(0.3)
+            n = samples()
+            assert await until(lambda: samples() >= n + 20, 20)
+
+    with PtyBoard(board, symlink=tmp_path / "bio-payload") as pty:
+        run(main, board_fds_change=True)
+    records = list(read_capture(path))
+    kinds = [r.kind for r in records]
+    assert kinds[0] is RecordKind.ENGINE
+    assert kinds.count(RecordKind.OPEN) == 2
+    assert RecordKind.TICK in kinds
+    assert RecordKind.CALL in kinds
+    replayer = Replayer(strict=True)
+    assert [e for r in records for e in replayer.feed(r)] == live
+    assert replayer.finish().tx_checked > 0
+
+
 @pytest.mark.parametrize(
     ("kwargs", "error", "match"),
     [
