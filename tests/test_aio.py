@@ -56,6 +56,8 @@ def board(tmp_path: Path) -> Iterator[PtyBoard]:
 
 #: Every port a link opened in this test (see the fixture below).
 _PORTS: list[serial.Serial] = []
+#: Their descriptors, taken at the open (pyserial forgets its own at the close).
+_FDS: list[int] = []
 
 
 @pytest.fixture(autouse=True)
@@ -65,11 +67,13 @@ def _record_ports(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
     def recorded(port: str, baudrate: int) -> serial.Serial:
         opened = real(port, baudrate)
         _PORTS.append(opened)
+        _FDS.append(opened.fileno())
         return opened
 
     monkeypatch.setattr("jaiabot_sensors.aio._open_serial", recorded)
     yield
     _PORTS.clear()
+    _FDS.clear()
 
 
 def run(main: Callable[[], Coroutine[Any, Any, None]], *, board_fds_change: bool = False) -> None:
@@ -83,6 +87,8 @@ def run(main: Callable[[], Coroutine[Any, Any, None]], *, board_fds_change: bool
         others = asyncio.all_tasks() - {asyncio.current_task()}
         assert not others, f"tasks left pending: {others}"
         assert [p for p in _PORTS if p.is_open] == [], "a port left open"
+        loop = asyncio.get_running_loop()
+        assert not [fd for fd in _FDS if loop.remove_reader(fd)], "a descriptor left watched"
         if not board_fds_change:
             assert _open_fds() == before, "file descriptors left open"
 
@@ -301,6 +307,30 @@ def test_a_refused_command_raises_from_the_awaited_call_and_sends_nothing(
             assert link.host_state is HostState.STREAMING
             sent = [i for i in take(link) if isinstance(i, CommandSent)]
             assert not [s for s in sent if isinstance(s.command, CalibrationCommand)]
+
+    try:
+        run(main)
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+@pytest.mark.pty
+def test_a_stop_while_the_link_waits_for_data_unwatches_the_port_before_closing_it() -> None:
+    # A silent port: the reader task sits in its wait with the descriptor
+    # watched. Left watched once closed, the number's next owner (the next
+    # open reuses it) would never be seen readable by the loop.
+    master, slave = os.openpty()
+
+    async def main() -> None:
+        for _ in range(2):  # the second link gets the first one's descriptor number
+            async with AsyncSensorLink(os.ttyname(slave)) as link:
+                assert await until(lambda: link._waiter is not None, 5)
+                os.write(master, b"\x00")  # a byte: the loop must see it readable
+                assert await until(lambda: link.health().engine.bytes_in == 1, 5)
+                await asyncio.sleep(2 * link._batch_window)  # back in its watched wait
+                assert link._waiter is not None
+        assert _FDS[0] == _FDS[1]
 
     try:
         run(main)
