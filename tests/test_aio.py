@@ -593,6 +593,21 @@ def test_cancelling_the_entry_while_the_port_is_missing_stops_the_link(tmp_path:
     run(main)
 
 
+def test_a_permanent_error_is_retried_at_the_longest_backoff(tmp_path: Path) -> None:
+    # As SensorLink's test: counting attempts, not timing them. With backoff
+    # (0.01, 1.0) a transient cause would try ~7 times in the first second.
+    async def main() -> None:
+        link = AsyncSensorLink(str(tmp_path / "missing"), reconnect_backoff=(0.01, 1.0))
+        entering = asyncio.create_task(link.start())
+        assert await until(lambda: link.health().open_failures >= 1, 5)
+        await asyncio.sleep(0.5)
+        failures = link.health().open_failures
+        await cancel(entering)
+        assert failures <= 2
+
+    run(main)
+
+
 def test_the_entry_gives_up_after_open_timeout_with_the_cause(tmp_path: Path) -> None:
     async def main() -> None:
         link = AsyncSensorLink(
