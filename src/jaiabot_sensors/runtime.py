@@ -38,6 +38,12 @@ glitch never closes the port (the original host did, §6.2 #4).
 Nothing here dies silently: an unexpected exception in the reader thread ends
 the run, is kept, and is raised again from :meth:`SensorLink.stop` and
 :meth:`SensorLink.check`.
+
+The asyncio link (``aio.AsyncSensorLink``, specs/aio.md) shares what is not
+about threads, written once here: the queue's drop policy
+(:class:`_BoundedItems`), the port-open record (:class:`_PortOpens`), the
+hand-off of a read's events (:class:`_Handoff`), the argument checks and the
+read timeout.
 """
 
 from __future__ import annotations
