@@ -649,6 +649,22 @@ def test_cancelling_during_the_reconnect_backoff_closes_the_link(board: PtyBoard
 
 
 @pytest.mark.pty
+def test_a_cancelled_stop_has_closed_the_port_already(board: PtyBoard) -> None:
+    async def main() -> None:
+        link = AsyncSensorLink(board.path)
+        await link.start()
+        stopping = asyncio.create_task(link.stop())
+        await asyncio.sleep(0)  # stop() runs to its await: the wait for the reader task
+        assert not link.health().connected
+        assert port_is_free(board.path)
+        await cancel(stopping)
+        assert await until(lambda: not link.alive, 5)  # the task ends at the next turn
+        await link.stop()  # harmless again
+
+    run(main)
+
+
+@pytest.mark.pty
 def test_cancelling_the_body_closes_the_port_and_fails_a_waiting_command(board: PtyBoard) -> None:
     link = AsyncSensorLink(board.path)
 
