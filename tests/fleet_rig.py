@@ -237,6 +237,7 @@ class Fleet:
         if proc is not None:
             proc.kill()
             proc.wait(10)
+            _join(bot, proc)
 
     def stop_bot(self, bot: Bot, timeout: float = 60.0) -> int:
         proc, bot.process = bot.process, None
@@ -244,8 +245,7 @@ class Fleet:
             return 0
         proc.send_signal(signal.SIGTERM)
         code = proc.wait(timeout)
-        for t in bot._readers:
-            t.join(10)
+        _join(bot, proc)
         return code
 
     def close(self) -> None:
@@ -257,6 +257,9 @@ class Fleet:
                 bot.sim.wait(10)
             if bot.sim.poll() is None:
                 bot.sim.kill()
+                bot.sim.wait(10)
+            if bot.sim.stdout is not None:
+                bot.sim.stdout.close()
         self.kill_hub()
         if self.proxy is not None:
             with contextlib.suppress(Exception):
@@ -328,6 +331,16 @@ class Fleet:
                     f"bot {bot.bot_id} exited {bot.process.returncode}: {''.join(bot.stderr[-30:])}"
                 )
             time.sleep(0.2)
+
+
+def _join(bot: Bot, proc: subprocess.Popen[str]) -> None:
+    """After ``proc`` exited: its output read to the end, its pipes closed."""
+    for t in bot._readers:
+        t.join(10)
+    bot._readers.clear()
+    for pipe in (proc.stdout, proc.stderr):
+        if pipe is not None:
+            pipe.close()
 
 
 @contextlib.contextmanager
