@@ -203,11 +203,41 @@ class _EngineProtocol(asyncio.Protocol):
         )
 
 
+Connect = Callable[[asyncio.AbstractEventLoop, Callable[[], asyncio.Protocol]], Any]
+
+
+def _serialx_connect(module: Any, path: str) -> Connect:
+    def connect(loop: asyncio.AbstractEventLoop, factory: Callable[[], asyncio.Protocol]) -> Any:
+        return module.create_serial_connection(loop, factory, path, 115200)
+
+    return connect
+
+
+def _fast_connect(module: Any, path: str) -> Connect:
+    def connect(loop: asyncio.AbstractEventLoop, factory: Callable[[], asyncio.Protocol]) -> Any:
+        return module.create_serial_connection(loop, factory, path, baudrate=115200, exclusive=True)
+
+    return connect
+
+
+def _layer_case(
+    window: float,
+    label: str,
+    module: Any,
+    connector: Callable[[Any, str], Connect],
+    batch: float,
+) -> Callable[[_Feed], str]:
+    def case(feed: _Feed) -> str:
+        return transport(feed, window, label, connector(module, feed.path), batch)
+
+    return case
+
+
 def transport(
     feed: _Feed,
     window: float,
     name: str,
-    connect: Callable[[asyncio.AbstractEventLoop, Callable[[], asyncio.Protocol]], Any],
+    connect: Connect,
     batch: float,
 ) -> str:
     count = _Count()
@@ -240,47 +270,28 @@ def main(argv: list[str] | None = None) -> int:
         ("aio", lambda f: add_reader(f, args.window, BATCH)),
         ("aio0", lambda f: add_reader(f, args.window, 0.0)),
     ]
-    if importlib.util.find_spec("serialx") is not None:
-        import serialx
-
-        def sx(
-            loop: asyncio.AbstractEventLoop, factory: Callable[[], asyncio.Protocol], path: str
-        ) -> Any:
-            return serialx.create_serial_connection(loop, factory, path, 115200)
-
-        sx_name = f"serialx {importlib.metadata.version('serialx')}"
+    # The two third-party layers are measured only where they are installed
+    # (never in the project's environment: libraries.md §13), so they are
+    # imported by name and their connect calls made through Any.
+    layers: list[tuple[str, str, str, Callable[[Any, str], Connect]]] = [
+        ("serialx", "serialx", "serialx", _serialx_connect),
+        (
+            "serial_asyncio_fast",
+            "pyserial-asyncio-fast",
+            "fast",
+            _fast_connect,
+        ),
+    ]
+    for module_name, dist, tag, connector in layers:
+        if importlib.util.find_spec(module_name) is None:
+            print(f"{dist}: not installed, skipped")
+            continue
+        module = importlib.import_module(module_name)
+        label = f"{dist} {importlib.metadata.version(dist)}"
         for batch in (0.0, BATCH):
             cases.append(
-                (
-                    f"serialx{batch}",
-                    lambda f, b=batch: transport(
-                        f, args.window, sx_name, lambda lp, fa: sx(lp, fa, f.path), b
-                    ),
-                )
+                (f"{tag}{batch}", _layer_case(args.window, label, module, connector, batch))
             )
-    else:
-        print("serialx: not installed, skipped")
-    if importlib.util.find_spec("serial_asyncio_fast") is not None:
-        import serial_asyncio_fast
-
-        fast_name = f"pyserial-asyncio-fast {importlib.metadata.version('pyserial-asyncio-fast')}"
-        for batch in (0.0, BATCH):
-            cases.append(
-                (
-                    f"fast{batch}",
-                    lambda f, b=batch: transport(
-                        f,
-                        args.window,
-                        fast_name,
-                        lambda lp, fa: serial_asyncio_fast.create_serial_connection(
-                            lp, fa, f.path, baudrate=115200, exclusive=True
-                        ),
-                        b,
-                    ),
-                )
-            )
-    else:
-        print("pyserial-asyncio-fast: not installed, skipped")
     for _, case in cases:
         feed = _Feed(args.feed)
         try:

@@ -10,8 +10,7 @@ bot printed, stops the bot cleanly, and counts.
 from __future__ import annotations
 
 import contextlib
-import os
-import shutil
+import glob
 import subprocess
 import time
 from collections.abc import Callable
@@ -147,13 +146,19 @@ def run(root: Path, name: str) -> Outcome:
         if name == "disk full":
             return _disk_full(f, bot, root / "small-disk")
         if name == "bot clock 5 h ahead":
-            faketime = shutil.which("faketime")
-            assert faketime is not None, "faketime missing (scripts/system-deps installs it)"
-            os.environ["FAKETIME_DONT_FAKE_MONOTONIC"] = "1"  # wall clock only
-            try:
-                f.start_bot(bot, prefix=(faketime, "-f", "+5h"))
-            finally:
-                del os.environ["FAKETIME_DONT_FAKE_MONOTONIC"]
+            # libfaketime preloaded into the bot itself (the `faketime` wrapper
+            # forks and would not pass the bot its SIGTERM): its wall clock
+            # 5 h ahead of the hub's, its monotonic clock left alone.
+            libs = sorted(glob.glob("/usr/lib/*/faketime/libfaketimeMT.so.1"))
+            assert libs, "libfaketime missing (scripts/system-deps installs faketime)"
+            f.start_bot(
+                bot,
+                env={
+                    "LD_PRELOAD": libs[0],
+                    "FAKETIME": "+5h",
+                    "FAKETIME_DONT_FAKE_MONOTONIC": "1",
+                },
+            )
             f.wait_readings(bot, BEFORE)
             times = [o["host_time"] for o in bot.printed if o.get("event") == "reading"]
             assert min(times) > time.time() + 4 * 3600  # the fault is in place
@@ -171,7 +176,8 @@ def _disk_full(f: Fleet, bot: Bot, disk: Path) -> Outcome:
         f.start_bot(bot, outbox=disk / "outbox")
         f.wait_readings(bot, BEFORE)
         filler = disk / "filler"
-        with filler.open("wb") as out, contextlib.suppress(OSError):
+        # ENOSPC at a write, or at the close that flushes the last one.
+        with contextlib.suppress(OSError), filler.open("wb") as out:
             while True:
                 out.write(b"\0" * 65536)
         time.sleep(6)

@@ -206,9 +206,11 @@ class Fleet:
         prefix: tuple[str, ...] = (),
         outbox: Path | None = None,
         publish: bool = True,
+        env: dict[str, str] | None = None,
     ) -> None:
         """Start a run of ``bot`` (``prefix``: e.g. ``("faketime", "-f", "+5h")``;
-        ``publish=False``: the same run without ``--publish``)."""
+        ``publish=False``: the same run without ``--publish``; ``env``: more
+        environment variables)."""
         fleet = ("--publish", self.bot_url, "--outbox", str(outbox or bot.outbox))
         args = _cli(
             "--config",
@@ -225,7 +227,7 @@ class Fleet:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env=CHILD_ENV,
+            env={**CHILD_ENV, **(env or {})},
         )
         bot.process = proc
         t = threading.Thread(target=bot._read, args=(proc,), daemon=True)
