@@ -271,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
         ("aio0", lambda f: add_reader(f, args.window, 0.0)),
     ]
     # The two third-party layers are measured only where they are installed
-    # (never in the project's environment: libraries.md §13), so they are
+    # (never in the project's environment: specs/libraries.md §13), so they are
     # imported by name and their connect calls made through Any.
     layers: list[tuple[str, str, str, Callable[[Any, str], Connect]]] = [
         ("serialx", "serialx", "serialx", _serialx_connect),
