@@ -111,7 +111,7 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _report(f: Fleet, bots: list[Bot], seconds: float) -> int:
+def _report(f: Fleet, bots: list[Bot]) -> int:
     total = archived = dup = missing = 0
     for bot in bots:
         have = f.archived(bot.bot_id)
@@ -123,7 +123,7 @@ def _report(f: Fleet, bots: list[Bot], seconds: float) -> int:
         missing += sum(status.get(s, {}).get("missing", 0) for s in bot.sessions())
     print(
         f"readings printed {total}, archived {archived}, duplicates {dup}, "
-        f"missing (hub status) {missing}; {total / seconds:.0f} readings/s"
+        f"missing (hub status) {missing}"
     )
     return 0 if archived == total and dup == 0 and missing == 0 else 1
 
@@ -139,14 +139,20 @@ def ten_bots(n: int, seconds: float) -> int:
             f.wait_readings(bot, 10)
         start = time.time()
         time.sleep(seconds)
+        in_window = sum(
+            1
+            for bot in bots
+            for o in list(bot.printed)
+            if o.get("event") == "reading" and start <= (o.get("host_time") or 0) < start + seconds
+        )
         for bot in bots:
             f.wait_delivered(bot, 300)
         for bot in bots:
             f.stop_bot(bot)
         lat = [x for bot in bots for x in _latencies(bot, acks, since=start)]
         acks.close()
-        print(f"{n} bots, {seconds:g} s")
-        code = _report(f, bots, seconds + 0.0)
+        print(f"{n} bots, {seconds:g} s: {in_window / seconds:.0f} readings/s in that window")
+        code = _report(f, bots)
         print(
             f"end-to-end latency (host receive -> hub ack), healthy link: "
             f"p50 {_pct(lat, 0.5) * 1000:.0f} ms, p99 {_pct(lat, 0.99) * 1000:.0f} ms "
@@ -190,7 +196,7 @@ def drain(minutes: float) -> int:
             f"{_pct(live, 0.5) * 1000:.0f} ms p99 {_pct(live, 0.99) * 1000:.0f} ms "
             f"({len(live)} readings)"
         )
-        return _report(f, [bot], minutes * 60 + took + 20)
+        return _report(f, [bot])
 
 
 def cpu(seconds: float) -> int:
