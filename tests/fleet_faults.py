@@ -19,7 +19,13 @@ from pathlib import Path
 
 from fleet_rig import Bot, Fleet
 
-__all__ = ["BEFORE", "SCENARIOS", "Outcome", "settle"]
+__all__ = ["BEFORE", "SCENARIOS", "NoSmallDisk", "Outcome", "settle"]
+
+
+class NoSmallDisk(Exception):
+    """This machine refuses to mount a small tmpfs (not root, or no mount rights in a
+    container): the full-disk scenario cannot be set up here."""
+
 
 #: Readings a bot prints before a fault (about 2.5 s of a board at its default rates).
 BEFORE = 200
@@ -133,7 +139,7 @@ def _tmpfs(path: Path, size: str) -> None:
         check=False,
     )
     if done.returncode != 0:
-        raise AssertionError(f"mounting a tmpfs needs root (CI runs as root): {done.stderr}")
+        raise NoSmallDisk(f"mount -t tmpfs refused: {done.stderr.strip()}")
 
 
 def run(root: Path, name: str) -> Outcome:

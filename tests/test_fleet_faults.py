@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from fleet_faults import run
+from fleet_faults import NoSmallDisk, run
 
 pytestmark = pytest.mark.pty
 
@@ -29,7 +29,12 @@ pytestmark = pytest.mark.pty
     ],
 )
 def test_a_fault_loses_nothing(tmp_path: Path, fault: str) -> None:
-    outcome = run(tmp_path, fault)
+    try:
+        outcome = run(tmp_path, fault)
+    except NoSmallDisk as exc:
+        # A full disk needs a disk of its own to fill; tests/test_outbox.py
+        # still fills SQLite's own bound (max_page_count) there.
+        pytest.skip(f"{fault}: {exc}")
     assert outcome.printed > 0
     assert outcome.archived == outcome.printed
     assert outcome.duplicates == 0
