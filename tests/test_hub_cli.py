@@ -267,6 +267,16 @@ def archive(tmp_path: Path) -> Path:
     return tmp_path / "a"
 
 
+def test_status_of_an_archive_given_by_a_relative_path(
+    archive: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The README's quick start says `--archive ./archive`.
+    monkeypatch.chdir(archive.parent)
+    r = _invoke("hub", "status", "--archive", f"./{archive.name}", "--json")
+    assert r.exit_code == 0, r.output
+    assert [b["bot"] for b in json.loads(r.output)["bots"]] == [1, 9]
+
+
 def test_status_json(archive: Path) -> None:
     r = _invoke("hub", "status", "--archive", str(archive), "--json")
     assert r.exit_code == 0, r.output
