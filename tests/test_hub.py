@@ -337,6 +337,26 @@ def test_a_write_that_fails_is_cut_back_and_not_acked(tmp_path: Path) -> None:
     assert seqs_of(archived(tmp_path)) == [1, 2, 3]
 
 
+def test_a_record_twice_in_a_batch_whose_write_fails_is_not_acked(tmp_path: Path) -> None:
+    # The bot's re-send and the broker's re-delivery of one record can meet in
+    # one batch; if the write fails, the second copy must not be acked as a
+    # "duplicate" of a first copy that never reached the file: the bot would
+    # delete its only copy.
+    store = Store(tmp_path)
+    store.open()
+    store.accept([_message(record(1, "reading", 1))])
+    (name,) = store.archive._fds
+    os.close(store.archive._fds[name])
+    store.archive._fds[name] = os.open(os.devnull, os.O_RDONLY)
+    m = _message(record(1, "reading", 2))
+    result = store.accept([m, m])
+    assert result.write_error is not None
+    assert result.archived == 0
+    assert result.acks == []
+    store.close()
+    assert seqs_of(archived(tmp_path)) == [1]
+
+
 def test_an_older_status_does_not_replace_a_newer_one(tmp_path: Path) -> None:
     store = Store(tmp_path)
     store.open()

@@ -376,9 +376,13 @@ class Store:
         valid: dict[StreamKey, set[int]] = {}
         for rec in records:
             held = self.state.streams.get(rec.key)
-            if (held is not None and rec.seq in held.seqs) or (rec.key, rec.seq) in seen:
+            if held is not None and rec.seq in held.seqs:
                 result.duplicates += 1
                 valid.setdefault(rec.key, set()).add(rec.seq)
+            elif (rec.key, rec.seq) in seen:
+                # A second copy in this batch: acked with the first one, once
+                # that is written (a failed write must ack neither).
+                result.duplicates += 1
             else:
                 seen.add((rec.key, rec.seq))
                 fresh.append(rec)
