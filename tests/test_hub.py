@@ -380,6 +380,47 @@ def test_an_older_status_does_not_replace_a_newer_one(tmp_path: Path) -> None:
     store.close()
 
 
+def test_a_new_session_from_a_bot_clock_set_back_is_not_taken_for_an_old_one(
+    tmp_path: Path,
+) -> None:
+    # A Pi has no clock of its own: after a power cycle it may start a session
+    # at a time before the previous session's start, so its id sorts first.
+    # Its statuses are the newest all the same; a late copy of the earlier
+    # session's status is not.
+    earlier, later = "6a00000011111111", "6900000022222222"
+
+    def status(session: str, last: int) -> Message:
+        obj = {
+            "event": "bot_status",
+            "v": 1,
+            "bot": 1,
+            "session": session,
+            "time": 100.0,
+            "sessions": {session: {"last_seq": {"reading": last}, "backlog": {"reading": 0}}},
+        }
+        return Message(status_topic(1), dumps(obj).encode())
+
+    store = Store(tmp_path)
+    store.open()
+    store.accept([status(earlier, 10)])
+    store.accept([status(later, 40)])
+    assert store.state.status[1][0]["session"] == later
+    status_of = archive_status(tmp_path)["bots"][0]["sessions"]
+    later_reading = next(s for s in status_of if s["session"] == later)
+    assert later_reading["reported_last_seq"] == 40
+    assert later_reading["missing"] == 40  # nothing of it came: a lost tail counts
+    store.accept([status(earlier, 10)])  # a late copy (the broker's retained, restored)
+    assert store.state.status[1][0]["session"] == later
+    store.close()
+    store = Store(tmp_path)  # the order survives a restart of the hub
+    store.open()
+    store.accept([status(earlier, 10)])
+    assert store.state.status[1][0]["session"] == later
+    store.accept([status(later, 41)])
+    assert store.state.status[1][0]["sessions"][later]["last_seq"]["reading"] == 41
+    store.close()
+
+
 _JSON = st.recursive(
     st.none() | st.booleans() | st.integers(-3, 2**70) | st.floats() | st.text(max_size=20),
     lambda inner: (

@@ -150,6 +150,23 @@ def _status_key(payload: dict[str, Any]) -> tuple[str, int, float]:
     return session, total, float(t) if isinstance(t, int | float) else -math.inf
 
 
+def _older(new: dict[str, Any], held: dict[str, Any], order: list[str]) -> bool:
+    """Whether status ``new`` is older than ``held``, the bot's current one.
+
+    Within a session by :func:`_status_key`. Between two sessions by the order
+    the hub first took each as current (``order``), never by their ids: an id
+    starts with the bot's clock at start, and a Pi without a clock of its own
+    may start a session before the previous one's time. A session the hub has
+    never taken is a new one: a late copy can only be of one it took.
+    """
+    ns, hs = _status_key(new)[0], _status_key(held)[0]
+    if ns == hs:
+        return _status_key(new) < _status_key(held)
+    if hs not in order:
+        order.append(hs)  # a ledger from before the order was kept
+    return ns in order and order.index(ns) < order.index(hs)
+
+
 #: The largest bot id, seq or count the hub takes: the largest integer a
 #: JSON reader keeps exactly (a double's 53 bits), far inside SQLite's 64.
 MAX_NUMBER: Final = 2**53 - 1
@@ -287,8 +304,12 @@ class Store:
             self._reject(result, "status", msg, "not a bot_status of this topic's bot")
             return
         old = self.state.status.get(bot)
-        if old is not None and _status_key(obj) < _status_key(old[0]):
+        order = self.state.order.setdefault(bot, [])
+        if old is not None and _older(obj, old[0], order):
             return  # an older one, delivered late (a queued copy after the retained one)
+        session = _status_key(obj)[0]
+        if session not in order:
+            order.append(session)
         self.state.status[bot] = (obj, now)
         reported = _reported(obj["sessions"], bot)
         for key, rep in list(self.state.reported.items()):

@@ -185,6 +185,10 @@ class LedgerState:
     status: dict[int, tuple[dict[str, Any], float]] = field(default_factory=dict)
     reported: dict[StreamKey, Reported] = field(default_factory=dict)
     rejected: dict[str, int] = field(default_factory=dict)
+    #: Per bot, its sessions in the order the hub took their statuses as the
+    #: bot's current one: which of two sessions is the later, without the
+    #: bot's clock (specs/fleet.md §3).
+    order: dict[int, list[str]] = field(default_factory=dict)
 
 
 def _connect(path: Path, *, readonly: bool) -> sqlite3.Connection:
@@ -268,6 +272,8 @@ class Ledger:
                 last_seq, backlog, dropped, tuple(tuple(r) for r in json.loads(dr))
             )
         state.rejected = dict(db.execute("SELECT reason, count FROM rejected"))
+        for key, value in db.execute("SELECT key, value FROM meta WHERE key LIKE 'order/%'"):
+            state.order[int(key.removeprefix("order/"))] = list(json.loads(value))
         return state
 
     def commit(
@@ -309,6 +315,10 @@ class Ledger:
                 db.execute(
                     "INSERT OR REPLACE INTO bot_status VALUES (?, ?, ?)",
                     (bot, json.dumps(payload), received),
+                )
+                db.execute(
+                    "INSERT OR REPLACE INTO meta VALUES (?, ?)",
+                    (f"order/{bot}", json.dumps(state.order.get(bot, []))),
                 )
                 for key, rep in state.reported.items():
                     if key.bot == bot:
