@@ -208,6 +208,31 @@ def test_the_hub_ignores_acks_and_keeps_the_bots_last_status(
     assert "bot 4" in format_status(st)
 
 
+def test_a_bot_restarted_with_its_clock_behind_has_its_new_session_counted(
+    hub: Hub, mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    # The second run's session id sorts before the first's (its clock at
+    # start was behind): through the broker, its status is still the bot's
+    # current one, and the tail the hub never got counts as missing.
+    first, second = "6a00000011111111", "6900000022222222"
+    with TestBot(mosquitto.port, 6) as bot:
+        bot.send("reading", [1, 2], first)
+        assert bot.wait_acked("reading", [1, 2], first)
+        bot.status({first: {"last_seq": {"reading": 2}, "backlog": {"reading": 0}}}, first)
+        bot.send("reading", [1, 2, 3], second)
+        bot.status({second: {"last_seq": {"reading": 5}, "backlog": {"reading": 2}}}, second)
+        # A record after the status (one client's order is kept): once it is
+        # acked, the status is stored.
+        bot.send("reading", [3], first)
+        assert bot.wait_acked("reading", [3], first)
+    hub.stop()
+    st = archive_status(tmp_path / "archive")
+    (b,) = st["bots"]
+    assert b["status"]["session"] == second
+    s = next(s for s in b["sessions"] if s["session"] == second)
+    assert (s["received"], s["reported_last_seq"], s["missing"], s["backlog"]) == (3, 5, 2, 2)
+
+
 def test_a_broker_killed_and_restarted_under_a_running_hub(
     hub: Hub, mosquitto: Mosquitto, tmp_path: Path
 ) -> None:
