@@ -200,6 +200,9 @@ def test_a_broker_killed_and_restarted_loses_nothing(
     pub = started(mosquitto.url, outbox, resend_after=1.0, keepalive=2.0)
     sent: list[OutboxRecord] = []
     try:
+        # Connected before the kill: else (a loaded machine) the first connect
+        # comes after the restart and there is no second one to count.
+        wait_for(lambda: pub.health().connected, why="connected before the kill")
         for i in range(0, 300, 10):
             batch = records(range(i + 1, i + 11))
             outbox.append(batch)
@@ -335,6 +338,59 @@ def test_the_backlog_waits_for_the_hubs_acks_beyond_its_window(
         wait_for(hub.has_at_least(2000), why="the window moved on with the acks")
         wait_for(lambda: outbox.backlog == 0, why="all acked")
     finally:
+        pub.stop()
+        hub.close()
+
+
+class _LosingHub(TestHub):
+    """A :class:`TestHub` that never gets the first copy of the records in
+    ``lose`` (lost on the way: a broker's queue for an absent hub overflowed)."""
+
+    __test__ = False
+
+    def __init__(self, url: str, lose: set[tuple[str, str, int]]) -> None:
+        self.lose = set(lose)
+        super().__init__(url)
+
+    def _on_message(self, client: mqtt.Client, userdata: Any, msg: mqtt.MQTTMessage) -> None:
+        if parse_topic(msg.topic).kind not in ("ack", "status"):
+            obj = json.loads(msg.payload)
+            key = (obj["session"], obj["event"], obj["seq"])
+            with self.lock:
+                if key in self.lose:
+                    self.lose.discard(key)
+                    return
+        super()._on_message(client, userdata, msg)
+
+
+def test_a_window_of_lost_backlog_rows_is_sent_again_while_live_rows_are_acked(
+    mosquitto: Mosquitto, outbox: Outbox
+) -> None:
+    # The live stream's acks are no sign that the backlog's rows arrived: a
+    # window full of lost ones is written off after resend_after all the same.
+    old = records(range(1, 101), session="0000000000000fff")
+    outbox.append(old)
+    hub = _LosingHub(mosquitto.url, keys_of(old[:20]))
+    pub = started(mosquitto.url, outbox, backlog_window=20, resend_after=1.0)
+    done = threading.Event()
+
+    def live() -> None:
+        seq = 0
+        while not done.is_set():
+            seq += 1
+            outbox.append(records(range(seq, seq + 1)))
+            pub.notify()
+            time.sleep(0.02)
+
+    feeder = threading.Thread(target=live)
+    feeder.start()
+    try:
+        wait_for(lambda: keys_of(old) <= hub.keys(), timeout=20, why="the lost rows sent again")
+        wait_for(lambda: not outbox.rows(0, 1, upto=len(old)), timeout=20, why="the backlog acked")
+        pub.check()
+    finally:
+        done.set()
+        feeder.join()
         pub.stop()
         hub.close()
 

@@ -523,8 +523,11 @@ class Publisher:
         self._ack_count += 1
         ids = self._outbox.ack_rows(ack.session, ack.kind, ack.ranges)
         self._acked += len(ids)
-        if ids:
-            self._pass_acked += sum(1 for i in ids if i <= self._back_end)
+        in_window = sum(1 for i in ids if i <= self._back_end)
+        if in_window:
+            # Only the window's own acks hold off its write-off: the live
+            # stream's say nothing of backlog rows lost on the way.
+            self._pass_acked += in_window
             self._last_ack_at = self._clock()
 
     def _room(self, share: float = 1.0) -> int:
