@@ -213,6 +213,14 @@ class Archive:
             series = self._series[key]
             if file_name(key, series.index) == name:
                 series.size = end
+        if end > start:
+            # A hub killed between its write and its fsync left these lines in
+            # the page cache only: durable before they count (and are acked).
+            fd = os.open(path, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
         found.offsets[name] = end
 
     # ------------------------------------------------------------------ writing
