@@ -221,6 +221,9 @@ class Archive:
                 os.fsync(fd)
             finally:
                 os.close(fd)
+            if start == 0:  # a file the ledger never had: its name may not be durable yet
+                _fsync_dir(path.parent)
+                _fsync_dir(path.parent.parent)
         found.offsets[name] = end
 
     # ------------------------------------------------------------------ writing
