@@ -446,6 +446,31 @@ def test_a_new_session_from_a_bot_clock_set_back_is_not_taken_for_an_old_one(
     store.close()
 
 
+def test_a_late_status_of_a_session_the_newer_one_lists_is_older(tmp_path: Path) -> None:
+    # The hub was away during the first run; the broker gives it the retained
+    # status of the second run before the first run's queued ones. The second
+    # lists the first (its rows are still in the outbox): so the first is older.
+    first, second = "6900000011111111", "6a00000022222222"
+    store = Store(tmp_path)
+    store.open()
+    newer = {
+        "event": "bot_status",
+        "v": 1,
+        "bot": 1,
+        "session": second,
+        "time": 100.0,
+        "sessions": {
+            first: {"last_seq": {"reading": 9}, "backlog": {"reading": 9}},
+            second: {"last_seq": {"reading": 3}, "backlog": {"reading": 3}},
+        },
+    }
+    older = newer | {"session": first, "sessions": {first: newer["sessions"][first]}}
+    store.accept([Message(status_topic(1), dumps(newer).encode())])
+    store.accept([Message(status_topic(1), dumps(older).encode())])
+    assert store.state.status[1][0]["session"] == second
+    store.close()
+
+
 _JSON = st.recursive(
     st.none() | st.booleans() | st.integers(-3, 2**70) | st.floats() | st.text(max_size=20),
     lambda inner: (

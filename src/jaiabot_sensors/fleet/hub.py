@@ -156,12 +156,17 @@ def _older(new: dict[str, Any], held: dict[str, Any], order: list[str]) -> bool:
     Within a session by :func:`_status_key`. Between two sessions by the order
     the hub first took each as current (``order``), never by their ids: an id
     starts with the bot's clock at start, and a Pi without a clock of its own
-    may start a session before the previous one's time. A session the hub has
-    never taken is a new one: a late copy can only be of one it took.
+    may start a session before the previous one's time. A session the held
+    status lists besides its own is older (a bot lists its earlier sessions
+    that still have rows or drops). Any other session the hub has never taken
+    is a new one.
     """
     ns, hs = _status_key(new)[0], _status_key(held)[0]
     if ns == hs:
         return _status_key(new) < _status_key(held)
+    listed = held.get("sessions")
+    if isinstance(listed, dict) and ns in listed:
+        return True
     if hs not in order:
         order.append(hs)  # a ledger from before the order was kept
     return ns in order and order.index(ns) < order.index(hs)
