@@ -453,18 +453,19 @@ def test_a_late_status_of_a_session_the_newer_one_lists_is_older(tmp_path: Path)
     first, second = "6900000011111111", "6a00000022222222"
     store = Store(tmp_path)
     store.open()
-    newer = {
+    of_first = {"last_seq": {"reading": 9}, "backlog": {"reading": 9}}
+    newer: dict[str, Any] = {
         "event": "bot_status",
         "v": 1,
         "bot": 1,
         "session": second,
         "time": 100.0,
         "sessions": {
-            first: {"last_seq": {"reading": 9}, "backlog": {"reading": 9}},
+            first: of_first,
             second: {"last_seq": {"reading": 3}, "backlog": {"reading": 3}},
         },
     }
-    older = newer | {"session": first, "sessions": {first: newer["sessions"][first]}}
+    older = newer | {"session": first, "sessions": {first: of_first}}
     store.accept([Message(status_topic(1), dumps(newer).encode())])
     store.accept([Message(status_topic(1), dumps(older).encode())])
     assert store.state.status[1][0]["session"] == second
