@@ -208,6 +208,31 @@ def test_the_hub_ignores_acks_and_keeps_the_bots_last_status(
     assert "bot 4" in format_status(st)
 
 
+def test_a_bot_restarted_with_its_clock_behind_has_its_new_session_counted(
+    hub: Hub, mosquitto: Mosquitto, tmp_path: Path
+) -> None:
+    # The second run's session id sorts before the first's (its clock at
+    # start was behind): through the broker, its status is still the bot's
+    # current one, and the tail the hub never got counts as missing.
+    first, second = "6a00000011111111", "6900000022222222"
+    with TestBot(mosquitto.port, 6) as bot:
+        bot.send("reading", [1, 2], first)
+        assert bot.wait_acked("reading", [1, 2], first)
+        bot.status({first: {"last_seq": {"reading": 2}, "backlog": {"reading": 0}}}, first)
+        bot.send("reading", [1, 2, 3], second)
+        bot.status({second: {"last_seq": {"reading": 5}, "backlog": {"reading": 2}}}, second)
+        # A record after the status (one client's order is kept): once it is
+        # acked, the status is stored.
+        bot.send("reading", [3], first)
+        assert bot.wait_acked("reading", [3], first)
+    hub.stop()
+    st = archive_status(tmp_path / "archive")
+    (b,) = st["bots"]
+    assert b["status"]["session"] == second
+    s = next(s for s in b["sessions"] if s["session"] == second)
+    assert (s["received"], s["reported_last_seq"], s["missing"], s["backlog"]) == (3, 5, 2, 2)
+
+
 def test_a_broker_killed_and_restarted_under_a_running_hub(
     hub: Hub, mosquitto: Mosquitto, tmp_path: Path
 ) -> None:
@@ -337,6 +362,26 @@ def test_a_write_that_fails_is_cut_back_and_not_acked(tmp_path: Path) -> None:
     assert seqs_of(archived(tmp_path)) == [1, 2, 3]
 
 
+def test_a_record_twice_in_a_batch_whose_write_fails_is_not_acked(tmp_path: Path) -> None:
+    # The bot's re-send and the broker's re-delivery of one record can meet in
+    # one batch; if the write fails, the second copy must not be acked as a
+    # "duplicate" of a first copy that never reached the file: the bot would
+    # delete its only copy.
+    store = Store(tmp_path)
+    store.open()
+    store.accept([_message(record(1, "reading", 1))])
+    (name,) = store.archive._fds
+    os.close(store.archive._fds[name])
+    store.archive._fds[name] = os.open(os.devnull, os.O_RDONLY)
+    m = _message(record(1, "reading", 2))
+    result = store.accept([m, m])
+    assert result.write_error is not None
+    assert result.archived == 0
+    assert result.acks == []
+    store.close()
+    assert seqs_of(archived(tmp_path)) == [1]
+
+
 def test_an_older_status_does_not_replace_a_newer_one(tmp_path: Path) -> None:
     store = Store(tmp_path)
     store.open()
@@ -357,6 +402,73 @@ def test_an_older_status_does_not_replace_a_newer_one(tmp_path: Path) -> None:
     assert store.state.status[1][0]["sessions"][SESSION]["last_seq"]["reading"] == 10
     store.accept([status(12, 40.0)])  # a bot clock stepped back: the seqs say newer
     assert store.state.status[1][0]["sessions"][SESSION]["last_seq"]["reading"] == 12
+    store.close()
+
+
+def test_a_new_session_from_a_bot_clock_set_back_is_not_taken_for_an_old_one(
+    tmp_path: Path,
+) -> None:
+    # A Pi has no clock of its own: after a power cycle it may start a session
+    # at a time before the previous session's start, so its id sorts first.
+    # Its statuses are the newest all the same; a late copy of the earlier
+    # session's status is not.
+    earlier, later = "6a00000011111111", "6900000022222222"
+
+    def status(session: str, last: int) -> Message:
+        obj = {
+            "event": "bot_status",
+            "v": 1,
+            "bot": 1,
+            "session": session,
+            "time": 100.0,
+            "sessions": {session: {"last_seq": {"reading": last}, "backlog": {"reading": 0}}},
+        }
+        return Message(status_topic(1), dumps(obj).encode())
+
+    store = Store(tmp_path)
+    store.open()
+    store.accept([status(earlier, 10)])
+    store.accept([status(later, 40)])
+    assert store.state.status[1][0]["session"] == later
+    status_of = archive_status(tmp_path)["bots"][0]["sessions"]
+    later_reading = next(s for s in status_of if s["session"] == later)
+    assert later_reading["reported_last_seq"] == 40
+    assert later_reading["missing"] == 40  # nothing of it came: a lost tail counts
+    store.accept([status(earlier, 10)])  # a late copy (the broker's retained, restored)
+    assert store.state.status[1][0]["session"] == later
+    store.close()
+    store = Store(tmp_path)  # the order survives a restart of the hub
+    store.open()
+    store.accept([status(earlier, 10)])
+    assert store.state.status[1][0]["session"] == later
+    store.accept([status(later, 41)])
+    assert store.state.status[1][0]["sessions"][later]["last_seq"]["reading"] == 41
+    store.close()
+
+
+def test_a_late_status_of_a_session_the_newer_one_lists_is_older(tmp_path: Path) -> None:
+    # The hub was away during the first run; the broker gives it the retained
+    # status of the second run before the first run's queued ones. The second
+    # lists the first (its rows are still in the outbox): so the first is older.
+    first, second = "6900000011111111", "6a00000022222222"
+    store = Store(tmp_path)
+    store.open()
+    of_first = {"last_seq": {"reading": 9}, "backlog": {"reading": 9}}
+    newer: dict[str, Any] = {
+        "event": "bot_status",
+        "v": 1,
+        "bot": 1,
+        "session": second,
+        "time": 100.0,
+        "sessions": {
+            first: of_first,
+            second: {"last_seq": {"reading": 3}, "backlog": {"reading": 3}},
+        },
+    }
+    older = newer | {"session": first, "sessions": {first: of_first}}
+    store.accept([Message(status_topic(1), dumps(newer).encode())])
+    store.accept([Message(status_topic(1), dumps(older).encode())])
+    assert store.state.status[1][0]["session"] == second
     store.close()
 
 

@@ -213,6 +213,17 @@ class Archive:
             series = self._series[key]
             if file_name(key, series.index) == name:
                 series.size = end
+        if end > start:
+            # A hub killed between its write and its fsync left these lines in
+            # the page cache only: durable before they count (and are acked).
+            fd = os.open(path, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            if start == 0:  # a file the ledger never had: its name may not be durable yet
+                _fsync_dir(path.parent)
+                _fsync_dir(path.parent.parent)
         found.offsets[name] = end
 
     # ------------------------------------------------------------------ writing
