@@ -263,7 +263,9 @@ def test_live_rows_overtake_a_backlog_being_drained(
     pub.start()
     try:
         # Rows appended once the drain is under way are live: each batch waits
-        # behind at most what paho had queued, never behind the backlog.
+        # behind at most what paho had queued and had in flight, plus one
+        # backlog budget sent before the publisher saw the wake (a loaded
+        # machine let one through: 115 behind), never behind the backlog.
         batches: list[tuple[int, range]] = []
         for n, at_least in enumerate((100, 1500)):
             wait_for(hub.has_at_least(at_least), why="the drain under way")
@@ -281,7 +283,7 @@ def test_live_rows_overtake_a_backlog_being_drained(
         for ahead, seqs in batches:
             arrived = max(at[(SESSION, "reading", s)] for s in seqs)
             assert arrived < last_backlog
-            assert arrived - ahead <= max_queued + 10
+            assert arrived - ahead <= max_queued + 16 + 50 + 10
     finally:
         pub.stop()
 
