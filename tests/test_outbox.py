@@ -319,3 +319,245 @@ def test_kill_9_mid_append_loses_no_committed_batch(tmp_path: Path) -> None:
     assert got[:committed] == list(range(1, committed + 1))
     assert len(got) - committed in (0, 20)
     assert len(got) % 20 == 0
+
+
+# ---------------------------------------------------------------------- what it says and reports
+
+
+def _logged(caplog: pytest.LogCaptureFixture, event: str) -> list[dict[str, object]]:
+    keys = ("directory", "error", "max_bytes", "evicted", "backlog_bytes")
+    return [
+        {k: r.__dict__[k] for k in keys if k in r.__dict__}
+        for r in caplog.records
+        if r.name == "jaiabot_sensors.fleet.outbox" and r.getMessage() == event
+    ]
+
+
+def test_a_bad_setting_is_refused_with_its_value(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"^sync must be 'normal' or 'full': 'fast'$"):
+        Outbox(tmp_path, sync="fast")  # type: ignore[arg-type]
+    for bad in (0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match=rf"^max_mb must be > 0: {bad!r}$"):
+            Outbox(tmp_path, max_mb=bad)
+    with Outbox(tmp_path, max_mb=2.5) as box:
+        assert box.max_bytes == 2_621_440
+        assert box.stats().max_bytes == 2_621_440
+        assert box.sync == "normal"
+
+
+def test_the_refusals_name_the_directory(tmp_path: Path) -> None:
+    with Outbox(tmp_path), pytest.raises(OutboxLocked) as err:
+        Outbox(tmp_path)
+    assert str(err.value) == f"the outbox {tmp_path} is in use by another process"
+    assert err.value.__suppress_context__
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OutboxError, match=rf"^cannot open the outbox in {blocker}/outbox: "):
+        Outbox(blocker / "outbox")
+    import sqlite3
+
+    (tmp_path / "new").mkdir()
+    db = sqlite3.connect(tmp_path / "new" / "outbox.sqlite3")
+    db.execute("PRAGMA user_version=2")
+    db.close()
+    with pytest.raises(OutboxError) as newer:
+        Outbox(tmp_path / "new")
+    assert str(newer.value) == (
+        f"{tmp_path / 'new' / 'outbox.sqlite3'} has schema 2; this version reads 1"
+    )
+    # Not a database: SQLite's own error, typed and named.
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "outbox.sqlite3").write_bytes(b"not a database at all" * 100)
+    with pytest.raises(OutboxError, match=rf"^cannot open the outbox in {tmp_path / 'junk'}: "):
+        Outbox(tmp_path / "junk")
+    # The refused opening released its lock: the directory opens once the file is gone.
+    (tmp_path / "junk" / "outbox.sqlite3").unlink()
+    Outbox(tmp_path / "junk").close()
+
+
+def test_an_outbox_row_is_the_records_identity_topic_and_line() -> None:
+    from jaiabot_sensors.fleet.outbox import outbox_record
+
+    reading = {"event": "reading", "v": 2, "bot": 4, "session": "s", "seq": 3}
+    reading |= {"sensor": "PH", "instance": 1}
+    r = outbox_record(reading, '{"a":"é"}')
+    assert r == OutboxRecord(
+        "s", "reading", 3, "jaiabot-sensors/v1/bot/4/reading/PH/1", '{"a":"é"}'.encode()
+    )
+    science = {"event": "science", "v": 2, "bot": 4, "session": "s", "seq": 9, "sensor": "PH"}
+    assert outbox_record(science, "{}") == OutboxRecord(
+        "s", "science", 9, "jaiabot-sensors/v1/bot/4/science", b"{}"
+    )
+
+
+def test_an_append_says_what_it_did(tmp_path: Path) -> None:
+    with Outbox(tmp_path) as box:
+        empty = box.append([])
+        assert empty.journaled
+        assert empty.last_id is None
+        assert empty.evicted == 0
+        assert box.last_id() == 0
+        first = box.append([rec(1), rec(2)])
+        assert first.journaled
+        assert first.last_id == box.last_id() == box.rows(0, 10)[-1].id
+        assert first.evicted == 0
+        assert box.append([rec(3)]).last_id == box.last_id()
+        # A limit of rows, and an upper end below the first row.
+        assert [r.seq for r in box.rows(0, 1)] == [1]
+        assert box.rows(0, 10, upto=0) == []
+        assert box.ack("s1", "reading", []) == 0
+        ids = [r.id for r in box.rows(0, 10)]
+        assert box.ack_rows("s1", "reading", [(2, 3), (1, 1)]) == [ids[1], ids[2], ids[0]]
+        assert box.backlog == 0
+
+
+def test_the_health_objects_carry_every_number_under_its_key(tmp_path: Path) -> None:
+    from jaiabot_sensors.fleet.outbox import SessionReport
+
+    wall = Clock()
+    mb = 1000 / (1024 * 1024)
+    with Outbox(tmp_path, max_mb=mb, wall=wall, sync="full") as box:
+        st = box.stats()
+        assert st.oldest_age is None
+        box.append([rec(1), rec(2, size=50)])
+        wall.now += 7.5
+        box.append([rec(1, "health")])
+        st = box.stats()
+        assert st.oldest_age == 7.5
+        wall.now -= 100  # a wall clock set back: no negative age
+        assert box.stats().oldest_age == 0.0
+        wall.now += 100
+        assert st.to_json() == {
+            "directory": str(tmp_path),
+            "backlog": 3,
+            "backlog_bytes": 250,
+            "backlog_by_kind": {"reading": 2, "science": 0, "health": 1},
+            "oldest_age": 7.5,
+            "dropped": 0,
+            "dropped_by_kind": {"reading": 0, "science": 0, "health": 0},
+            "unjournaled": 0,
+            "error": None,
+            "max_bytes": 1000,
+            "ack_failures": 0,
+            "sync": "full",
+            "evicting": False,
+        }
+        box.append([rec(i, "science") for i in range(1, 10)])  # 1150 bytes: 2 rows go
+        report = box.sessions()["s1"]
+        assert report.to_json() == {
+            "last_seq": {"reading": 2, "science": 9, "health": 1},
+            "backlog": {"reading": 0, "science": 9, "health": 1},
+            "dropped": {"reading": 2, "science": 0, "health": 0},
+            "dropped_ranges": {"reading": [[1, 2]], "science": [], "health": []},
+        }
+        st = box.stats()
+        assert st.dropped == 2
+        assert st.dropped_by_kind == {"reading": 2, "science": 0, "health": 0}
+        assert st.evicting
+        js = SessionReport({"a": 1}, {}, {}, {"a": [[1, 2]]}).to_json()
+        assert js == {
+            "last_seq": {"a": 1},
+            "backlog": {},
+            "dropped": {},
+            "dropped_ranges": {"a": [[1, 2]]},
+        }
+
+
+def test_an_eviction_episode_is_logged_once_and_ends_under_nine_tenths(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level("INFO", logger="jaiabot_sensors.fleet.outbox")
+    mb = 1000 / (1024 * 1024)
+    with Outbox(tmp_path, max_mb=mb) as box:
+        box.append([rec(i) for i in range(1, 11)])  # exactly the bound: nothing goes
+        assert box.stats().dropped == 0
+        assert box.append([rec(11)]).evicted == 1
+        assert box.append([rec(12), rec(13)]).evicted == 2
+        assert box.stats().evicting
+        assert _logged(caplog, "outbox_full_evicting_oldest") == [
+            {"directory": str(tmp_path), "max_bytes": 1000, "evicted": 1}
+        ]
+        box.ack("s1", "reading", [(4, 4)])
+        box.append([rec(14, size=1)])  # 910 bytes: not under 900 yet
+        assert box.stats().evicting
+        box.ack("s1", "reading", [(5, 5)])
+        box.append([rec(15, size=1)])  # 820 bytes
+        assert not box.stats().evicting
+        assert _logged(caplog, "outbox_below_bound") == [
+            {"directory": str(tmp_path), "backlog_bytes": 820}
+        ]
+        assert box.sessions()["s1"].dropped_ranges["reading"] == [[1, 3]]
+
+
+def test_drops_of_other_series_are_ranges_of_their_own(tmp_path: Path) -> None:
+    mb = 300 / (1024 * 1024)
+    with Outbox(tmp_path, max_mb=mb) as box:
+        box.append([rec(1), rec(1, session="s2"), rec(5)])
+        box.append([rec(6), rec(2, session="s2"), rec(7)])  # the first three go
+        report = box.sessions()
+        assert report["s1"].dropped_ranges["reading"] == [[1, 1], [5, 5]]
+        assert report["s2"].dropped_ranges["reading"] == [[1, 1]]
+        box.append([rec(8)])  # 6 goes: joins [5, 5]
+        assert box.sessions()["s1"].dropped_ranges["reading"] == [[1, 1], [5, 6]]
+        assert box.sessions()["s1"].dropped["reading"] == 3
+
+
+def test_the_last_seq_is_the_highest_appended_even_unjournaled(tmp_path: Path) -> None:
+    with Outbox(tmp_path) as box:
+        box.append([rec(5), rec(3)])
+        box.append([rec(2)])
+        assert box.sessions()["s1"].last_seq["reading"] == 5
+    with Outbox(tmp_path) as box:
+        assert box.sessions()["s1"].last_seq["reading"] == 5
+        box.append([rec(4)])
+        assert box.sessions()["s1"].last_seq["reading"] == 5
+
+
+def test_a_full_disk_is_logged_once_and_its_end_too(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level("INFO", logger="jaiabot_sensors.fleet.outbox")
+    clock = Clock()
+    with Outbox(tmp_path, clock=clock, max_page_count=30) as box:
+        kept = _fill_until_refused(box)
+        clock.now += 1.0
+        assert not box.append([rec(kept + 1, size=2000) for _ in range(5)]).journaled
+        warned = _logged(caplog, "outbox_write_failed")
+        assert len(warned) == 1
+        assert warned[0]["directory"] == str(tmp_path)
+        assert box.error == f"outbox not written (disk full?): {warned[0]['error']}"
+        assert box.stats().error == box.error
+        assert _logged(caplog, "outbox_journaling_again") == []
+        box.ack("s1", "reading", [(1, kept)])
+        clock.now += 2.0
+        assert box.append([rec(kept + 2)]).journaled
+        assert _logged(caplog, "outbox_journaling_again") == [{"directory": str(tmp_path)}]
+        assert box._retry_delay == 1.0  # the back-off starts again from the first
+        assert box.append([rec(kept + 3)]).journaled
+        assert len(_logged(caplog, "outbox_journaling_again")) == 1
+
+
+def test_what_counts_as_a_full_disk() -> None:
+    import errno
+    import sqlite3
+
+    from jaiabot_sensors.fleet.outbox import _disk_full
+
+    def coded(code: int | None, text: str = "x") -> sqlite3.Error:
+        exc = sqlite3.OperationalError(text)
+        if code is not None:
+            exc.sqlite_errorcode = code
+        return exc
+
+    assert _disk_full(coded(13))
+    assert _disk_full(coded(10))
+    assert _disk_full(coded(10 | 3 << 8))  # SQLITE_IOERR_WRITE: an extended code
+    assert not _disk_full(coded(5))  # SQLITE_BUSY
+    assert not _disk_full(coded(13 << 8))
+    assert _disk_full(coded(None, "database or disk is full"))
+    assert _disk_full(coded(None, "disk I/O error"))
+    assert not _disk_full(coded(None, "database is locked"))
+    for e in (errno.ENOSPC, errno.EDQUOT, errno.EIO):
+        assert _disk_full(OSError(e, "x"))
+    assert not _disk_full(OSError(errno.EACCES, "x"))
+    assert not _disk_full(ValueError("disk is full"))
