@@ -53,3 +53,37 @@ def test_a_stamped_record_is_what_record_id_reads() -> None:
     obj = {"event": "reading", "v": JSON_VERSION, **session.stamp("reading", 7).to_json()}
     rid = record_id(obj)
     assert (rid.bot, rid.session, rid.kind, rid.seq) == (5, "65f0a1b2c3d4e5f6", "reading", 7)
+
+
+def test_a_refusal_names_what_was_wrong() -> None:
+    with pytest.raises(ValueError, match=r"^bot must be an integer >= 0 or None, got -1$"):
+        Session(-1, "65f0a1b2c3d4e5f6")
+    with pytest.raises(ValueError, match=r"^bot must be an integer >= 0 or None, got '1'$"):
+        Session("1", "65f0a1b2c3d4e5f6")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^session must be 16 lowercase hex digits, got '65f0'$"):
+        Session(1, "65f0")
+    # The edges that are allowed: bot 0, no bot.
+    assert Session(0, "65f0a1b2c3d4e5f6").bot == 0
+    assert Session(None, "65f0a1b2c3d4e5f6").bot is None
+    assert not is_session_id(None)
+    assert not is_session_id("65f0a1b2c3d4e5f6\n")
+    assert is_session_id("0123456789abcdef")
+
+
+def test_a_session_begins_now_and_holds_a_clock_set_far_wrong(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import time
+
+    monkeypatch.setattr(time, "time", lambda: 1_900_000_000.9)
+    now = Session.new(1)
+    assert now.started == 1_900_000_000
+    assert now.session_id[8:] != Session.new(1).session_id[8:]
+    assert all(c in "0123456789abcdef" for c in now.session_id[8:])
+    # Past 2106 the time wraps into eight digits; the id keeps its form.
+    far = Session.new(None, now=2**32 + 5)
+    assert far.session_id[:8] == "00000005"
+    assert Session.new(None, now=0).session_id[:8] == "00000000"
+    assert Session.new(None, now=2**32 - 1).started == 2**32 - 1
+    stamp = now.stamp("health", 4)
+    assert (stamp.session, stamp.kind, stamp.seq) == (now, "health", 4)
