@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -88,4 +89,66 @@ def test_the_default_outbox_follows_xdg_state_home(
     assert default_outbox() == tmp_path / "jaiabot-sensors" / "outbox"
     assert FleetSettings().outbox_dir == default_outbox()
     monkeypatch.setenv("XDG_STATE_HOME", "relative")  # not absolute: ignored (XDG's rule)
+    assert default_outbox() == Path.home() / ".local" / "state" / "jaiabot-sensors" / "outbox"
+
+
+@pytest.mark.parametrize(
+    ("url", "ok"),
+    [
+        ("mqtt://hub:65535", ("hub", 65535)),
+        ("mqtt://hub:65536", None),
+        ("mqtt://hub?q=1", None),
+        ("mqtt://hub#f", None),
+        ("mqtt://@hub", None),
+        ("mqtt://hub:x", None),
+        ("", None),
+    ],
+)
+def test_a_broker_url_is_read_or_refused_with_its_form(
+    url: str, ok: tuple[str, int] | None
+) -> None:
+    if ok is not None:
+        assert parse_mqtt_url(url) == ok
+        return
+    with pytest.raises(
+        ValueError, match=f"^{re.escape(f'expected mqtt://HOST[:PORT], got {url!r}')}$"
+    ):
+        parse_mqtt_url(url)
+
+
+def test_each_refusal_says_what_is_allowed() -> None:
+    cases = [
+        ({"bot_id": -1}, "bot_id must be an integer >= 0, got -1"),
+        ({"bot_id": True}, "bot_id must be an integer >= 0, got True"),
+        (
+            {"publish": "tcp://h"},
+            "publish must be mqtt://HOST[:PORT]: expected mqtt://HOST[:PORT], got 'tcp://h'",
+        ),
+        ({"outbox": ""}, "outbox must be a directory, got an empty path"),
+        ({"outbox_max_mb": 0}, "outbox_max_mb must be >= 1, got 0"),
+        ({"outbox_max_mb": True}, "outbox_max_mb must be >= 1, got True"),
+        ({"outbox_sync": "FULL"}, "outbox_sync must be normal or full, got 'FULL'"),
+        ({"health_every": float("inf")}, "health_every must be > 0, got inf"),
+        ({"resend_after": 0.0}, "resend_after must be > 0, got 0.0"),
+        ({"status_every": -2}, "status_every must be > 0, got -2"),
+    ]
+    for change, message in cases:
+        with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+            FleetSettings(**change)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^expected a URL string, got 1883$"):
+        parse_mqtt_url(1883)  # type: ignore[arg-type]
+    # The edges that are allowed.
+    edge = FleetSettings(bot_id=0, outbox_max_mb=1, outbox_sync="full", status_every=1e-3)
+    assert (edge.bot_id, edge.outbox_max_mb, edge.broker) == (0, 1, None)
+
+
+def test_the_outbox_setting_expands_the_home_directory() -> None:
+    assert FleetSettings(outbox="~/box").outbox_dir == Path.home() / "box"
+    assert FleetSettings(publish="mqtt://h:2").broker == ("h", 2)
+
+
+def test_an_unset_xdg_state_home_is_under_local_state(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("XDG_STATE_HOME", raising=False)
+    assert default_outbox() == Path.home() / ".local" / "state" / "jaiabot-sensors" / "outbox"
+    monkeypatch.setenv("XDG_STATE_HOME", "")
     assert default_outbox() == Path.home() / ".local" / "state" / "jaiabot-sensors" / "outbox"
