@@ -490,6 +490,43 @@ def test_range_set() -> None:
     assert RangeSet().gaps(2) == [(1, 2)]
 
 
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.integers(1, 40), max_size=30),
+    st.lists(st.tuples(st.integers(1, 40), st.integers(0, 5)), max_size=6),
+    st.integers(0, 45),
+)
+def test_a_range_set_is_the_set_of_its_seqs(
+    added: list[int], spans: list[tuple[int, int]], upto: int
+) -> None:
+    # Built from ranges (overlapping, touching, unsorted) then added to one seq
+    # at a time: always the same as a plain set of ints.
+    ranges = [(lo, lo + n) for lo, n in spans]
+    model = {s for lo, hi in ranges for s in range(lo, hi + 1)}
+    r = RangeSet(ranges)
+    for s in added:
+        r.add(s)
+        model.add(s)
+    want = _model_ranges(model)
+    assert r.ranges() == want
+    assert len(r) == len(model)
+    assert all((s in r) == (s in model) for s in range(47))
+    assert r.first == (min(model) if model else None)
+    assert r.last == (max(model) if model else None)
+    missing = set(range(1, upto + 1)) - model
+    assert r.gaps(upto) == _model_ranges(missing)
+
+
+def _model_ranges(seqs: set[int]) -> list[tuple[int, int]]:
+    out: list[tuple[int, int]] = []
+    for s in sorted(seqs):
+        if out and out[-1][1] == s - 1:
+            out[-1] = (out[-1][0], s)
+        else:
+            out.append((s, s))
+    return out
+
+
 def test_broker_address() -> None:
     assert broker_address("mqtt://example.org") == ("example.org", 1883)
     assert broker_address("mqtt://127.0.0.1:1884") == ("127.0.0.1", 1884)
