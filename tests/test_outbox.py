@@ -520,10 +520,11 @@ def test_a_full_disk_is_logged_once_and_its_end_too(
     clock = Clock()
     with Outbox(tmp_path, clock=clock, max_page_count=30) as box:
         kept = _fill_until_refused(box)
+        assert len(_logged(caplog, "outbox_write_failed")) == 1  # at the first refusal
         clock.now += 1.0
         assert not box.append([rec(kept + 1, size=2000) for _ in range(5)]).journaled
         warned = _logged(caplog, "outbox_write_failed")
-        assert len(warned) == 1
+        assert len(warned) == 1  # not again while the disk stays full
         assert warned[0]["directory"] == str(tmp_path)
         assert box.error == f"outbox not written (disk full?): {warned[0]['error']}"
         assert box.stats().error == box.error
@@ -561,3 +562,16 @@ def test_what_counts_as_a_full_disk() -> None:
         assert _disk_full(OSError(e, "x"))
     assert not _disk_full(OSError(errno.EACCES, "x"))
     assert not _disk_full(ValueError("disk is full"))
+
+
+def test_an_eviction_of_more_rows_than_one_read_holds(tmp_path: Path) -> None:
+    # The oldest rows are read 512 at a time; 700 to go take two reads.
+    mb = 1000 / (1024 * 1024)
+    with Outbox(tmp_path, max_mb=mb) as box:
+        box.append([OutboxRecord("s1", "reading", i, "t", b"x") for i in range(1, 1001)])
+        result = box.append([OutboxRecord("s1", "science", 1, "t", b"y" * 700)])
+        assert result.evicted == 700
+        assert box.backlog == 301
+        assert box.stats().backlog_bytes == 1000
+        assert box.sessions()["s1"].dropped_ranges["reading"] == [[1, 700]]
+        assert seqs(box, "reading") == list(range(701, 1001))
