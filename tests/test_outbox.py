@@ -575,3 +575,69 @@ def test_an_eviction_of_more_rows_than_one_read_holds(tmp_path: Path) -> None:
         assert box.stats().backlog_bytes == 1000
         assert box.sessions()["s1"].dropped_ranges["reading"] == [[1, 700]]
         assert seqs(box, "reading") == list(range(701, 1001))
+
+
+def test_the_last_seq_of_refused_batches_is_kept_in_memory(tmp_path: Path) -> None:
+    clock = Clock()
+    with Outbox(tmp_path, clock=clock, max_page_count=30) as box:
+        kept = _fill_until_refused(box)
+        refused = box.append([rec(kept + 20)])
+        assert refused.journaled is False  # inside the back-off
+        assert box.append([rec(kept + 6)]).journaled is False
+        assert box.append([rec(1, session="s9")]).journaled is False
+        assert box.sessions()["s1"].last_seq["reading"] == kept + 20
+        assert box.sessions("s9")["s9"].last_seq == {"reading": 1, "science": 0, "health": 0}
+        clock.now += 1.0
+        assert box.append([rec(kept + 7, size=2000) for _ in range(5)]).journaled is False
+        # SQLite's own words are kept.
+        assert box.error is not None
+        assert box.error.startswith("outbox not written (disk full?): ")
+        assert "full" in box.error.removeprefix("outbox not written (disk full?): ")
+
+
+class _Failing:
+    """The outbox's reader connection, whose deletes fail with ``exc``."""
+
+    def __init__(self, db: object, exc: BaseException) -> None:
+        self.db = db
+        self.exc = exc
+
+    @property
+    def in_transaction(self) -> bool:
+        return bool(self.db.in_transaction)  # type: ignore[attr-defined]
+
+    def execute(self, sql: str, *args: object) -> object:
+        if sql.startswith("DELETE"):
+            raise self.exc
+        return self.db.execute(sql, *args)  # type: ignore[attr-defined]
+
+
+def test_an_ack_that_fails_rolls_back_and_only_a_full_disk_is_counted(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sqlite3
+
+    caplog.set_level("INFO", logger="jaiabot_sensors.fleet.outbox")
+    with Outbox(tmp_path) as box:
+        box.append([rec(1), rec(2)])
+        real = box._reader
+        full = sqlite3.OperationalError("database or disk is full")
+        monkeypatch.setattr(box, "_reader", _Failing(real, full))
+        assert box.ack("s1", "reading", [(1, 2)]) == 0
+        assert box.ack("s1", "reading", [(1, 2)]) == 0
+        assert not real.in_transaction
+        assert box.stats().ack_failures == 2
+        assert _logged(caplog, "outbox_ack_failed") == [
+            {"directory": str(tmp_path), "error": "database or disk is full"}
+        ]
+        # Anything else is raised, after the rollback.
+        for exc in (sqlite3.DatabaseError("malformed"), KeyboardInterrupt()):
+            monkeypatch.setattr(box, "_reader", _Failing(real, exc))
+            with pytest.raises(type(exc)) as raised:
+                box.ack("s1", "reading", [(1, 2)])
+            assert raised.value is exc
+            assert not real.in_transaction
+        assert box.stats().ack_failures == 2
+        monkeypatch.setattr(box, "_reader", real)
+        assert box.ack("s1", "reading", [(1, 2)]) == 2
+        assert box.backlog == 0
