@@ -314,7 +314,9 @@ def test_rows_piled_up_while_the_link_was_down_do_not_delay_the_live_ones(
             at = {k: i for i, k in reversed(list(enumerate(order)))}
             arrived = max(at[k] for k in keys_of(live))
             assert arrived < at[(SESSION, "reading", 3000)]
-            assert arrived - ahead <= max_queued + 10
+            # As in the drain above: what paho held, in flight and queued, and
+            # one backlog budget sent before the wake was seen; the pile is 3000.
+            assert arrived - ahead <= max_queued + 16 + 50 + 10
         finally:
             hub.close()
     finally:
