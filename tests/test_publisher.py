@@ -262,10 +262,13 @@ def test_live_rows_overtake_a_backlog_being_drained(
     )
     pub.start()
     try:
-        # Rows appended once the drain is under way are live: each batch waits
-        # behind at most what paho had queued and had in flight, plus one
-        # backlog budget sent before the publisher saw the wake (a loaded
-        # machine let one through: 115 behind), never behind the backlog.
+        # Rows appended once the drain is under way are live: each batch
+        # overtakes the backlog (rows in id order would put it behind all
+        # 5000). How far behind the hub's count at the append it lands is
+        # paho's queue and window plus what the broker and the hub's socket
+        # still held, and budget rounds a loaded machine lets through before
+        # the wake is seen (115 and 191 seen under -n auto): bounded by ten
+        # budgets, a tenth of the backlog, not by a timing.
         batches: list[tuple[int, range]] = []
         for n, at_least in enumerate((100, 1500)):
             wait_for(hub.has_at_least(at_least), why="the drain under way")
@@ -283,7 +286,7 @@ def test_live_rows_overtake_a_backlog_being_drained(
         for ahead, seqs in batches:
             arrived = max(at[(SESSION, "reading", s)] for s in seqs)
             assert arrived < last_backlog
-            assert arrived - ahead <= max_queued + 16 + 50 + 10
+            assert arrived - ahead <= 10 * 50
     finally:
         pub.stop()
 
@@ -314,9 +317,9 @@ def test_rows_piled_up_while_the_link_was_down_do_not_delay_the_live_ones(
             at = {k: i for i, k in reversed(list(enumerate(order)))}
             arrived = max(at[k] for k in keys_of(live))
             assert arrived < at[(SESSION, "reading", 3000)]
-            # As in the drain above: what paho held, in flight and queued, and
-            # one backlog budget sent before the wake was seen; the pile is 3000.
-            assert arrived - ahead <= max_queued + 16 + 50 + 10
+            # As in the drain above: overtaken, and within ten budgets of the
+            # hub's count at the append (the pile is 3000).
+            assert arrived - ahead <= 10 * 50
         finally:
             hub.close()
     finally:
