@@ -26,6 +26,7 @@ import pytest
 from click.testing import CliRunner, Result
 from test_processing_formulas import reference_do_solubility, reference_specific_conductance
 
+from jaiabot_sensors._stop import stop_signals
 from jaiabot_sensors.messages import Sensor
 from jaiabot_sensors.sim import CONSTANT_VALUES, PtyBoard, SimConfig, SimulatedBoard
 
@@ -1162,10 +1163,9 @@ def test_ctrl_c_once_the_command_runs_exits_130_quietly() -> None:
 def test_sigint_and_sigterm_ask_a_command_to_stop_and_the_handlers_come_back(
     signum: signal.Signals,
 ) -> None:
-    from jaiabot_sensors import cli as cli_module
 
     before = signal.getsignal(signum)
-    with cli_module._signals() as stop:
+    with stop_signals() as stop:
         assert not stop.requested
         signal.raise_signal(signum)
         assert stop.requested
@@ -1178,7 +1178,6 @@ def test_the_stop_handler_calls_nothing_that_could_wait_for_a_lock() -> None:
     # that thread holds a lock; ``threading.Event.set`` there waited for the
     # Event's lock, held by the same thread inside ``Event.wait``: forever
     # (a `simulate` that ignored SIGTERM in CI). The handler may call nothing.
-    from jaiabot_sensors import cli as cli_module
 
     calls: list[str] = []
 
@@ -1186,7 +1185,7 @@ def test_the_stop_handler_calls_nothing_that_could_wait_for_a_lock() -> None:
         if event == "call":
             calls.append(frame.f_code.co_qualname)
 
-    with cli_module._signals():
+    with stop_signals():
         handler = signal.getsignal(signal.SIGTERM)
         assert callable(handler)
         sys.settrace(trace)
@@ -1194,7 +1193,7 @@ def test_the_stop_handler_calls_nothing_that_could_wait_for_a_lock() -> None:
             handler(signal.SIGTERM, None)
         finally:
             sys.settrace(None)
-    assert calls == ["_signals.<locals>.handler"]
+    assert calls == ["stop_signals.<locals>.handler"]
 
 
 def test_the_calibration_handler_once_quiet_writes_no_python_stream() -> None:

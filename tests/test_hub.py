@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from jaiabot_sensors.fleet.archive import ArchiveLocked, file_name
-from jaiabot_sensors.fleet.hub import BatchResult, Hub, Message, Store, broker_address
+from jaiabot_sensors.fleet.hub import BatchResult, Hub, Message, Store
 from jaiabot_sensors.fleet.ledger import (
     LEDGER_NAME,
     RangeSet,
@@ -26,6 +26,7 @@ from jaiabot_sensors.fleet.ledger import (
     archive_status,
     format_status,
 )
+from jaiabot_sensors.fleet.settings import parse_mqtt_url
 from jaiabot_sensors.fleet.topics import Ack, record_topic, status_topic
 from jaiabot_sensors.jsonform import dumps
 
@@ -639,12 +640,13 @@ def _model_ranges(seqs: set[int]) -> list[tuple[int, int]]:
     return out
 
 
-def test_broker_address() -> None:
-    assert broker_address("mqtt://example.org") == ("example.org", 1883)
-    assert broker_address("mqtt://127.0.0.1:1884") == ("127.0.0.1", 1884)
+def test_the_hub_reads_its_broker_url_as_the_bot_does() -> None:
+    # One parser for both ends (fleet.settings.parse_mqtt_url).
+    assert parse_mqtt_url("mqtt://example.org") == ("example.org", 1883)
+    assert parse_mqtt_url("mqtt://127.0.0.1:1884") == ("127.0.0.1", 1884)
     for bad in ("tcp://h:1", "mqtt://", "mqtt://h:port", "h:1883"):
-        with pytest.raises(ValueError, match=r"mqtt://HOST:PORT|bad port"):
-            broker_address(bad)
+        with pytest.raises(ValueError, match=r"expected mqtt://HOST\[:PORT\]"):
+            parse_mqtt_url(bad)
 
 
 def test_a_batch_over_more_files_than_stay_open(tmp_path: Path) -> None:

@@ -213,7 +213,7 @@ def test_usage_errors_exit_2(tmp_path: Path) -> None:
     assert _invoke("hub", "--archive", str(tmp_path)).exit_code == 2
     bad = _invoke("hub", "--broker", "tcp://h:1", "--archive", str(tmp_path))
     assert bad.exit_code == 2
-    assert "mqtt://HOST:PORT" in bad.output
+    assert "mqtt://HOST[:PORT]" in bad.output
     mixed = _invoke("hub", "--archive", str(tmp_path), "status", "--archive", str(tmp_path))
     assert mixed.exit_code == 2
     assert _invoke("hub", "status").exit_code == 2

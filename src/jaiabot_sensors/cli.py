@@ -23,6 +23,7 @@ import click
 import structlog
 
 from jaiabot_sensors import catalog
+from jaiabot_sensors._stop import stop_signals
 from jaiabot_sensors._version import __version__
 from jaiabot_sensors.calibration_session import (
     CalibrationPrompts,
@@ -731,7 +732,7 @@ def _run(
     # Health snapshots: every 10 s on a --json run; with a journal every
     # [fleet] health_every s, journaled and published (printed with --json).
     health_every = journal.health_every if journal is not None else 10.0
-    with _signals() as stop, contextlib.ExitStack() as stack:
+    with stop_signals() as stop, contextlib.ExitStack() as stack:
         if journal is not None:
             journal.start()
             stack.callback(journal.close)  # last: after the final records are committed
@@ -867,44 +868,6 @@ def _health_json(
     if journal is not None:
         data.update(journal.health_json())
     return data
-
-
-class _StopSignal:
-    """Whether SIGINT, SIGTERM or SIGHUP asked the command to stop; the main loop polls it.
-
-    A plain attribute, not a ``threading.Event``: a handler runs in the main
-    thread between two of its bytecodes, possibly inside ``Event.wait`` while
-    that thread holds the Event's lock, and ``Event.set`` would then wait for
-    that lock forever. Assigning an attribute takes no lock.
-    """
-
-    __slots__ = ("signum",)
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-    @property
-    def requested(self) -> bool:
-        return self.signum is not None
-
-
-@contextlib.contextmanager
-def _signals() -> Iterator[_StopSignal]:
-    stop = _StopSignal()
-
-    def handler(signum: int, frame: object) -> None:
-        stop.signum = signum
-
-    # SIGHUP too (the terminal closed, or a supervisor's "stop"): its default
-    # kills the process before the readings printed are in --output and the
-    # final health line is written.
-    signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-    old = {s: signal.signal(s, handler) for s in signals}
-    try:
-        yield stop
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
 
 
 @main.command()
@@ -1067,7 +1030,7 @@ def simulate(
     if symlink is not None:
         _check_link(symlink)
     with contextlib.ExitStack() as stack:
-        stop = stack.enter_context(_signals())
+        stop = stack.enter_context(stop_signals())
         # The terminal closing ends it like SIGTERM: the symlink goes with the board.
         hup = signal.signal(signal.SIGHUP, lambda signum, frame: setattr(stop, "signum", signum))
         stack.callback(signal.signal, signal.SIGHUP, hup)

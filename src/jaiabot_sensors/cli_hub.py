@@ -8,19 +8,18 @@ read-only, even while a hub writes it.
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import click
 
 from jaiabot_sensors._log import get_logger
+from jaiabot_sensors._stop import stop_signals
 from jaiabot_sensors.fleet.archive import ArchiveLocked
-from jaiabot_sensors.fleet.hub import DEFAULT_CLIENT_ID, Hub, HubFailure, broker_address
+from jaiabot_sensors.fleet.hub import DEFAULT_CLIENT_ID, Hub, HubFailure
 from jaiabot_sensors.fleet.ledger import LEDGER_NAME, LedgerError, archive_status, format_status
+from jaiabot_sensors.fleet.settings import parse_mqtt_url
 from jaiabot_sensors.jsonform import dumps
 
 __all__ = ["hub"]
@@ -37,35 +36,6 @@ _STATS_EVERY = 60.0
 log = get_logger("jaiabot_sensors.cli_hub")
 
 
-class _Stop:
-    """The signal that asked the hub to stop. Set from the handler by plain
-    assignment (no lock: the handler may run inside any bytecode of the main
-    thread), as the run's own stop flag in :mod:`jaiabot_sensors.cli`."""
-
-    __slots__ = ("signum",)
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-
-@contextlib.contextmanager
-def _signals() -> Iterator[_Stop]:
-    stop = _Stop()
-
-    def handler(signum: int, frame: object) -> None:
-        stop.signum = signum
-
-    # SIGHUP too: a closed terminal or a supervisor's stop ends the hub cleanly
-    # (the queued messages archived and acknowledged, the ledger committed).
-    signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-    old = {s: signal.signal(s, handler) for s in signals}
-    try:
-        yield stop
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
 def _say(text: str) -> None:
     click.echo(f"jaiabot-sensors hub: {text}", err=True)
 
@@ -73,7 +43,7 @@ def _say(text: str) -> None:
 def _broker(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     if value is not None:
         try:
-            broker_address(value)
+            parse_mqtt_url(value)
         except ValueError as exc:
             raise click.BadParameter(str(exc)) from None
     return value
@@ -124,7 +94,7 @@ def hub(
 
 
 def _run(broker: str, archive: Path, client_id: str, rotate_bytes: int) -> int:
-    with _signals() as stop:
+    with stop_signals() as stop:
         the_hub = Hub(broker, archive, client_id=client_id, rotate_bytes=rotate_bytes)
         try:
             the_hub.start()

@@ -81,7 +81,7 @@ def _parse_name(bot_dir: str, name: str) -> tuple[StreamKey, int] | None:
     m = _NAME.fullmatch(name)
     if m is None or not bot_dir.isdigit() or m["kind"] not in KINDS:
         return None
-    kind: Kind = m["kind"]  # type: ignore[assignment]  # checked against KINDS above
+    kind: Kind = m["kind"]  # checked against KINDS above
     return StreamKey(int(bot_dir), m["session"], kind), int(m["index"])
 
 

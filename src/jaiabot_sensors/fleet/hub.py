@@ -29,7 +29,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
-from urllib.parse import urlsplit
 
 from jaiabot_sensors._log import get_logger
 from jaiabot_sensors.fleet.archive import Archive, safe_session
@@ -41,6 +40,7 @@ from jaiabot_sensors.fleet.ledger import (
     StreamKey,
     StreamState,
 )
+from jaiabot_sensors.fleet.settings import parse_mqtt_url
 from jaiabot_sensors.fleet.topics import (
     ACK,
     KINDS,
@@ -64,7 +64,6 @@ __all__ = [
     "HubStats",
     "Message",
     "Store",
-    "broker_address",
 ]
 
 log = get_logger(__name__)
@@ -85,22 +84,6 @@ MAX_BATCH: Final = 2000
 
 class HubFailure(RuntimeError):
     """The hub's writer thread ended on an unexpected exception (its ``__cause__``)."""
-
-
-def broker_address(url: str) -> tuple[str, int]:
-    """``mqtt://HOST[:PORT]`` → (host, port); port 1883 when not given.
-
-    Raises:
-        ValueError: another scheme, no host, a bad port.
-    """
-    parts = urlsplit(url)
-    if parts.scheme != "mqtt" or not parts.hostname:
-        raise ValueError(f"not mqtt://HOST:PORT: {url!r}")
-    try:
-        port = parts.port or 1883
-    except ValueError:
-        raise ValueError(f"bad port in {url!r}") from None
-    return parts.hostname, port
 
 
 @dataclass(frozen=True, slots=True)
@@ -534,7 +517,7 @@ class Hub:
         receive_maximum: int = RECEIVE_MAXIMUM,
         keepalive: int = 30,
     ) -> None:
-        self.host, self.port = broker_address(broker)
+        self.host, self.port = parse_mqtt_url(broker)
         self.client_id = client_id
         self.store = Store(archive, rotate_bytes)
         self.session_expiry = session_expiry

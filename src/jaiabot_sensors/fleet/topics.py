@@ -12,8 +12,9 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Final, Literal, TypeAlias
+from typing import Any, Final, TypeAlias
 
+from jaiabot_sensors.fleet.identity import KINDS, RecordKind
 from jaiabot_sensors.jsonform import JSON_VERSION, dumps
 
 __all__ = [
@@ -38,10 +39,9 @@ __all__ = [
 ]
 
 PREFIX: Final = "jaiabot-sensors/v1"
-#: The kinds of record a bot journals and publishes, each with its own
-#: ``seq`` series within a session (specs/json.md §9).
-KINDS: Final = ("reading", "science", "health")
-Kind: TypeAlias = Literal["reading", "science", "health"]
+#: The kinds of record a bot journals and publishes (fleet.identity: each has
+#: its own ``seq`` series within a session, specs/json.md §9).
+Kind: TypeAlias = RecordKind
 #: The last topic level of the hub's acknowledgements and the bot's status.
 ACK: Final = "ack"
 STATUS: Final = "status"
